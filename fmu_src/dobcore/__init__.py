@@ -1,0 +1,19 @@
+"""Pure core of the attractor-predictor disturbance observer (numpy/scipy/python-control only).
+
+Nothing here imports FMI: the FMU adapter (``fmu_src/attractor_dob_fmu.py``) and the harness
+delegate to these modules.
+
+Modules
+-------
+errors      exceptions with messages that name the parameter, the value and what is allowed
+params      validated parameter objects (controller, observer, predictor)
+observer    the discrete disturbance observer (DOB)
+embedding   delay-coordinate embedding (eq. 2) and the bounded attractor library
+predictors  none / estimate / linear (eq. 10) / attractor (eq. 4) behind one protocol
+control_law reference generator, acceleration-level PD and the torque law
+controller  one sampled controller: observer + predictor + PD per axis
+"""
+from .errors import DobError, InputError, ParameterError
+
+__all__ = ["DobError", "InputError", "ParameterError"]
+__version__ = "0.1.0"

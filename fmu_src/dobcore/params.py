@@ -1,0 +1,239 @@
+"""Validated parameter objects of the controller core.
+
+Each object is a frozen dataclass with defaults equal to the paper scenario of
+``shared/METHOD_NOTES.md`` (Ts = 10 ms, g = 100 rad/s, q = 3, tau = 80 ms, N = 16) and a
+``validate`` method that raises :class:`~dobcore.errors.ParameterError` naming the parameter,
+the value and what is allowed. Times are in seconds, angles in rad, inertias in kg m^2,
+torques in N m.
+
+Rounding rule for delays: a delay given in seconds must be a whole multiple of Ts within a
+relative tolerance of 1e-9; otherwise it is refused (no silent rounding). See
+:func:`seconds_to_samples`.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, fields, replace
+
+from .errors import ParameterError
+
+__all__ = [
+    "PREDICTOR_KINDS",
+    "AttractorParams",
+    "ControllerParams",
+    "seconds_to_samples",
+    "literal_attractor_params",
+]
+
+#: Predictor kinds, as the FMU parameter ``predictor`` spells them.
+PREDICTOR_KINDS = ("none", "estimate", "linear", "attractor", "attractor_literal")
+
+
+def _finite(name, value):
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ParameterError(name, value, "a real number")
+    if not math.isfinite(value):
+        raise ParameterError(name, value, "a finite number")
+
+
+def _positive(name, value):
+    _finite(name, value)
+    if value <= 0:
+        raise ParameterError(name, value, "> 0")
+
+
+def _nonneg(name, value):
+    _finite(name, value)
+    if value < 0:
+        raise ParameterError(name, value, ">= 0")
+
+
+def _int_at_least(name, value, low, why=""):
+    if isinstance(value, bool) or not isinstance(value, int):
+        if isinstance(value, float) and value.is_integer():
+            value = int(value)
+        else:
+            raise ParameterError(name, value, "a whole number")
+    if value < low:
+        raise ParameterError(name, value, f">= {low}", why)
+    return value
+
+
+def seconds_to_samples(name: str, seconds: float, Ts: float, minimum: int = 0) -> int:
+    """Convert a duration in seconds to a whole number of samples of period ``Ts``.
+
+    Raises :class:`ParameterError` when ``seconds`` is not a whole multiple of ``Ts``
+    (relative tolerance 1e-9) or gives fewer than ``minimum`` samples.
+
+    >>> seconds_to_samples("tau", 0.08, 0.01)
+    8
+    """
+    _nonneg(name, seconds)
+    ratio = seconds / Ts
+    n = round(ratio)
+    if abs(ratio - n) > 1e-9 * max(1.0, abs(ratio)):
+        raise ParameterError(
+            name, seconds, f"a whole multiple of Ts = {Ts:g} s",
+            f"{seconds:g} s is {ratio:.6g} samples")
+    if n < minimum:
+        raise ParameterError(name, seconds, f">= {minimum} x Ts = {minimum * Ts:g} s")
+    return int(n)
+
+
+@dataclass(frozen=True)
+class AttractorParams:
+    """Reconstructed-attractor predictor (eqs. 2 and 4).
+
+    Attributes
+    ----------
+    q : int
+        Embedding dimension (>= 1).
+    tau : float
+        Embedding delay in s, a whole multiple of Ts (>= Ts when q > 1).
+    N : int
+        Number of nearest neighbours (>= q + 1, so the local affine fit is determined).
+    library_size : int
+        Cap of the sliding library, in embedded points (>= N + Theiler window + 1).
+    ridge : float
+        Tikhonov regularisation, relative to the trace of the neighbours' scatter matrix.
+    expansion : str
+        ``"centroid"`` (affine fit about the neighbours' centroid) or ``"nearest"`` (eq. 4 as
+        printed: about the nearest neighbour).
+    shrink_to : str
+        ``"persistence"`` (ridge pulls the map toward d(k+1) = d(k)) or ``"zero"`` (plain ridge).
+    theiler : float
+        Theiler window in s: neighbours are at least this much older than the query.
+    gate : float
+        Distance gate, as a fraction of the global standard deviation of the series; when the
+        farthest neighbour is farther than ``gate * std`` per coordinate, the predictor falls
+        back to the last value. 0 disables the gate.
+    min_library : int
+        Points in the library before the predictor switches on (``ready``); until then it
+        returns the last value (the DOB estimate).
+    search : str
+        ``"tracking"`` (fast: candidates are the time-successors of the last neighbours, with an
+        exact re-seed every ``reseed_every`` samples) or ``"exact"`` (brute force every sample).
+    reseed_every : int
+        Samples between exact re-seeds of the tracked neighbours; 0 picks max(50, library_size/100).
+    solver : str
+        ``"normal"`` (normal equations, fast) or ``"lstsq"`` (SVD least squares, accurate).
+    """
+
+    q: int = 3
+    tau: float = 0.08
+    N: int = 16
+    library_size: int = 3000
+    ridge: float = 1e-2
+    expansion: str = "centroid"
+    shrink_to: str = "persistence"
+    theiler: float = 0.1
+    gate: float = 0.1
+    min_library: int = 200
+    search: str = "tracking"
+    reseed_every: int = 0
+    solver: str = "normal"
+
+    def lag_samples(self, Ts: float) -> int:
+        """Delay in samples, round(tau / Ts) refused unless exact (see module docstring)."""
+        return seconds_to_samples("tau", self.tau, Ts, minimum=1 if self.q > 1 else 0)
+
+    def theiler_samples(self, Ts: float) -> int:
+        return seconds_to_samples("theiler", self.theiler, Ts)
+
+    def validate(self, Ts: float) -> "AttractorParams":
+        """Check every field against ``Ts``; return ``self`` (normalised ints) or raise."""
+        q = _int_at_least("q", self.q, 1)
+        N = _int_at_least("N", self.N, q + 1, "N must be at least q + 1 for the local linear fit")
+        self.lag_samples(Ts)
+        w = self.theiler_samples(Ts)
+        need = N + w + 1
+        lib = _int_at_least("library_size", self.library_size, need,
+                            f"N + Theiler window + 1 = {N} + {w} + 1 points")
+        mn = _int_at_least("min_library", self.min_library, N,
+                           "the predictor needs N neighbours before it switches on")
+        if mn > lib:
+            raise ParameterError("min_library", self.min_library, f"<= library_size = {lib}")
+        _nonneg("ridge", self.ridge)
+        _nonneg("gate", self.gate)
+        for name, allowed in (("expansion", ("centroid", "nearest")),
+                              ("shrink_to", ("persistence", "zero")),
+                              ("search", ("tracking", "exact")),
+                              ("solver", ("normal", "lstsq"))):
+            if getattr(self, name) not in allowed:
+                raise ParameterError(name, getattr(self, name), "one of " + ", ".join(allowed))
+        rs = _int_at_least("reseed_every", self.reseed_every, 0)
+        return replace(self, q=q, N=N, library_size=lib, min_library=mn, reseed_every=rs)
+
+
+def literal_attractor_params(base: AttractorParams | None = None) -> AttractorParams:
+    """The literal form of eq. 4: expansion about the nearest neighbour, ridge toward zero,
+    switched on after 50 points (or N, if larger), no distance gate. N is kept as given
+    (METHOD_NOTES measured the literal form with N = 8; the harness's mode sets that)."""
+    base = base or AttractorParams()
+    return replace(base, expansion="nearest", shrink_to="zero",
+                   min_library=max(50, int(base.N)), gate=0.0)
+
+
+@dataclass(frozen=True)
+class ControllerParams:
+    """The sampled controller: observer, predictor, PD law and reference, for two axes.
+
+    Nominal inertia of axis i (eq. 7, diag J(theta)): ``Jn_i(theta2) = Jn{i} + Jn{i}_cos *
+    cos(theta2)`` in kg m^2. Defaults are the paper plant of METHOD_NOTES (point masses 1 kg at
+    0.5 m, motor inertia 0.5 kg m^2 on axis 1): Jn1 = 1.25, Jn1_cos = 0.5, Jn2 = 0.25.
+    The PD law is at acceleration level: a_ref = ref'' + kp e + kd e', u = Jn a_ref + d_fb.
+    """
+
+    Ts: float = 0.01
+    Jn1: float = 1.25
+    Jn1_cos: float = 0.5
+    Jn2: float = 0.25
+    Jn2_cos: float = 0.0
+    dob_cutoff: float = 100.0
+    kp1: float = 225.0
+    kd1: float = 30.0
+    kp2: float = 225.0
+    kd2: float = 30.0
+    tau_max1: float = 30.0
+    tau_max2: float = 30.0
+    actuated1: bool = True
+    actuated2: bool = False
+    ref_source: str = "internal"
+    ref_amp1: float = 0.3
+    ref_freq1: float = 0.7
+    ref_amp2: float = 0.0
+    ref_freq2: float = 0.7
+    ref_ramp: float = 3.0
+    predictor: str = "attractor"
+    attractor: AttractorParams = field(default_factory=AttractorParams)
+
+    def validate(self) -> "ControllerParams":
+        _positive("Ts", self.Ts)
+        for i in (1, 2):
+            a, b = getattr(self, f"Jn{i}"), getattr(self, f"Jn{i}_cos")
+            _positive(f"Jn{i}", a)
+            _finite(f"Jn{i}_cos", b)
+            if abs(b) >= a:
+                raise ParameterError(f"Jn{i}_cos", b, f"|Jn{i}_cos| < Jn{i} = {a:g}",
+                                     "the nominal inertia must stay positive for every theta2")
+            _nonneg(f"kp{i}", getattr(self, f"kp{i}"))
+            _nonneg(f"kd{i}", getattr(self, f"kd{i}"))
+            _positive(f"tau_max{i}", getattr(self, f"tau_max{i}"))
+            _nonneg(f"ref_amp{i}", getattr(self, f"ref_amp{i}"))
+            _nonneg(f"ref_freq{i}", getattr(self, f"ref_freq{i}"))
+            if not isinstance(getattr(self, f"actuated{i}"), bool):
+                raise ParameterError(f"actuated{i}", getattr(self, f"actuated{i}"), "true or false")
+        _positive("dob_cutoff", self.dob_cutoff)
+        _nonneg("ref_ramp", self.ref_ramp)
+        if self.ref_source not in ("internal", "input"):
+            raise ParameterError("ref_source", self.ref_source, "one of internal, input")
+        if self.predictor not in PREDICTOR_KINDS:
+            raise ParameterError("predictor", self.predictor, "one of " + ", ".join(PREDICTOR_KINDS))
+        att = self.attractor
+        if self.predictor == "attractor_literal":
+            att = literal_attractor_params(att)
+        return replace(self, attractor=att.validate(self.Ts))
+
+    @classmethod
+    def field_names(cls) -> tuple[str, ...]:
+        return tuple(f.name for f in fields(cls))

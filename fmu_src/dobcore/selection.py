@@ -1,0 +1,818 @@
+"""Embedding parameters chosen from a recorded series.
+
+The attractor predictor needs an embedding dimension ``q``, a delay ``tau``, a neighbour count
+``N`` and a ridge. The paper picks them by hand; this module picks them from data, and every
+analysis returns its curve as well as its choice so that a user can see why:
+
+- the delay from the first minimum of the average mutual information
+  (:func:`average_mutual_information`), or from the autocorrelation
+  (:func:`autocorrelation_delay`);
+- the dimension from false nearest neighbours (:func:`false_nearest_neighbours`, Kennel, Brown
+  and Abarbanel 1992) and from Cao's E1/E2 (:func:`cao_embedding`, Cao 1997);
+- ``q``, ``N`` and the ridge by rolling-origin one-step prediction on the series itself
+  (:func:`validate_predictor`): the predictor runs online through the series exactly as it
+  would in the controller (:func:`dobcore.predictors.predict_series`), every prediction uses
+  only the past, and the predictions after a warm-up are scored;
+- :func:`recommend` chains them and returns a :class:`Recommendation` whose ``to_toml()``
+  fragment has :class:`dobcore.params.AttractorParams` field names as keys.
+
+Delays are whole numbers of samples inside this module (``lag``); the seconds a user sees are
+``tau = lag * Ts``. Delay vectors are those of :func:`dobcore.embedding.delay_embed` (newest
+first, eq. 2). Bad inputs (NaN, a constant series, a series too short for the requested
+dimension and delay) raise :class:`dobcore.errors.ParameterError`.
+
+Numpy and scipy only.
+
+Examples
+--------
+>>> import numpy as np
+>>> x = np.sin(2 * np.pi * np.arange(2000) / 100)      # 100 samples a period
+>>> mi = average_mutual_information(x, max_lag=60, Ts=0.01)
+>>> mi.lag, mi.tau                                     # a quarter period
+(25, 0.25)
+"""
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+from dataclasses import dataclass
+from typing import Any, Sequence
+
+import numpy as np
+from scipy.ndimage import gaussian_filter
+from scipy.spatial import cKDTree
+
+from .embedding import delay_embed
+from .errors import ParameterError
+from .params import AttractorParams
+from .predictors import AttractorPredictor, predict_series
+
+__all__ = [
+    "MutualInformation",
+    "Autocorrelation",
+    "FalseNearestNeighbours",
+    "CaoResult",
+    "Validation",
+    "Recommendation",
+    "check_series",
+    "average_mutual_information",
+    "autocorrelation_delay",
+    "false_nearest_neighbours",
+    "cao_embedding",
+    "validate_predictor",
+    "recommend",
+]
+
+
+# ---------------------------------------------------------------------------------------------
+# Input checks
+# ---------------------------------------------------------------------------------------------
+def check_series(series: Any, name: str = "series", min_length: int = 16) -> np.ndarray:
+    """Return ``series`` as a finite, non-constant 1-D float array, or raise ParameterError.
+
+    Parameters
+    ----------
+    series : array_like, shape (n,)
+    name : str
+        How the messages call the series (e.g. ``"column d_est1"``).
+    min_length : int
+        Fewest samples accepted.
+    """
+    x = np.asarray(series, dtype=float)
+    if x.ndim != 1:
+        raise ParameterError(name, f"array of shape {x.shape}", "a one-dimensional series")
+    if x.size < min_length:
+        raise ParameterError(name, f"{x.size} samples", f"at least {min_length} samples")
+    bad = ~np.isfinite(x)
+    if bad.any():
+        first = int(np.flatnonzero(bad)[0])
+        raise ParameterError(
+            name, f"{int(bad.sum())} NaN or infinite value(s), the first at sample {first}",
+            "finite numbers only", "remove or interpolate them first")
+    if float(np.ptp(x)) <= 1e-12 * max(1.0, float(np.max(np.abs(x)))):
+        raise ParameterError(name, f"constant at {x[0]:.6g}", "a series that varies",
+                             "a constant series has no attractor to reconstruct")
+    return x
+
+
+def _whole(name: str, value: Any, low: int) -> int:
+    if isinstance(value, bool) or int(value) != value or value < low:
+        raise ParameterError(name, value, f"a whole number >= {low}")
+    return int(value)
+
+
+def _check_length_for(x: np.ndarray, dim: int, lag: int, points: int, name: str = "series"):
+    need = (dim - 1) * lag + points
+    if x.size < need:
+        raise ParameterError(
+            name, f"{x.size} samples",
+            f"at least {need} samples for dimension {dim} and delay {lag} samples",
+            f"an embedding spans (dim - 1) * lag + 1 = {(dim - 1) * lag + 1} samples and the "
+            f"analysis needs {points} embedded points")
+
+
+def _default_max_lag(n: int) -> int:
+    return int(max(2, min(n // 10, 1000)))
+
+
+def _seconds(lag: int, Ts: float) -> float:
+    return float(round(lag * Ts, 12))
+
+
+def _first_local_minimum(y: np.ndarray) -> int | None:
+    """First index k >= 1 with y[k-1] > y[k] <= y[k+1]; None if there is none."""
+    for k in range(1, y.size - 1):
+        if y[k - 1] > y[k] <= y[k + 1]:
+            return k
+    return None
+
+
+# ---------------------------------------------------------------------------------------------
+# Delay: average mutual information and autocorrelation
+# ---------------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class MutualInformation:
+    """Average mutual information I(lag) between x[t] and x[t + lag], in nats.
+
+    Attributes
+    ----------
+    lags : ndarray of int, shape (max_lag + 1,)
+        0 .. max_lag samples.
+    ami : ndarray, shape (max_lag + 1,)
+        The curve, in nats.
+    lag : int
+        Chosen delay in samples; ``tau`` is the same in seconds.
+    method : str
+        The rule that produced ``lag``.
+    """
+
+    lags: np.ndarray
+    ami: np.ndarray
+    lag: int
+    Ts: float
+    method: str
+    bins: int
+    smoothing: float
+
+    @property
+    def tau(self) -> float:
+        """Chosen delay in seconds."""
+        return _seconds(self.lag, self.Ts)
+
+    def to_dict(self) -> dict:
+        return {"lags": self.lags.tolist(), "ami_nats": self.ami.tolist(), "lag": self.lag,
+                "tau": self.tau, "method": self.method, "bins": self.bins,
+                "smoothing_bins": self.smoothing}
+
+
+def average_mutual_information(
+    series: Any,
+    max_lag: int | None = None,
+    bins: int = 64,
+    smoothing: float = 1.5,
+    Ts: float = 1.0,
+) -> MutualInformation:
+    """Average mutual information of the series with itself delayed, and its first minimum.
+
+    The joint density of (x[t], x[t + lag]) is a ``bins`` x ``bins`` equal-width histogram over
+    the range of the series, blurred by a Gaussian of ``smoothing`` bins (a kernel estimate
+    on a grid). Without the blur, a plain histogram of a smooth deterministic signal (a sampled
+    sine) gives a jagged curve whose first minimum is an artefact of the boxes. The delay is
+    the first local minimum of I(lag) (Fraser and Swinney); if there is none up to
+    ``max_lag``, the first lag where I has fallen to I(0)/e, and failing that ``max_lag``.
+
+    Parameters
+    ----------
+    series : array_like, shape (n,)
+    max_lag : int, optional
+        Largest delay examined, in samples (default ``min(n // 10, 1000)``, at least 2).
+    bins : int
+        Histogram boxes per axis (>= 4).
+    smoothing : float
+        Standard deviation of the blur in boxes (0 for a plain histogram).
+    Ts : float
+        Sample time in s, only to express the choice in seconds (``tau``).
+
+    Returns
+    -------
+    MutualInformation
+    """
+    x = check_series(series)
+    max_lag = _default_max_lag(x.size) if max_lag is None else _whole("max_lag", max_lag, 1)
+    bins = _whole("bins", bins, 4)
+    if x.size - max_lag < 32:
+        raise ParameterError("max_lag", max_lag, f"<= n - 32 = {x.size - 32} samples",
+                             f"the series has {x.size} samples")
+    lo, hi = float(x.min()), float(x.max())
+    codes = np.minimum(((x - lo) / (hi - lo) * bins).astype(np.int64), bins - 1)
+    ami = np.empty(max_lag + 1)
+    for lag in range(max_lag + 1):
+        joint = np.bincount(codes[: x.size - lag] * bins + codes[lag:], minlength=bins * bins)
+        joint = joint.reshape(bins, bins).astype(float)
+        if smoothing > 0:
+            joint = gaussian_filter(joint, smoothing, mode="constant")
+        joint /= joint.sum()
+        outer = np.outer(joint.sum(axis=1), joint.sum(axis=0))
+        nz = joint > 1e-300
+        ami[lag] = float(np.sum(joint[nz] * np.log(joint[nz] / outer[nz])))
+    k = _first_local_minimum(ami)
+    if k is not None:
+        method = "first local minimum of the mutual information"
+    else:
+        below = np.flatnonzero(ami[1:] <= ami[0] / math.e)
+        if below.size:
+            k, method = int(below[0]) + 1, "no minimum up to max_lag: first lag with I <= I(0)/e"
+        else:
+            k, method = max_lag, "no minimum and no drop to I(0)/e up to max_lag: max_lag"
+    return MutualInformation(lags=np.arange(max_lag + 1), ami=ami, lag=int(k), Ts=float(Ts),
+                             method=method, bins=bins, smoothing=float(smoothing))
+
+
+@dataclass(frozen=True)
+class Autocorrelation:
+    """Autocorrelation r(lag) (biased estimator, r(0) = 1) and the delay it suggests."""
+
+    lags: np.ndarray
+    acf: np.ndarray
+    lag: int
+    Ts: float
+    criterion: str
+    method: str
+
+    @property
+    def tau(self) -> float:
+        """Chosen delay in seconds."""
+        return _seconds(self.lag, self.Ts)
+
+    def to_dict(self) -> dict:
+        return {"lags": self.lags.tolist(), "acf": self.acf.tolist(), "lag": self.lag,
+                "tau": self.tau, "criterion": self.criterion, "method": self.method}
+
+
+def autocorrelation_delay(
+    series: Any, max_lag: int | None = None, criterion: str = "zero", Ts: float = 1.0
+) -> Autocorrelation:
+    """Delay from the autocorrelation function.
+
+    ``criterion="zero"``: the first lag with r(lag) <= 0 (a quarter period for a sine);
+    ``criterion="1/e"``: the first lag with r(lag) <= 1/e. If the criterion is not met up to
+    ``max_lag``, the first local minimum of r, and failing that ``max_lag``.
+    """
+    if criterion not in ("zero", "1/e"):
+        raise ParameterError("criterion", criterion, "one of zero, 1/e")
+    x = check_series(series)
+    max_lag = _default_max_lag(x.size) if max_lag is None else _whole("max_lag", max_lag, 1)
+    if max_lag >= x.size - 1:
+        raise ParameterError("max_lag", max_lag, f"< n - 1 = {x.size - 1} samples")
+    xc = x - x.mean()
+    nfft = 1 << int(math.ceil(math.log2(2 * x.size)))
+    spec = np.fft.rfft(xc, nfft)
+    acov = np.fft.irfft(spec * np.conj(spec), nfft)[: max_lag + 1]
+    acf = acov / acov[0]
+    level = 0.0 if criterion == "zero" else 1.0 / math.e
+    hit = np.flatnonzero(acf[1:] <= level)
+    if hit.size:
+        k, method = int(hit[0]) + 1, f"first lag with r <= {'0' if level == 0 else '1/e'}"
+    else:
+        k = _first_local_minimum(acf)
+        if k is not None:
+            method = "criterion not met up to max_lag: first local minimum of r"
+        else:
+            k, method = max_lag, "criterion not met and no minimum up to max_lag: max_lag"
+    return Autocorrelation(lags=np.arange(max_lag + 1), acf=acf, lag=int(k), Ts=float(Ts),
+                           criterion=criterion, method=method)
+
+
+# ---------------------------------------------------------------------------------------------
+# Dimension: false nearest neighbours and Cao
+# ---------------------------------------------------------------------------------------------
+def _nearest_valid(points: np.ndarray, theiler: int, p: float, zero: float):
+    """Nearest neighbour of every row among rows more than ``theiler`` samples away in time and
+    farther than ``zero`` (repeats of the same state carry no information about the dimension).
+
+    Returns (index, distance), index -1 where there is none.
+    """
+    n = points.shape[0]
+    tree = cKDTree(points)
+    nn = np.full(n, -1, dtype=np.int64)
+    dist = np.full(n, np.inf)
+    todo = np.arange(n)
+    k = min(n, 2 * theiler + 10)
+    while todo.size:
+        d, j = tree.query(points[todo], k=k, p=p)
+        d, j = d.reshape(todo.size, -1), j.reshape(todo.size, -1)
+        ok = (j < n) & (np.abs(j - todo[:, None]) > theiler) & (d > zero)
+        has = ok.any(axis=1)
+        first = np.argmax(ok, axis=1)
+        rows = np.flatnonzero(has)
+        nn[todo[rows]] = j[rows, first[rows]]
+        dist[todo[rows]] = d[rows, first[rows]]
+        todo = todo[~has]
+        if k >= n:
+            break
+        k = min(n, 4 * k)
+    return nn, dist
+
+
+@dataclass(frozen=True)
+class FalseNearestNeighbours:
+    """Fraction of false nearest neighbours vs embedding dimension (Kennel et al. 1992).
+
+    Attributes
+    ----------
+    dims : ndarray of int
+        1 .. max_dim.
+    fraction : ndarray
+        Fraction of points whose nearest neighbour is false by either test.
+    fraction_distance, fraction_size : ndarray
+        The first test (distance ratio > ``rtol``) and the second (distance in d+1 dimensions
+        > ``atol`` x the standard deviation of the series) alone.
+    dim : int
+        First dimension with ``fraction <= threshold`` (see ``method``).
+    """
+
+    dims: np.ndarray
+    fraction: np.ndarray
+    fraction_distance: np.ndarray
+    fraction_size: np.ndarray
+    dim: int
+    lag: int
+    rtol: float
+    atol: float
+    threshold: float
+    method: str
+
+    def to_dict(self) -> dict:
+        return {"dims": self.dims.tolist(), "fraction": self.fraction.tolist(),
+                "fraction_distance": self.fraction_distance.tolist(),
+                "fraction_size": self.fraction_size.tolist(), "dim": self.dim,
+                "lag": self.lag, "rtol": self.rtol, "atol": self.atol,
+                "threshold": self.threshold, "method": self.method}
+
+
+def false_nearest_neighbours(
+    series: Any,
+    lag: int,
+    max_dim: int = 8,
+    rtol: float = 15.0,
+    atol: float = 2.0,
+    theiler: int | None = None,
+    threshold: float = 0.01,
+) -> FalseNearestNeighbours:
+    """False nearest neighbours for dimensions 1 .. max_dim at delay ``lag`` samples.
+
+    At dimension d the nearest neighbour of each delay vector (Euclidean, outside a Theiler
+    window of ``theiler`` samples, default ``lag``) is false when adding the coordinate
+    x[t - d lag] stretches the distance R_d by more than ``rtol`` (|dx| / R_d > rtol), or makes
+    the distance in d+1 dimensions exceed ``atol`` times the standard deviation of the series.
+    Only points that exist in d+1 dimensions are used.
+
+    The chosen dimension is the first whose fraction is at most ``threshold``; if none is, the
+    dimension of the smallest fraction (``method`` says which).
+    """
+    x = check_series(series)
+    lag = _whole("lag", lag, 1)
+    max_dim = _whole("max_dim", max_dim, 1)
+    theiler = lag if theiler is None else _whole("theiler", theiler, 0)
+    _check_length_for(x, max_dim + 1, lag, points=2 * theiler + 32)
+    r_a = float(np.std(x))
+    zero = 1e-9 * float(np.ptp(x))
+    dims = np.arange(1, max_dim + 1)
+    frac, frac_r, frac_a = (np.empty(max_dim) for _ in range(3))
+    for i, d in enumerate(dims):
+        emb = delay_embed(x, int(d), lag)[lag:]   # times t = d lag .. n-1, as in d+1 dimensions
+        extra = x[: x.size - d * lag]              # x[t - d lag] at those times
+        nn, dist = _nearest_valid(emb, theiler, 2, zero)
+        ok = nn >= 0
+        if not ok.any():
+            raise ParameterError("series", f"{x.size} samples",
+                                 "enough distinct states for a nearest neighbour",
+                                 f"none found at dimension {d}")
+        dx = np.abs(extra[ok] - extra[nn[ok]])
+        r_d = dist[ok]
+        test_r = dx / r_d > rtol
+        test_a = np.sqrt(r_d**2 + dx**2) / r_a > atol
+        frac_r[i], frac_a[i] = float(np.mean(test_r)), float(np.mean(test_a))
+        frac[i] = float(np.mean(test_r | test_a))
+    below = np.flatnonzero(frac <= threshold)
+    if below.size:
+        dim, method = int(dims[below[0]]), f"first dimension with a fraction <= {threshold:g}"
+    else:
+        dim = int(dims[np.argmin(frac)])
+        method = f"no dimension reached {threshold:g}: the dimension of the smallest fraction"
+    return FalseNearestNeighbours(dims=dims, fraction=frac, fraction_distance=frac_r,
+                                  fraction_size=frac_a, dim=dim, lag=lag, rtol=float(rtol),
+                                  atol=float(atol), threshold=float(threshold), method=method)
+
+
+@dataclass(frozen=True)
+class CaoResult:
+    """Cao's (1997) E1(d) and E2(d), d = 1 .. max_dim.
+
+    E1(d) = E(d+1) / E(d) levels off near 1 once d is a sufficient dimension: ``dim`` is the
+    first d with E1(d) >= ``threshold``. E2(d) stays near 1 for every d on a random series and
+    departs from 1 for some d on a deterministic one: ``deterministic`` is whether any
+    |E2 - 1| exceeds 0.1.
+    """
+
+    dims: np.ndarray
+    E1: np.ndarray
+    E2: np.ndarray
+    dim: int
+    lag: int
+    threshold: float
+    deterministic: bool
+    method: str
+
+    def to_dict(self) -> dict:
+        return {"dims": self.dims.tolist(), "E1": self.E1.tolist(), "E2": self.E2.tolist(),
+                "dim": self.dim, "lag": self.lag, "threshold": self.threshold,
+                "deterministic": self.deterministic, "method": self.method}
+
+
+def cao_embedding(
+    series: Any,
+    lag: int,
+    max_dim: int = 8,
+    theiler: int | None = None,
+    threshold: float = 0.9,
+) -> CaoResult:
+    """Cao's method: E1 and E2 vs dimension, with maximum-norm nearest neighbours.
+
+    For each d, a(i, d) = |y_i(d+1) - y_n(d+1)|_inf / |y_i(d) - y_n(d)|_inf, n the nearest
+    neighbour of i in d dimensions (outside a Theiler window of ``theiler`` samples, default
+    ``lag``, at a non-zero distance); E(d) is the mean of a(i, d) and E*(d) the mean of
+    |x_i - x_n| over the coordinate that d+1 adds. E1(d) = E(d+1)/E(d), E2(d) = E*(d+1)/E*(d).
+    All dimensions use the same points (those that exist in max_dim + 2 dimensions).
+    """
+    x = check_series(series)
+    lag = _whole("lag", lag, 1)
+    max_dim = _whole("max_dim", max_dim, 1)
+    theiler = lag if theiler is None else _whole("theiler", theiler, 0)
+    _check_length_for(x, max_dim + 2, lag, points=2 * theiler + 32)
+    zero = 1e-9 * float(np.ptp(x))
+    n_common = x.size - (max_dim + 1) * lag
+    E = np.empty(max_dim + 1)
+    E_star = np.empty(max_dim + 1)
+    for i, d in enumerate(range(1, max_dim + 2)):
+        emb = delay_embed(x, d, lag)[-n_common:]
+        extra = x[x.size - n_common - d * lag: x.size - d * lag]   # x[t - d lag]
+        nn, dist = _nearest_valid(emb, theiler, np.inf, zero)
+        ok = nn >= 0
+        if not ok.any():
+            raise ParameterError("series", f"{x.size} samples",
+                                 "enough distinct states for a nearest neighbour",
+                                 f"none found at dimension {d}")
+        dx = np.abs(extra[ok] - extra[nn[ok]])
+        E[i] = float(np.mean(np.maximum(dist[ok], dx) / dist[ok]))
+        E_star[i] = float(np.mean(dx))
+    E1 = E[1:] / E[:-1]
+    E2 = np.divide(E_star[1:], E_star[:-1], out=np.ones(max_dim), where=E_star[:-1] > 0)
+    dims = np.arange(1, max_dim + 1)
+    hit = np.flatnonzero(E1 >= threshold)
+    if hit.size:
+        dim, method = int(dims[hit[0]]), f"first dimension with E1 >= {threshold:g}"
+    else:
+        dim, method = int(dims[np.argmax(E1)]), f"E1 never reached {threshold:g}: its maximum"
+    return CaoResult(dims=dims, E1=E1, E2=E2, dim=dim, lag=lag, threshold=float(threshold),
+                     deterministic=bool(np.any(np.abs(E2 - 1.0) > 0.1)), method=method)
+
+
+# ---------------------------------------------------------------------------------------------
+# q, N and ridge: rolling-origin one-step validation
+# ---------------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class Validation:
+    """Rolling-origin one-step prediction error over a grid of (q, N, ridge).
+
+    Attributes
+    ----------
+    qs, Ns, ridges : tuple
+        The grid axes.
+    nrmse : ndarray, shape (len(qs), len(Ns), len(ridges))
+        RMS one-step error over the scored part divided by the standard deviation of the
+        series there; NaN where the combination is not allowed (N < q + 1).
+    stderr : ndarray, same shape
+        Standard error of ``nrmse`` from its spread over ``n_blocks`` consecutive blocks.
+    persistence : float
+        NRMSE of d(k+1) = d(k) over the same samples, for scale.
+    q, N, ridge : the choice
+        Smallest q whose best error is within ``tolerance`` of the overall best, then the
+        (N, ridge) of least error at that q.
+    tolerance : float
+        max(stderr of the best, rel_tol x best, abs_tol).
+    start : int
+        Index of the first scored sample (predictions of series[start:] are scored).
+    base : AttractorParams
+        Every other setting of the predictor during the validation.
+    """
+
+    qs: tuple
+    Ns: tuple
+    ridges: tuple
+    nrmse: np.ndarray
+    stderr: np.ndarray
+    persistence: float
+    q: int
+    N: int
+    ridge: float
+    best_nrmse: float
+    tolerance: float
+    start: int
+    tau: float
+    Ts: float
+    base: AttractorParams
+
+    def nrmse_vs_q(self) -> np.ndarray:
+        """Best error over (N, ridge) for each q, shape (len(qs),)."""
+        return _nanmin(self.nrmse, axis=(1, 2))
+
+    def nrmse_vs_N(self) -> np.ndarray:
+        """Error vs N at the chosen q, best over ridge, shape (len(Ns),)."""
+        return _nanmin(self.nrmse[self.qs.index(self.q)], axis=1)
+
+    def to_dict(self) -> dict:
+        return {"qs": list(self.qs), "Ns": list(self.Ns), "ridges": list(self.ridges),
+                "nrmse": _nan_to_none(self.nrmse), "stderr": _nan_to_none(self.stderr),
+                "persistence_nrmse": self.persistence, "q": self.q, "N": self.N,
+                "ridge": self.ridge, "best_nrmse": self.best_nrmse,
+                "tolerance": self.tolerance, "start": self.start, "tau": self.tau}
+
+
+def _nanmin(a: np.ndarray, axis) -> np.ndarray:
+    with np.errstate(invalid="ignore"):
+        filled = np.where(np.isnan(a), np.inf, a).min(axis=axis)
+    return np.where(np.isinf(filled), np.nan, filled)
+
+
+def _nan_to_none(a: np.ndarray):
+    return [_nan_to_none(v) for v in a] if np.ndim(a) else (float(a) if np.isfinite(a) else None)
+
+
+def validate_predictor(
+    series: Any,
+    Ts: float,
+    tau: float,
+    qs: Sequence[int] = (1, 2, 3, 4, 5),
+    Ns: Sequence[int] = (8, 16, 32),
+    ridges: Sequence[float] = (1e-3, 1e-2, 1e-1),
+    base: AttractorParams | None = None,
+    warmup: float = 0.5,
+    n_blocks: int = 5,
+    rel_tol: float = 0.05,
+    abs_tol: float = 1e-3,
+) -> Validation:
+    """Rolling-origin one-step validation of the attractor predictor over (q, N, ridge).
+
+    For every combination the predictor (``base`` with q, tau, N, ridge replaced) runs online
+    through the whole series via :func:`dobcore.predictors.predict_series`, so every
+    prediction uses only the samples before it and the library slides as in the controller.
+    Predictions of ``series[start:]``, ``start = round(warmup * n)``, are scored.
+
+    The choice prefers a small q: the smallest q whose best error is within
+    ``max(stderr, rel_tol * best, abs_tol)`` of the overall best (``abs_tol`` is in units of
+    the series' standard deviation: differences below it do not matter to a DOB), then the
+    (N, ridge) of least error at that q.
+
+    Parameters
+    ----------
+    series : array_like, shape (n,)
+    Ts : float
+        Sample time in s.
+    tau : float
+        Embedding delay in s (a whole multiple of Ts).
+    qs, Ns, ridges : sequences
+        The grid. Combinations with N < q + 1 are skipped (NaN).
+    base : AttractorParams, optional
+        The other settings (library_size, theiler, gate, expansion, ...); default
+        ``AttractorParams()``. ``min_library`` is lowered if the warm-up is shorter.
+    warmup : float
+        Fraction of the series before scoring starts, 0 < warmup < 1.
+    """
+    x = check_series(series)
+    if not 0.0 < warmup < 1.0:
+        raise ParameterError("warmup", warmup, "a fraction strictly between 0 and 1")
+    n_blocks = _whole("n_blocks", n_blocks, 2)
+    qs = tuple(_whole("q", q, 1) for q in qs)
+    Ns = tuple(_whole("N", N, 2) for N in Ns)
+    ridges = tuple(float(r) for r in ridges)
+    if not qs or not Ns or not ridges:
+        raise ParameterError("grid", (qs, Ns, ridges), "non-empty qs, Ns and ridges")
+    base = base or AttractorParams()
+    lag = dataclasses.replace(base, q=max(qs), tau=tau).lag_samples(Ts)
+    theiler = base.theiler_samples(Ts)
+    start = int(round(warmup * x.size))
+    # the predictor switches on after min_library points, each of which needs a full history
+    first_point = (max(qs) - 1) * lag + theiler + 2
+    min_library = max(max(Ns), min(base.min_library, start - first_point - n_blocks))
+    if first_point + min_library > start or x.size - start < 4 * n_blocks:
+        raise ParameterError(
+            "series", f"{x.size} samples",
+            f"enough samples for a warm-up of {first_point + max(Ns)} and {4 * n_blocks} "
+            f"scored predictions",
+            f"q up to {max(qs)}, delay {lag} samples, Theiler window {theiler} samples, N up "
+            f"to {max(Ns)}, warm-up fraction {warmup:g}")
+    target = x[start:]
+    scale = float(np.std(target)) or float(np.std(x))
+    blocks = np.array_split(np.arange(target.size), n_blocks)
+    shape = (len(qs), len(Ns), len(ridges))
+    nrmse = np.full(shape, np.nan)
+    stderr = np.full(shape, np.nan)
+    for iq, q in enumerate(qs):
+        for iN, N in enumerate(Ns):
+            if N < q + 1:
+                continue
+            for ir, ridge in enumerate(ridges):
+                params = dataclasses.replace(base, q=q, tau=tau, N=N, ridge=ridge,
+                                             min_library=min(min_library, base.library_size))
+                out = predict_series(AttractorPredictor(params, Ts), x)
+                err = out[start - 1: -1] - target
+                nrmse[iq, iN, ir], stderr[iq, iN, ir] = _scores(err, scale, blocks)
+    persistence = float(np.sqrt(np.mean((x[start - 1: -1] - target) ** 2)) / scale)
+    finite = np.isfinite(nrmse)
+    if not finite.any():
+        raise ParameterError("grid", (qs, Ns), "at least one N >= q + 1")
+    best_i = np.unravel_index(np.nanargmin(nrmse), shape)
+    best = float(nrmse[best_i])
+    tol = max(float(stderr[best_i]), rel_tol * best, abs_tol)
+    per_q = _nanmin(nrmse, axis=(1, 2))
+    iq = int(np.flatnonzero(per_q <= best + tol)[0])
+    iN, ir = np.unravel_index(np.nanargmin(nrmse[iq]), nrmse[iq].shape)
+    return Validation(qs=qs, Ns=Ns, ridges=ridges, nrmse=nrmse, stderr=stderr,
+                      persistence=persistence, q=qs[iq], N=Ns[int(iN)], ridge=ridges[int(ir)],
+                      best_nrmse=best, tolerance=tol, start=start, tau=float(tau),
+                      Ts=float(Ts), base=base)
+
+
+def _scores(err: np.ndarray, scale: float, blocks) -> tuple[float, float]:
+    if not np.all(np.isfinite(err)):
+        return math.inf, 0.0
+    total = float(np.sqrt(np.mean(err**2)) / scale)
+    per_block = np.array([np.sqrt(np.mean(err[b] ** 2)) / scale for b in blocks])
+    return total, float(np.std(per_block, ddof=1) / math.sqrt(len(blocks)))
+
+
+# ---------------------------------------------------------------------------------------------
+# All together
+# ---------------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class Recommendation:
+    """Embedding parameters chosen from a series, with the analyses behind them.
+
+    Attributes
+    ----------
+    params : AttractorParams
+        The recommended predictor settings, validated against ``Ts``.
+    q, lag, tau, N, ridge
+        The chosen values (``lag`` in samples, ``tau`` = lag x Ts in s).
+    mutual_information, autocorrelation, fnn, cao, validation
+        The analyses (``validation`` is None when it was skipped).
+    notes : tuple of str
+        Why each value was chosen, in words.
+    """
+
+    Ts: float
+    params: AttractorParams
+    lag: int
+    mutual_information: MutualInformation
+    autocorrelation: Autocorrelation
+    fnn: FalseNearestNeighbours
+    cao: CaoResult
+    validation: Validation | None
+    notes: tuple
+
+    @property
+    def q(self) -> int:
+        return self.params.q
+
+    @property
+    def tau(self) -> float:
+        return self.params.tau
+
+    @property
+    def N(self) -> int:
+        return self.params.N
+
+    @property
+    def ridge(self) -> float:
+        return self.params.ridge
+
+    def to_dict(self) -> dict:
+        """Everything, JSON-ready: the choice, the settings, the curves and the notes."""
+        return {
+            "Ts": self.Ts,
+            "choice": {"q": self.q, "tau": self.tau, "lag_samples": self.lag, "N": self.N,
+                       "ridge": self.ridge},
+            "predictor": dataclasses.asdict(self.params),
+            "notes": list(self.notes),
+            "mutual_information": self.mutual_information.to_dict(),
+            "autocorrelation": self.autocorrelation.to_dict(),
+            "false_nearest_neighbours": self.fnn.to_dict(),
+            "cao": self.cao.to_dict(),
+            "validation": None if self.validation is None else self.validation.to_dict(),
+        }
+
+    def to_json(self, indent: int = 2) -> str:
+        return json.dumps(self.to_dict(), indent=indent)
+
+    def to_toml(self, table: str = "predictor") -> str:
+        """A TOML fragment: ``[predictor]`` with every AttractorParams field as a key."""
+        lines = [f"# Embedding chosen from data (Ts = {self.Ts:g} s) by dobcore.selection."]
+        lines += [f"# {note}" for note in self.notes]
+        lines.append(f"[{table}]")
+        for f in dataclasses.fields(self.params):
+            lines.append(f"{f.name} = {_toml_value(getattr(self.params, f.name))}")
+        return "\n".join(lines) + "\n"
+
+
+def _toml_value(v: Any) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, int):
+        return str(v)
+    if isinstance(v, float):
+        return repr(v) if math.isfinite(v) else ("nan" if math.isnan(v) else
+                                                  ("inf" if v > 0 else "-inf"))
+    if isinstance(v, str):
+        return json.dumps(v)
+    raise TypeError(f"no TOML form for {v!r}")
+
+
+def recommend(
+    series: Any,
+    Ts: float,
+    *,
+    base: AttractorParams | None = None,
+    max_lag: int | None = None,
+    delay_method: str = "mi",
+    max_dim: int = 8,
+    qs: Sequence[int] | None = None,
+    Ns: Sequence[int] = (8, 16, 32),
+    ridges: Sequence[float] = (1e-3, 1e-2, 1e-1),
+    validate: bool = True,
+    warmup: float = 0.5,
+    name: str = "series",
+) -> Recommendation:
+    """Choose q, tau, N and ridge for the attractor predictor from a recorded series.
+
+    1. The delay from the first minimum of the mutual information (``delay_method="mi"``) or
+       the first zero of the autocorrelation (``"acf"``); both curves are computed.
+    2. False nearest neighbours and Cao's E1 at that delay suggest a dimension each.
+    3. If ``validate``, rolling-origin one-step validation over ``qs`` (default 1 .. the larger
+       suggestion + 1, at most ``max_dim``), ``Ns`` and ``ridges`` picks q, N and the ridge;
+       otherwise q is the larger of the two suggestions and N, ridge come from ``base``.
+
+    Parameters
+    ----------
+    series : array_like, shape (n,)
+        The recorded disturbance (or any scalar series), sampled every ``Ts`` seconds.
+    Ts : float
+        Sample time in s.
+    base : AttractorParams, optional
+        Settings that are not chosen here (library_size, theiler, gate, expansion, ...).
+    name : str
+        How error messages call the series.
+
+    Returns
+    -------
+    Recommendation
+    """
+    if isinstance(Ts, bool) or not isinstance(Ts, (int, float)) or not math.isfinite(Ts) \
+            or Ts <= 0:
+        raise ParameterError("Ts", Ts, "a finite number of seconds > 0")
+    if delay_method not in ("mi", "acf"):
+        raise ParameterError("delay_method", delay_method, "one of mi, acf")
+    x = check_series(series, name=name)
+    base = base or AttractorParams()
+    mi = average_mutual_information(x, max_lag=max_lag, Ts=Ts)
+    ac = autocorrelation_delay(x, max_lag=mi.lags[-1], Ts=Ts)
+    lag = mi.lag if delay_method == "mi" else ac.lag
+    notes = [f"tau = {_seconds(lag, Ts):g} s ({lag} samples): "
+             + (mi.method if delay_method == "mi" else ac.method)
+             + f"; the other criterion gives {(ac if delay_method == 'mi' else mi).lag} samples"]
+    fnn = false_nearest_neighbours(x, lag, max_dim=max_dim)
+    cao = cao_embedding(x, lag, max_dim=max_dim)
+    notes.append(f"false nearest neighbours suggest q = {fnn.dim} ({fnn.method}); "
+                 f"Cao's E1 suggests q = {cao.dim} ({cao.method})"
+                 + ("" if cao.deterministic else "; E2 stays near 1: the series looks random"))
+    tau = _seconds(lag, Ts)
+    val = None
+    if validate:
+        if qs is None:
+            qs = tuple(range(1, min(max_dim, max(fnn.dim, cao.dim) + 1) + 1))
+        val = validate_predictor(x, Ts, tau, qs=qs, Ns=Ns, ridges=ridges, base=base,
+                                 warmup=warmup)
+        q, N, ridge = val.q, val.N, val.ridge
+        notes.append(
+            f"one-step validation on the last {1 - warmup:.0%} picks q = {q}, N = {N}, "
+            f"ridge = {ridge:g} (NRMSE {float(val.nrmse_vs_q()[val.qs.index(q)]):.3g}; best "
+            f"{val.best_nrmse:.3g}; smallest q within {val.tolerance:.2g}; persistence "
+            f"{val.persistence:.3g})")
+    else:
+        q, N, ridge = max(fnn.dim, cao.dim), max(base.N, max(fnn.dim, cao.dim) + 1), base.ridge
+        notes.append(f"no validation: q = the larger suggestion, N = {N}, ridge = {ridge:g}")
+    params = dataclasses.replace(base, q=q, tau=tau, N=N, ridge=ridge).validate(Ts)
+    return Recommendation(Ts=float(Ts), params=params, lag=int(lag), mutual_information=mi,
+                          autocorrelation=ac, fnn=fnn, cao=cao, validation=val,
+                          notes=tuple(notes))

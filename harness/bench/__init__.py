@@ -1,0 +1,1 @@
+"""Benchmarks of the project: scripts that print tables, not tests (``python -m harness.bench.<name>``)."""

@@ -1,0 +1,239 @@
+"""Build a pythonfmu FMU that loads in any FMI host, Python or not.
+
+pythonfmu's binary leaves the Python C API unresolved, so a plain C host fails at ``dlopen`` with
+``undefined symbol: _Py_NoneStruct`` (pythonfmu issues 202, 206). :func:`build_controller_fmu` runs pythonfmu's
+builder and then rewrites the FMU:
+
+- ``binaries/linux64/<id>.so`` becomes the native loader compiled here from ``fmu_src/loader/`` (C, gcc; it links
+  no Python), and pythonfmu's library moves beside it as ``binaries/linux64/<id>_pythonfmu.so``;
+- ``resources/attractor_dob_python.cfg`` records the Python the FMU was built with (interpreter, libpython,
+  version, site directories, modules that must import);
+- ``resources/loader/`` carries the loader's C source, for rebuilding on another Linux.
+
+Finding Python at run time (see ``fmu_src/loader/attractor_dob_loader.c``):
+
+- a host process that already runs Python (fmpy, libcosimpy, ...) is used as it is;
+- otherwise the recorded Python is loaded, or the one named by the environment variables
+
+  ``ATTRACTOR_DOB_PYTHON``
+      path of a Python interpreter (``/path/to/venv/bin/python``) or of an environment directory containing
+      ``bin/python3``; its environment must have numpy and scipy (the ``require`` entries of the cfg);
+  ``ATTRACTOR_DOB_LIBPYTHON``
+      optional, the matching ``libpython3.X.so.1.0`` when it is not in the interpreter's ``<prefix>/lib``.
+
+  The interpreter is initialised isolated from the host's ``PYTHON*`` variables, without signal handlers, and
+  stays alive until the process exits. If no Python is found, ``fmi2Instantiate`` returns NULL and logs
+  (fmi2Error) what was looked for and how to set ``ATTRACTOR_DOB_PYTHON``.
+
+The Python must be a shared-library build (``--enable-shared``), as pyenv/python.org/distribution builds are.
+"""
+from __future__ import annotations
+
+import json
+import os
+import re
+import shutil
+import subprocess
+import sys
+import tempfile
+import zipfile
+from pathlib import Path
+from typing import Callable, Iterable, Mapping, Sequence
+
+REPO_ROOT = Path(__file__).resolve().parents[1]
+LOADER_DIR = REPO_ROOT / "fmu_src" / "loader"
+LOADER_SOURCE = LOADER_DIR / "attractor_dob_loader.c"
+CFG_NAME = "attractor_dob_python.cfg"
+REAL_SUFFIX = "_pythonfmu.so"
+ENV_PYTHON = "ATTRACTOR_DOB_PYTHON"
+ENV_LIBPYTHON = "ATTRACTOR_DOB_LIBPYTHON"
+DEFAULT_REQUIRE = ("numpy", "scipy")
+
+_PYTHON_INFO_SRC = r"""
+import json, os, site, sys, sysconfig
+libdir = sysconfig.get_config_var('LIBDIR') or ''
+names = [sysconfig.get_config_var(k) for k in ('INSTSONAME', 'LDLIBRARY')]
+cands = [os.path.join(libdir, n) for n in names if n and n.endswith(('.so', '.so.1.0')) or (n and '.so.' in n)]
+lib = next((c for c in cands if os.path.isfile(c)), '')
+print(json.dumps({
+    'executable': sys.executable,
+    'version': '%d.%d' % sys.version_info[:2],
+    'libpython': os.path.realpath(lib) if lib else '',
+    'shared': bool(sysconfig.get_config_var('Py_ENABLE_SHARED')),
+    'include': sysconfig.get_paths()['include'],
+    'site': [p for p in site.getsitepackages() if os.path.isdir(p)],
+}))
+"""
+
+_BUILD_SRC = r"""
+import json, sys
+from pythonfmu.builder import FmuBuilder
+a = json.loads(sys.argv[1])
+p = FmuBuilder.build_FMU(a['script'], dest=a['dest'], project_files=a['project_files'], **a['options'])
+print('FMU=' + str(p))
+"""
+
+
+class FmuBuildError(RuntimeError):
+    """The FMU could not be built (builder, compiler or Python installation problem)."""
+
+
+def python_info(python: str | os.PathLike | None = None) -> dict:
+    """What the loader records about ``python`` (default: the running interpreter)."""
+    exe = str(python or sys.executable)
+    out = subprocess.run([exe, "-c", _PYTHON_INFO_SRC], capture_output=True, text=True, check=False)
+    if out.returncode != 0:
+        raise FmuBuildError(f"cannot query Python {exe}: {out.stderr.strip()}")
+    info = json.loads(out.stdout)
+    info["executable"] = exe if python else info["executable"]
+    if not info["shared"] or not info["libpython"]:
+        raise FmuBuildError(
+            f"Python {exe} has no shared libpython (built without --enable-shared); the loader needs one "
+            "to embed Python in a non-Python host"
+        )
+    return info
+
+
+def fmi2_include_dir() -> Path:
+    """fmi2Functions.h & co. as shipped with fmpy (2-clause BSD, Modelica Association)."""
+    import fmpy
+
+    d = Path(fmpy.__file__).parent / "c-code"
+    if not (d / "fmi2Functions.h").is_file():
+        raise FmuBuildError(f"FMI 2.0 headers not found in {d}")
+    return d
+
+
+def compile_loader(output: Path, *, python_include: str | os.PathLike | None = None, cc: str = "gcc") -> Path:
+    """Compile the loader into ``output`` (a shared object linking no Python)."""
+    output = Path(output)
+    cmd = [cc, "-shared", "-fPIC", "-O2", "-Wall", "-Wextra", "-Wno-format-truncation",
+           "-fvisibility=hidden", "-Wl,--no-undefined", f"-I{fmi2_include_dir()}"]
+    if python_include and (Path(python_include) / "Python.h").is_file():
+        cmd += [f"-I{python_include}", "-DADOB_HAVE_PYCONFIG"]
+    cmd += [str(LOADER_SOURCE), "-o", str(output), "-ldl", "-lpthread"]
+    res = subprocess.run(cmd, capture_output=True, text=True, check=False)
+    if res.returncode != 0:
+        raise FmuBuildError(f"compiling the loader failed:\n{' '.join(cmd)}\n{res.stderr}")
+    return output
+
+
+def loader_cfg_text(info: Mapping, require: Iterable[str]) -> str:
+    lines = [
+        "# Python recorded by harness/build_controller.py for the FMU's native loader.",
+        f"# Override at run time with {ENV_PYTHON}=/path/to/python (and optionally {ENV_LIBPYTHON}).",
+        f"python_executable={info['executable']}",
+        f"libpython={info['libpython']}",
+        f"python_version={info['version']}",
+    ]
+    lines += [f"site={p}" for p in info["site"]]
+    lines += [f"require={m}" for m in require]
+    return "\n".join(lines) + "\n"
+
+
+def _model_identifier(xml: str) -> str:
+    m = re.search(r"<CoSimulation\b[^>]*\bmodelIdentifier=\"([^\"]+)\"", xml)
+    if not m:
+        raise FmuBuildError("no CoSimulation modelIdentifier in the modelDescription")
+    return m.group(1)
+
+
+def build_controller_fmu(
+    slave_script: Path,
+    project_files: list[Path],
+    dist_dir: Path,
+    *,
+    model_description_patch: Callable[[str], str] | None = None,
+    python: str | os.PathLike | None = None,
+    require: Sequence[str] = DEFAULT_REQUIRE,
+    builder_options: Mapping[str, object] | None = None,
+) -> Path:
+    """Build ``slave_script`` with pythonfmu and make the FMU loadable in non-Python hosts.
+
+    Args:
+        slave_script: the pythonfmu ``Fmi2Slave`` script (give it a file name unique to the project: pythonfmu
+            FMUs whose scripts share a file name break each other in one process).
+        project_files: extra files/folders copied into ``resources/`` (e.g. the core package).
+        dist_dir: where ``<modelIdentifier>.fmu`` is written (created if needed; an existing FMU is replaced).
+        model_description_patch: ``f(xml_text) -> xml_text`` applied to ``modelDescription.xml``.
+        python: interpreter to build with and to record (default: the running one, i.e. ``sys.executable``).
+        require: modules the loader imports at start-up to check the environment (numpy, scipy).
+        builder_options: keyword options of ``FmuBuilder.build_FMU`` (e.g. ``canGetAndSetFMUstate=True``).
+
+    Returns the path of the FMU.
+    """
+    slave_script = Path(slave_script).resolve()
+    dist_dir = Path(dist_dir)
+    dist_dir.mkdir(parents=True, exist_ok=True)
+    info = python_info(python)
+    exe = info["executable"]
+
+    with tempfile.TemporaryDirectory(prefix="adob_build_") as tmp:
+        tmp = Path(tmp)
+        args = {
+            "script": str(slave_script),
+            "dest": str(tmp / "pythonfmu"),
+            "project_files": [str(Path(p).resolve()) for p in project_files],
+            "options": dict(builder_options or {}),
+        }
+        # a separate process: pythonfmu's builder imports the script and edits sys.path
+        res = subprocess.run([exe, "-c", _BUILD_SRC, json.dumps(args)], capture_output=True, text=True,
+                             cwd=str(tmp), check=False)
+        fmu_line = [ln for ln in res.stdout.splitlines() if ln.startswith("FMU=")]
+        if res.returncode != 0 or not fmu_line:
+            raise FmuBuildError(f"pythonfmu build of {slave_script} failed:\n{res.stdout}\n{res.stderr}")
+        built = Path(fmu_line[-1][4:])
+
+        with zipfile.ZipFile(built) as zin:
+            entries = {i.filename: zin.read(i) for i in zin.infolist() if not i.is_dir()}
+        xml = entries["modelDescription.xml"].decode("utf-8")
+        if model_description_patch is not None:
+            xml = model_description_patch(xml)
+            if not isinstance(xml, str):
+                raise TypeError("model_description_patch must return the XML text")
+        ident = _model_identifier(xml)
+        pyfmu_bin = f"binaries/linux64/{ident}.so"
+        if pyfmu_bin not in entries:
+            raise FmuBuildError(f"{pyfmu_bin} missing from pythonfmu's FMU")
+
+        loader = compile_loader(tmp / f"{ident}.so", python_include=info.get("include"))
+
+        out = dist_dir / f"{ident}.fmu"
+        partial = dist_dir / f".{ident}.fmu.partial"
+        with zipfile.ZipFile(partial, "w", zipfile.ZIP_DEFLATED) as zout:
+            zout.writestr("modelDescription.xml", xml.encode("utf-8"))
+            for name, data in entries.items():
+                if name == "modelDescription.xml":
+                    continue
+                if name == pyfmu_bin:
+                    name = f"binaries/linux64/{ident}{REAL_SUFFIX}"
+                zout.writestr(_zinfo(name, executable=name.endswith(".so")), data)
+            zout.writestr(_zinfo(pyfmu_bin, executable=True), loader.read_bytes())
+            zout.writestr(_zinfo(f"resources/{CFG_NAME}"), loader_cfg_text(info, require))
+            for src in sorted(LOADER_DIR.glob("*.[ch]")):
+                zout.writestr(_zinfo(f"resources/loader/{src.name}"), src.read_bytes())
+        os.replace(partial, out)
+    return out
+
+
+def _zinfo(name: str, *, executable: bool = False) -> zipfile.ZipInfo:
+    zi = zipfile.ZipInfo(name, date_time=(2024, 1, 1, 0, 0, 0))
+    zi.compress_type = zipfile.ZIP_DEFLATED
+    zi.external_attr = ((0o755 if executable else 0o644) | 0o100000) << 16
+    return zi
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    import argparse
+
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("script", type=Path)
+    ap.add_argument("project_files", nargs="*", type=Path)
+    ap.add_argument("-d", "--dist", type=Path, default=REPO_ROOT / "dist")
+    a = ap.parse_args(argv)
+    print(build_controller_fmu(a.script, a.project_files, a.dist))
+    return 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    raise SystemExit(main())

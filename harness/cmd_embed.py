@@ -1,0 +1,275 @@
+"""``attractor-dob embed``: choose the embedding of a recorded series and show why.
+
+::
+
+    attractor-dob embed run/paper.csv --column d_est1 --out embed/
+    attractor-dob embed my_disturbance.csv --column d --ts 0.01 --out embed/
+
+reads one column of a CSV file (a header row naming the columns; lines starting with ``#`` are
+skipped), takes the sample time from ``--ts`` or from a uniformly sampled time column (``time``
+or ``t``), runs :func:`dobcore.selection.recommend` and writes to ``--out``:
+
+``mutual_information.png``  mutual information and autocorrelation vs delay, the chosen delay
+``dimension.png``           false nearest neighbours and Cao's E1/E2 vs dimension
+``validation.png``          one-step validation NRMSE vs q and vs N
+``attractor.png``           the reconstructed attractor [d(k), d(k-L), d(k-2L)] in 3-D
+``recommendation.json``     the choice, the predictor settings, every curve and the reasons
+``recommendation.toml``     a ``[predictor]`` table with AttractorParams field names as keys
+"""
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from dobcore.errors import ParameterError
+from dobcore.params import AttractorParams
+
+__all__ = ["register", "load_series", "run_embed", "write_outputs"]
+
+TIME_COLUMNS = ("time", "t")
+
+
+def register(subparsers) -> argparse.ArgumentParser:
+    """Add the ``embed`` subcommand to ``subparsers`` (an argparse subparsers action)."""
+    p = subparsers.add_parser(
+        "embed",
+        help="choose q, tau, N and ridge of the attractor predictor from a recorded series",
+        description="Choose the embedding of a recorded series and show why: writes the "
+                    "mutual-information, dimension and validation curves as PNG, the "
+                    "reconstructed attractor, recommendation.json and recommendation.toml.",
+    )
+    p.add_argument("file", metavar="FILE.csv", type=Path, help="CSV file with a header row")
+    p.add_argument("--column", required=True, metavar="NAME", help="column holding the series")
+    p.add_argument("--ts", type=float, default=None, metavar="SECONDS",
+                   help="sample time in s (default: from the time column)")
+    p.add_argument("--out", required=True, type=Path, metavar="DIR",
+                   help="directory for the figures and the recommendation")
+    p.add_argument("--delay", choices=("mi", "acf"), default="mi",
+                   help="delay criterion: first minimum of the mutual information (default) "
+                        "or first zero of the autocorrelation")
+    p.add_argument("--max-lag", type=int, default=None, metavar="SAMPLES",
+                   help="largest delay examined (default n/10, at most 1000)")
+    p.add_argument("--max-dim", type=int, default=8, help="largest dimension examined (8)")
+    p.add_argument("--no-validate", action="store_true",
+                   help="skip the one-step validation (q from FNN/Cao, N and ridge defaults)")
+    p.set_defaults(func=run_embed)
+    return p
+
+
+# ---------------------------------------------------------------------------------------------
+# Input
+# ---------------------------------------------------------------------------------------------
+def load_series(path: Path, column: str, ts: float | None = None) -> tuple[np.ndarray, float]:
+    """The column ``column`` of the CSV file ``path`` and the sample time in s.
+
+    Raises :class:`ParameterError` naming the problem: a missing file or column (listing the
+    columns there are), an empty or non-numeric cell, NaN, no sample time, a time column that
+    is not uniformly sampled.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise ParameterError("FILE.csv", str(path), "an existing CSV file")
+    with path.open(newline="") as fh:
+        rows = [r for r in csv.reader(fh) if r and not r[0].lstrip().startswith("#")]
+    if not rows:
+        raise ParameterError("FILE.csv", str(path), "a CSV file with a header row and data")
+    header = [h.strip() for h in rows[0]]
+    if column not in header:
+        raise ParameterError("--column", column,
+                             "one of the columns of " + path.name + ": " + ", ".join(header))
+    data = rows[1:]
+    x = _numeric_column(data, header.index(column), column, path.name)
+    if ts is None:
+        ts = _ts_from_time_column(data, header, path.name)
+    if not (isinstance(ts, (int, float)) and math.isfinite(ts) and ts > 0):
+        raise ParameterError("--ts", ts, "a sample time in seconds > 0")
+    return x, float(ts)
+
+
+def _numeric_column(data: list[list[str]], j: int, name: str, fname: str) -> np.ndarray:
+    out = np.empty(len(data))
+    for i, row in enumerate(data):
+        line = i + 2  # 1-based, after the header (comment lines not counted)
+        cell = row[j].strip() if j < len(row) else ""
+        if cell == "":
+            raise ParameterError(f"column {name}", f"an empty cell in data row {line}",
+                                 "a number in every row", fname)
+        try:
+            out[i] = float(cell)
+        except ValueError:
+            raise ParameterError(f"column {name}", f"{cell!r} in data row {line}",
+                                 "numbers only", fname) from None
+        if not math.isfinite(out[i]):
+            raise ParameterError(f"column {name}", f"{cell} in data row {line}",
+                                 "finite numbers only (no NaN or inf)", fname)
+    return out
+
+
+def _ts_from_time_column(data, header, fname) -> float:
+    lower = [h.lower() for h in header]
+    for name in TIME_COLUMNS:
+        if name in lower:
+            col = header[lower.index(name)]
+            t = _numeric_column(data, lower.index(name), col, fname)
+            dt = np.diff(t)
+            if dt.size == 0 or np.any(dt <= 0):
+                raise ParameterError(f"column {col}", "times that do not increase",
+                                     "strictly increasing times", "or give --ts")
+            ts = float(np.median(dt))
+            if np.max(np.abs(dt - ts)) > 1e-6 * ts + 1e-12:
+                raise ParameterError(f"column {col}",
+                                     f"steps from {dt.min():.6g} to {dt.max():.6g} s",
+                                     "a uniformly sampled time column", "or give --ts")
+            return float(round(ts, 12))
+    raise ParameterError("--ts", None, "a sample time in seconds",
+                         f"{fname} has no time column ({' or '.join(TIME_COLUMNS)})")
+
+
+# ---------------------------------------------------------------------------------------------
+# The command
+# ---------------------------------------------------------------------------------------------
+def run_embed(args: argparse.Namespace) -> int:
+    """Entry point of ``attractor-dob embed``; returns the exit status (2 on a bad input)."""
+    from dobcore.selection import recommend
+
+    try:
+        x, ts = load_series(args.file, args.column, args.ts)
+        base = _base_params(ts)
+        rec = recommend(x, ts, base=base, max_lag=args.max_lag, delay_method=args.delay,
+                        max_dim=args.max_dim, validate=not args.no_validate,
+                        name=f"column {args.column}")
+    except ParameterError as exc:
+        print(f"attractor-dob embed: error: {exc}", file=sys.stderr)
+        return 2
+    paths = write_outputs(rec, x, Path(args.out), source=f"{args.file} column {args.column}")
+    print(rec.to_toml(), end="")
+    for p in paths:
+        print(f"wrote {p}")
+    return 0
+
+
+def _base_params(ts: float) -> AttractorParams:
+    """Defaults with the Theiler window rounded to a whole number of samples of ``ts``."""
+    base = AttractorParams()
+    w = max(0, int(round(base.theiler / ts)))
+    return AttractorParams(theiler=float(round(w * ts, 12)))
+
+
+def write_outputs(rec, x: np.ndarray, out: Path, source: str = "") -> list[Path]:
+    """Write the four figures, recommendation.json and recommendation.toml into ``out``."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    out.mkdir(parents=True, exist_ok=True)
+    paths = []
+    title = f" ({source})" if source else ""
+
+    # mutual information and autocorrelation vs delay
+    mi, ac = rec.mutual_information, rec.autocorrelation
+    fig, ax = plt.subplots(figsize=(7, 4.2))
+    delay = mi.lags * rec.Ts
+    ax.plot(delay, mi.ami, color="C0", label="mutual information")
+    ax.axvline(rec.tau, color="C3", ls="--", lw=1, label=f"chosen tau = {rec.tau:g} s")
+    ax.set_xlabel("delay (s)")
+    ax.set_ylabel("average mutual information (nats)")
+    ax2 = ax.twinx()
+    ax2.plot(ac.lags * rec.Ts, ac.acf, color="C2", alpha=0.7, label="autocorrelation")
+    ax2.axhline(0.0, color="C2", lw=0.5)
+    ax2.set_ylabel("autocorrelation", color="C2")
+    ax2.set_ylim(-1.05, 1.05)
+    handles = ax.get_legend_handles_labels()[0] + ax2.get_legend_handles_labels()[0]
+    ax.legend(handles=handles, loc="upper right", fontsize=8)
+    ax.set_title("Delay: first minimum of the mutual information" + title, fontsize=9)
+    paths.append(_save(fig, out / "mutual_information.png", plt))
+
+    # FNN and Cao vs dimension
+    fnn, cao = rec.fnn, rec.cao
+    fig, (a1, a2) = plt.subplots(1, 2, figsize=(9, 4))
+    a1.semilogy(fnn.dims, np.maximum(fnn.fraction, 1e-4), "o-", label="either test")
+    a1.semilogy(fnn.dims, np.maximum(fnn.fraction_distance, 1e-4), "s--", ms=4,
+                label=f"distance ratio > {fnn.rtol:g}")
+    a1.semilogy(fnn.dims, np.maximum(fnn.fraction_size, 1e-4), "^--", ms=4,
+                label=f"size > {fnn.atol:g} std")
+    a1.axhline(fnn.threshold, color="k", lw=0.8, ls=":", label=f"threshold {fnn.threshold:g}")
+    a1.axvline(fnn.dim, color="C3", ls="--", lw=1)
+    a1.set_xlabel("embedding dimension")
+    a1.set_ylabel("fraction of false nearest neighbours (floored at 1e-4)")
+    a1.set_title(f"FNN (Kennel), delay {fnn.lag} samples: q = {fnn.dim}", fontsize=9)
+    a1.legend(fontsize=7)
+    a2.plot(cao.dims, cao.E1, "o-", label="E1")
+    a2.plot(cao.dims, cao.E2, "s-", label="E2")
+    a2.axhline(cao.threshold, color="k", lw=0.8, ls=":", label=f"E1 threshold {cao.threshold:g}")
+    a2.axvline(cao.dim, color="C3", ls="--", lw=1)
+    a2.set_xlabel("embedding dimension")
+    a2.set_ylabel("E1, E2")
+    a2.set_title(f"Cao: q = {cao.dim}" + ("" if cao.deterministic else " (E2 ~ 1: random?)"),
+                 fontsize=9)
+    a2.legend(fontsize=7)
+    for a in (a1, a2):
+        a.set_xticks(fnn.dims)
+    fig.suptitle("Dimension" + title, fontsize=9)
+    paths.append(_save(fig, out / "dimension.png", plt))
+
+    # validation error vs q and N
+    val = rec.validation
+    fig, (a1, a2) = plt.subplots(1, 2, figsize=(9, 4))
+    if val is not None:
+        a1.semilogy(val.qs, val.nrmse_vs_q(), "o-", label="best over N, ridge")
+        a1.axhline(val.persistence, color="k", lw=0.8, ls=":", label="persistence d(k)")
+        a1.axvline(val.q, color="C3", ls="--", lw=1, label=f"chosen q = {val.q}")
+        a1.set_xticks(val.qs)
+        iq = val.qs.index(val.q)
+        for ir, r in enumerate(val.ridges):
+            a2.semilogy(val.Ns, val.nrmse[iq, :, ir], "o-", label=f"ridge {r:g}")
+        a2.axvline(val.N, color="C3", ls="--", lw=1, label=f"chosen N = {val.N}")
+        a2.set_xticks(val.Ns)
+        a1.legend(fontsize=7)
+        a2.legend(fontsize=7)
+        a2.set_title(f"at q = {val.q}, tau = {val.tau:g} s", fontsize=9)
+    else:
+        a1.text(0.5, 0.5, "validation skipped", ha="center", transform=a1.transAxes)
+    a1.set_xlabel("embedding dimension q")
+    a1.set_ylabel("one-step NRMSE (rolling origin)")
+    a2.set_xlabel("neighbours N")
+    a2.set_ylabel("one-step NRMSE (rolling origin)")
+    fig.suptitle("Validation: online one-step prediction on the last half" + title, fontsize=9)
+    paths.append(_save(fig, out / "validation.png", plt))
+
+    # reconstructed attractor
+    from dobcore.embedding import delay_embed
+    emb = delay_embed(x, 3, rec.lag)
+    fig = plt.figure(figsize=(6, 5.5))
+    ax = fig.add_subplot(projection="3d")
+    k = np.arange(emb.shape[0])
+    ax.scatter(emb[:, 0], emb[:, 1], emb[:, 2], c=k, s=1.5, cmap="viridis")
+    ax.plot(emb[:, 0], emb[:, 1], emb[:, 2], lw=0.2, color="0.5", alpha=0.5)
+    ax.set_xlabel("d(k)")
+    ax.set_ylabel(f"d(k - {rec.lag})")
+    ax.set_zlabel(f"d(k - {2 * rec.lag})")
+    ax.set_title(f"Reconstructed attractor, tau = {rec.tau:g} s (colour: time)" + title,
+                 fontsize=9)
+    paths.append(_save(fig, out / "attractor.png", plt))
+
+    p = out / "recommendation.json"
+    doc = rec.to_dict()
+    doc["source"] = source
+    p.write_text(json.dumps(doc, indent=2) + "\n")
+    paths.append(p)
+    p = out / "recommendation.toml"
+    p.write_text(rec.to_toml())
+    paths.append(p)
+    return paths
+
+
+def _save(fig, path: Path, plt) -> Path:
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path

@@ -1,0 +1,154 @@
+/*
+ * Minimal FMI 2.0 Co-Simulation host: dlopen the FMU binary and call the fmi2 functions. No Python anywhere.
+ *
+ * usage: host <fmu_dir> <modelIdentifier> <guid> <n_steps> <step_size>
+ *             [--set VR=VALUE]... [--get VR[,VR...]] [--instances K] [--trace] [--state-check] [--logging]
+ *
+ * Output (stdout): "LOG ..." lines from the logger; with --trace "step <k> <t> <v1> <v2> ..." after each doStep;
+ * at the end "final <instance> <v1> ..." (%.17g) and "state_check <0|1>" when asked.
+ * Exit code: 0 ok, 2 fmi2Instantiate returned NULL, 3 an fmi2 call failed, 4 usage/loading error.
+ */
+#include <dlfcn.h>
+#include <stdarg.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "fmi2Functions.h"
+
+#define MAXV 64
+#define MAXI 8
+
+static void logger(fmi2ComponentEnvironment env, fmi2String name, fmi2Status status, fmi2String category,
+                   fmi2String message, ...) {
+    (void)env;
+    char buf[16384];
+    va_list ap;
+    va_start(ap, message);
+    vsnprintf(buf, sizeof buf, message, ap);
+    va_end(ap);
+    printf("LOG %s status=%d category=%s: %s\n", name ? name : "?", (int)status, category ? category : "", buf);
+    fflush(stdout);
+}
+
+#define LOAD(name)                                                                                              \
+    fmi2##name##TYPE *name = (fmi2##name##TYPE *)dlsym(h, "fmi2" #name);                                       \
+    if (!name) { fprintf(stderr, "missing fmi2" #name "\n"); return 4; }
+
+#define CHECK(call)                                                                                             \
+    do {                                                                                                        \
+        fmi2Status s_ = (call);                                                                                 \
+        if (s_ > fmi2Warning) { printf("error %s -> %d\n", #call, (int)s_); fflush(stdout); return 3; }         \
+    } while (0)
+
+int main(int argc, char **argv) {
+    if (argc < 6) { fprintf(stderr, "usage: see source\n"); return 4; }
+    const char *dir = argv[1], *ident = argv[2], *guid = argv[3];
+    int n_steps = atoi(argv[4]);
+    double h_step = atof(argv[5]);
+    fmi2ValueReference set_vr[MAXV], get_vr[MAXV];
+    double set_val[MAXV];
+    size_t n_set = 0, n_get = 0;
+    int n_inst = 1, trace = 0, state_check = 0, logging = 0;
+    for (int i = 6; i < argc; ++i) {
+        if (strcmp(argv[i], "--set") == 0 && i + 1 < argc) {
+            unsigned vr; double v;
+            if (sscanf(argv[++i], "%u=%lf", &vr, &v) != 2) return 4;
+            set_vr[n_set] = vr; set_val[n_set++] = v;
+        } else if (strcmp(argv[i], "--get") == 0 && i + 1 < argc) {
+            char *s = argv[++i], *tok;
+            for (tok = strtok(s, ","); tok && n_get < MAXV; tok = strtok(NULL, ",")) get_vr[n_get++] = (unsigned)atoi(tok);
+        } else if (strcmp(argv[i], "--instances") == 0 && i + 1 < argc) {
+            n_inst = atoi(argv[++i]);
+            if (n_inst < 1 || n_inst > MAXI) return 4;
+        } else if (strcmp(argv[i], "--trace") == 0) trace = 1;
+        else if (strcmp(argv[i], "--state-check") == 0) state_check = 1;
+        else if (strcmp(argv[i], "--logging") == 0) logging = 1;
+        else { fprintf(stderr, "bad argument %s\n", argv[i]); return 4; }
+    }
+
+    char lib[4096], res[4200];
+    snprintf(lib, sizeof lib, "%s/binaries/linux64/%s.so", dir, ident);
+    snprintf(res, sizeof res, "file://%s/resources", dir);
+    void *h = dlopen(lib, RTLD_NOW | RTLD_LOCAL);
+    if (!h) { printf("dlopen failed: %s\n", dlerror()); return 4; }
+    LOAD(GetTypesPlatform) LOAD(GetVersion) LOAD(Instantiate) LOAD(FreeInstance) LOAD(SetupExperiment)
+    LOAD(EnterInitializationMode) LOAD(ExitInitializationMode) LOAD(Terminate) LOAD(DoStep) LOAD(GetReal)
+    LOAD(SetReal) LOAD(GetFMUstate) LOAD(SetFMUstate) LOAD(FreeFMUstate) LOAD(SerializedFMUstateSize)
+    LOAD(SerializeFMUstate) LOAD(DeSerializeFMUstate)
+    printf("types_platform %s version %s\n", GetTypesPlatform(), GetVersion());
+    fflush(stdout);
+
+    fmi2CallbackFunctions cb = {logger, calloc, free, NULL, NULL};
+    fmi2Component c[MAXI];
+    for (int k = 0; k < n_inst; ++k) {
+        char name[32];
+        snprintf(name, sizeof name, "inst%d", k);
+        c[k] = Instantiate(name, fmi2CoSimulation, guid, res, &cb, fmi2False, logging ? fmi2True : fmi2False);
+        if (!c[k]) { printf("instantiate returned NULL\n"); fflush(stdout); return 2; }
+        CHECK(SetupExperiment(c[k], fmi2False, 0.0, 0.0, fmi2False, 0.0));
+        CHECK(EnterInitializationMode(c[k]));
+        if (n_set) CHECK(SetReal(c[k], set_vr, n_set, set_val));
+        CHECK(ExitInitializationMode(c[k]));
+    }
+    double v[MAXV];
+    double t = 0.0;
+    fmi2FMUstate mid = NULL;
+    double at_end[MAXV];
+    int mid_step = n_steps / 2;
+    double t_mid = 0.0;
+    for (int i = 0; i < n_steps; ++i) {
+        if (state_check && i == mid_step) { CHECK(GetFMUstate(c[0], &mid)); t_mid = t; }
+        for (int k = 0; k < n_inst; ++k) CHECK(DoStep(c[k], t, h_step, fmi2True));
+        t = (i + 1) * h_step;
+        if (trace) {
+            for (int k = 0; k < n_inst; ++k) {
+                CHECK(GetReal(c[k], get_vr, n_get, v));
+                printf("step %d inst%d %.17g", i + 1, k, t);
+                for (size_t j = 0; j < n_get; ++j) printf(" %.17g", v[j]);
+                printf("\n");
+            }
+        }
+    }
+    for (int k = 0; k < n_inst; ++k) {
+        CHECK(GetReal(c[k], get_vr, n_get, v));
+        printf("final inst%d", k);
+        for (size_t j = 0; j < n_get; ++j) printf(" %.17g", v[j]);
+        printf("\n");
+        if (k == 0) memcpy(at_end, v, sizeof v);
+    }
+    if (state_check && mid) {
+        /* replay the second half from the saved state, then from a serialised copy of it */
+        int ok = 1;
+        for (int pass = 0; pass < 2; ++pass) {
+            if (pass == 0) CHECK(SetFMUstate(c[0], mid));
+            else {
+                size_t sz = 0;
+                CHECK(SerializedFMUstateSize(c[0], mid, &sz));
+                fmi2Byte *bytes = malloc(sz);
+                CHECK(SerializeFMUstate(c[0], mid, bytes, sz));
+                fmi2FMUstate copy = NULL;
+                CHECK(DeSerializeFMUstate(c[0], bytes, sz, &copy));
+                free(bytes);
+                CHECK(SetFMUstate(c[0], copy));
+                CHECK(FreeFMUstate(c[0], &copy));
+            }
+            t = t_mid;
+            for (int i = mid_step; i < n_steps; ++i) {
+                CHECK(DoStep(c[0], t, h_step, fmi2False));
+                t = (i + 1) * h_step;
+            }
+            CHECK(GetReal(c[0], get_vr, n_get, v));
+            for (size_t j = 0; j < n_get; ++j) if (v[j] != at_end[j]) ok = 0;
+        }
+        CHECK(FreeFMUstate(c[0], &mid));
+        printf("state_check %d\n", ok);
+    }
+    for (int k = 0; k < n_inst; ++k) {
+        CHECK(Terminate(c[k]));
+        FreeInstance(c[k]);
+    }
+    printf("done\n");
+    fflush(stdout);
+    return 0;
+}
