@@ -76,10 +76,12 @@ def load_series(path: Path, column: str, ts: float | None = None) -> tuple[np.nd
     if not path.is_file():
         raise ParameterError("FILE.csv", str(path), "an existing CSV file")
     with path.open(newline="") as fh:
-        rows = [r for r in csv.reader(fh) if r and not r[0].lstrip().startswith("#")]
+        reader = csv.reader(fh)
+        rows = [(reader.line_num, r) for r in reader
+                if r and not r[0].lstrip().startswith("#")]
     if not rows:
         raise ParameterError("FILE.csv", str(path), "a CSV file with a header row and data")
-    header = [h.strip() for h in rows[0]]
+    header = [h.strip() for h in rows[0][1]]
     if column not in header:
         raise ParameterError("--column", column,
                              "one of the columns of " + path.name + ": " + ", ".join(header))
@@ -92,21 +94,22 @@ def load_series(path: Path, column: str, ts: float | None = None) -> tuple[np.nd
     return x, float(ts)
 
 
-def _numeric_column(data: list[list[str]], j: int, name: str, fname: str) -> np.ndarray:
+def _numeric_column(data: list[tuple[int, list[str]]], j: int, name: str,
+                    fname: str) -> np.ndarray:
+    """Column ``j`` of (line number, cells) rows as floats; errors give the file line."""
     out = np.empty(len(data))
-    for i, row in enumerate(data):
-        line = i + 2  # 1-based, after the header (comment lines not counted)
+    for i, (line, row) in enumerate(data):
         cell = row[j].strip() if j < len(row) else ""
         if cell == "":
-            raise ParameterError(f"column {name}", f"an empty cell in data row {line}",
+            raise ParameterError(f"column {name}", f"an empty cell on line {line}",
                                  "a number in every row", fname)
         try:
             out[i] = float(cell)
         except ValueError:
-            raise ParameterError(f"column {name}", f"{cell!r} in data row {line}",
+            raise ParameterError(f"column {name}", f"{cell!r} on line {line}",
                                  "numbers only", fname) from None
         if not math.isfinite(out[i]):
-            raise ParameterError(f"column {name}", f"{cell} in data row {line}",
+            raise ParameterError(f"column {name}", f"{cell} on line {line}",
                                  "finite numbers only (no NaN or inf)", fname)
     return out
 

@@ -102,14 +102,18 @@ def _whole(name: str, value: Any, low: int) -> int:
     return int(value)
 
 
-def _check_length_for(x: np.ndarray, dim: int, lag: int, points: int, name: str = "series"):
-    need = (dim - 1) * lag + points
+def _check_length_for(x: np.ndarray, dim: int, lag: int, points: int, extra: int = 0,
+                      name: str = "series") -> None:
+    """Refuse a series too short for delay vectors of ``dim`` (+ ``extra`` added coordinates)
+    at ``lag`` samples with ``points`` of them."""
+    span = (dim + extra - 1) * lag
+    need = span + points
     if x.size < need:
         raise ParameterError(
             name, f"{x.size} samples",
             f"at least {need} samples for dimension {dim} and delay {lag} samples",
-            f"an embedding spans (dim - 1) * lag + 1 = {(dim - 1) * lag + 1} samples and the "
-            f"analysis needs {points} embedded points")
+            f"too short: the analysis embeds {dim + extra} coordinates spanning {span + 1} "
+            f"samples and needs {points} delay vectors")
 
 
 def _default_max_lag(n: int) -> int:
@@ -287,22 +291,25 @@ def autocorrelation_delay(
 # ---------------------------------------------------------------------------------------------
 # Dimension: false nearest neighbours and Cao
 # ---------------------------------------------------------------------------------------------
-def _nearest_valid(points: np.ndarray, theiler: int, p: float, zero: float):
-    """Nearest neighbour of every row among rows more than ``theiler`` samples away in time and
-    farther than ``zero`` (repeats of the same state carry no information about the dimension).
+def _nearest_valid(points: np.ndarray, query: np.ndarray, theiler: int, p: float,
+                   zero: float):
+    """Nearest neighbour of each row ``query`` of ``points`` among all rows more than
+    ``theiler`` samples away in time and farther than ``zero`` (repeats of the same state say
+    nothing about the dimension).
 
-    Returns (index, distance), index -1 where there is none.
+    Returns (index, distance) aligned with ``query``; index -1 where there is none.
     """
     n = points.shape[0]
     tree = cKDTree(points)
-    nn = np.full(n, -1, dtype=np.int64)
-    dist = np.full(n, np.inf)
-    todo = np.arange(n)
+    nn = np.full(query.size, -1, dtype=np.int64)
+    dist = np.full(query.size, np.inf)
+    todo = np.arange(query.size)
     k = min(n, 2 * theiler + 10)
     while todo.size:
-        d, j = tree.query(points[todo], k=k, p=p)
+        rows_q = query[todo]
+        d, j = tree.query(points[rows_q], k=k, p=p)
         d, j = d.reshape(todo.size, -1), j.reshape(todo.size, -1)
-        ok = (j < n) & (np.abs(j - todo[:, None]) > theiler) & (d > zero)
+        ok = (j < n) & (np.abs(j - rows_q[:, None]) > theiler) & (d > zero)
         has = ok.any(axis=1)
         first = np.argmax(ok, axis=1)
         rows = np.flatnonzero(has)
@@ -313,6 +320,13 @@ def _nearest_valid(points: np.ndarray, theiler: int, p: float, zero: float):
             break
         k = min(n, 4 * k)
     return nn, dist
+
+
+def _query_rows(n: int, max_points: int) -> np.ndarray:
+    """All of 0 .. n-1, or ``max_points`` of them evenly spread."""
+    if n <= max_points:
+        return np.arange(n)
+    return np.unique(np.linspace(0, n - 1, max_points).astype(np.int64))
 
 
 @dataclass(frozen=True)
@@ -359,6 +373,7 @@ def false_nearest_neighbours(
     atol: float = 2.0,
     theiler: int | None = None,
     threshold: float = 0.01,
+    max_points: int = 5000,
 ) -> FalseNearestNeighbours:
     """False nearest neighbours for dimensions 1 .. max_dim at delay ``lag`` samples.
 
@@ -366,7 +381,8 @@ def false_nearest_neighbours(
     window of ``theiler`` samples, default ``lag``) is false when adding the coordinate
     x[t - d lag] stretches the distance R_d by more than ``rtol`` (|dx| / R_d > rtol), or makes
     the distance in d+1 dimensions exceed ``atol`` times the standard deviation of the series.
-    Only points that exist in d+1 dimensions are used.
+    Only points that exist in d+1 dimensions are used; their neighbours are searched among
+    all of them, for at most ``max_points`` of them evenly spread in time (bounding the cost).
 
     The chosen dimension is the first whose fraction is at most ``threshold``; if none is, the
     dimension of the smallest fraction (``method`` says which).
@@ -375,7 +391,7 @@ def false_nearest_neighbours(
     lag = _whole("lag", lag, 1)
     max_dim = _whole("max_dim", max_dim, 1)
     theiler = lag if theiler is None else _whole("theiler", theiler, 0)
-    _check_length_for(x, max_dim + 1, lag, points=2 * theiler + 32)
+    _check_length_for(x, max_dim, lag, points=2 * theiler + 32, extra=1)
     r_a = float(np.std(x))
     zero = 1e-9 * float(np.ptp(x))
     dims = np.arange(1, max_dim + 1)
@@ -383,13 +399,14 @@ def false_nearest_neighbours(
     for i, d in enumerate(dims):
         emb = delay_embed(x, int(d), lag)[lag:]   # times t = d lag .. n-1, as in d+1 dimensions
         extra = x[: x.size - d * lag]              # x[t - d lag] at those times
-        nn, dist = _nearest_valid(emb, theiler, 2, zero)
+        query = _query_rows(emb.shape[0], max_points)
+        nn, dist = _nearest_valid(emb, query, theiler, 2, zero)
         ok = nn >= 0
         if not ok.any():
             raise ParameterError("series", f"{x.size} samples",
                                  "enough distinct states for a nearest neighbour",
                                  f"none found at dimension {d}")
-        dx = np.abs(extra[ok] - extra[nn[ok]])
+        dx = np.abs(extra[query[ok]] - extra[nn[ok]])
         r_d = dist[ok]
         test_r = dx / r_d > rtol
         test_a = np.sqrt(r_d**2 + dx**2) / r_a > atol
@@ -437,6 +454,7 @@ def cao_embedding(
     max_dim: int = 8,
     theiler: int | None = None,
     threshold: float = 0.9,
+    max_points: int = 5000,
 ) -> CaoResult:
     """Cao's method: E1 and E2 vs dimension, with maximum-norm nearest neighbours.
 
@@ -444,27 +462,29 @@ def cao_embedding(
     neighbour of i in d dimensions (outside a Theiler window of ``theiler`` samples, default
     ``lag``, at a non-zero distance); E(d) is the mean of a(i, d) and E*(d) the mean of
     |x_i - x_n| over the coordinate that d+1 adds. E1(d) = E(d+1)/E(d), E2(d) = E*(d+1)/E*(d).
-    All dimensions use the same points (those that exist in max_dim + 2 dimensions).
+    All dimensions use the same points (those that exist in max_dim + 2 dimensions), at most
+    ``max_points`` of them evenly spread in time as queries.
     """
     x = check_series(series)
     lag = _whole("lag", lag, 1)
     max_dim = _whole("max_dim", max_dim, 1)
     theiler = lag if theiler is None else _whole("theiler", theiler, 0)
-    _check_length_for(x, max_dim + 2, lag, points=2 * theiler + 32)
+    _check_length_for(x, max_dim, lag, points=2 * theiler + 32, extra=2)
     zero = 1e-9 * float(np.ptp(x))
     n_common = x.size - (max_dim + 1) * lag
+    query = _query_rows(n_common, max_points)
     E = np.empty(max_dim + 1)
     E_star = np.empty(max_dim + 1)
     for i, d in enumerate(range(1, max_dim + 2)):
         emb = delay_embed(x, d, lag)[-n_common:]
         extra = x[x.size - n_common - d * lag: x.size - d * lag]   # x[t - d lag]
-        nn, dist = _nearest_valid(emb, theiler, np.inf, zero)
+        nn, dist = _nearest_valid(emb, query, theiler, np.inf, zero)
         ok = nn >= 0
         if not ok.any():
             raise ParameterError("series", f"{x.size} samples",
                                  "enough distinct states for a nearest neighbour",
                                  f"none found at dimension {d}")
-        dx = np.abs(extra[ok] - extra[nn[ok]])
+        dx = np.abs(extra[query[ok]] - extra[nn[ok]])
         E[i] = float(np.mean(np.maximum(dist[ok], dx) / dist[ok]))
         E_star[i] = float(np.mean(dx))
     E1 = E[1:] / E[:-1]
@@ -611,8 +631,8 @@ def validate_predictor(
             "series", f"{x.size} samples",
             f"enough samples for a warm-up of {first_point + max(Ns)} and {4 * n_blocks} "
             f"scored predictions",
-            f"q up to {max(qs)}, delay {lag} samples, Theiler window {theiler} samples, N up "
-            f"to {max(Ns)}, warm-up fraction {warmup:g}")
+            f"too short for q up to {max(qs)}, delay {lag} samples, Theiler window "
+            f"{theiler} samples, N up to {max(Ns)}, warm-up fraction {warmup:g}")
     target = x[start:]
     scale = float(np.std(target)) or float(np.std(x))
     blocks = np.array_split(np.arange(target.size), n_blocks)
@@ -752,6 +772,7 @@ def recommend(
     ridges: Sequence[float] = (1e-3, 1e-2, 1e-1),
     validate: bool = True,
     warmup: float = 0.5,
+    max_validation_samples: int = 20000,
     name: str = "series",
 ) -> Recommendation:
     """Choose q, tau, N and ridge for the attractor predictor from a recorded series.
@@ -759,9 +780,12 @@ def recommend(
     1. The delay from the first minimum of the mutual information (``delay_method="mi"``) or
        the first zero of the autocorrelation (``"acf"``); both curves are computed.
     2. False nearest neighbours and Cao's E1 at that delay suggest a dimension each.
-    3. If ``validate``, rolling-origin one-step validation over ``qs`` (default 1 .. the larger
-       suggestion + 1, at most ``max_dim``), ``Ns`` and ``ridges`` picks q, N and the ridge;
-       otherwise q is the larger of the two suggestions and N, ridge come from ``base``.
+    3. If ``validate``, rolling-origin one-step validation over ``qs``, ``Ns`` and ``ridges``
+       picks q, N and the ridge. The default ``qs`` run from the smaller of the two
+       suggestions to the larger + 1 (at most ``max_dim``): below the geometric dimension a
+       one-step error can look small on a smooth series while the reconstruction is not an
+       embedding (two branches of the orbit share a delay vector), which is fragile in
+       closed loop. Without validation q is the larger suggestion, N and ridge from ``base``.
 
     Parameters
     ----------
@@ -771,6 +795,9 @@ def recommend(
         Sample time in s.
     base : AttractorParams, optional
         Settings that are not chosen here (library_size, theiler, gate, expansion, ...).
+    max_validation_samples : int
+        The validation runs on at most this many of the newest samples (its cost is one
+        online pass of the predictor per grid point).
     name : str
         How error messages call the series.
 
@@ -800,12 +827,15 @@ def recommend(
     val = None
     if validate:
         if qs is None:
-            qs = tuple(range(1, min(max_dim, max(fnn.dim, cao.dim) + 1) + 1))
-        val = validate_predictor(x, Ts, tau, qs=qs, Ns=Ns, ridges=ridges, base=base,
+            lo, hi = min(fnn.dim, cao.dim), max(fnn.dim, cao.dim)
+            qs = tuple(range(lo, min(max_dim, hi + 1) + 1))
+        seg = x[-_whole("max_validation_samples", max_validation_samples, 64):]
+        val = validate_predictor(seg, Ts, tau, qs=qs, Ns=Ns, ridges=ridges, base=base,
                                  warmup=warmup)
         q, N, ridge = val.q, val.N, val.ridge
+        where = "" if seg.size == x.size else f" of the newest {seg.size} samples"
         notes.append(
-            f"one-step validation on the last {1 - warmup:.0%} picks q = {q}, N = {N}, "
+            f"one-step validation on the last {1 - warmup:.0%}{where} over q = {list(qs)} picks q = {q}, N = {N}, "
             f"ridge = {ridge:g} (NRMSE {float(val.nrmse_vs_q()[val.qs.index(q)]):.3g}; best "
             f"{val.best_nrmse:.3g}; smallest q within {val.tolerance:.2g}; persistence "
             f"{val.persistence:.3g})")

@@ -22,6 +22,11 @@
  *      finalise an interpreter it finds running). The interpreter lives until the process exits.
  *   3. checks that the required modules import, dlopens <id>_pythonfmu.so and forwards every fmi2 function.
  *
+ * Error status: after fmi2SetupExperiment, fmi2EnterInitializationMode, fmi2ExitInitializationMode, fmi2DoStep and
+ * fmi2Set{Real,Integer,Boolean,String}, when pythonfmu returned fmi2OK/fmi2Warning and the cfg names the slave's
+ * error flag (error_status_vr=<value reference>), the loader reads that Integer and returns fmi2Error when it is
+ * nonzero (then clears it); see adob_checked below.
+ *
  * fmi2GetTypesPlatform and fmi2GetVersion answer without Python. When Python cannot be found or started,
  * fmi2Instantiate returns NULL after logging (fmi2Error) what was looked for and how to point the FMU elsewhere.
  *
@@ -130,6 +135,7 @@ typedef struct {
     char require[ADOB_MAX_LIST][128];
     int n_require;
     int found;
+    long error_status_vr; /* value reference of the slave's Integer error flag, -1: none (no check) */
 } adob_cfg;
 
 static adob_cfg g_cfg;
@@ -183,6 +189,7 @@ static int adob_self_path(char *out, size_t n) {
 /* resources/attractor_dob_python.cfg: key=value lines, '#' comments; site and require may repeat. */
 static void adob_read_cfg(const char *self, adob_cfg *cfg) {
     memset(cfg, 0, sizeof *cfg);
+    cfg->error_status_vr = -1;
     char dir[PATH_MAX];
     adob_strlcpy(dir, self, sizeof dir);
     adob_dirname(dir); /* binaries/linux64 */
@@ -205,6 +212,11 @@ static void adob_read_cfg(const char *self, adob_cfg *cfg) {
         else if (strcmp(key, "python_version") == 0) adob_strlcpy(cfg->python_version, val, 32);
         else if (strcmp(key, "site") == 0 && cfg->n_site < ADOB_MAX_LIST) adob_strlcpy(cfg->site[cfg->n_site++], val, PATH_MAX);
         else if (strcmp(key, "require") == 0 && cfg->n_require < ADOB_MAX_LIST) adob_strlcpy(cfg->require[cfg->n_require++], val, 128);
+        else if (strcmp(key, "error_status_vr") == 0) {
+            char *end = NULL;
+            long v = strtol(val, &end, 10);
+            cfg->error_status_vr = (end != val && *end == '\0' && v >= 0 && v <= 0xFFFFFFFFL) ? v : -1;
+        }
     }
     fclose(f);
 }
@@ -651,6 +663,27 @@ void fmi2FreeInstance(fmi2Component c) {
 #define ADOB_GUARD                                                                                              \
     if (c == NULL) return fmi2Error;
 
+/* Error status mapping. pythonfmu returns fmi2OK for every call whose Python code does not raise, and turns a
+ * raised exception into fmi2Fatal; the slave therefore reports what a user can cause (bad parameter, non-finite
+ * input, step at the wrong time, parameter set after initialisation) by logging it with status error and setting
+ * its hidden Integer variable error_status to 1. After the calls that can fail that way, when pythonfmu said
+ * fmi2OK or fmi2Warning, the loader reads error_status (value reference from the cfg key error_status_vr,
+ * written by the build step from dobcore.fmu_variables; absent: no check) and returns fmi2Error when it is
+ * nonzero. It then clears the flag, so that each call reports its own failure only (the slave itself clears it
+ * only at the start of fmi2ExitInitializationMode and fmi2DoStep). Cost: one forwarded fmi2GetInteger per call,
+ * one more fmi2SetInteger on the error path. */
+static fmi2Status adob_checked(fmi2Component c, fmi2Status st) {
+    if (g_cfg.error_status_vr < 0 || (st != fmi2OK && st != fmi2Warning)) return st;
+    const fmi2ValueReference vr = (fmi2ValueReference)g_cfg.error_status_vr;
+    fmi2Integer flag = 0;
+    fmi2Status gs = real.GetInteger(c, &vr, 1, &flag);
+    if (gs != fmi2OK && gs != fmi2Warning) return gs > st ? gs : st;
+    if (flag == 0) return st;
+    const fmi2Integer zero = 0;
+    real.SetInteger(c, &vr, 1, &zero);
+    return fmi2Error;
+}
+
 fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean loggingOn, size_t nCategories,
                                const fmi2String categories[]) {
     ADOB_GUARD return real.SetDebugLogging(c, loggingOn, nCategories, categories);
@@ -658,11 +691,16 @@ fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean loggingOn, size_t nC
 
 fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean toleranceDefined, fmi2Real tolerance,
                                fmi2Real startTime, fmi2Boolean stopTimeDefined, fmi2Real stopTime) {
-    ADOB_GUARD return real.SetupExperiment(c, toleranceDefined, tolerance, startTime, stopTimeDefined, stopTime);
+    ADOB_GUARD return adob_checked(
+        c, real.SetupExperiment(c, toleranceDefined, tolerance, startTime, stopTimeDefined, stopTime));
 }
 
-fmi2Status fmi2EnterInitializationMode(fmi2Component c) { ADOB_GUARD return real.EnterInitializationMode(c); }
-fmi2Status fmi2ExitInitializationMode(fmi2Component c) { ADOB_GUARD return real.ExitInitializationMode(c); }
+fmi2Status fmi2EnterInitializationMode(fmi2Component c) {
+    ADOB_GUARD return adob_checked(c, real.EnterInitializationMode(c));
+}
+fmi2Status fmi2ExitInitializationMode(fmi2Component c) {
+    ADOB_GUARD return adob_checked(c, real.ExitInitializationMode(c));
+}
 fmi2Status fmi2Terminate(fmi2Component c) { ADOB_GUARD return real.Terminate(c); }
 fmi2Status fmi2Reset(fmi2Component c) { ADOB_GUARD return real.Reset(c); }
 
@@ -679,16 +717,16 @@ fmi2Status fmi2GetString(fmi2Component c, const fmi2ValueReference vr[], size_t 
     ADOB_GUARD return real.GetString(c, vr, nvr, value);
 }
 fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const fmi2Real value[]) {
-    ADOB_GUARD return real.SetReal(c, vr, nvr, value);
+    ADOB_GUARD return adob_checked(c, real.SetReal(c, vr, nvr, value));
 }
 fmi2Status fmi2SetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const fmi2Integer value[]) {
-    ADOB_GUARD return real.SetInteger(c, vr, nvr, value);
+    ADOB_GUARD return adob_checked(c, real.SetInteger(c, vr, nvr, value));
 }
 fmi2Status fmi2SetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const fmi2Boolean value[]) {
-    ADOB_GUARD return real.SetBoolean(c, vr, nvr, value);
+    ADOB_GUARD return adob_checked(c, real.SetBoolean(c, vr, nvr, value));
 }
 fmi2Status fmi2SetString(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const fmi2String value[]) {
-    ADOB_GUARD return real.SetString(c, vr, nvr, value);
+    ADOB_GUARD return adob_checked(c, real.SetString(c, vr, nvr, value));
 }
 
 fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *s) { ADOB_GUARD return real.GetFMUstate(c, s); }
@@ -722,8 +760,8 @@ fmi2Status fmi2GetRealOutputDerivatives(fmi2Component c, const fmi2ValueReferenc
 
 fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint, fmi2Real communicationStepSize,
                       fmi2Boolean noSetFMUStatePriorToCurrentPoint) {
-    ADOB_GUARD return real.DoStep(c, currentCommunicationPoint, communicationStepSize,
-                                  noSetFMUStatePriorToCurrentPoint);
+    ADOB_GUARD return adob_checked(c, real.DoStep(c, currentCommunicationPoint, communicationStepSize,
+                                                  noSetFMUStatePriorToCurrentPoint));
 }
 fmi2Status fmi2CancelStep(fmi2Component c) { ADOB_GUARD return real.CancelStep(c); }
 

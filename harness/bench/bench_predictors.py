@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import os
 import platform
 import time
 import warnings
@@ -91,17 +92,27 @@ def project_params(cfg: Config, n: int, **over) -> AttractorParams:
 
 
 def run_project(x: np.ndarray, n_lib: int, params: AttractorParams):
-    """Predictions of x[n_lib:] and the mean cost per step over the test part, in s.
+    """Predictions of x[n_lib:] and the mean (wall, CPU) cost per step over the test part.
 
     One online run over the whole series (split in two calls only to time the test part):
     the prediction of x[n_lib] is made after x[n_lib - 1], the last library sample.
     """
     pred = AttractorPredictor(params, 1.0)
     first = predict_series(pred, x[:n_lib])
-    t0 = time.perf_counter()
+    clock = _Clock()
     rest = predict_series(pred, x[n_lib:-1], reset=False)
-    cost = (time.perf_counter() - t0) / max(1, rest.size)
-    return np.concatenate([first[-1:], rest]), cost
+    return np.concatenate([first[-1:], rest]), clock.per_step(max(1, rest.size))
+
+
+class _Clock:
+    """Wall and process (CPU) time since construction."""
+
+    def __init__(self):
+        self.wall, self.cpu = time.perf_counter(), time.process_time()
+
+    def per_step(self, steps: int) -> tuple[float, float]:
+        return ((time.perf_counter() - self.wall) / steps,
+                (time.process_time() - self.cpu) / steps)
 
 
 def _frame(x: np.ndarray):
@@ -131,12 +142,13 @@ def run_pyedm_online(x: np.ndarray, n_lib: int, cfg: Config, method: str, steps:
     At step k (predicting x[k], k = n_lib ..) the frame holds x[:k+1]; lib = rows 1..k (the
     vectors whose successor is known, up to x[k-1] -> its successor), pred = rows k..k+1.
     pyEDM refuses a one-row pred, so the second row (which uses x[k]) is computed and
-    discarded; the prediction of x[k] uses only x[:k]. Returns predictions and s per step.
+    discarded; the prediction of x[k] uses only x[:k]. Returns predictions and the (wall, CPU)
+    seconds per step (CPU time counts every thread pyEDM's KD-tree query uses).
     """
     import pyEDM
     import pandas as pd
     out = np.empty(steps)
-    t0 = time.perf_counter()
+    clock = _Clock()
     for i in range(steps):
         k = n_lib + i
         df = pd.DataFrame({"Time": np.arange(1, k + 2), "x": x[: k + 1]})
@@ -148,12 +160,12 @@ def run_pyedm_online(x: np.ndarray, n_lib: int, cfg: Config, method: str, steps:
             res = pyEDM.SMap(theta=0.0, **kw)["predictions"]
         row = res[res["Time"] == k + 1]
         out[i] = float(row["Predictions"].iloc[0])
-    return out, (time.perf_counter() - t0) / steps
+    return out, clock.per_step(steps)
 
 
 def run_config(x: np.ndarray, cfg: Config, online_steps: int) -> list[tuple]:
     """Rows (method, NRMSE over the test part or None, NRMSE over the first online_steps,
-    cost per step in s or None, note)."""
+    (wall, CPU) s per step or None, note)."""
     n = x.size
     n_lib = int(round(LIBRARY_FRACTION * n))
     target = x[n_lib:]
@@ -184,7 +196,8 @@ def run_config(x: np.ndarray, cfg: Config, online_steps: int) -> list[tuple]:
         ("project exact search, lstsq, ridge 0", {}),
         ("project exact search, normal eq., ridge 0", {"solver": "normal"}),
         ("project tracking search, lstsq, ridge 0", {"search": "tracking"}),
-        ("project tracking search, normal eq., ridge 0", {"search": "tracking", "solver": "normal"}),
+        ("project tracking search, normal eq., ridge 0",
+         {"search": "tracking", "solver": "normal"}),
         ("project defaults (tracking, normal, ridge 1e-2)",
          {"search": "tracking", "solver": "normal", "ridge": 1e-2}),
     ]
@@ -195,29 +208,35 @@ def run_config(x: np.ndarray, cfg: Config, online_steps: int) -> list[tuple]:
     return rows
 
 
+def _fmt_cost(c: float) -> str:
+    return f"{c * 1e3:.2f} ms" if c >= 1e-3 else f"{c * 1e6:.0f} us"
+
+
 def print_table(cfg: Config, rows, m: int, n: int) -> None:
+    n_lib = int(round(LIBRARY_FRACTION * n))
     print(f"\n### {cfg.series}: E = {cfg.E}, tau = {cfg.lag} sample(s), N = knn = {cfg.N}; "
-          f"n = {n}, library = first {int(round(LIBRARY_FRACTION * n))}, "
-          f"test = last {n - int(round(LIBRARY_FRACTION * n))}\n")
-    print(f"| method | NRMSE test | NRMSE first {m} | cost/step | note |")
-    print("|---|---|---|---|---|")
+          f"n = {n}, library = first {n_lib}, test = last {n - n_lib}\n")
+    print(f"| method | NRMSE test | NRMSE first {m} | wall/step | CPU/step | note |")
+    print("|---|---|---|---|---|---|")
     for name, full, first, cost, note in rows:
         f = "-" if full is None else f"{full:.3e}"
-        c = "-" if cost is None else (f"{cost * 1e3:.2f} ms" if cost >= 1e-3
-                                     else f"{cost * 1e6:.1f} us")
-        print(f"| {name} | {f} | {first:.3e} | {c} | {note} |")
+        w, c = ("-", "-") if cost is None else (_fmt_cost(cost[0]), _fmt_cost(cost[1]))
+        print(f"| {name} | {f} | {first:.3e} | {w} | {c} | {note} |")
     ref = {r[0]: r for r in rows}
     smap_b = ref["pyEDM SMap theta=0, batch, fixed library"]
     smap_o = ref["pyEDM SMap theta=0, online call per step"]
-    best = ref["project exact search, lstsq, ridge 0"]
-    dflt = ref["project tracking search, normal eq., ridge 0"]
-    print(f"\nratio NRMSE project(exact, lstsq) / pyEDM SMap online over the first {m}: "
-          f"{best[2] / smap_o[2]:.3g} (target <= 1.1); project(tracking, normal) / SMap "
-          f"online: {dflt[2] / smap_o[2]:.3g}")
-    print(f"ratio NRMSE project(exact, lstsq, learning online) / pyEDM SMap batch over the whole "
-          f"test: {best[1] / smap_b[1]:.3g}")
-    print(f"cost pyEDM SMap online / project(exact, lstsq): {smap_o[3] / best[3]:.0f}x; "
-          f"/ project(tracking, normal): {smap_o[3] / dflt[3]:.0f}x (target >= 100x)")
+    exact = ref["project exact search, lstsq, ridge 0"]
+    fast = ref["project tracking search, normal eq., ridge 0"]
+    print(f"\nNRMSE ratio to pyEDM SMap online (first {m}, same library growth; target <= 1.1): "
+          f"project exact/lstsq {exact[2] / smap_o[2]:.3f}, tracking/normal "
+          f"{fast[2] / smap_o[2]:.3f}")
+    print(f"NRMSE ratio, whole test, project (learning online) / pyEDM SMap batch (fixed "
+          f"library): exact/lstsq {exact[1] / smap_b[1]:.3f}, tracking/normal "
+          f"{fast[1] / smap_b[1]:.3f}")
+    print(f"cost ratio pyEDM SMap online / project (target >= 100x): exact/lstsq "
+          f"{smap_o[3][0] / exact[3][0]:.0f}x wall, {smap_o[3][1] / exact[3][1]:.0f}x CPU; "
+          f"tracking/normal {smap_o[3][0] / fast[3][0]:.0f}x wall, "
+          f"{smap_o[3][1] / fast[3][1]:.0f}x CPU")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -230,6 +249,9 @@ def main(argv: list[str] | None = None) -> int:
     n_lorenz, n_henon = (4000, 2000) if args.quick else (10000, 5000)
     print(f"# One-step prediction benchmark (python {platform.python_version()}, numpy "
           f"{np.__version__}, pyEDM {getattr(pyEDM, '__version__', '?')}, {platform.machine()})")
+    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
+    print(f"{os.cpu_count()} CPUs, load average {load:.2f} at the start: wall times scale "
+          "with the load, CPU times less so.")
     print("project predictor: online, library holds the whole series (library_size = n), "
           "gate 0, Theiler 0, min_library max(N, 50); it keeps learning over the test part.")
     configs = [Config("Lorenz x (dt = 0.01)", 8, 1, 40), Config("Lorenz x (dt = 0.01)", 3, 8, 16),

@@ -56,7 +56,7 @@ def controller_fmu(build_dir) -> Fmu:
 
 @pytest.fixture(scope="session")
 def c_host(build_dir) -> Path:
-    return compile_c(C_HOST_DIR / "host.c", build_dir / "host", "-ldl")
+    return compile_c(C_HOST_DIR / "host.c", build_dir / "host", "-ldl", "-lpthread")
 
 
 @pytest.fixture(scope="session")

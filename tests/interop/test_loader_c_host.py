@@ -70,6 +70,45 @@ def test_c_host_two_instances_and_state(c_host, echo_fmu):
     assert len(started) == 3 and "recorded at build time" in started[0]
 
 
+def test_c_host_threaded_instances(c_host, echo_fmu):
+    """Instances stepped concurrently from worker threads (not the thread that started Python)."""
+    r = run_clean([c_host, *_host_args(echo_fmu, 300, 0.01, {"u": 0.5}, ["y", "root", "t_end"], "--instances", "4",
+                                       "--threaded")])
+    assert r.returncode == 0, r.stdout + r.stderr
+    out = parse_host_output(r.stdout)
+    assert [out["final"][f"inst{k}"] for k in range(4)] == [[1.0, math.sqrt(300), 299 * 0.01 + 0.01]] * 4
+
+
+@pytest.mark.parametrize("other", ["plain_pythonfmu", "loader"])
+def test_c_host_beside_another_pythonfmu_fmu(c_host, echo_fmu, build_dir, plain_fmu, other):
+    """A second pythonfmu FMU in the same C process: one built with the loader, or a plain pythonfmu FMU (which
+    loads here only because the loader has already made libpython global)."""
+    if other == "loader":
+        path = build_controller_fmu(FIXTURES / "adob_interop_plain_slave.py", [], build_dir / "plain_loader")
+    else:
+        path = plain_fmu
+    second = describe(path, build_dir / f"beside_{other}")
+    also = f"{second.unzipped}:{second.ident}:{second.guid}:{second.vr['acc']}"
+    r = run_clean([c_host, *_host_args(echo_fmu, 100, 0.01, {"u": 0.5}, ["y", "root"], "--instances", "2",
+                                       "--also", also)])
+    assert r.returncode == 0, r.stdout + r.stderr
+    out = parse_host_output(r.stdout)
+    assert out["final"]["inst0"] == out["final"]["inst1"] == [1.0, 10.0]
+    acc = 0.0
+    for _ in range(100):
+        acc += 1.0 * 0.01
+    (line,) = [ln for ln in r.stdout.splitlines() if ln.startswith("also ")]
+    assert float(line.split()[2]) == acc
+
+
+def test_c_host_ignores_foreign_python_variables(c_host, echo_fmu):
+    """PYTHONHOME/PYTHONPATH of some other Python in the host's environment do not break the embedded one."""
+    r = run_clean([c_host, *_host_args(echo_fmu, 4, 0.1, {"u": 1.0}, ["y", "root"])],
+                  env={"PYTHONHOME": "/nonexistent/home", "PYTHONPATH": "/nonexistent/path"})
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert parse_host_output(r.stdout)["final"]["inst0"] == [2.0, 2.0]
+
+
 def test_c_host_missing_python(c_host, echo_fmu):
     r = run_clean([c_host, *_host_args(echo_fmu, 3, 0.1, {}, ["y"])],
                   env={"ATTRACTOR_DOB_PYTHON": "/nonexistent/adob/bin/python"})

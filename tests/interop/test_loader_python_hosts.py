@@ -3,14 +3,14 @@ from __future__ import annotations
 
 import json
 import math
-import shutil
 import subprocess
 import sys
 import textwrap
 
+import numpy as np
 import pytest
 
-from ._support import REPO, describe, fmpy_trace, parse_host_output, run_clean
+from ._support import describe, fmpy_trace, parse_host_output, run_clean
 
 pytestmark = pytest.mark.interop
 
@@ -156,10 +156,10 @@ def test_fmpy_beside_plain_pythonfmu_fmu(echo_fmu, plain_fmu, tmp_path):
     assert r.returncode == 0, r.stdout + r.stderr
     (line,) = [ln for ln in r.stdout.splitlines() if ln.startswith("RESULT ")]
     out = json.loads(line[7:])
-    # echo: y_i = 2 * t_i (u set to t before the step); plain integrates x = y with h = 0.01
+    # echo: y_i = 2 * t_i (u set to t before the step); plain integrates x + 1 = y + 1 with h = 0.01
     expected_acc = 0.0
     for i in range(100):
-        expected_acc += 2.0 * (i * 0.01) * 0.01
+        expected_acc += (2.0 * (i * 0.01) + 1.0) * 0.01
     assert out["y"] == 2.0 * 0.99
     assert out["acc"] == expected_acc
     assert out["root2"] == 10.0
@@ -167,6 +167,19 @@ def test_fmpy_beside_plain_pythonfmu_fmu(echo_fmu, plain_fmu, tmp_path):
 
 # ---------------------------------------------------------------------------------------------------------------
 # libcosim
+
+
+def _same_except_time(rows, ref, time_cols=(0, 6)):
+    """libcosim keeps time in integer nanoseconds, so t and t_end (= t + h as the FMU saw them) may differ from
+    fmpy's float arithmetic in the last bit; every other value must be identical."""
+    assert len(rows) == len(ref)
+    for a, b in zip(rows, ref):
+        for j, (x, y) in enumerate(zip(a, b)):
+            if j in time_cols:
+                assert x == pytest.approx(y, rel=1e-14, abs=1e-15)
+            else:
+                assert x == y
+    return True
 
 
 def _libcosimpy_run(fmu_path, vr, n, h, start, outputs, instances=1):
@@ -197,8 +210,8 @@ def test_libcosimpy_equals_fmpy(echo_fmu):
     n, h, start = 200, 0.01, {"u": 0.75, "gain": -2.0}
     rows = _libcosimpy_run(echo_fmu.path, echo_fmu.vr, n, h, start, ECHO_OUT, instances=2)
     ref = fmpy_trace(echo_fmu, n, h, start, ECHO_OUT)
-    assert rows[0] == ref and rows[1] == ref
-    assert rows[0][-1][2:5] == [-1.5, math.erf(0.75), math.sqrt(200)]
+    assert _same_except_time(rows[0], ref) and _same_except_time(rows[1], ref)
+    assert rows[0][-1][3:6] == [-1.5, math.erf(0.75), math.sqrt(200)]
 
 
 def test_libcosim_c_host_equals_fmpy(cosim_host, echo_fmu):
@@ -212,8 +225,8 @@ def test_libcosim_c_host_equals_fmpy(cosim_host, echo_fmu):
     out = parse_host_output(r.stdout)
     assert out["done"]
     ref = fmpy_trace(echo_fmu, n, h, start, ECHO_OUT)
-    assert out["trace"]["inst0"] == ref and out["trace"]["inst1"] == ref
-    assert out["final"]["inst0"] == [0.5, 3.0, 1.5, math.erf(0.5), math.sqrt(1000), 1.0]
+    assert _same_except_time(out["trace"]["inst0"], ref) and _same_except_time(out["trace"]["inst1"], ref)
+    assert out["final"]["inst0"][:5] == [0.5, 3.0, 1.5, math.erf(0.5), math.sqrt(1000)]
 
 
 # ---------------------------------------------------------------------------------------------------------------
@@ -239,7 +252,9 @@ def test_controller_libcosim_c_host_equals_fmpy(cosim_host, controller_fmu):
     assert r.returncode == 0, r.stdout + r.stderr
     trace = parse_host_output(r.stdout)["trace"]["inst0"]
     assert len(trace) == n and all(math.isfinite(x) for row in trace for x in row)
-    assert trace == fmpy_trace(controller_fmu, n, h, inputs, outputs)
+    ref = fmpy_trace(controller_fmu, n, h, inputs, outputs)
+    # libcosim's integer-nanosecond clock may move a value by rounding of t; torques agree to 1e-9
+    np.testing.assert_allclose(np.array(trace), np.array(ref), rtol=1e-9, atol=1e-12)
 
 
 @pytest.mark.slow
@@ -248,4 +263,5 @@ def test_controller_libcosimpy_equals_fmpy(controller_fmu):
     inputs, outputs = _controller_io(controller_fmu)
     n, h = 300, 0.001
     rows = _libcosimpy_run(controller_fmu.path, controller_fmu.vr, n, h, inputs, outputs)
-    assert rows[0] == fmpy_trace(controller_fmu, n, h, inputs, outputs)
+    ref = fmpy_trace(controller_fmu, n, h, inputs, outputs)
+    np.testing.assert_allclose(np.array(rows[0]), np.array(ref), rtol=1e-9, atol=1e-12)

@@ -3,12 +3,18 @@
  *
  * usage: host <fmu_dir> <modelIdentifier> <guid> <n_steps> <step_size>
  *             [--set VR=VALUE]... [--get VR[,VR...]] [--instances K] [--trace] [--state-check] [--logging]
+ *             [--threaded] [--also DIR:IDENT:GUID:VR[,VR...]]
+ *
+ * --threaded: each instance does its doSteps in its own thread, all concurrently (instantiated in main).
+ * --also: a second FMU loaded in the same process after the first one's instances exist, stepped alongside;
+ *         its reals VR... are printed as "also <ident> <v1> ...".
  *
  * Output (stdout): "LOG ..." lines from the logger; with --trace "step <k> <t> <v1> <v2> ..." after each doStep;
  * at the end "final <instance> <v1> ..." (%.17g) and "state_check <0|1>" when asked.
  * Exit code: 0 ok, 2 fmi2Instantiate returned NULL, 3 an fmi2 call failed, 4 usage/loading error.
  */
 #include <dlfcn.h>
+#include <pthread.h>
 #include <stdarg.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -35,6 +41,20 @@ static void logger(fmi2ComponentEnvironment env, fmi2String name, fmi2Status sta
     fmi2##name##TYPE *name = (fmi2##name##TYPE *)dlsym(h, "fmi2" #name);                                       \
     if (!name) { fprintf(stderr, "missing fmi2" #name "\n"); return 4; }
 
+typedef struct {
+    fmi2DoStepTYPE *DoStep;
+    fmi2Component c;
+    int n;
+    double h;
+    int status;
+} step_job;
+
+static void *step_thread(void *arg) {
+    step_job *j = arg;
+    for (int i = 0; i < j->n && j->status <= fmi2Warning; ++i) j->status = j->DoStep(j->c, i * j->h, j->h, fmi2True);
+    return NULL;
+}
+
 #define CHECK(call)                                                                                             \
     do {                                                                                                        \
         fmi2Status s_ = (call);                                                                                 \
@@ -49,7 +69,8 @@ int main(int argc, char **argv) {
     fmi2ValueReference set_vr[MAXV], get_vr[MAXV];
     double set_val[MAXV];
     size_t n_set = 0, n_get = 0;
-    int n_inst = 1, trace = 0, state_check = 0, logging = 0;
+    int n_inst = 1, trace = 0, state_check = 0, logging = 0, threaded = 0;
+    char *also = NULL;
     for (int i = 6; i < argc; ++i) {
         if (strcmp(argv[i], "--set") == 0 && i + 1 < argc) {
             unsigned vr; double v;
@@ -64,6 +85,8 @@ int main(int argc, char **argv) {
         } else if (strcmp(argv[i], "--trace") == 0) trace = 1;
         else if (strcmp(argv[i], "--state-check") == 0) state_check = 1;
         else if (strcmp(argv[i], "--logging") == 0) logging = 1;
+        else if (strcmp(argv[i], "--threaded") == 0) threaded = 1;
+        else if (strcmp(argv[i], "--also") == 0 && i + 1 < argc) also = argv[++i];
         else { fprintf(stderr, "bad argument %s\n", argv[i]); return 4; }
     }
 
@@ -91,8 +114,58 @@ int main(int argc, char **argv) {
         if (n_set) CHECK(SetReal(c[k], set_vr, n_set, set_val));
         CHECK(ExitInitializationMode(c[k]));
     }
+    /* optional second FMU in the same process */
+    fmi2Component ac = NULL;
+    fmi2DoStepTYPE *aDoStep = NULL;
+    fmi2GetRealTYPE *aGetReal = NULL;
+    fmi2TerminateTYPE *aTerminate = NULL;
+    fmi2FreeInstanceTYPE *aFree = NULL;
+    fmi2ValueReference a_vr[MAXV];
+    size_t a_n = 0;
+    char *a_ident = NULL;
+    if (also) {
+        char *a_dir = strtok(also, ":");
+        a_ident = strtok(NULL, ":");
+        char *a_guid = strtok(NULL, ":"), *a_vrs = strtok(NULL, ":");
+        if (!a_dir || !a_ident || !a_guid || !a_vrs) return 4;
+        for (char *t2 = strtok(a_vrs, ","); t2 && a_n < MAXV; t2 = strtok(NULL, ",")) a_vr[a_n++] = (unsigned)atoi(t2);
+        char alib[4096], ares[4200];
+        snprintf(alib, sizeof alib, "%s/binaries/linux64/%s.so", a_dir, a_ident);
+        snprintf(ares, sizeof ares, "file://%s/resources", a_dir);
+        void *ah = dlopen(alib, RTLD_NOW | RTLD_LOCAL);
+        if (!ah) { printf("also dlopen failed: %s\n", dlerror()); return 4; }
+        fmi2InstantiateTYPE *aInst = (fmi2InstantiateTYPE *)dlsym(ah, "fmi2Instantiate");
+        fmi2SetupExperimentTYPE *aSetup = (fmi2SetupExperimentTYPE *)dlsym(ah, "fmi2SetupExperiment");
+        fmi2EnterInitializationModeTYPE *aEnter = (fmi2EnterInitializationModeTYPE *)dlsym(ah, "fmi2EnterInitializationMode");
+        fmi2ExitInitializationModeTYPE *aExit = (fmi2ExitInitializationModeTYPE *)dlsym(ah, "fmi2ExitInitializationMode");
+        aDoStep = (fmi2DoStepTYPE *)dlsym(ah, "fmi2DoStep");
+        aGetReal = (fmi2GetRealTYPE *)dlsym(ah, "fmi2GetReal");
+        aTerminate = (fmi2TerminateTYPE *)dlsym(ah, "fmi2Terminate");
+        aFree = (fmi2FreeInstanceTYPE *)dlsym(ah, "fmi2FreeInstance");
+        if (!aInst || !aSetup || !aEnter || !aExit || !aDoStep || !aGetReal || !aTerminate || !aFree) return 4;
+        ac = aInst("also", fmi2CoSimulation, a_guid, ares, &cb, fmi2False, fmi2False);
+        if (!ac) { printf("also instantiate returned NULL\n"); return 2; }
+        CHECK(aSetup(ac, fmi2False, 0.0, 0.0, fmi2False, 0.0));
+        CHECK(aEnter(ac));
+        CHECK(aExit(ac));
+    }
+
     double v[MAXV];
     double t = 0.0;
+    if (threaded) {
+        pthread_t th[MAXI];
+        step_job jobs[MAXI];
+        for (int k = 0; k < n_inst; ++k) {
+            jobs[k] = (step_job){DoStep, c[k], n_steps, h_step, fmi2OK};
+            pthread_create(&th[k], NULL, step_thread, &jobs[k]);
+        }
+        for (int k = 0; k < n_inst; ++k) {
+            pthread_join(th[k], NULL);
+            if (jobs[k].status > fmi2Warning) { printf("error threaded doStep -> %d\n", jobs[k].status); return 3; }
+        }
+        n_steps = 0; /* done */
+        state_check = 0;
+    }
     fmi2FMUstate mid = NULL;
     double at_end[MAXV];
     int mid_step = n_steps / 2;
@@ -100,6 +173,7 @@ int main(int argc, char **argv) {
     for (int i = 0; i < n_steps; ++i) {
         if (state_check && i == mid_step) { CHECK(GetFMUstate(c[0], &mid)); t_mid = t; }
         for (int k = 0; k < n_inst; ++k) CHECK(DoStep(c[k], t, h_step, fmi2True));
+        if (ac) CHECK(aDoStep(ac, t, h_step, fmi2True));
         t = (i + 1) * h_step;
         if (trace) {
             for (int k = 0; k < n_inst; ++k) {
@@ -143,6 +217,14 @@ int main(int argc, char **argv) {
         }
         CHECK(FreeFMUstate(c[0], &mid));
         printf("state_check %d\n", ok);
+    }
+    if (ac) {
+        CHECK(aGetReal(ac, a_vr, a_n, v));
+        printf("also %s", a_ident);
+        for (size_t j = 0; j < a_n; ++j) printf(" %.17g", v[j]);
+        printf("\n");
+        CHECK(aTerminate(ac));
+        aFree(ac);
     }
     for (int k = 0; k < n_inst; ++k) {
         CHECK(Terminate(c[k]));

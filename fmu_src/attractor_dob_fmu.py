@@ -1,0 +1,168 @@
+"""pythonfmu adapter of the controller: the FMU ``AttractorDOB`` (FMI 2.0 Co-Simulation).
+
+A variable table (:mod:`dobcore.fmu_variables`) plus ``do_step`` delegating to
+:class:`dobcore.controller.Controller`. The script's file name is unique to this project
+(pythonfmu FMUs whose scripts share a file name break each other in one process).
+
+Sampling: the controller samples at k*Ts whatever the communication step. ``do_step(t, h)``
+executes every sample k with t <= k*Ts < t + h (times compared with a tolerance of 1e-9 Ts),
+with the inputs as set before the call; a step shorter than Ts that contains no sample holds
+the outputs.
+
+Errors: nothing a user can cause escapes as a Python exception (pythonfmu would turn it into
+fmi2Fatal). A bad parameter, a non-finite input, a step that does not start at the current
+time, or a parameter set after initialisation logs the message with status error and sets
+``error_status`` to 1; the native loader of the FMU then returns fmi2Error for that call. The
+instance stays usable (fmi2Reset, fmi2FreeInstance).
+"""
+from __future__ import annotations
+
+import math
+import pickle
+
+from pythonfmu import Boolean, DefaultExperiment, Fmi2Causality, Fmi2Slave, Fmi2Variability, Integer, Real, String
+from pythonfmu.enums import Fmi2Initial, Fmi2Status
+
+from dobcore.controller import Controller
+from dobcore.errors import DobError
+from dobcore.fmu_variables import INPUTS, OUTPUTS, PARAMETERS, VARIABLES, params_from_values
+
+_TYPES = {"Real": Real, "Integer": Integer, "Boolean": Boolean, "String": String}
+_CAUSALITY = {"input": Fmi2Causality.input, "output": Fmi2Causality.output,
+              "parameter": Fmi2Causality.parameter, "local": Fmi2Causality.local}
+_VARIABILITY = {"fixed": Fmi2Variability.fixed, "continuous": Fmi2Variability.continuous,
+                "discrete": Fmi2Variability.discrete}
+
+
+class AttractorDOB(Fmi2Slave):
+    """Disturbance observer + reconstructed-attractor predictor + PD, two axes."""
+
+    author = "attractor-dob"
+    description = ("Disturbance observer with a reconstructed-attractor one-step disturbance "
+                   "predictor (Bando & Hori) and acceleration-level PD, two axes")
+    default_experiment = DefaultExperiment(start_time=0.0, stop_time=60.0, step_size=0.01)
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        self.modelName = "AttractorDOB"
+        for v in VARIABLES:
+            setattr(self, v.name, v.start)
+        self.error_status = 0
+        self._initialized = False
+        self._controller = None
+        self._start = 0.0
+        self._time = 0.0
+        for v in VARIABLES:
+            self._register(v)
+
+    # -- registration from the table ----------------------------------------------------
+    def _register(self, v):
+        kw = dict(causality=_CAUSALITY[v.causality], variability=_VARIABILITY[v.variability],
+                  description=v.description)
+        if v.causality in ("output", "local", "parameter"):
+            kw["initial"] = Fmi2Initial.exact
+        if v.causality == "parameter":
+            kw["setter"] = self._parameter_setter(v)
+        elif v.causality == "input":
+            kw["setter"] = self._input_setter(v)
+        self.register_variable(_TYPES[v.type](v.name, **kw))
+
+    def _parameter_setter(self, v):
+        def setter(value):
+            if self._initialized:
+                self._fail(f"parameter {v.name} cannot be set after initialisation "
+                           f"(it is fixed); call fmi2Reset first")
+                return
+            setattr(self, v.name, value)
+        return setter
+
+    def _input_setter(self, v):
+        def setter(value):
+            setattr(self, v.name, value)
+        return setter
+
+    def _fail(self, message: str) -> None:
+        self.error_status = 1
+        self.log(message, Fmi2Status.error)
+
+    # -- FMI life cycle ------------------------------------------------------------------
+    def setup_experiment(self, start_time, stop_time=None, tolerance=None):
+        self._start = float(start_time)
+        self._time = self._start
+
+    def exit_initialization_mode(self):
+        self.error_status = 0
+        try:
+            params = params_from_values({v.name: getattr(self, v.name) for v in PARAMETERS})
+            self._controller = Controller(params)
+        except DobError as exc:
+            self._fail(f"invalid parameter: {exc}")
+            return
+        except (TypeError, ValueError) as exc:
+            self._fail(f"invalid parameter: {exc}")
+            return
+        self._initialized = True
+        self._time = self._start
+        self._publish_initial()
+
+    def _publish_initial(self):
+        for v in OUTPUTS:
+            setattr(self, v.name, v.start)
+
+    def do_step(self, current_time: float, step_size: float) -> bool:
+        self.error_status = 0
+        ctrl = self._controller
+        if ctrl is None:
+            self._fail("doStep called before a successful initialisation")
+            return True
+        Ts = ctrl.params.Ts
+        tol = 1e-9 * Ts
+        if not (math.isfinite(step_size) and step_size >= 0.0):
+            self._fail(f"communication step {step_size!r} s is not allowed: a finite step >= 0")
+            return True
+        if abs(current_time - self._time) > tol:
+            self._fail(f"doStep at t = {current_time!r} s does not start at the current time "
+                       f"{self._time!r} s")
+            return True
+        end = current_time + step_size
+        t0 = self._start
+        try:
+            while t0 + ctrl.k * Ts < end - tol:
+                o = ctrl.sample(self.theta1, self.theta2, self.omega1, self.omega2,
+                                self.theta1_ref, self.theta2_ref)
+                self.tau1, self.tau2 = o.tau1, o.tau2
+                self.d_est1, self.d_est2 = o.d_est1, o.d_est2
+                self.d_fb1, self.d_fb2 = o.d_fb1, o.d_fb2
+                self.ref1, self.ref2 = o.ref1, o.ref2
+                self.predictor_ready = o.predictor_ready
+        except DobError as exc:
+            self._fail(str(exc))
+            return True
+        self._time = end
+        return True
+
+    # -- full state: the controller object, not only the registered variables --------------
+    def _get_fmu_state(self):
+        state = super()._get_fmu_state()
+        state["__internal__"] = pickle.dumps(
+            (self._controller, self._initialized, self._start, self._time, self.error_status))
+        return state
+
+    def _set_fmu_state(self, state):
+        state = dict(state)
+        internal = state.pop("__internal__", None)
+        initialized = self._initialized
+        self._initialized = False  # let the parameter setters restore the parameters
+        super()._set_fmu_state(state)
+        self._initialized = initialized
+        if internal is not None:
+            (self._controller, self._initialized, self._start, self._time,
+             self.error_status) = pickle.loads(internal)
+
+    @staticmethod
+    def _fmu_state_to_bytes(state) -> bytes:
+        return pickle.dumps(state)
+
+    @staticmethod
+    def _fmu_state_from_bytes(state: bytes):
+        return pickle.loads(state)

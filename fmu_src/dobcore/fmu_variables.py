@@ -1,0 +1,157 @@
+"""The controller FMU's variables: the one table that the slave registers, the modelDescription
+is completed from, and the harness connects by. No FMI import here: plain data.
+
+Value references are the positions in :data:`VARIABLES` (pythonfmu numbers variables in the
+order they are registered). Parameters map one-to-one onto fields of
+:class:`~dobcore.params.ControllerParams` (``field``) or of its ``attractor`` sub-object
+(``attractor.<field>``).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from .params import AttractorParams, ControllerParams
+
+__all__ = ["FmuVariable", "VARIABLES", "BY_NAME", "INPUTS", "OUTPUTS", "PARAMETERS",
+           "STATUS_VARIABLE", "value_reference", "params_from_values"]
+
+
+@dataclass(frozen=True)
+class FmuVariable:
+    """One FMU variable. ``type`` is Real, Integer, Boolean or String; ``field`` is the
+    ControllerParams path a parameter sets (None for inputs and outputs)."""
+
+    name: str
+    causality: str
+    type: str
+    description: str
+    unit: str | None = None
+    start: object = None
+    min: float | None = None
+    max: float | None = None
+    field: str | None = None
+
+    @property
+    def variability(self) -> str:
+        if self.causality == "parameter":
+            return "fixed"
+        if self.type == "Real":
+            return "continuous"
+        return "discrete"
+
+    @property
+    def initial(self) -> str | None:
+        if self.causality == "parameter":
+            return "exact"
+        if self.causality in ("output", "local"):
+            return "exact"
+        return None
+
+
+_C = ControllerParams()
+_A = AttractorParams()
+
+
+def _par(name, type_, description, unit=None, field=None, min=None, max=None):
+    field = field or name
+    obj, attr = (_A, field.split(".", 1)[1]) if field.startswith("attractor.") else (_C, field)
+    return FmuVariable(name, "parameter", type_, description, unit, getattr(obj, attr), min, max,
+                       field)
+
+
+VARIABLES: tuple[FmuVariable, ...] = (
+    # measured inputs and external references
+    FmuVariable("theta1", "input", "Real", "measured angle of link 1 from the downward vertical", "rad", 0.0),
+    FmuVariable("theta2", "input", "Real", "measured joint angle of link 2 relative to link 1", "rad", 0.0),
+    FmuVariable("omega1", "input", "Real", "measured rate of axis 1", "rad/s", 0.0),
+    FmuVariable("omega2", "input", "Real", "measured rate of axis 2", "rad/s", 0.0),
+    FmuVariable("theta1_ref", "input", "Real", "reference of axis 1 (used when ref_source = input)", "rad", 0.0),
+    FmuVariable("theta2_ref", "input", "Real", "reference of axis 2 (used when ref_source = input)", "rad", 0.0),
+    # outputs
+    FmuVariable("tau1", "output", "Real", "torque command of axis 1, held over the sample", "N.m", 0.0),
+    FmuVariable("tau2", "output", "Real", "torque command of axis 2 (0 when passive)", "N.m", 0.0),
+    FmuVariable("d_est1", "output", "Real", "DOB estimate of the disturbance on axis 1", "N.m", 0.0),
+    FmuVariable("d_est2", "output", "Real", "DOB estimate of the disturbance on axis 2", "N.m", 0.0),
+    FmuVariable("d_fb1", "output", "Real", "disturbance fed back on axis 1 (predicted or estimated)", "N.m", 0.0),
+    FmuVariable("d_fb2", "output", "Real", "disturbance fed back on axis 2 (0 when passive)", "N.m", 0.0),
+    FmuVariable("ref1", "output", "Real", "reference of axis 1 in use", "rad", 0.0),
+    FmuVariable("ref2", "output", "Real", "reference of axis 2 in use", "rad", 0.0),
+    FmuVariable("predictor_ready", "output", "Boolean",
+                "true once every actuated axis's predictor makes its own predictions", None, False),
+    # parameters: controller
+    _par("Ts", "Real", "controller sample time; the controller samples at k*Ts", "s", min=0.0),
+    _par("Jn1", "Real", "nominal inertia of axis 1, constant part (Jn1 + Jn1_cos cos theta2)", "kg.m2", min=0.0),
+    _par("Jn1_cos", "Real", "nominal inertia of axis 1, coefficient of cos theta2", "kg.m2"),
+    _par("Jn2", "Real", "nominal inertia of axis 2, constant part", "kg.m2", min=0.0),
+    _par("Jn2_cos", "Real", "nominal inertia of axis 2, coefficient of cos theta2", "kg.m2"),
+    _par("dob_cutoff", "Real", "DOB low-pass cutoff g", "rad/s", min=0.0),
+    _par("kp1", "Real", "PD stiffness of axis 1 (acceleration level)", "1/s2", min=0.0),
+    _par("kd1", "Real", "PD damping of axis 1 (acceleration level)", "1/s", min=0.0),
+    _par("kp2", "Real", "PD stiffness of axis 2", "1/s2", min=0.0),
+    _par("kd2", "Real", "PD damping of axis 2", "1/s", min=0.0),
+    _par("tau_max1", "Real", "torque limit of axis 1", "N.m", min=0.0),
+    _par("tau_max2", "Real", "torque limit of axis 2", "N.m", min=0.0),
+    _par("actuated1", "Boolean", "axis 1 is actuated"),
+    _par("actuated2", "Boolean", "axis 2 is actuated (the paper leaves it passive)"),
+    _par("ref_source", "String", "reference source: internal (sine with ramp-in) or input"),
+    _par("ref_amp1", "Real", "amplitude of the internal sine reference of axis 1", "rad", min=0.0),
+    _par("ref_freq1", "Real", "frequency of the internal sine reference of axis 1", "Hz", min=0.0),
+    _par("ref_amp2", "Real", "amplitude of the internal sine reference of axis 2", "rad", min=0.0),
+    _par("ref_freq2", "Real", "frequency of the internal sine reference of axis 2", "Hz", min=0.0),
+    _par("ref_ramp", "Real", "ramp-in time of the internal references (smoothstep)", "s", min=0.0),
+    _par("predictor", "String",
+         "fed-back disturbance: none | estimate | linear | attractor | attractor_literal"),
+    # parameters: attractor predictor
+    _par("q", "Integer", "embedding dimension", field="attractor.q", min=1),
+    _par("tau", "Real", "embedding delay (a whole multiple of Ts)", "s", field="attractor.tau", min=0.0),
+    _par("N", "Integer", "number of nearest neighbours (>= q + 1)", field="attractor.N", min=2),
+    _par("library_size", "Integer", "cap of the sliding attractor library (points)",
+         field="attractor.library_size", min=1),
+    _par("ridge", "Real", "ridge regularisation relative to the trace of the scatter matrix",
+         field="attractor.ridge", min=0.0),
+    _par("expansion", "String", "centroid | nearest (eq. 4 as printed)", field="attractor.expansion"),
+    _par("shrink_to", "String", "persistence | zero: what the ridge pulls the local map toward",
+         field="attractor.shrink_to"),
+    _par("theiler", "Real", "Theiler window (a whole multiple of Ts)", "s", field="attractor.theiler",
+         min=0.0),
+    _par("gate", "Real", "distance gate in global standard deviations (0 = off)",
+         field="attractor.gate", min=0.0),
+    _par("min_library", "Integer", "library points before the predictor switches on",
+         field="attractor.min_library", min=1),
+    _par("search", "String", "tracking (O(N) per sample) | exact (scan the library)",
+         field="attractor.search"),
+    _par("reseed_every", "Integer", "samples between exact neighbour re-seeds (0 = automatic)",
+         field="attractor.reseed_every", min=0),
+    _par("solver", "String", "normal (closed form) | lstsq (SVD)", field="attractor.solver"),
+    # status for the native loader: nonzero after a call that failed (fmi2Error)
+    FmuVariable("error_status", "local", "Integer",
+                "1 when the last call failed (the loader returns fmi2Error then); 0 otherwise",
+                None, 0),
+)
+
+BY_NAME = {v.name: v for v in VARIABLES}
+INPUTS = tuple(v for v in VARIABLES if v.causality == "input")
+OUTPUTS = tuple(v for v in VARIABLES if v.causality == "output")
+PARAMETERS = tuple(v for v in VARIABLES if v.causality == "parameter")
+STATUS_VARIABLE = BY_NAME["error_status"]
+
+
+def value_reference(name: str) -> int:
+    """Value reference of a variable (its position in :data:`VARIABLES`)."""
+    for i, v in enumerate(VARIABLES):
+        if v.name == name:
+            return i
+    raise KeyError(f"the controller FMU has no variable {name!r}")
+
+
+def params_from_values(values: dict) -> ControllerParams:
+    """ControllerParams from a {parameter name: value} mapping (FMU names)."""
+    from dataclasses import replace
+    top, att = {}, {}
+    for name, value in values.items():
+        field = BY_NAME[name].field
+        if field.startswith("attractor."):
+            att[field.split(".", 1)[1]] = value
+        else:
+            top[field] = value
+    return replace(ControllerParams(), attractor=replace(AttractorParams(), **att), **top)

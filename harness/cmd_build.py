@@ -1,0 +1,66 @@
+"""``attractor-dob build``: write every FMU (and the SSP) into dist/, validated.
+
+``build`` compiles the plant FMU from its C sources, builds the controller FMU with pythonfmu
+plus the native loader, completes its modelDescription from the variable table, writes the
+SSP when its writer is present, and runs fmpy's validator on each FMU (a problem is an error).
+"""
+from __future__ import annotations
+
+import argparse
+import importlib.util
+from pathlib import Path
+
+__all__ = ["register", "build_all", "REPO", "DIST"]
+
+REPO = Path(__file__).resolve().parent.parent
+DIST = REPO / "dist"
+CONTROLLER_SCRIPT = REPO / "fmu_src" / "attractor_dob_fmu.py"
+CORE_PACKAGE = REPO / "fmu_src" / "dobcore"
+
+
+def build_controller(dist: Path) -> Path:
+    from harness.build_controller import build_controller_fmu
+    from harness.controller_description import patch_model_description
+    return build_controller_fmu(CONTROLLER_SCRIPT, [CORE_PACKAGE], dist,
+                                model_description_patch=patch_model_description)
+
+
+def build_plant(dist: Path) -> Path:
+    from harness.build_plant import build_plant_fmu
+    return build_plant_fmu(dist)
+
+
+def build_all(dist: Path = DIST, *, quiet: bool = False) -> list[Path]:
+    """Build the FMUs (and the SSP when available) into ``dist``; return the paths written."""
+    from fmpy.validation import validate_fmu
+
+    dist = Path(dist)
+    dist.mkdir(parents=True, exist_ok=True)
+    written = []
+    for label, fn in (("plant", build_plant), ("controller", build_controller)):
+        path = fn(dist)
+        problems = validate_fmu(str(path))
+        if problems:
+            raise RuntimeError(f"{path.name} does not validate:\n" + "\n".join(problems))
+        if not quiet:
+            print(f"built {label}: {path} (validated)")
+        written.append(path)
+    if importlib.util.find_spec("harness.ssp") is not None:
+        from harness.ssp import write_ssp
+        path = write_ssp(dist)
+        if not quiet:
+            print(f"built SSP: {path}")
+        written.append(path)
+    return written
+
+
+def _run(args) -> int:
+    build_all(Path(args.dist))
+    return 0
+
+
+def register(sub) -> None:
+    p = sub.add_parser("build", help="build the FMUs and the SSP into dist/ and validate them",
+                       description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--dist", default=str(DIST), help="output folder (default: %(default)s)")
+    p.set_defaults(func=_run)

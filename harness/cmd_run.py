@@ -1,0 +1,133 @@
+"""``attractor-dob run SCENARIO --out DIR``: co-simulate a scenario's modes, write the report.
+
+SCENARIO is a built-in name (paper, friction, ts-sweep) or a TOML file; ``--set
+section.key=value`` overrides any setting (e.g. ``--set controller.q=4``). Engines:
+
+harness    (default) the two FMUs in dist/ on the fmpy master of ``harness/master.py``
+reference  the plain-Python reference loop (no FMU; the ground truth of the harness)
+fmpy-ssp   dist/ClosedLoop.ssp through fmpy's SSP runner (Jacobi order)
+libcosim   dist/ClosedLoop.ssp through libcosimpy (Jacobi order)
+
+Outputs under DIR: metrics.json, one CSV per run (time first), PNG figures, report.md.
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+from tqdm import tqdm
+
+from .scenarios import ScenarioError, load_scenario, plant_params
+
+__all__ = ["register", "run_scenario", "ENGINES"]
+
+ENGINES = ("harness", "reference", "fmpy-ssp", "libcosim")
+
+
+def _reference_runner(scenario):
+    from dobcore.fmu_variables import params_from_values
+    from .reference_loop import run_reference_loop
+
+    def run(ctrl, plant):
+        x0 = tuple(plant.get(k, v) for k, v in zip(
+            ("theta1_0", "theta2_0", "omega1_0", "omega2_0"), scenario.x0))
+        return run_reference_loop(params_from_values(ctrl), plant_params(plant),
+                                  t_end=scenario.t_end,
+                                  solver_step=plant.get("solver_step", scenario.solver_step),
+                                  x0=x0)
+    return run
+
+
+def _harness_runner(scenario, dist: Path):
+    from .master import CosimSession
+    session = CosimSession(dist)
+
+    def run(ctrl, plant):
+        return session.run(ctrl, plant, t_end=scenario.t_end, master=scenario.master,
+                           comm_divisor=scenario.comm_divisor, x0=scenario.x0,
+                           solver_step=scenario.solver_step)
+    return run
+
+
+def run_scenario(scenario, out: Path, *, engine: str = "harness", dist: Path | None = None,
+                 progress: bool = True) -> dict:
+    """Run every (variant, mode) of ``scenario`` and write the outputs; return metrics.json."""
+    from .metrics import compute_metrics
+    from .report import write_outputs
+    from .cmd_build import DIST
+
+    dist = Path(dist or DIST)
+    if engine == "reference":
+        runner = _reference_runner(scenario)
+    elif engine == "harness":
+        runner = _harness_runner(scenario, dist)
+    elif engine in ("fmpy-ssp", "libcosim"):
+        from .engines import scenario_runner
+        runner = scenario_runner(engine, scenario, dist)
+    else:
+        raise ScenarioError(f"--engine {engine!r}: allowed {', '.join(ENGINES)}")
+    runs = list(scenario.runs())
+    records, metrics, errors, timings = {}, {}, {}, {}
+    bar = tqdm(runs, desc=f"{scenario.name}", unit="run", disable=not progress)
+    for label, mode, ctrl, plant in bar:
+        key = f"{label}/{mode}" if label else mode
+        bar.set_postfix_str(key)
+        t0 = time.perf_counter()
+        res = runner(ctrl, plant)
+        timings[key] = time.perf_counter() - t0
+        records[key] = res.data
+        if res.error:
+            errors[key] = res.error
+        from dobcore.fmu_variables import params_from_values
+        p = params_from_values(ctrl)
+        metrics[key] = compute_metrics(res.data, metrics_from=scenario.metrics_from,
+                                       t_end=scenario.t_end, ref_freq=p.ref_freq1,
+                                       tau_max=p.tau_max1, error=res.error)
+    return write_outputs(out, scenario, records, metrics, errors, engine=engine, timings=timings)
+
+
+def _run(args) -> int:
+    try:
+        sets = list(args.set or [])
+        if args.master:
+            sets.append(f"scenario.master={args.master}")
+        if args.modes:
+            sets.append("scenario.modes=[" + ", ".join(f'"{m}"' for m in args.modes) + "]")
+        scenario = load_scenario(args.scenario, sets)
+    except ScenarioError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    engine = args.engine
+    if engine == "harness" and not _fmus_present(Path(args.dist)):
+        print(f"note: no FMUs in {args.dist}; run `attractor-dob build` first. Using the "
+              f"reference engine.", file=sys.stderr)
+        engine = "reference"
+    doc = run_scenario(scenario, Path(args.out), engine=engine, dist=Path(args.dist))
+    print(f"wrote {Path(args.out) / 'report.md'}")
+    for key, m in doc["modes"].items():
+        e = m["theta1_rms_error"]
+        print(f"  {key:28s} theta1 RMS error {e * 1e3 if e == e else float('nan'):8.3f} mrad"
+              f"{'  DIVERGED' if m['diverged'] else ''}")
+    return 1 if doc["errors"] and args.strict else 0
+
+
+def _fmus_present(dist: Path) -> bool:
+    return (dist / "AttractorDOB.fmu").is_file() and (dist / "DoublePendulum.fmu").is_file()
+
+
+def register(sub) -> None:
+    from .cmd_build import DIST
+    p = sub.add_parser("run", help="co-simulate a scenario and write metrics, figures, report",
+                       description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("scenario", help="paper | friction | ts-sweep | path/to/scenario.toml")
+    p.add_argument("--out", required=True, help="output folder")
+    p.add_argument("--set", action="append", metavar="SECTION.KEY=VALUE",
+                   help="override a setting, e.g. --set controller.q=4 (repeatable)")
+    p.add_argument("--modes", nargs="+", help="run only these modes")
+    p.add_argument("--master", choices=("gauss-seidel", "jacobi"), help="master ordering")
+    p.add_argument("--engine", choices=ENGINES, default="harness", help="default: %(default)s")
+    p.add_argument("--dist", default=str(DIST), help="folder with the FMUs (default: %(default)s)")
+    p.add_argument("--strict", action="store_true", help="exit 1 when a run failed")
+    p.set_defaults(func=_run)

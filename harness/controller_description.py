@@ -1,0 +1,90 @@
+"""Completes the controller FMU's modelDescription.xml from the variable table.
+
+pythonfmu writes names, causalities and start values; this adds what a host needs beyond that:
+units (with a UnitDefinitions block), min/max, the FMU-state capabilities, the true
+``needsExecutionTool`` (the FMU runs on an external Python installation, so: true), and a
+complete ModelStructure. The table is :data:`dobcore.fmu_variables.VARIABLES`, the same one
+the slave registers from, so the XML cannot drift from the code.
+
+ModelStructure: outputs change only inside fmi2DoStep (a sampled controller has no direct
+feedthrough at a communication point), so every ``Outputs/Unknown`` has ``dependencies=""``.
+Outputs are ``initial="calculated"`` at the end of initialisation (zero torque and feedback,
+the reference at the start time), so they are listed in ``InitialUnknowns``; ``ref1``/``ref2``
+depend there on ``theta1_ref``/``theta2_ref`` (used when ``ref_source = input``).
+"""
+from __future__ import annotations
+
+import xml.etree.ElementTree as ET
+
+from dobcore.fmu_variables import VARIABLES, value_reference
+
+__all__ = ["patch_model_description", "UNITS"]
+
+#: SI base-unit exponents of every unit the controller uses.
+UNITS = {
+    "rad": {"rad": "1"},
+    "rad/s": {"rad": "1", "s": "-1"},
+    "N.m": {"kg": "1", "m": "2", "s": "-2"},
+    "kg.m2": {"kg": "1", "m": "2"},
+    "s": {"s": "1"},
+    "Hz": {"s": "-1"},
+    "1/s": {"s": "-1"},
+    "1/s2": {"s": "-2"},
+}
+
+_INITIAL_DEPENDS = {"ref1": "theta1_ref", "ref2": "theta2_ref"}
+
+
+def patch_model_description(xml_text: str) -> str:
+    root = ET.fromstring(xml_text)
+    cs = root.find("CoSimulation")
+    cs.set("needsExecutionTool", "true")
+    cs.set("canHandleVariableCommunicationStepSize", "true")
+    cs.set("canGetAndSetFMUstate", "true")
+    cs.set("canSerializeFMUstate", "true")
+    root.set("description", root.get("description", "AttractorDOB controller"))
+
+    # UnitDefinitions must come before ModelVariables (and after LogCategories? no: the
+    # schema order is UnitDefinitions, TypeDefinitions, LogCategories, DefaultExperiment, ...)
+    for old in root.findall("UnitDefinitions"):
+        root.remove(old)
+    used = sorted({v.unit for v in VARIABLES if v.unit})
+    units = ET.Element("UnitDefinitions")
+    for name in used:
+        u = ET.SubElement(units, "Unit", name=name)
+        ET.SubElement(u, "BaseUnit", UNITS[name])
+    children = list(root)
+    first = next(i for i, c in enumerate(children) if c.tag not in ("CoSimulation", "ModelExchange"))
+    root.insert(first, units)
+
+    svs = root.find("ModelVariables").findall("ScalarVariable")
+    if [sv.get("name") for sv in svs] != [v.name for v in VARIABLES]:
+        raise RuntimeError("pythonfmu registered the variables in another order than the table")
+    for i, (sv, v) in enumerate(zip(svs, VARIABLES)):
+        if int(sv.get("valueReference")) != value_reference(v.name):
+            raise RuntimeError(f"value reference of {v.name} is not its table position")
+        typed = sv[0]
+        if v.unit and v.type == "Real":
+            typed.set("unit", v.unit)
+        if v.min is not None and v.type in ("Real", "Integer"):
+            typed.set("min", repr(v.min) if v.type == "Real" else str(int(v.min)))
+        if v.max is not None and v.type in ("Real", "Integer"):
+            typed.set("max", repr(v.max) if v.type == "Real" else str(int(v.max)))
+        if v.causality == "output":
+            sv.set("initial", "calculated")
+            typed.attrib.pop("start", None)
+
+    index = {v.name: i + 1 for i, v in enumerate(VARIABLES)}
+    old = root.find("ModelStructure")
+    root.remove(old)
+    ms = ET.SubElement(root, "ModelStructure")
+    outs = ET.SubElement(ms, "Outputs")
+    inits = ET.SubElement(ms, "InitialUnknowns")
+    for v in VARIABLES:
+        if v.causality == "output":
+            ET.SubElement(outs, "Unknown", index=str(index[v.name]), dependencies="")
+            dep = _INITIAL_DEPENDS.get(v.name)
+            ET.SubElement(inits, "Unknown", index=str(index[v.name]),
+                          dependencies=str(index[dep]) if dep else "")
+    ET.indent(root)
+    return '<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(root, encoding="unicode")

@@ -1,0 +1,111 @@
+"""Writes a scenario's outputs: metrics.json, one CSV per run, figures and report.md."""
+from __future__ import annotations
+
+import csv
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+
+from . import plots
+from .metrics import METRIC_KEYS
+
+__all__ = ["write_csv", "write_outputs"]
+
+
+def write_csv(data: dict, path: Path) -> Path:
+    """The per-sample record as CSV, time first (as fmpy writes results)."""
+    names = ["time"] + [k for k in data if k != "time"]
+    with open(path, "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(names)
+        cols = [np.asarray(data[k]) for k in names]
+        for row in zip(*cols):
+            w.writerow([repr(float(v)) for v in row])
+    return Path(path)
+
+
+def _jsonable(v):
+    if isinstance(v, float) and not math.isfinite(v):
+        return None
+    if isinstance(v, (np.floating,)):
+        return _jsonable(float(v))
+    if isinstance(v, (np.integer,)):
+        return int(v)
+    if isinstance(v, (np.bool_,)):
+        return bool(v)
+    if isinstance(v, dict):
+        return {k: _jsonable(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple)):
+        return [_jsonable(x) for x in v]
+    return v
+
+
+def _fmt(v, scale=1.0):
+    if v is None or (isinstance(v, float) and not math.isfinite(v)):
+        return "-"
+    if isinstance(v, bool):
+        return "yes" if v else "no"
+    return f"{v * scale:.3g}"
+
+
+def write_outputs(out: Path, scenario, records: dict, metrics: dict, errors: dict,
+                  *, engine: str, timings: dict) -> dict:
+    """Write everything under ``out``; return the metrics document."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    doc = {"scenario": scenario.name, "engine": engine, "settings": scenario.settings(),
+           "modes": metrics, "errors": errors, "wall_time_s": timings}
+    (out / "metrics.json").write_text(json.dumps(_jsonable(doc), indent=2) + "\n")
+    for key, data in records.items():
+        write_csv(data, out / f"{key.replace('/', '_')}.csv")
+
+    figs = []
+    lo = scenario.metrics_from
+    hi = scenario.t_end
+    groups = {}
+    for key in records:
+        label = key.rsplit("/", 1)[0] if "/" in key else ""
+        groups.setdefault(label, {})[key] = records[key]
+    for label, recs in groups.items():
+        suffix = f"_{label.replace('=', '').replace('/', '_')}" if label else ""
+        figs.append(plots.plot_angles(recs, out / f"angles{suffix}.png"))
+        figs.append(plots.plot_disturbance(recs, out / f"disturbance{suffix}.png",
+                                           window=(lo, min(hi, lo + 3.0))))
+        att = next((k for k in recs if k.endswith("attractor")), None)
+        if att is not None:
+            ctrl = dict(scenario.controller)
+            Ts = float(ctrl.get("Ts", 0.01))
+            lag = int(round(float(ctrl.get("tau", 0.08)) / Ts))
+            d = recs[att]
+            sel = d["time"] >= lo
+            figs.append(plots.plot_attractor(d["d_est1"][sel], lag, out / f"attractor{suffix}.png",
+                                             title=f"reconstructed attractor of d_est1 "
+                                                   f"({att}, q = 3, lag = {lag} samples)"))
+        figs.append(plots.plot_metric_bars({k: metrics[k] for k in recs}, out / f"metrics{suffix}.png"))
+
+    lines = [f"# Scenario `{scenario.name}`", "",
+             f"Engine: `{engine}`; master: `{scenario.master}`; {scenario.t_end:g} s per run, "
+             f"metrics over {scenario.metrics_from:g}..{scenario.t_end:g} s.", "",
+             "## Metrics", "",
+             "| run | theta1 RMS err (mrad) | theta1 max err (mrad) | NRMSE vs true d | "
+             "NRMSE vs next estimate | theta2 irregularity (rad) | theta2 revolutions | "
+             "torque chatter | saturated | diverged | wall time (s) |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
+    for key, m in metrics.items():
+        lines.append(
+            f"| {key} | {_fmt(m['theta1_rms_error'], 1e3)} | {_fmt(m['theta1_max_error'], 1e3)} | "
+            f"{_fmt(m['prediction_nrmse_true'])} | {_fmt(m['prediction_nrmse_estimate'])} | "
+            f"{_fmt(m['theta2_irregularity'])} | {_fmt(m['theta2_revolutions'])} | "
+            f"{_fmt(m['torque_chatter'])} | {_fmt(m['saturated'])} | {_fmt(m['diverged'])} | "
+            f"{timings.get(key, float('nan')):.2f} |")
+    if errors:
+        lines += ["", "## Errors", ""] + [f"- `{k}`: {v}" for k, v in errors.items()]
+    lines += ["", "Metric definitions: see `harness/metrics.py` and the README.", "",
+              "## Figures", ""]
+    lines += [f"![{p.stem}]({p.name})" for p in figs]
+    lines += ["", "## Settings", "", "```json", json.dumps(_jsonable(scenario.settings()), indent=2),
+              "```", ""]
+    (out / "report.md").write_text("\n".join(lines))
+    return doc

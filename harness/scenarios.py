@@ -1,0 +1,267 @@
+"""Scenarios as small data objects, loaded from TOML and overridable with ``--set``.
+
+A scenario file has these tables (every key optional except ``scenario.name``)::
+
+    [scenario]            name, t_end (s), metrics_from (s), modes (list), master
+                          ("gauss-seidel" | "jacobi"), comm_divisor (communication steps
+                          per controller sample, >= 1), solver_step (s), x0 (4 floats)
+    [controller]          controller FMU parameters by their FMU names (Ts, dob_cutoff, q, ...)
+    [plant]               plant parameters by their FMU names (m1, b2, fc1, Jm1, ...)
+    [modes.<mode>]        controller overrides for one mode; a mode's ``predictor`` defaults to
+                          its own name (none, estimate, linear, attractor, attractor_literal)
+    [[variants]]          optional list of runs of the whole mode set, each a table with a
+                          ``label`` and ``controller`` / ``plant`` overrides (the ts-sweep)
+
+Unknown tables or keys, wrong types and bad values raise :class:`ScenarioError` naming the key,
+before any FMU is loaded.
+"""
+from __future__ import annotations
+
+import copy
+import math
+import tomllib
+from dataclasses import dataclass, field, fields, replace
+from pathlib import Path
+
+from dobcore.errors import DobError
+from dobcore.fmu_variables import PARAMETERS, params_from_values
+from dobcore.params import PREDICTOR_KINDS
+from plant_model.reference import PlantParams
+
+__all__ = ["Scenario", "ScenarioError", "load_scenario", "builtin_scenarios", "apply_set",
+           "SCENARIO_DIR"]
+
+SCENARIO_DIR = Path(__file__).resolve().parent / "scenario_files"
+_CONTROLLER_KEYS = {p.name: p for p in PARAMETERS}
+_PLANT_KEYS = {f.name for f in fields(PlantParams)} | {
+    "theta1_0", "theta2_0", "omega1_0", "omega2_0", "solver_step"}
+_MASTERS = ("gauss-seidel", "jacobi")
+
+
+class ScenarioError(ValueError):
+    """A scenario file or ``--set`` value is wrong; the message names the key."""
+
+
+@dataclass(frozen=True)
+class Variant:
+    label: str
+    controller: dict = field(default_factory=dict)
+    plant: dict = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """One study: a set of modes run on one plant, optionally for several variants."""
+
+    name: str
+    t_end: float = 60.0
+    metrics_from: float = 30.0
+    modes: tuple = ("none", "estimate", "linear", "attractor", "attractor_literal")
+    master: str = "gauss-seidel"
+    comm_divisor: int = 1
+    solver_step: float = 0.25e-3
+    x0: tuple = (0.0, 0.0, 0.0, 0.0)
+    controller: dict = field(default_factory=dict)
+    plant: dict = field(default_factory=dict)
+    mode_overrides: dict = field(default_factory=dict)
+    variants: tuple = ()
+
+    # -- what a run needs ---------------------------------------------------------------
+    def runs(self):
+        """Yield ``(variant_label, mode, controller_values, plant_values)`` for every run;
+        the label is "" when the scenario has no variants."""
+        for var in self.variants or (Variant(""),):
+            for mode in self.modes:
+                ctrl = dict(self.controller)
+                ctrl.update(var.controller)
+                ctrl.setdefault("predictor", mode if mode in PREDICTOR_KINDS else "attractor")
+                if mode in PREDICTOR_KINDS:
+                    ctrl["predictor"] = mode
+                ctrl.update(self.mode_overrides.get(mode, {}))
+                plant = dict(self.plant)
+                plant.update(var.plant)
+                yield var.label, mode, ctrl, plant
+
+    def settings(self) -> dict:
+        """Plain-data view for metrics.json and reports."""
+        return {
+            "t_end": self.t_end, "metrics_from": self.metrics_from, "modes": list(self.modes),
+            "master": self.master, "comm_divisor": self.comm_divisor,
+            "solver_step": self.solver_step, "x0": list(self.x0),
+            "controller": dict(self.controller), "plant": dict(self.plant),
+            "mode_overrides": copy.deepcopy(self.mode_overrides),
+            "variants": [{"label": v.label, "controller": v.controller, "plant": v.plant}
+                         for v in self.variants],
+        }
+
+    def validate(self) -> "Scenario":
+        """Check every value (types, ranges, and that each run's controller and plant
+        parameters are valid); raise :class:`ScenarioError` naming the key."""
+        _num("scenario.t_end", self.t_end, positive=True)
+        _num("scenario.metrics_from", self.metrics_from)
+        if not 0 <= self.metrics_from < self.t_end:
+            raise ScenarioError(f"scenario.metrics_from = {self.metrics_from!r} must lie in "
+                                f"[0, t_end = {self.t_end}) s")
+        _num("scenario.solver_step", self.solver_step, positive=True)
+        if self.master not in _MASTERS:
+            raise ScenarioError(f"scenario.master = {self.master!r}: allowed {', '.join(_MASTERS)}")
+        if not isinstance(self.comm_divisor, int) or isinstance(self.comm_divisor, bool) \
+                or self.comm_divisor < 1:
+            raise ScenarioError(f"scenario.comm_divisor = {self.comm_divisor!r}: a whole number >= 1")
+        if not self.modes:
+            raise ScenarioError("scenario.modes is empty: give at least one mode")
+        for m in self.modes:
+            if m not in PREDICTOR_KINDS and "predictor" not in self.mode_overrides.get(m, {}):
+                raise ScenarioError(f"scenario.modes: {m!r} is neither a predictor kind "
+                                    f"({', '.join(PREDICTOR_KINDS)}) nor a mode with a "
+                                    f"[modes.{m}] predictor setting")
+        if len(self.x0) != 4:
+            raise ScenarioError(f"scenario.x0 = {list(self.x0)!r}: four numbers")
+        for i, v in enumerate(self.x0):
+            _num(f"scenario.x0[{i}]", v)
+        for label, mode, ctrl, plant in self.runs():
+            where = f" (mode {mode}{', variant ' + label if label else ''})"
+            try:
+                params_from_values(ctrl).validate()
+            except DobError as exc:
+                raise ScenarioError(f"controller.{exc.name}: {exc}{where}") from None
+            try:
+                plant_params(plant)
+            except ValueError as exc:
+                raise ScenarioError(f"plant: {exc}{where}") from None
+        return self
+
+
+def plant_params(values: dict) -> PlantParams:
+    """PlantParams from plant-table values (initial state and solver step are not fields)."""
+    names = {f.name for f in fields(PlantParams)}
+    return PlantParams(**{k: float(v) for k, v in values.items() if k in names})
+
+
+def _num(key, value, positive=False):
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        raise ScenarioError(f"{key} = {value!r}: a finite number is required")
+    if positive and value <= 0:
+        raise ScenarioError(f"{key} = {value!r}: must be > 0")
+
+
+def _check_type(key, value, expected):
+    ok = {"Real": lambda v: isinstance(v, (int, float)) and not isinstance(v, bool),
+          "Integer": lambda v: isinstance(v, int) and not isinstance(v, bool),
+          "Boolean": lambda v: isinstance(v, bool),
+          "String": lambda v: isinstance(v, str)}[expected]
+    if not ok(value):
+        raise ScenarioError(f"{key} = {value!r}: expected {expected.lower()}")
+
+
+def _controller_table(table: dict, where: str) -> dict:
+    out = {}
+    for k, v in table.items():
+        if k not in _CONTROLLER_KEYS:
+            raise ScenarioError(f"{where}.{k}: unknown controller parameter (known: "
+                                f"{', '.join(sorted(_CONTROLLER_KEYS))})")
+        _check_type(f"{where}.{k}", v, _CONTROLLER_KEYS[k].type)
+        out[k] = float(v) if _CONTROLLER_KEYS[k].type == "Real" else v
+    return out
+
+
+def _plant_table(table: dict, where: str) -> dict:
+    out = {}
+    for k, v in table.items():
+        if k not in _PLANT_KEYS:
+            raise ScenarioError(f"{where}.{k}: unknown plant parameter (known: "
+                                f"{', '.join(sorted(_PLANT_KEYS))})")
+        _num(f"{where}.{k}", v)
+        out[k] = float(v)
+    return out
+
+
+_SCENARIO_KEYS = {"name": str, "t_end": float, "metrics_from": float, "modes": list,
+                  "master": str, "comm_divisor": int, "solver_step": float, "x0": list,
+                  "description": str}
+
+
+def from_dict(data: dict) -> Scenario:
+    """Build and validate a Scenario from parsed TOML data."""
+    data = copy.deepcopy(data)
+    unknown = set(data) - {"scenario", "controller", "plant", "modes", "variants"}
+    if unknown:
+        raise ScenarioError(f"unknown table(s) {sorted(unknown)}: allowed scenario, controller, "
+                            f"plant, modes, variants")
+    sc = data.get("scenario", {})
+    kw = {}
+    for k, v in sc.items():
+        if k not in _SCENARIO_KEYS:
+            raise ScenarioError(f"scenario.{k}: unknown key (known: {', '.join(_SCENARIO_KEYS)})")
+        want = _SCENARIO_KEYS[k]
+        if want is float:
+            _num(f"scenario.{k}", v)
+            v = float(v)
+        elif want is int and (not isinstance(v, int) or isinstance(v, bool)):
+            raise ScenarioError(f"scenario.{k} = {v!r}: expected a whole number")
+        elif want in (str, list) and not isinstance(v, want):
+            raise ScenarioError(f"scenario.{k} = {v!r}: expected {want.__name__}")
+        if k == "description":
+            continue
+        kw[k] = tuple(v) if want is list else v
+    if "name" not in kw:
+        raise ScenarioError("scenario.name is missing")
+    kw["controller"] = _controller_table(data.get("controller", {}), "controller")
+    kw["plant"] = _plant_table(data.get("plant", {}), "plant")
+    kw["mode_overrides"] = {m: _controller_table(t, f"modes.{m}")
+                            for m, t in data.get("modes", {}).items()}
+    variants = []
+    for i, v in enumerate(data.get("variants", [])):
+        extra = set(v) - {"label", "controller", "plant"}
+        if extra:
+            raise ScenarioError(f"variants[{i}]: unknown key(s) {sorted(extra)}")
+        variants.append(Variant(str(v.get("label", f"variant{i}")),
+                                _controller_table(v.get("controller", {}), f"variants[{i}].controller"),
+                                _plant_table(v.get("plant", {}), f"variants[{i}].plant")))
+    kw["variants"] = tuple(variants)
+    return Scenario(**kw).validate()
+
+
+def _parse_value(text: str):
+    try:
+        return tomllib.loads(f"v = {text}")["v"]
+    except tomllib.TOMLDecodeError:
+        return text  # a bare word: a string
+
+
+def apply_set(data: dict, assignments) -> dict:
+    """Apply ``section.key=value`` overrides (TOML values; bare words are strings)."""
+    data = copy.deepcopy(data)
+    for a in assignments or ():
+        if "=" not in a:
+            raise ScenarioError(f"--set {a!r}: expected section.key=value")
+        path, text = a.split("=", 1)
+        parts = path.strip().split(".")
+        if len(parts) < 2:
+            raise ScenarioError(f"--set {a!r}: the key needs its section, e.g. controller.q=4")
+        node = data
+        for p in parts[:-1]:
+            node = node.setdefault(p, {})
+            if not isinstance(node, dict):
+                raise ScenarioError(f"--set {a!r}: {p} is not a table")
+        node[parts[-1]] = _parse_value(text.strip())
+    return data
+
+
+def builtin_scenarios() -> dict[str, Path]:
+    return {p.stem: p for p in sorted(SCENARIO_DIR.glob("*.toml"))}
+
+
+def load_scenario(name_or_path: str, assignments=()) -> Scenario:
+    """A built-in scenario by name (paper, friction, ts-sweep) or a TOML file by path, with
+    ``--set`` overrides applied."""
+    known = builtin_scenarios()
+    path = known.get(name_or_path, Path(name_or_path))
+    if not path.is_file():
+        raise ScenarioError(f"scenario {name_or_path!r}: neither a built-in scenario "
+                            f"({', '.join(known)}) nor a TOML file")
+    try:
+        data = tomllib.loads(path.read_text())
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(f"{path}: not valid TOML: {exc}") from None
+    return from_dict(apply_set(data, assignments))
