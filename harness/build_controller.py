@@ -118,7 +118,7 @@ def compile_loader(output: Path, *, python_include: str | os.PathLike | None = N
     return output
 
 
-def loader_cfg_text(info: Mapping, require: Iterable[str]) -> str:
+def loader_cfg_text(info: Mapping, require: Iterable[str], error_status_vr: int | None = None) -> str:
     lines = [
         "# Python recorded by harness/build_controller.py for the FMU's native loader.",
         f"# Override at run time with {ENV_PYTHON}=/path/to/python (and optionally {ENV_LIBPYTHON}).",
@@ -128,7 +128,62 @@ def loader_cfg_text(info: Mapping, require: Iterable[str]) -> str:
     ]
     lines += [f"site={p}" for p in info["site"]]
     lines += [f"require={m}" for m in require]
+    if error_status_vr is not None:
+        lines += ["# value reference of the slave's Integer error flag (dobcore.fmu_variables): after the calls",
+                  "# that can fail, the loader returns fmi2Error when it is nonzero",
+                  f"error_status_vr={int(error_status_vr)}"]
     return "\n".join(lines) + "\n"
+
+
+class _FromTable:
+    """Default of ``error_status_vr``: take it from :mod:`dobcore.fmu_variables` (see :func:`resolve_error_status_vr`)."""
+
+    def __repr__(self) -> str:
+        return "FROM_TABLE"
+
+
+#: ``error_status_vr`` default: the controller table's ``error_status`` when the FMU has that variable.
+FROM_TABLE = _FromTable()
+
+
+def _status_variable_from_table() -> tuple[str, int]:
+    from dobcore import fmu_variables
+
+    name = fmu_variables.STATUS_VARIABLE.name
+    return name, fmu_variables.value_reference(name)
+
+
+def _integer_variables(xml: str) -> dict[str, int]:
+    import xml.etree.ElementTree as ET
+
+    root = ET.fromstring(xml)
+    return {sv.get("name"): int(sv.get("valueReference")) for sv in root.iter("ScalarVariable")
+            if sv.find("Integer") is not None}
+
+
+def resolve_error_status_vr(xml: str, error_status_vr: "int | None | _FromTable" = FROM_TABLE) -> int | None:
+    """The value reference the loader checks after each fallible call, or None (no check).
+
+    ``FROM_TABLE``: the variable ``dobcore.fmu_variables.STATUS_VARIABLE`` at its table position, when the
+    modelDescription has a variable of that name (the controller); None for other slaves (fixtures, trivial
+    FMUs). A name found at another value reference, or an explicit ``int`` that is not an Integer variable of
+    the modelDescription, is a :class:`FmuBuildError` (the table and the FMU disagree).
+    """
+    ints = _integer_variables(xml)
+    if error_status_vr is None:
+        return None
+    if isinstance(error_status_vr, _FromTable):
+        name, vr = _status_variable_from_table()
+        if name not in ints:
+            return None
+        if ints[name] != vr:
+            raise FmuBuildError(f"{name} has value reference {ints[name]} in the modelDescription but {vr} in "
+                                "dobcore.fmu_variables")
+        return vr
+    vr = int(error_status_vr)
+    if vr not in ints.values():
+        raise FmuBuildError(f"error_status_vr = {vr} is not the value reference of an Integer variable")
+    return vr
 
 
 def _model_identifier(xml: str) -> str:
@@ -147,6 +202,7 @@ def build_controller_fmu(
     python: str | os.PathLike | None = None,
     require: Sequence[str] = DEFAULT_REQUIRE,
     builder_options: Mapping[str, object] | None = None,
+    error_status_vr: "int | None | _FromTable" = FROM_TABLE,
 ) -> Path:
     """Build ``slave_script`` with pythonfmu and make the FMU loadable in non-Python hosts.
 
@@ -159,6 +215,10 @@ def build_controller_fmu(
         python: interpreter to build with and to record (default: the running one, i.e. ``sys.executable``).
         require: modules the loader imports at start-up to check the environment (numpy, scipy).
         builder_options: keyword options of ``FmuBuilder.build_FMU`` (e.g. ``canGetAndSetFMUstate=True``).
+        error_status_vr: value reference of the slave's Integer error flag, written into the loader's cfg; the
+            loader returns fmi2Error after a fallible call that left it nonzero. Default ``FROM_TABLE``: the
+            ``error_status`` of ``dobcore.fmu_variables`` when the FMU has that variable, else no check; None: no
+            check (see :func:`resolve_error_status_vr`).
 
     Returns the path of the FMU.
     """
@@ -192,6 +252,7 @@ def build_controller_fmu(
             if not isinstance(xml, str):
                 raise TypeError("model_description_patch must return the XML text")
         ident = _model_identifier(xml)
+        status_vr = resolve_error_status_vr(xml, error_status_vr)
         pyfmu_bin = f"binaries/linux64/{ident}.so"
         if pyfmu_bin not in entries:
             raise FmuBuildError(f"{pyfmu_bin} missing from pythonfmu's FMU")
@@ -209,7 +270,7 @@ def build_controller_fmu(
                     name = f"binaries/linux64/{ident}{REAL_SUFFIX}"
                 zout.writestr(_zinfo(name, executable=name.endswith(".so")), data)
             zout.writestr(_zinfo(pyfmu_bin, executable=True), loader.read_bytes())
-            zout.writestr(_zinfo(f"resources/{CFG_NAME}"), loader_cfg_text(info, require))
+            zout.writestr(_zinfo(f"resources/{CFG_NAME}"), loader_cfg_text(info, require, status_vr))
             for src in sorted(LOADER_DIR.glob("*.[ch]")):
                 zout.writestr(_zinfo(f"resources/loader/{src.name}"), src.read_bytes())
         os.replace(partial, out)

@@ -132,3 +132,11 @@ def test_bad_shape_and_ts():
         average_mutual_information(np.zeros((50, 2)))
     with pytest.raises(ParameterError, match="Ts"):
         recommend(sine(500, 50), Ts=0.0)
+
+
+def test_validation_tie_break_toward_the_preferred_q():
+    x = sine(1200, 100)
+    grid = dict(Ts=0.01, tau=0.25, qs=(1, 2, 3, 4), Ns=(8,), ridges=(1e-2,))
+    assert validate_predictor(x, **grid).q == 2                 # smallest admissible
+    assert validate_predictor(x, prefer_q=3, **grid).q == 3     # 2, 3, 4 all exact: tie
+    assert validate_predictor(x, prefer_q=1, **grid).q == 2     # q = 1 is not admissible

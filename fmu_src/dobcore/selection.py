@@ -582,6 +582,7 @@ def validate_predictor(
     n_blocks: int = 5,
     rel_tol: float = 0.05,
     abs_tol: float = 1e-3,
+    prefer_q: int | None = None,
 ) -> Validation:
     """Rolling-origin one-step validation of the attractor predictor over (q, N, ridge).
 
@@ -590,10 +591,12 @@ def validate_predictor(
     prediction uses only the samples before it and the library slides as in the controller.
     Predictions of ``series[start:]``, ``start = round(warmup * n)``, are scored.
 
-    The choice prefers a small q: the smallest q whose best error is within
-    ``max(stderr, rel_tol * best, abs_tol)`` of the overall best (``abs_tol`` is in units of
-    the series' standard deviation: differences below it do not matter to a DOB), then the
-    (N, ridge) of least error at that q.
+    The q are ranked by their best error over (N, ridge); every q within
+    ``max(stderr, rel_tol * best, abs_tol)`` of the overall best is admissible (``abs_tol`` is
+    in units of the series' standard deviation: differences below it do not matter to a DOB).
+    Among the admissible q the one nearest ``prefer_q`` is chosen (smaller on a tie; the
+    smallest admissible q when ``prefer_q`` is None), then the (N, ridge) of least error at
+    that q.
 
     Parameters
     ----------
@@ -609,6 +612,8 @@ def validate_predictor(
         ``AttractorParams()``. ``min_library`` is lowered if the warm-up is shorter.
     warmup : float
         Fraction of the series before scoring starts, 0 < warmup < 1.
+    prefer_q : int, optional
+        Tie-break among admissible q, e.g. the dimension false nearest neighbours suggest.
     """
     x = check_series(series)
     if not 0.0 < warmup < 1.0:
@@ -657,7 +662,11 @@ def validate_predictor(
     best = float(nrmse[best_i])
     tol = max(float(stderr[best_i]), rel_tol * best, abs_tol)
     per_q = _nanmin(nrmse, axis=(1, 2))
-    iq = int(np.flatnonzero(per_q <= best + tol)[0])
+    admissible = [i for i in range(len(qs)) if per_q[i] <= best + tol]
+    if prefer_q is None:
+        iq = admissible[0]
+    else:
+        iq = min(admissible, key=lambda i: (abs(qs[i] - prefer_q), qs[i]))
     iN, ir = np.unravel_index(np.nanargmin(nrmse[iq]), nrmse[iq].shape)
     return Validation(qs=qs, Ns=Ns, ridges=ridges, nrmse=nrmse, stderr=stderr,
                       persistence=persistence, q=qs[iq], N=Ns[int(iN)], ridge=ridges[int(ir)],
@@ -780,12 +789,14 @@ def recommend(
     1. The delay from the first minimum of the mutual information (``delay_method="mi"``) or
        the first zero of the autocorrelation (``"acf"``); both curves are computed.
     2. False nearest neighbours and Cao's E1 at that delay suggest a dimension each.
-    3. If ``validate``, rolling-origin one-step validation over ``qs``, ``Ns`` and ``ridges``
-       picks q, N and the ridge. The default ``qs`` run from the smaller of the two
-       suggestions to the larger + 1 (at most ``max_dim``): below the geometric dimension a
-       one-step error can look small on a smooth series while the reconstruction is not an
-       embedding (two branches of the orbit share a delay vector), which is fragile in
-       closed loop. Without validation q is the larger suggestion, N and ridge from ``base``.
+    3. If ``validate``, rolling-origin one-step validation over ``qs`` (default 1 .. the
+       larger suggestion + 1, at most ``max_dim``), ``Ns`` and ``ridges`` picks q, N and the
+       ridge. Validation decides which q are admissible (within its tolerance of the best);
+       among them the one nearest the smaller geometric suggestion wins. Below the geometric
+       dimension a one-step error can look small on a smooth series although the
+       reconstruction is not an embedding (two branches of the orbit share a delay vector),
+       which is fragile in closed loop; above it, sparse neighbours cost accuracy.
+       Without validation q is the larger suggestion, N and ridge from ``base``.
 
     Parameters
     ----------
@@ -826,19 +837,20 @@ def recommend(
     tau = _seconds(lag, Ts)
     val = None
     if validate:
+        lo, hi = min(fnn.dim, cao.dim), max(fnn.dim, cao.dim)
         if qs is None:
-            lo, hi = min(fnn.dim, cao.dim), max(fnn.dim, cao.dim)
-            qs = tuple(range(lo, min(max_dim, hi + 1) + 1))
+            qs = tuple(range(1, min(max_dim, hi + 1) + 1))
         seg = x[-_whole("max_validation_samples", max_validation_samples, 64):]
         val = validate_predictor(seg, Ts, tau, qs=qs, Ns=Ns, ridges=ridges, base=base,
-                                 warmup=warmup)
+                                 warmup=warmup, prefer_q=lo)
         q, N, ridge = val.q, val.N, val.ridge
         where = "" if seg.size == x.size else f" of the newest {seg.size} samples"
+        err_q = float(val.nrmse_vs_q()[val.qs.index(q)])
         notes.append(
-            f"one-step validation on the last {1 - warmup:.0%}{where} over q = {list(qs)} picks q = {q}, N = {N}, "
-            f"ridge = {ridge:g} (NRMSE {float(val.nrmse_vs_q()[val.qs.index(q)]):.3g}; best "
-            f"{val.best_nrmse:.3g}; smallest q within {val.tolerance:.2g}; persistence "
-            f"{val.persistence:.3g})")
+            f"one-step validation on the last {1 - warmup:.0%}{where} over q in {list(qs)} "
+            f"picks q = {q}, N = {N}, ridge = {ridge:g}: NRMSE {err_q:.3g} (best "
+            f"{val.best_nrmse:.3g}, persistence {val.persistence:.3g}); of the q within "
+            f"{val.tolerance:.2g} of the best, the one nearest the geometric q = {lo}")
     else:
         q, N, ridge = max(fnn.dim, cao.dim), max(base.N, max(fnn.dim, cao.dim) + 1), base.ridge
         notes.append(f"no validation: q = the larger suggestion, N = {N}, ridge = {ridge:g}")

@@ -11,8 +11,8 @@ from pathlib import Path
 
 import pytest
 
-from ._support import (C_HOST_DIR, CONTROLLER_CORE, CONTROLLER_SCRIPT, FIXTURES, REPO, Fmu,
-                       build_controller_fmu, compile_c, describe, need_gcc)
+from ._support import (C_HOST_DIR, CONTROLLER_SCRIPT, FIXTURES, REPO, Fmu, build_controller_fmu, compile_c,
+                       describe, need_gcc)
 
 
 @pytest.fixture(scope="session")
@@ -48,9 +48,10 @@ def controller_fmu(build_dir) -> Fmu:
     if not CONTROLLER_SCRIPT.is_file():
         pytest.skip(f"{CONTROLLER_SCRIPT.relative_to(REPO)} not written yet")
     need_gcc()
-    # the modelDescription patch (units, ModelStructure) does not matter for loading; the lead's build step
-    # passes it through model_description_patch
-    path = build_controller_fmu(CONTROLLER_SCRIPT, [CONTROLLER_CORE], build_dir / "controller")
+    from harness.cmd_build import build_controller
+
+    # the project's build step: patched modelDescription, error_status checked by the loader
+    path = build_controller(build_dir / "controller")
     return describe(path, build_dir / "controller_unzipped")
 
 
