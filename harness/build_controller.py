@@ -7,7 +7,10 @@ builder and then rewrites the FMU:
 - ``binaries/linux64/<id>.so`` becomes the native loader compiled here from ``fmu_src/loader/`` (C, gcc; it links
   no Python), and pythonfmu's library moves beside it as ``binaries/linux64/<id>_pythonfmu.so``;
 - ``resources/attractor_dob_python.cfg`` records the Python the FMU was built with (interpreter, libpython,
-  version, site directories, modules that must import);
+  version, site directories, modules that must import) and, for the controller, ``error_status_vr``: the value
+  reference of the slave's Integer error flag, taken from ``dobcore.fmu_variables`` (the loader reads it after
+  fmi2SetupExperiment/EnterInitializationMode/ExitInitializationMode/DoStep/Set* and returns fmi2Error when it
+  is nonzero; pythonfmu itself only knows fmi2OK and fmi2Fatal);
 - ``resources/loader/`` carries the loader's C source, for rebuilding on another Linux.
 
 Finding Python at run time (see ``fmu_src/loader/attractor_dob_loader.c``):

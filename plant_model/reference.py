@@ -158,7 +158,7 @@ class PlantParams:
                 f"J22 = Jm2 + I2 + m2 lc2^2 = {j22} is not allowed: it must be > 0 "
                 f"(lc2 = {self.lc2}, I2 = {self.I2}, Jm2 = {self.Jm2}; give link 2 an offset or an inertia)")
         for c in (-1.0, 1.0):
-            m = mass_matrix(math.acos(c), self)
+            m = _mass_matrix_cos(c, self)
             det = m[0, 0] * m[1, 1] - m[0, 1] ** 2
             if det <= 1e-12 * (m[0, 0] * m[1, 1]):
                 raise PlantParameterError(
@@ -170,25 +170,33 @@ class PlantParams:
 
 def mass_matrix(theta2: float, p: PlantParams) -> np.ndarray:
     """Inertia matrix ``J(theta)`` [kg m^2], shape (2, 2); depends on the joint angle ``theta2`` [rad] only."""
-    c2 = math.cos(theta2)
-    j12 = p.I2 + p.m2 * (p.lc2 ** 2 + p.l1 * p.lc2 * c2)
-    j11 = p.Jm1 + p.I1 + p.m1 * p.lc1 ** 2 + p.I2 + p.m2 * (p.l1 ** 2 + p.lc2 ** 2 + 2.0 * p.l1 * p.lc2 * c2)
-    j22 = p.Jm2 + p.I2 + p.m2 * p.lc2 ** 2
+    return _mass_matrix_cos(math.cos(theta2), p)
+
+
+def _mass_matrix_cos(c2: float, p: PlantParams) -> np.ndarray:
+    h = p.m2 * p.l1 * p.lc2
+    j12 = p.I2 + p.m2 * p.lc2 * p.lc2 + h * c2
+    j11 = p.Jm1 + p.I1 + p.m1 * p.lc1 * p.lc1 + p.I2 + p.m2 * (p.l1 * p.l1 + p.lc2 * p.lc2) + 2.0 * h * c2
+    j22 = p.Jm2 + p.I2 + p.m2 * p.lc2 * p.lc2
     return np.array([[j11, j12], [j12, j22]])
 
 
 def _bias(x: np.ndarray, p: PlantParams) -> np.ndarray:
-    """``c(theta, omega) + g(theta) + f(omega)`` [N m], shape (2,)."""
-    th1, th2, w1, w2 = x
-    h = p.m2 * p.l1 * p.lc2 * math.sin(th2)
-    s12 = math.sin(th1 + th2)
-    c1 = -h * (2.0 * w1 * w2 + w2 * w2)
-    c2 = h * w1 * w1
-    g1 = (p.m1 * p.lc1 + p.m2 * p.l1) * p.g * math.sin(th1) + p.m2 * p.lc2 * p.g * s12
+    """``c(theta, omega) + g(theta) + f(omega)`` [N m], shape (2,); the C model's arithmetic."""
+    th1, th2, w1, w2 = (float(v) for v in x)
+    s1, c1, s2, c2 = math.sin(th1), math.cos(th1), math.sin(th2), math.cos(th2)
+    s12 = s1 * c2 + c1 * s2  # sin(theta1 + theta2)
+    hs = p.m2 * p.l1 * p.lc2 * s2
+    cor1 = -hs * (2.0 * w1 * w2 + w2 * w2)
+    cor2 = hs * w1 * w1
     g2 = p.m2 * p.lc2 * p.g * s12
-    f1 = p.b1 * w1 + p.fc1 * math.tanh(w1 / p.coulomb_width)
-    f2 = p.b2 * w2 + p.fc2 * math.tanh(w2 / p.coulomb_width)
-    return np.array([c1 + g1 + f1, c2 + g2 + f2])
+    g1 = (p.m1 * p.lc1 + p.m2 * p.l1) * p.g * s1 + g2
+    f1, f2 = p.b1 * w1, p.b2 * w2
+    if p.fc1 != 0.0:
+        f1 += p.fc1 * math.tanh(w1 / p.coulomb_width)
+    if p.fc2 != 0.0:
+        f2 += p.fc2 * math.tanh(w2 / p.coulomb_width)
+    return np.array([cor1 + g1 + f1, cor2 + g2 + f2])
 
 
 def accelerations(x, tau, p: PlantParams) -> np.ndarray:

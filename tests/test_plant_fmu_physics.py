@@ -71,7 +71,7 @@ def sympy_model():
     x = sp.symbols("x1:5", real=True)
     subs = {q1: x[0], q2: x[1], u1: x[2], u2: x[3]}
     args = (x, (tau1, tau2), (m1, m2, l1, lc1, lc2, I1, I2, Jm1, Jm2, b1, b2, fc1, fc2, g, w))
-    f_acc = sp.lambdify(args, [sp.simplify(a.subs(subs)) for a in acc], "math")
+    f_acc = sp.lambdify(args, [me.msubs(a, subs) for a in acc], "math", cse=True)
     f_energy = sp.lambdify(args[0:1] + args[2:], me.msubs(energy, subs), "math")
     return f_acc, f_energy
 
@@ -232,11 +232,16 @@ def test_a_step_that_is_not_a_multiple_ends_with_one_short_rk4_step():
         x = ref.rk4_step(x, tau, 0.25e-3, p)
     x = ref.rk4_step(x, tau, 0.0099 - 39 * 0.25e-3, p)
     np.testing.assert_allclose(got2, x, rtol=0, atol=1e-14)
-    # rounding the partial step away (or to a full one) would be visible
-    y = x0
-    for _ in range(80):
-        y = ref.rk4_step(y, tau, 0.25e-3, p)
-    assert np.abs(got2 - y).max() > 1e-8
+    # with a coarse solver step, dropping the short step or rounding it up would be far off
+    with PlantInstance("CoSimulation") as fmu:
+        fmu.initialize(theta1_0=x0[0], theta2_0=x0[1], tau1=tau[0], solver_step=4e-3)
+        fmu.do_step(0.0, 0.01)  # 2 x 4 ms + 2 ms
+        coarse = np.array(fmu.get("theta1", "theta2", "omega1", "omega2"))
+    x = ref.rk4_step(ref.rk4_step(ref.rk4_step(x0, tau, 4e-3, p), tau, 4e-3, p), tau, 0.01 - 8e-3, p)
+    np.testing.assert_allclose(coarse, x, rtol=0, atol=1e-15)
+    dropped = ref.rk4_step(ref.rk4_step(x0, tau, 4e-3, p), tau, 4e-3, p)
+    rounded_up = ref.rk4_step(dropped, tau, 4e-3, p)
+    assert np.abs(coarse - dropped).max() > 1e-4 and np.abs(coarse - rounded_up).max() > 1e-4
 
 
 def test_a_whole_multiple_with_rounding_error_takes_whole_steps_only():

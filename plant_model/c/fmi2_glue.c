@@ -262,17 +262,20 @@ fmi2Status fmi2SetReal(fmi2Component comp, const fmi2ValueReference vr[], size_t
         if (!known_vr(c, "fmi2SetReal", vr[i])) return fmi2Error;
         const VariableInfo *v = &VARIABLE_INFO[vr[i]];
         const double x = value[i];
-        if (v->kind == KIND_STATE || v->kind == KIND_OUTPUT)
-            return LOG_ERROR(c, "fmi2SetReal: %s (value reference %u) is an output and cannot be set%s", v->name,
-                         (unsigned)vr[i], v->kind == KIND_STATE ? "; set its start value parameter (<name>_0) "
-                         "before fmi2ExitInitializationMode, or fmi2SetContinuousStates in Model Exchange" : "");
+        if (v->kind == KIND_OUTPUT)
+            return LOG_ERROR(c, "fmi2SetReal: %s (value reference %u) is an output and cannot be set", v->name,
+                             (unsigned)vr[i]);
+        if (v->kind == KIND_STATE)
+            return LOG_ERROR(c, "fmi2SetReal: %s (value reference %u) is an output and cannot be set; set its start "
+                             "value %s_0 before fmi2ExitInitializationMode (or, in Model Exchange, use "
+                             "fmi2SetContinuousStates)", v->name, (unsigned)vr[i], v->name);
         if (v->kind == KIND_PARAMETER && !(c->s.mode & (M_INSTANTIATED | M_INIT)))
-            return LOG_ERROR(c, "fmi2SetReal: %s = %.17g rejected: %s is a fixed parameter and can only be set before "
+            return LOG_ERROR(c, "fmi2SetReal: %s = %.15g rejected: %s is a fixed parameter and can only be set before "
                          "fmi2ExitInitializationMode (the instance is in %s)", v->name, x, v->name, mode_name(c->s.mode));
         if (!isfinite(x))
             return LOG_ERROR(c, "fmi2SetReal: %s = %g is not allowed: it must be finite [%s]", v->name, x, v->unit);
         if (v->has_lower && (v->strict ? !(x > v->lower) : !(x >= v->lower)))
-            return LOG_ERROR(c, "fmi2SetReal: %s = %.17g is not allowed: it must be %s %g [%s]", v->name, x,
+            return LOG_ERROR(c, "fmi2SetReal: %s = %.15g is not allowed: it must be %s %g [%s]", v->name, x,
                          v->strict ? ">" : ">=", v->lower, v->unit);
     }
     for (size_t i = 0; i < nvr; i++) model_set_real(&c->s.md, (ValueReference)vr[i], value[i]);

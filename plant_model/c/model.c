@@ -16,29 +16,33 @@ void model_set_start_values(ModelData *md) {
     }
 }
 
-/* Inertia matrix J(theta2): j11, j12 (= j21), j22 [kg m^2]. */
-static void mass_matrix(const ModelData *md, double theta2, double *j11, double *j12, double *j22) {
-    const double c2 = cos(theta2);
-    *j12 = md->I2 + md->m2 * (md->lc2 * md->lc2 + md->l1 * md->lc2 * c2);
+/* Inertia matrix J(theta2) from cos(theta2): j11, j12 (= j21), j22 [kg m^2]. */
+static void mass_matrix(const ModelData *md, double c2, double *j11, double *j12, double *j22) {
+    const double h = md->m2 * md->l1 * md->lc2;
+    *j12 = md->I2 + md->m2 * md->lc2 * md->lc2 + h * c2;
     *j11 = md->Jm1 + md->I1 + md->m1 * md->lc1 * md->lc1 + md->I2
-         + md->m2 * (md->l1 * md->l1 + md->lc2 * md->lc2 + 2.0 * md->l1 * md->lc2 * c2);
+         + md->m2 * (md->l1 * md->l1 + md->lc2 * md->lc2) + 2.0 * h * c2;
     *j22 = md->Jm2 + md->I2 + md->m2 * md->lc2 * md->lc2;
 }
 
+/* The hot path (4 calls per RK4 step): two sin/cos pairs, sin(theta1 + theta2) by the addition
+ * theorem, and tanh only where there is Coulomb friction. */
 void model_derivatives(const ModelData *md, const double x[N_STATES], double dx[N_STATES]) {
-    const double th1 = x[0], th2 = x[1], w1 = x[2], w2 = x[3];
+    const double w1 = x[2], w2 = x[3];
+    const double s1 = sin(x[0]), c1 = cos(x[0]), s2 = sin(x[1]), c2 = cos(x[1]);
+    const double s12 = s1 * c2 + c1 * s2;
     double j11, j12, j22;
-    mass_matrix(md, th2, &j11, &j12, &j22);
-    const double h = md->m2 * md->l1 * md->lc2 * sin(th2);
-    const double s12 = sin(th1 + th2);
-    const double c1 = -h * (2.0 * w1 * w2 + w2 * w2);
-    const double c2 = h * w1 * w1;
-    const double g1 = (md->m1 * md->lc1 + md->m2 * md->l1) * md->g * sin(th1) + md->m2 * md->lc2 * md->g * s12;
+    mass_matrix(md, c2, &j11, &j12, &j22);
+    const double hs = md->m2 * md->l1 * md->lc2 * s2;
+    const double cor1 = -hs * (2.0 * w1 * w2 + w2 * w2);
+    const double cor2 = hs * w1 * w1;
     const double g2 = md->m2 * md->lc2 * md->g * s12;
-    const double f1 = md->b1 * w1 + md->fc1 * tanh(w1 / md->coulomb_width);
-    const double f2 = md->b2 * w2 + md->fc2 * tanh(w2 / md->coulomb_width);
-    const double r1 = md->tau1 - (c1 + g1 + f1);
-    const double r2 = md->tau2 - (c2 + g2 + f2);
+    const double g1 = (md->m1 * md->lc1 + md->m2 * md->l1) * md->g * s1 + g2;
+    double f1 = md->b1 * w1, f2 = md->b2 * w2;
+    if (md->fc1 != 0.0) f1 += md->fc1 * tanh(w1 / md->coulomb_width);
+    if (md->fc2 != 0.0) f2 += md->fc2 * tanh(w2 / md->coulomb_width);
+    const double r1 = md->tau1 - (cor1 + g1 + f1);
+    const double r2 = md->tau2 - (cor2 + g2 + f2);
     const double det = j11 * j22 - j12 * j12;
     dx[0] = w1;
     dx[1] = w2;
@@ -49,7 +53,7 @@ void model_derivatives(const ModelData *md, const double x[N_STATES], double dx[
 double model_energy(const ModelData *md, const double x[N_STATES]) {
     const double th1 = x[0], th2 = x[1], w1 = x[2], w2 = x[3];
     double j11, j12, j22;
-    mass_matrix(md, th2, &j11, &j12, &j22);
+    mass_matrix(md, cos(th2), &j11, &j12, &j22);
     const double kinetic = 0.5 * (w1 * (j11 * w1 + j12 * w2) + w2 * (j12 * w1 + j22 * w2));
     const double potential = (md->m1 * md->lc1 + md->m2 * md->l1) * md->g * (1.0 - cos(th1))
                            + md->m2 * md->lc2 * md->g * (1.0 - cos(th1 + th2));
@@ -58,25 +62,25 @@ double model_energy(const ModelData *md, const double x[N_STATES]) {
 
 int model_check_parameters(const ModelData *md, char *msg, size_t len) {
     if (md->lc1 > md->l1) {
-        snprintf(msg, len, "lc1 = %.17g is not allowed: the centre of mass must lie on the link, "
-                 "0 <= lc1 <= l1 = %.17g", md->lc1, md->l1);
+        snprintf(msg, len, "lc1 = %.15g is not allowed: the centre of mass must lie on the link, "
+                 "0 <= lc1 <= l1 = %.15g", md->lc1, md->l1);
         return 0;
     }
     if (md->lc2 > md->l2) {
-        snprintf(msg, len, "lc2 = %.17g is not allowed: the centre of mass must lie on the link, "
-                 "0 <= lc2 <= l2 = %.17g", md->lc2, md->l2);
+        snprintf(msg, len, "lc2 = %.15g is not allowed: the centre of mass must lie on the link, "
+                 "0 <= lc2 <= l2 = %.15g", md->lc2, md->l2);
         return 0;
     }
     /* J is positive definite for every theta2 iff J22 > 0 and det J > 0 at cos(theta2) = -1 and +1. */
     double j11, j12, j22;
-    mass_matrix(md, 0.0, &j11, &j12, &j22);
+    mass_matrix(md, 1.0, &j11, &j12, &j22);
     if (!(j22 > 0.0)) {
-        snprintf(msg, len, "J22 = Jm2 + I2 + m2 lc2^2 = %.17g is not allowed: it must be > 0 "
+        snprintf(msg, len, "J22 = Jm2 + I2 + m2 lc2^2 = %.15g is not allowed: it must be > 0 "
                  "(lc2 = %g, I2 = %g, Jm2 = %g)", j22, md->lc2, md->I2, md->Jm2);
         return 0;
     }
     for (int k = 0; k < 2; k++) {
-        mass_matrix(md, k == 0 ? 0.0 : acos(-1.0), &j11, &j12, &j22);
+        mass_matrix(md, k == 0 ? 1.0 : -1.0, &j11, &j12, &j22);
         const double det = j11 * j22 - j12 * j12;
         if (!(det > 1e-12 * j11 * j22)) {
             snprintf(msg, len, "the mass matrix is singular at theta2 = %s (det = %.3g): J11 - J12^2/J22 must "
@@ -88,7 +92,7 @@ int model_check_parameters(const ModelData *md, char *msg, size_t len) {
     const double w0[2] = {md->omega1_0, md->omega2_0};
     for (int i = 0; i < 2; i++) {
         if (fabs(w0[i]) > md->omega_max) {
-            snprintf(msg, len, "omega%d_0 = %.17g is not allowed: |omega%d_0| must be <= omega_max = %.17g rad/s",
+            snprintf(msg, len, "omega%d_0 = %.15g is not allowed: |omega%d_0| must be <= omega_max = %.15g rad/s",
                      i + 1, w0[i], i + 1, md->omega_max);
             return 0;
         }
@@ -106,7 +110,7 @@ int model_check_state(const ModelData *md, const double x[N_STATES], char *msg, 
     }
     for (int i = 2; i < N_STATES; i++) {
         if (fabs(x[i]) > md->omega_max) {
-            snprintf(msg, len, "the state blew up: |%s| = %.17g rad/s exceeds omega_max = %.17g rad/s",
+            snprintf(msg, len, "the state blew up: |%s| = %.15g rad/s exceeds omega_max = %.15g rad/s",
                      names[i], fabs(x[i]), md->omega_max);
             return 0;
         }

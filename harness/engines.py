@@ -1,0 +1,231 @@
+"""Run ``ClosedLoop.ssp`` in other engines: fmpy's SSP runner and OSP libcosim (libcosimpy).
+
+Both run the SSP as it is (its parameter bindings, its connections) and return the same
+per-controller-sample record as :mod:`harness.master` (``time``, theta/omega at t_k, the
+controller's outputs of sample k, d_true from the plant's omega at consecutive samples and
+the torque the plant actually received), as far as the engine exposes the values:
+libcosimpy's time-series observer reads only Real and Integer variables, so its record has
+no ``predictor_ready``.
+
+Both engines are Jacobi masters: at every communication point all FMUs step from the values
+exchanged at the previous one. What each needs to be told, and where it departs from the
+standard, is handled here and listed so that a difference in results can be traced:
+
+fmpy 0.3.32, ``fmpy.ssp.simulation.simulate_ssp``
+    * does not apply the SSD's ParameterBindings itself; it takes a ``parameter_set`` whose
+      names carry the component prefix ("controller.Ts"). :func:`run_ssp_fmpy` builds it
+      from the bindings of the SSD, read with fmpy's own reader.
+    * its ``set_value`` cannot set String variables and turns any Boolean text into True.
+      Values are passed as Python numbers/bools; a String parameter that differs from the
+      FMU's start value raises :class:`EngineError` (the paper SSP's only String,
+      predictor = "attractor", equals the start value and is left to it).
+    * starts every connector at 0.0, not at the FMUs' initial outputs (same result when
+      x0 = 0, as in the paper scenario), counts time by ``time += step`` (drift ~3e-12 s
+      after 6000 steps of 10 ms, inside both FMUs' 1e-9-relative time tolerance) and
+      records each row after the step under the time at its start.
+libcosim (libcosimpy 0.0.6)
+    * time is integer nanoseconds; the time-series observer's sample reader drops one
+      sample per zero step number it sees, so samples are read from step 1 and the initial
+      values from step 0 separately.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from harness.connections import CONNECTIONS, CONTROLLER, PLANT, RECORDED
+from harness.reference_loop import COLUMNS
+
+__all__ = ["run_ssp_fmpy", "run_ssp_libcosim", "EngineError", "ssp_parameters"]
+
+_STATE = ("theta1", "theta2", "omega1", "omega2")
+
+
+class EngineError(RuntimeError):
+    """An engine cannot run the SSP as asked; the message says what and why."""
+
+
+def ssp_parameters(ssp_path) -> dict[str, dict[str, tuple[str, str]]]:
+    """``{component: {name: (type, value text)}}`` from the SSD's inline parameter sets."""
+    from fmpy.ssp.ssd import read_ssd
+    ssd = read_ssd(str(ssp_path))
+    out = {}
+    for comp in ssd.system.elements:
+        vals = out.setdefault(comp.name, {})
+        for binding in comp.parameterBindings:
+            for pset in binding.parameterValues:
+                for p in pset.parameters:
+                    vals[p.name] = (p.type, p.value)
+    return out
+
+
+def _python_value(typ, text):
+    if typ == "Real":
+        return float(text)
+    if typ in ("Integer", "Enumeration"):
+        return int(text)
+    if typ == "Boolean":
+        if text not in ("true", "false", "1", "0"):
+            raise EngineError(f"Boolean parameter value {text!r}: expected true or false")
+        return text in ("true", "1")
+    return text
+
+
+def _fmu_starts(ssp_path) -> dict[str, dict]:
+    """Start values and types of the FMUs inside the SSP, per component."""
+    import zipfile
+    from fmpy import read_model_description
+    import tempfile
+    out = {}
+    with zipfile.ZipFile(ssp_path) as z, tempfile.TemporaryDirectory() as tmp:
+        for comp, fmu in ((PLANT.name, PLANT.fmu), (CONTROLLER.name, CONTROLLER.fmu)):
+            path = z.extract(f"resources/{fmu}", tmp)
+            md = read_model_description(path, validate=False)
+            out[comp] = {v.name: (v.type, v.start) for v in md.modelVariables}
+    return out
+
+
+def _sample_controller_params(params, starts):
+    ctrl = {n: _python_value(t, v) for n, (t, v) in params.get(CONTROLLER.name, {}).items()}
+
+    def get(name):
+        if name in ctrl:
+            return float(ctrl[name])
+        return float(starts[CONTROLLER.name][name][1])
+    return get
+
+
+def _record_from_grid(state, ctrl, applied, *, Ts, M, Jn, extra=None):
+    """Per-sample record from per-communication-step arrays.
+
+    ``state[name][i]``: plant output at t_i (i = 0..N); ``ctrl[name][i]``: controller output
+    after its step from t_i (i = 0..N-1); ``applied[name][i]``: torque the plant received over
+    [t_i, t_i+1). N = n * M.
+    """
+    N = len(next(iter(ctrl.values())))
+    n = N // M
+    data = {"time": np.arange(n) * Ts}
+    for name in _STATE:
+        data[name] = np.asarray(state[name][: n * M + 1: M][:n], dtype=float)
+    for name, arr in ctrl.items():
+        data[name] = np.asarray(arr[: n * M: M], dtype=float)
+    cth = np.cos(data["theta2"])
+    for i, (a, b) in enumerate(Jn, start=1):
+        w = np.asarray(state[f"omega{i}"][: n * M + 1: M], dtype=float)
+        tau = np.asarray(applied[f"tau{i}"][: n * M], dtype=float).reshape(n, M).mean(axis=1)
+        data[f"d_true{i}"] = tau - (a + b * cth) * (w[1:n + 1] - w[:n]) / Ts
+    return {c: data[c] for c in COLUMNS if c in data}
+
+
+def _divisor(Ts, step):
+    M = round(Ts / step)
+    if M < 1 or abs(M * step - Ts) > 1e-9 * Ts:
+        raise EngineError(f"step {step!r} s is not Ts / M for a whole M (Ts = {Ts!r} s)")
+    return M
+
+
+def run_ssp_fmpy(ssp_path, t_end: float, step: float) -> dict:
+    """Run the SSP with fmpy's ``simulate_ssp`` from 0 to ``t_end`` s at communication step
+    ``step`` s; return the per-sample record (numpy arrays by column name)."""
+    from fmpy.ssp.ssd import Parameter, ParameterSet
+    from fmpy.ssp.simulation import simulate_ssp
+
+    ssp_path = Path(ssp_path)
+    params = ssp_parameters(ssp_path)
+    starts = _fmu_starts(ssp_path)
+    pset = ParameterSet(name="from-ssd")
+    for comp, vals in params.items():
+        for name, (typ, text) in vals.items():
+            if typ == "String":
+                start = starts[comp].get(name, (None, None))[1]
+                if text == start:
+                    continue  # equal to the FMU's start value: nothing to set
+                raise EngineError(f"fmpy's SSP runner cannot set String parameters "
+                                  f"({comp}.{name} = {text!r}, FMU start {start!r})")
+            pset.parameters.append(Parameter(name=f"{comp}.{name}", type=typ,
+                                             value=_python_value(typ, text)))
+    get = _sample_controller_params(params, starts)
+    Ts = get("Ts")
+    M = _divisor(Ts, step)
+    n_steps = int(round(t_end / Ts)) * M
+    res = simulate_ssp(str(ssp_path), start_time=0.0, stop_time=float(t_end), step_size=float(step),
+                       parameter_set=pset)
+    if len(res) < n_steps:
+        raise EngineError(f"fmpy returned {len(res)} rows, expected {n_steps}")
+    res = res[:n_steps]
+    # row r: after the step from t_r -> plant state at t_(r+1), controller outputs of step r,
+    # plant inputs = the values it receives for the *next* step
+    x0 = {n: float(params.get(PLANT.name, {}).get(f"{n}_0", ("Real", 0.0))[1]) for n in _STATE}
+    state = {n: np.concatenate(([x0[n]], res[f"{PLANT.name}.{n}"])) for n in _STATE}
+    ctrl = {n: res[f"{CONTROLLER.name}.{n}"] for n, _ in RECORDED[CONTROLLER.name]}
+    applied = {}
+    for c in CONNECTIONS:
+        if c.end_element == PLANT.name:
+            applied[c.end_connector] = np.concatenate(([0.0], res[c.end][:-1]))
+    Jn = [(get(f"Jn{i}"), get(f"Jn{i}_cos")) for i in (1, 2)]
+    return _record_from_grid(state, ctrl, applied, Ts=Ts, M=M, Jn=Jn)
+
+
+def run_ssp_libcosim(ssp_path, t_end: float, step: float) -> dict:
+    """Run the SSP with libcosim (``CosimExecution.from_ssp_file``, fixed step ``step`` s)
+    from 0 to ``t_end`` s; return the per-sample record (no ``predictor_ready``: libcosimpy
+    observes only Real and Integer variables over time)."""
+    from libcosimpy.CosimEnums import CosimVariableType
+    from libcosimpy.CosimExecution import CosimExecution
+    from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
+    from libcosimpy.CosimObserver import CosimObserver
+
+    ssp_path = Path(ssp_path)
+    params = ssp_parameters(ssp_path)
+    starts = _fmu_starts(ssp_path)
+    get = _sample_controller_params(params, starts)
+    Ts = get("Ts")
+    M = _divisor(Ts, step)
+    n_steps = int(round(t_end / Ts)) * M
+    step_ns = int(round(step * 1e9))
+    if abs(step_ns * 1e-9 - step) > 1e-12 * max(1.0, step):
+        raise EngineError(f"step {step!r} s is not a whole number of nanoseconds (libcosim's clock)")
+    log_output_level(CosimLogLevel.ERROR)
+    try:
+        ex = CosimExecution.from_ssp_file(str(ssp_path), step_size=step_ns)
+    except AssertionError as exc:
+        raise EngineError(f"libcosim could not load {ssp_path}: {exc}") from None
+    obs = CosimObserver.create_time_series(buffer_size=n_steps + 16)
+    ex.add_observer(obs)
+    index = {}
+    want = {PLANT.name: [n for n, t in RECORDED[PLANT.name] if t == "Real"],
+            CONTROLLER.name: [n for n, t in RECORDED[CONTROLLER.name] if t == "Real"]}
+    for comp, names in want.items():
+        si = ex.slave_index_from_instance_name(comp)
+        refs = {v.name.decode(): v.reference for v in ex.slave_variables(si)}
+        for n in names:
+            if not obs.start_time_series(si, refs[n], CosimVariableType.REAL):
+                raise EngineError(f"libcosim: cannot observe {comp}.{n}")
+            index[(comp, n)] = (si, refs[n])
+    if not ex.simulate_until(n_steps * step_ns):
+        raise EngineError("libcosim: simulate_until failed")
+    done = ex.status().current_time // step_ns
+    if done < n_steps:
+        raise EngineError(f"libcosim stopped after {done} of {n_steps} steps")
+
+    def series(comp, name):
+        si, vr = index[(comp, name)]
+        _, s0, v0 = obs.time_series_real_samples(si, vr, 0, 2)  # step 0 (the reader drops one)
+        _, steps, vals = obs.time_series_real_samples(si, vr, 1, n_steps)
+        if list(s0[:1]) != [0] or len(vals) != n_steps or steps[0] != 1:
+            raise EngineError(f"libcosim: {comp}.{name}: unexpected samples "
+                              f"(step 0: {s0}, {len(vals)} of {n_steps} from step 1)")
+        return np.asarray(list(v0[:1]) + list(vals))  # index i: value at t_i, i = 0..N
+
+    state = {n: series(PLANT.name, n) for n in _STATE}
+    c_all = {n: series(CONTROLLER.name, n) for n in want[CONTROLLER.name]}
+    # value at t_(i+1) = controller output after its step from t_i; the plant received, over
+    # [t_i, t_i+1), the controller output transferred at t_i
+    ctrl = {n: v[1:] for n, v in c_all.items()}
+    applied = {}
+    for c in CONNECTIONS:
+        if c.end_element == PLANT.name:
+            applied[c.end_connector] = c_all[c.start_connector][:-1]
+    Jn = [(get(f"Jn{i}"), get(f"Jn{i}_cos")) for i in (1, 2)]
+    return _record_from_grid(state, ctrl, applied, Ts=Ts, M=M, Jn=Jn)

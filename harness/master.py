@@ -1,0 +1,476 @@
+"""The co-simulation master: the plant and controller FMUs on fmpy's ``FMU2Slave``.
+
+A :class:`CosimSession` extracts both FMUs once, resolves every value reference once and keeps
+the loaded libraries; each :meth:`CosimSession.run` instantiates fresh FMU instances (the
+previous ones are freed, the libraries stay loaded), sets the parameters, initialises and
+steps the closed loop wired by :mod:`harness.connections`. Sweeps reuse one session per worker.
+
+Time is an integer count of communication steps: t_i = i * h with h = Ts / comm_divisor.
+
+Orderings (``master=``):
+
+``"gauss-seidel"`` (default)
+    At each communication point t_i the controller is stepped first, with the plant's outputs
+    at t_i; its outputs are then set on the plant, which steps over [t_i, t_i + h). With
+    ``comm_divisor = 1`` this is the sampled-control loop of the paper and of
+    :func:`harness.reference_loop.run_reference_loop`: u(k) from x(t_k) acts on [t_k, t_k+Ts).
+``"jacobi"``
+    Both FMUs step from the values exchanged at t_i (what libcosim and fmpy's SSP runner do):
+    the plant sees the controller's output one communication step later.
+
+The record has one row per controller sample k (t_k = k * Ts) with the columns of
+:data:`harness.reference_loop.COLUMNS`: the plant's state at t_k, the controller's outputs of
+sample k, and the true interval disturbance d_true_i(k) = tau_i - Jn_i(theta2(t_k)) *
+(omega_i(t_k+1) - omega_i(t_k)) / Ts, with tau_i the torque the plant actually received,
+averaged over the interval (Jacobi delays it).
+
+Errors: a call that returns fmi2Error or fmi2Fatal, or a doStep that returns fmi2Discard
+(the FMU cannot complete the step; the standard lets the master stop there), stops the run;
+``LoopResult.error`` gives the component, the call, the time and the FMU's logged message;
+the rows recorded so far are kept. fmi2Warning is logged (``CosimSession.warnings``) and the
+run continues.
+"""
+from __future__ import annotations
+
+import ctypes
+import math
+import shutil
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from harness.connections import CONNECTIONS, CONTROLLER, PLANT, RECORDED
+from harness.reference_loop import COLUMNS, LoopResult
+
+__all__ = ["CosimSession", "CosimError", "MASTERS", "write_csv", "to_structured"]
+
+MASTERS = ("gauss-seidel", "jacobi")
+
+_STATUS = ("ok", "warning", "discard", "error", "fatal", "pending")
+_OK, _WARNING, _DISCARD, _ERROR, _FATAL = 0, 1, 2, 3, 4
+_FMI2_LAST_SUCCESSFUL_TIME = 2
+
+
+class CosimError(RuntimeError):
+    """An FMU call failed; ``component``, ``function``, ``status`` ("discard", "error", ...),
+    ``time`` (s) and the FMU's logged ``messages`` say which, when and why."""
+
+    def __init__(self, component, function, status, time, messages, extra=""):
+        self.component, self.function, self.status = component, function, status
+        self.time, self.messages = time, list(messages)
+        said = "; ".join(self.messages) or "the FMU logged no message"
+        super().__init__(f"{component}: {function} returned fmi2{_STATUS[status].capitalize()} "
+                         f"at t = {time:.10g} s: {said}{extra}")
+
+
+class _LogRouter:
+    """One logger for every FMU instance of this process, routing by instance name.
+
+    fmpy's native logger proxy (which formats the variadic message) keeps a single global
+    Python logger: the last one registered receives every FMU's messages. So there is one
+    callbacks structure, shared, and messages of instances that are not ours go to fmpy's
+    default printer as before.
+    """
+
+    def __init__(self):
+        self.sinks: dict[str, list] = {}
+        self.callbacks = None
+
+    def register(self, instance_name: str, sink: list):
+        self.sinks[instance_name] = sink
+        if self.callbacks is None:
+            from fmpy.fmi1 import printLogMessage
+            from fmpy.fmi2 import defaultCallbacks, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE
+            from fmpy.logging import addLoggerProxy
+            self._print = printLogMessage
+            self._logger = fmi2CallbackLoggerTYPE(self._log)
+            cb = fmi2CallbackFunctions()
+            cb.logger = self._logger
+            cb.allocateMemory = defaultCallbacks.allocateMemory
+            cb.freeMemory = defaultCallbacks.freeMemory
+            addLoggerProxy(ctypes.byref(cb))
+            self.callbacks = cb
+        return self.callbacks
+
+    def _log(self, env, instance, status, category, message):
+        name = instance.decode("utf-8", "replace") if instance else ""
+        sink = self.sinks.get(name)
+        if sink is None:
+            self._print(env, instance, status, category, message)
+        else:
+            sink.append((status, message.decode("utf-8", "replace")))
+
+
+_LOG_ROUTER = _LogRouter()
+
+
+class _Fmu:
+    """One component: the FMU extracted once, its variables and raw fmi2 functions."""
+
+    def __init__(self, name: str, fmu_path: Path, unzip_root: Path, logging_on: bool):
+        from fmpy import extract, read_model_description
+        from fmpy.fmi2 import FMU2Slave
+
+        if not fmu_path.is_file():
+            raise FileNotFoundError(f"{fmu_path} does not exist: run `attractor-dob build` first")
+        self.name = name
+        self.md = read_model_description(str(fmu_path), validate=False)
+        if self.md.coSimulation is None:
+            raise ValueError(f"{fmu_path.name} does not support Co-Simulation")
+        unzip = extract(str(fmu_path), unzipdir=str(unzip_root / name))
+        self.variables = {v.name: v for v in self.md.modelVariables}
+        self.slave = FMU2Slave(guid=self.md.guid, unzipDirectory=unzip,
+                               modelIdentifier=self.md.coSimulation.modelIdentifier,
+                               instanceName=name)
+        self.messages: list[tuple[int, str]] = []
+        self.callbacks = _LOG_ROUTER.register(name, self.messages)
+        f = self.slave._functions
+        self.fn = {k: f[k] for k in ("fmi2DoStep", "fmi2GetReal", "fmi2SetReal", "fmi2GetBoolean",
+                                     "fmi2SetInteger", "fmi2SetBoolean", "fmi2SetString",
+                                     "fmi2SetupExperiment", "fmi2EnterInitializationMode",
+                                     "fmi2ExitInitializationMode", "fmi2Terminate",
+                                     "fmi2FreeInstance", "fmi2GetRealStatus")}
+        self.component = None
+        self.state = "none"  # none | running | error | fatal
+        self.logging_on = logging_on
+        self.seen = 0  # messages already inspected
+
+    def vr(self, name: str) -> int:
+        try:
+            return self.variables[name].valueReference
+        except KeyError:
+            raise KeyError(f"{self.name} ({self.md.modelName}) has no variable {name!r}") from None
+
+    def vr_array(self, names):
+        return (ctypes.c_uint * len(names))(*(self.vr(n) for n in names))
+
+    # -- life cycle ----------------------------------------------------------------------
+    def fresh_instance(self):
+        """Free the previous instance (the library stays loaded) and instantiate a new one."""
+        if self.state == "fatal":
+            raise RuntimeError(f"{self.name}: an earlier call returned fmi2Fatal; the FMU "
+                               f"cannot be used again in this process")
+        if self.component is not None:
+            if self.state == "running":
+                self.fn["fmi2Terminate"](self.component)
+            self.fn["fmi2FreeInstance"](self.component)
+            self.component = None
+        self.messages.clear()
+        self.seen = 0
+        self.slave.instantiate(callbacks=self.callbacks, loggingOn=self.logging_on)
+        self.component = self.slave.component
+        self.state = "running"
+
+    def free(self):
+        if self.component is not None and self.state != "fatal":
+            if self.state == "running":
+                self.fn["fmi2Terminate"](self.component)
+            self.fn["fmi2FreeInstance"](self.component)
+        self.component = None
+
+    def check(self, status, function, time, extra=""):
+        """Raise :class:`CosimError` for discard/error/fatal, and for a call that returned
+        OK but logged an fmi2Error message (see the module docstring); keep warnings."""
+        if len(self.messages) > self.seen:
+            new = self.messages[self.seen:]
+            self.seen = len(self.messages)
+            if status < _ERROR and any(s >= _ERROR for s, _ in new):
+                status = max(s for s, _ in new)
+                extra += " (the call itself returned fmi2OK/fmi2Warning but logged this error)"
+        if status <= _WARNING:
+            return
+        self.state = "fatal" if status == _FATAL else "error"
+        msgs = [m for s, m in self.messages if s >= _WARNING] or [m for _, m in self.messages]
+        raise CosimError(self.name, function, status, time, msgs[-5:], extra)
+
+    def set_values(self, values: dict, time=0.0):
+        """Set parameters/inputs by name (types from the modelDescription)."""
+        for name, value in values.items():
+            v = self.variables.get(name)
+            if v is None:
+                raise KeyError(f"{self.name} ({self.md.modelName}) has no variable {name!r}; "
+                               f"known: {', '.join(sorted(self.variables))}")
+            ref = (ctypes.c_uint * 1)(v.valueReference)
+            if v.type == "Real":
+                st = self.fn["fmi2SetReal"](self.component, ref, 1, (ctypes.c_double * 1)(float(value)))
+            elif v.type in ("Integer", "Enumeration"):
+                st = self.fn["fmi2SetInteger"](self.component, ref, 1, (ctypes.c_int * 1)(int(value)))
+            elif v.type == "Boolean":
+                st = self.fn["fmi2SetBoolean"](self.component, ref, 1, (ctypes.c_int * 1)(int(bool(value))))
+            elif v.type == "String":
+                st = self.fn["fmi2SetString"](self.component, ref, 1,
+                                              (ctypes.c_char_p * 1)(str(value).encode()))
+            else:
+                raise TypeError(f"{self.name}.{name}: unsupported type {v.type}")
+            self.check(st, f"fmi2Set{v.type} {name} = {value!r}", time)
+
+    def initialise(self, values: dict, start: float, stop: float):
+        c = self.component
+        self.check(self.fn["fmi2SetupExperiment"](c, 0, 0.0, start, 1, stop), "fmi2SetupExperiment", start)
+        self.set_values(values, start)
+        self.check(self.fn["fmi2EnterInitializationMode"](c), "fmi2EnterInitializationMode", start)
+        self.check(self.fn["fmi2ExitInitializationMode"](c), "fmi2ExitInitializationMode", start)
+
+    def step_failed(self, status, t, h, warnings):
+        """After a doStep that returned anything but OK or logged something: keep a
+        warning; for discard ask for the last successful time (FMI 2.0 sec. 4.2.3); raise
+        for discard/error/fatal or a logged error."""
+        if status == _WARNING:
+            msgs = [m for s, m in self.messages[self.seen:] if s == _WARNING]
+            warnings.append(f"{self.name} at t = {t:.10g} s: fmi2Warning: "
+                            f"{msgs[-1] if msgs else 'no message'}")
+        extra = ""
+        if status == _DISCARD:
+            last = ctypes.c_double(float("nan"))
+            if self.fn["fmi2GetRealStatus"](self.component, _FMI2_LAST_SUCCESSFUL_TIME,
+                                            ctypes.byref(last)) == _OK:
+                extra = f" (last successful time {last.value:.10g} s; the run stops there)"
+        self.check(status, f"fmi2DoStep(t = {t:.10g} s, h = {h:.6g} s)", t, extra)
+
+
+class CosimSession:
+    """Both FMUs of ``dist_dir``, extracted and resolved once; :meth:`run` many times.
+
+    Parameters
+    ----------
+    dist_dir : path
+        Folder with ``DoublePendulum.fmu`` and ``AttractorDOB.fmu`` (``attractor-dob build``).
+
+    Examples
+    --------
+    >>> with CosimSession("dist") as s:                               # doctest: +SKIP
+    ...     r = s.run({"Ts": 0.01, "predictor": "attractor"}, {"Jm1": 0.5}, t_end=5.0)
+    >>> r["theta1"].shape                                             # doctest: +SKIP
+    (500,)
+    """
+
+    def __init__(self, dist_dir):
+        self.dist = Path(dist_dir)
+        self._tmp = Path(tempfile.mkdtemp(prefix="adob-cosim-"))
+        try:
+            # pythonfmu forwards even error messages only with loggingOn; the plant logs
+            # errors always and an info line per step with it
+            self.plant = _Fmu(PLANT.name, self.dist / PLANT.fmu, self._tmp, logging_on=False)
+            self.controller = _Fmu(CONTROLLER.name, self.dist / CONTROLLER.fmu, self._tmp,
+                                   logging_on=True)
+        except BaseException:
+            shutil.rmtree(self._tmp, ignore_errors=True)
+            raise
+        self.warnings: list[str] = []
+        p, c = self.plant, self.controller
+        # wiring, from harness.connections: plant -> controller and controller -> plant,
+        # each through one shared buffer (the connected outputs first, in connection order)
+        p2c = [k for k in CONNECTIONS if k.start_element == p.name]
+        c2p = [k for k in CONNECTIONS if k.start_element == c.name]
+        self._p_out_names = [k.start_connector for k in p2c]
+        self._c_in_names = [k.end_connector for k in p2c]
+        c_real = [n for n, t in RECORDED[c.name] if t == "Real"]
+        self._c_out_names = [k.start_connector for k in c2p] + \
+            [n for n in c_real if n not in {k.start_connector for k in c2p}]
+        self._p_in_names = [k.end_connector for k in c2p]
+        self._c_bool_names = [n for n, t in RECORDED[c.name] if t == "Boolean"]
+        self._p_out_vr = p.vr_array(self._p_out_names)
+        self._c_in_vr = c.vr_array(self._c_in_names)
+        self._c_out_vr = c.vr_array(self._c_out_names)
+        self._p_in_vr = p.vr_array(self._p_in_names)
+        self._c_bool_vr = c.vr_array(self._c_bool_names)
+        self._pbuf = (ctypes.c_double * len(self._p_out_names))()
+        self._cbuf = (ctypes.c_double * len(self._c_out_names))()
+        self._bbuf = (ctypes.c_int * max(1, len(self._c_bool_names)))()
+        self._tau_applied = (ctypes.c_double * len(self._p_in_names))()
+        for need in ("theta2", "omega1", "omega2"):
+            if need not in self._p_out_names:
+                raise ValueError(f"the wiring does not carry plant.{need}, which the record needs")
+
+    # -- context manager -------------------------------------------------------------------
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+    def close(self):
+        """Free the instances and remove the extracted FMUs."""
+        for f in (getattr(self, "plant", None), getattr(self, "controller", None)):
+            if f is not None:
+                f.free()
+        shutil.rmtree(self._tmp, ignore_errors=True)
+
+    # -- one run -----------------------------------------------------------------------------
+    def _parameter(self, fmu: _Fmu, values: dict, name: str) -> float:
+        if name in values:
+            return float(values[name])
+        return float(fmu.variables[name].start)
+
+    def run(self, controller_values: dict, plant_values: dict, *, t_end: float,
+            master: str = "gauss-seidel", comm_divisor: int = 1, x0=None,
+            solver_step: float | None = None) -> LoopResult:
+        """Run the closed loop for ``t_end`` s (whole controller samples) and return the
+        per-sample record.
+
+        ``controller_values`` and ``plant_values`` are parameter values by FMU name (the
+        plant's may include theta1_0..omega2_0 and solver_step, as scenarios give them);
+        ``x0 = (theta1, theta2, omega1, omega2)`` and ``solver_step`` override those. The run
+        stops at the first failed FMU call; then ``error`` says why and the record holds the
+        samples completed before it.
+        """
+        if master not in MASTERS:
+            raise ValueError(f"master = {master!r}: allowed {', '.join(MASTERS)}")
+        if isinstance(comm_divisor, bool) or not isinstance(comm_divisor, int) or comm_divisor < 1:
+            raise ValueError(f"comm_divisor = {comm_divisor!r}: a whole number >= 1")
+        p, c = self.plant, self.controller
+        pvals = dict(plant_values)
+        if x0 is not None:
+            if len(x0) != 4:
+                raise ValueError(f"x0 = {x0!r}: four numbers (theta1, theta2, omega1, omega2)")
+            pvals.update(zip(("theta1_0", "theta2_0", "omega1_0", "omega2_0"), map(float, x0)))
+        if solver_step is not None:
+            pvals["solver_step"] = float(solver_step)
+        Ts = self._parameter(c, controller_values, "Ts")
+        if not (math.isfinite(Ts) and Ts > 0):
+            raise ValueError(f"controller Ts = {Ts!r} s: must be > 0")
+        M = comm_divisor
+        h = Ts / M
+        n = int(round(t_end / Ts))
+        Jn = [(self._parameter(c, controller_values, f"Jn{i}"),
+               self._parameter(c, controller_values, f"Jn{i}_cos")) for i in (1, 2)]
+
+        rec_p = np.full((n, len(self._p_out_names)), np.nan)
+        rec_c = np.full((n, len(self._c_out_names)), np.nan)
+        rec_b = np.zeros((n, len(self._c_bool_names)))
+        rec_tau = np.full((n, len(self._p_in_names)), np.nan)
+        omega_next = np.full((n, 2), np.nan)
+        pview = np.ctypeslib.as_array(self._pbuf)
+        cview = np.ctypeslib.as_array(self._cbuf)
+        bview = np.ctypeslib.as_array(self._bbuf)
+        tview = np.ctypeslib.as_array(self._tau_applied)
+        i_w1 = self._p_out_names.index("omega1")
+        i_w2 = self._p_out_names.index("omega2")
+
+        error = None
+        k_done = 0
+        t = 0.0
+        try:
+            for f in (p, c):
+                f.fresh_instance()
+            p.initialise(pvals, 0.0, n * Ts)
+            c.initialise(controller_values, 0.0, n * Ts)
+            pc, cc = p.component, c.component
+            P_get, P_set, P_step = p.fn["fmi2GetReal"], p.fn["fmi2SetReal"], p.fn["fmi2DoStep"]
+            C_get, C_set, C_step = c.fn["fmi2GetReal"], c.fn["fmi2SetReal"], c.fn["fmi2DoStep"]
+            C_getb = c.fn["fmi2GetBoolean"]
+            pvr, pin, cin, cvr, bvr = (self._p_out_vr, self._p_in_vr, self._c_in_vr,
+                                       self._c_out_vr, self._c_bool_vr)
+            pbuf, cbuf, bbuf = self._pbuf, self._cbuf, self._bbuf
+            npo, npi, nco, nb = len(pvr), len(pin), len(cvr), len(bvr)
+            jacobi = master == "jacobi"
+            pmsg, cmsg = p.messages, c.messages
+            p.check(P_get(pc, pvr, npo, pbuf), "fmi2GetReal", 0.0)
+            c.check(C_get(cc, cvr, nco, cbuf), "fmi2GetReal", 0.0)
+            for k in range(n):
+                rec_p[k] = pview
+                tsum = np.zeros(npi)
+                for j in range(M):
+                    i = k * M + j
+                    t = i * h
+                    if jacobi:
+                        st = C_set(cc, cin, npo, pbuf)
+                        if st > 1:
+                            c.check(st, "fmi2SetReal", t)
+                        st = P_set(pc, pin, npi, cbuf)
+                        if st > 1:
+                            p.check(st, "fmi2SetReal", t)
+                        tsum += cview[:npi]
+                        st = C_step(cc, t, h, 1)
+                        if st or len(cmsg) > c.seen:
+                            c.step_failed(st, t, h, self.warnings)
+                        st = P_step(pc, t, h, 1)
+                        if st or len(pmsg) > p.seen:
+                            p.step_failed(st, t, h, self.warnings)
+                        st = C_get(cc, cvr, nco, cbuf)
+                        if st > 1:
+                            c.check(st, "fmi2GetReal", t + h)
+                        if j == 0:
+                            rec_c[k] = cview
+                            if nb:
+                                c.check(C_getb(cc, bvr, nb, bbuf), "fmi2GetBoolean", t + h)
+                                rec_b[k] = bview[:nb]
+                    else:
+                        st = C_set(cc, cin, npo, pbuf)
+                        if st > 1:
+                            c.check(st, "fmi2SetReal", t)
+                        st = C_step(cc, t, h, 1)
+                        if st or len(cmsg) > c.seen:
+                            c.step_failed(st, t, h, self.warnings)
+                        st = C_get(cc, cvr, nco, cbuf)
+                        if st > 1:
+                            c.check(st, "fmi2GetReal", t + h)
+                        if j == 0:
+                            rec_c[k] = cview
+                            if nb:
+                                c.check(C_getb(cc, bvr, nb, bbuf), "fmi2GetBoolean", t + h)
+                                rec_b[k] = bview[:nb]
+                        st = P_set(pc, pin, npi, cbuf)
+                        if st > 1:
+                            p.check(st, "fmi2SetReal", t)
+                        tsum += cview[:npi]
+                        st = P_step(pc, t, h, 1)
+                        if st or len(pmsg) > p.seen:
+                            p.step_failed(st, t, h, self.warnings)
+                    st = P_get(pc, pvr, npo, pbuf)
+                    if st > 1:
+                        p.check(st, "fmi2GetReal", t + h)
+                rec_tau[k] = tsum / M
+                omega_next[k] = (pbuf[i_w1], pbuf[i_w2])
+                k_done = k + 1
+        except CosimError as exc:
+            error = str(exc)
+            if k_done < n:  # the sample in progress: keep its state and outputs if recorded
+                k_keep = k_done + (0 if np.isnan(rec_c[k_done]).all() else 1)
+            else:
+                k_keep = n
+        else:
+            k_keep = n
+        return LoopResult(self._columns(rec_p, rec_c, rec_b, rec_tau, omega_next, k_keep, Ts, Jn),
+                          error)
+
+    def _columns(self, rec_p, rec_c, rec_b, rec_tau, omega_next, k, Ts, Jn):
+        data = {"time": np.arange(k) * Ts}
+        for j, name in enumerate(self._p_out_names):
+            data[name] = rec_p[:k, j].copy()
+        for j, name in enumerate(self._c_out_names):
+            data[name] = rec_c[:k, j].copy()
+        for j, name in enumerate(self._c_bool_names):
+            data[name] = rec_b[:k, j].copy()
+        cth = np.cos(data["theta2"])
+        for i, (a, b) in enumerate(Jn):
+            w = data[f"omega{i + 1}"]
+            data[f"d_true{i + 1}"] = rec_tau[:k, i] - (a + b * cth) * (omega_next[:k, i] - w) / Ts
+        return {name: data[name] for name in COLUMNS}
+
+
+def to_structured(result: LoopResult) -> np.ndarray:
+    """The record as a structured array (time first), as fmpy's ``simulate_fmu`` returns."""
+    names = list(result.data)
+    if names[0] != "time":
+        names.remove("time")
+        names.insert(0, "time")
+    n = len(result.data["time"])
+    arr = np.zeros(n, dtype=[(nm, np.float64) for nm in names])
+    for nm in names:
+        arr[nm] = result.data[nm]
+    return arr
+
+
+def write_csv(result: LoopResult, path) -> Path:
+    """Write the record as CSV the way ``fmpy.util.write_csv`` does (quoted header, time
+    first, one row per sample, full precision). A failed run's partial record is written
+    as well; its error belongs in the caller's report."""
+    path = Path(path)
+    arr = to_structured(result)
+    header = ",".join(f'"{n}"' for n in arr.dtype.names)
+    table = np.column_stack([arr[n] for n in arr.dtype.names]) if len(arr) else \
+        np.zeros((0, len(arr.dtype.names)))
+    np.savetxt(path, table, delimiter=",", header=header, comments="", fmt="%.17g")
+    return path

@@ -1,0 +1,179 @@
+"""``dist/ClosedLoop.ssp``: the closed loop as an SSP 1.0 archive, written from :mod:`harness.connections`.
+
+The archive holds::
+
+    SystemStructure.ssd           the system "ClosedLoop": both components, their connectors
+                                  (connected inputs/outputs and the recorded outputs), every
+                                  connection, the paper scenario's parameter values (mode
+                                  attractor) as an inline ssv:ParameterSet per component, and the
+                                  DefaultExperiment (0..t_end, with the OSP fixed-step
+                                  annotation giving the step Ts / comm_divisor)
+    resources/DoublePendulum.fmu
+    resources/AttractorDOB.fmu
+
+Parameter names in a component's binding are its FMU variable names (SSP 1.0, TParameterBindings).
+:func:`write_ssp` validates the .ssd against the SSP 1.0 schema that fmpy ships before it
+writes the archive. Tools run the loop as Jacobi (both FMUs step from the values exchanged at
+the last communication point); see :mod:`harness.master`.
+"""
+from __future__ import annotations
+
+import zipfile
+from pathlib import Path
+from xml.sax.saxutils import quoteattr
+
+from harness.connections import COMPONENTS, CONNECTIONS, CONTROLLER, PLANT, RECORDED
+
+__all__ = ["write_ssp", "ssd_xml", "paper_parameters", "SSP_NAME", "SYSTEM_NAME"]
+
+SSP_NAME = "ClosedLoop.ssp"
+SYSTEM_NAME = "ClosedLoop"
+SSP_MODE = "attractor"
+
+_NS = {
+    "ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
+    "ssc": "http://ssp-standard.org/SSP1/SystemStructureCommon",
+    "ssv": "http://ssp-standard.org/SSP1/SystemStructureParameterValues",
+    "osp": "http://opensimulationplatform.com/SSP/OSPAnnotations",
+}
+
+
+def paper_parameters(mode: str = SSP_MODE) -> tuple[dict, dict, dict]:
+    """``(controller_values, plant_values, experiment)`` of the paper scenario for ``mode``.
+
+    Plant values include the initial state (theta1_0 ..) and solver_step from the scenario;
+    ``experiment`` is ``{"t_end": s, "step": s}`` with step = Ts / comm_divisor.
+    """
+    from harness.scenarios import load_scenario
+
+    sc = load_scenario("paper")
+    for _, m, ctrl, plant in sc.runs():
+        if m == mode:
+            break
+    else:
+        raise ValueError(f"the paper scenario has no mode {mode!r}")
+    plant = dict(plant)
+    plant.update(zip(("theta1_0", "theta2_0", "omega1_0", "omega2_0"), map(float, sc.x0)))
+    plant["solver_step"] = float(sc.solver_step)
+    from dobcore.fmu_variables import BY_NAME
+    Ts = float(ctrl.get("Ts", BY_NAME["Ts"].start))
+    return dict(ctrl), plant, {"t_end": float(sc.t_end), "step": Ts / sc.comm_divisor}
+
+
+def _types(component: str) -> dict:
+    if component == PLANT.name:
+        from plant_model.variables import VARIABLES
+        return {v.name: "Real" for v in VARIABLES}
+    from dobcore.fmu_variables import VARIABLES
+    return {v.name: v.type for v in VARIABLES}
+
+
+def _literal(typ: str, value) -> str:
+    if typ == "Real":
+        return repr(float(value))
+    if typ == "Integer":
+        return str(int(value))
+    if typ == "Boolean":
+        return "true" if value else "false"
+    return str(value)
+
+
+def _connectors(component: str) -> list[str]:
+    types = _types(component)
+    rows, seen = [], set()
+    for c in CONNECTIONS:  # inputs first, then outputs
+        if c.end_element == component and c.end_connector not in seen:
+            rows.append((c.end_connector, "input"))
+            seen.add(c.end_connector)
+    for c in CONNECTIONS:
+        if c.start_element == component and c.start_connector not in seen:
+            rows.append((c.start_connector, "output"))
+            seen.add(c.start_connector)
+    for name, _ in RECORDED[component]:
+        if name not in seen:
+            rows.append((name, "output"))
+            seen.add(name)
+    out = ["        <ssd:Connectors>"]
+    for name, kind in rows:
+        out.append(f'          <ssd:Connector name="{name}" kind="{kind}"><ssc:{types[name]}/></ssd:Connector>')
+    out.append("        </ssd:Connectors>")
+    return out
+
+
+def _bindings(component: str, values: dict, set_name: str) -> list[str]:
+    types = _types(component)
+    out = ["        <ssd:ParameterBindings>",
+           '          <ssd:ParameterBinding type="application/x-ssp-parameter-set">',
+           "            <ssd:ParameterValues>",
+           f'              <ssv:ParameterSet version="1.0" name="{set_name}">',
+           "                <ssv:Parameters>"]
+    for name, value in values.items():
+        if name not in types:
+            raise KeyError(f"{component} has no variable {name!r}")
+        t = types[name]
+        out.append(f'                  <ssv:Parameter name="{name}"><ssv:{t} value={quoteattr(_literal(t, value))}/>'
+                   f"</ssv:Parameter>")
+    out += ["                </ssv:Parameters>", "              </ssv:ParameterSet>",
+            "            </ssd:ParameterValues>", "          </ssd:ParameterBinding>",
+            "        </ssd:ParameterBindings>"]
+    return out
+
+
+def ssd_xml(controller_values: dict, plant_values: dict, *, t_end: float, step: float,
+            set_name: str = "paper") -> str:
+    """The SystemStructure.ssd text for these parameter values and experiment."""
+    values = {PLANT.name: plant_values, CONTROLLER.name: controller_values}
+    ns = " ".join(f'xmlns:{k}="{v}"' for k, v in _NS.items())
+    out = ['<?xml version="1.0" encoding="UTF-8"?>',
+           f'<ssd:SystemStructureDescription {ns} version="1.0" name="{SYSTEM_NAME}" '
+           'generationTool="attractor-dob harness.ssp">',
+           f'  <ssd:System name="{SYSTEM_NAME}" description="double pendulum (plant) in closed loop with the '
+           f'attractor-predictor DOB controller; paper scenario, mode {SSP_MODE}">',
+           "    <ssd:Elements>"]
+    for comp in COMPONENTS:
+        out.append(f'      <ssd:Component name="{comp.name}" type="application/x-fmu-sharedlibrary" '
+                   f'source="resources/{comp.fmu}">')
+        out += _connectors(comp.name)
+        out += _bindings(comp.name, values[comp.name], set_name)
+        out.append("      </ssd:Component>")
+    out += ["    </ssd:Elements>", "    <ssd:Connections>"]
+    for c in CONNECTIONS:
+        out.append(f'      <ssd:Connection startElement="{c.start_element}" startConnector="{c.start_connector}" '
+                   f'endElement="{c.end_element}" endConnector="{c.end_connector}"/>')
+    out += ["    </ssd:Connections>", "  </ssd:System>",
+            f'  <ssd:DefaultExperiment startTime="0.0" stopTime="{t_end!r}">',
+            "    <ssd:Annotations>",
+            '      <ssc:Annotation type="com.opensimulationplatform">',
+            f'        <osp:Algorithm><osp:FixedStepAlgorithm baseStepSize="{step!r}"/></osp:Algorithm>',
+            "      </ssc:Annotation>",
+            "    </ssd:Annotations>",
+            "  </ssd:DefaultExperiment>",
+            "</ssd:SystemStructureDescription>", ""]
+    return "\n".join(out)
+
+
+def _validate(text: str) -> None:
+    """Validate against the SSP 1.0 schema shipped with fmpy (the one its runner uses)."""
+    from lxml import etree
+    from fmpy.ssp.ssd import validate_tree
+    validate_tree(etree.fromstring(text.encode()), "SystemStructureDescription.xsd")
+
+
+def write_ssp(dist: Path) -> Path:
+    """Write ``dist/ClosedLoop.ssp`` from the FMUs in ``dist`` and the paper scenario (mode
+    attractor); return its path."""
+    dist = Path(dist)
+    for comp in COMPONENTS:
+        if not (dist / comp.fmu).is_file():
+            raise FileNotFoundError(f"{dist / comp.fmu} is missing: build the FMUs first")
+    ctrl, plant, exp = paper_parameters()
+    text = ssd_xml(ctrl, plant, t_end=exp["t_end"], step=exp["step"])
+    _validate(text)
+    path = dist / SSP_NAME
+    tmp = path.with_suffix(".ssp.part")
+    with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as z:
+        z.writestr("SystemStructure.ssd", text)
+        for comp in COMPONENTS:
+            z.write(dist / comp.fmu, f"resources/{comp.fmu}")
+    tmp.replace(path)
+    return path

@@ -1,0 +1,606 @@
+"""Parameter sweeps and Monte Carlo studies of a scenario, run on Dask.
+
+A spec is a TOML file::
+
+    [sweep]
+    base = "paper"                 # a scenario name or TOML path (harness/scenarios.py)
+    modes = ["estimate", "attractor"]   # default: the base scenario's modes
+    engine = "reference"           # "harness" (FMUs in dist/) | "reference" (plain Python)
+    t_end = 30.0                   # optional overrides of the base scenario
+    metrics_from = 15.0
+    seed = 1                       # Monte Carlo seed (default 0)
+    timeout = 300.0                # per-point wall-clock limit in s (default: none)
+
+    [fixed]                        # settings applied to every point
+    "plant.Jm1" = 0.4
+
+    [grid]                         # cartesian product of the listed values
+    "controller.dob_cutoff" = [50.0, 100.0, 200.0]
+    # one axis that moves several settings together (a "zipped" axis):
+    "controller.Ts,controller.library_size" = [[0.005, 5000], [0.01, 2500]]
+
+    [random]                       # Monte Carlo: `samples` draws (times every grid point)
+    samples = 100
+    "plant.Jm1" = { dist = "uniform", low = 0.3, high = 0.7 }
+    "plant.b2"  = { dist = "normal", mean = 0.1, std = 0.02 }
+
+Every setting is a ``section.key`` of the scenario (as for ``attractor-dob run --set``). Each
+point is checked with :func:`harness.scenarios.load_scenario` before anything runs. A point's
+random values come from ``numpy.random.default_rng([seed, sample])``; the row records the seed,
+the sample index and the exact ``--set`` assignments, so any point re-runs alone with
+``attractor-dob run BASE --set ...``.
+
+Rows (one per point and mode) hold the settings, every metric of ``harness.metrics``, the wall
+time, the worker address, a status (ok | diverged | failed | timeout) and the error message.
+"""
+from __future__ import annotations
+
+import ctypes
+import hashlib
+import itertools
+import json
+import math
+import os
+import threading
+import time
+import tomllib
+import uuid
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .metrics import METRIC_KEYS
+from .scenarios import ScenarioError, load_scenario
+
+__all__ = ["SweepError", "SweepSpec", "Task", "load_spec", "expand", "run_sweep",
+           "run_point", "make_client", "DEFAULT_MAX_POINTS", "STATUSES"]
+
+DEFAULT_MAX_POINTS = 5000
+ENGINES = ("harness", "reference")
+STATUSES = ("ok", "diverged", "failed", "timeout")
+_SWEEP_KEYS = {"base", "modes", "engine", "t_end", "metrics_from", "seed", "timeout", "dist",
+               "description"}
+_TABLES = {"sweep", "fixed", "grid", "random"}
+
+
+class SweepError(ValueError):
+    """A sweep spec or option is wrong (the message names the key), or the cluster is
+    unreachable (the message names the address)."""
+
+
+@dataclass(frozen=True)
+class SweepSpec:
+    path: str
+    base: str
+    modes: tuple
+    engine: str = "reference"
+    t_end: float | None = None
+    metrics_from: float | None = None
+    seed: int = 0
+    timeout: float | None = None
+    dist: str | None = None
+    fixed: dict = field(default_factory=dict)
+    grid: dict = field(default_factory=dict)      # axis name -> (keys tuple, list of tuples)
+    random: dict = field(default_factory=dict)    # key -> distribution table
+    samples: int = 0
+
+    @property
+    def swept(self) -> list[str]:
+        """The settings that name the plot axes: the first key of each grid axis, then the
+        random keys."""
+        return [keys[0] for keys, _ in self.grid.values()] + list(self.random)
+
+
+@dataclass(frozen=True)
+class Task:
+    """One (point, mode): everything a worker needs, as plain data."""
+
+    key: str
+    point: int
+    mode: str
+    settings: dict
+    assignments: tuple
+    seed: int | None
+    sample: int | None
+    base: str
+    engine: str
+    dist: str | None
+    timeout: float | None
+
+
+# -- spec ---------------------------------------------------------------------------------------
+def _toml_value(v) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, (int, float)):
+        return repr(v)
+    if isinstance(v, str):
+        return json.dumps(v)
+    if isinstance(v, (list, tuple)):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    raise SweepError(f"value {v!r}: only numbers, booleans, strings and lists can be swept")
+
+
+def _check_setting_key(key: str, where: str) -> None:
+    if not isinstance(key, str) or key.count(".") < 1 or not all(key.split(".")):
+        raise SweepError(f"{where}.{key!r}: a setting is 'section.key', e.g. controller.q")
+
+
+def _number(where, v, positive=False):
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+        raise SweepError(f"{where} = {v!r}: a finite number is required")
+    if positive and v <= 0:
+        raise SweepError(f"{where} = {v!r}: must be > 0")
+    return v
+
+
+def load_spec(path) -> SweepSpec:
+    """Parse and check a spec's structure (the settings are checked by :func:`expand`)."""
+    path = Path(path)
+    if not path.is_file():
+        raise SweepError(f"sweep spec {str(path)!r}: no such file")
+    try:
+        data = tomllib.loads(path.read_text())
+    except tomllib.TOMLDecodeError as exc:
+        raise SweepError(f"{path}: not valid TOML: {exc}") from None
+    unknown = set(data) - _TABLES
+    if unknown:
+        raise SweepError(f"unknown table(s) {sorted(unknown)}: allowed {', '.join(sorted(_TABLES))}")
+    sw = data.get("sweep", {})
+    for k in sw:
+        if k not in _SWEEP_KEYS:
+            raise SweepError(f"sweep.{k}: unknown key (known: {', '.join(sorted(_SWEEP_KEYS))})")
+    base = sw.get("base", "paper")
+    if not isinstance(base, str):
+        raise SweepError(f"sweep.base = {base!r}: a scenario name or path")
+    if not Path(base).is_absolute() and (path.parent / base).is_file():
+        base = str((path.parent / base).resolve())
+    engine = sw.get("engine", "reference")
+    if engine not in ENGINES:
+        raise SweepError(f"sweep.engine = {engine!r}: allowed {', '.join(ENGINES)}")
+    modes = sw.get("modes")
+    if modes is not None and (not isinstance(modes, list) or not modes
+                              or not all(isinstance(m, str) for m in modes)):
+        raise SweepError(f"sweep.modes = {modes!r}: a non-empty list of mode names")
+    if modes is None:
+        try:
+            modes = list(load_scenario(base).modes)
+        except ScenarioError as exc:
+            raise SweepError(f"sweep.base: {exc}") from None
+    t_end = sw.get("t_end")
+    if t_end is not None:
+        _number("sweep.t_end", t_end, positive=True)
+    mf = sw.get("metrics_from")
+    if mf is not None:
+        _number("sweep.metrics_from", mf)
+    seed = sw.get("seed", 0)
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise SweepError(f"sweep.seed = {seed!r}: a whole number >= 0")
+    timeout = sw.get("timeout")
+    if timeout is not None:
+        _number("sweep.timeout", timeout, positive=True)
+    dist = sw.get("dist")
+    if dist is not None and not isinstance(dist, str):
+        raise SweepError(f"sweep.dist = {dist!r}: a folder path")
+
+    fixed = data.get("fixed", {})
+    for k, v in fixed.items():
+        _check_setting_key(k, "fixed")
+        _toml_value(v)
+
+    grid = {}
+    for name, values in data.get("grid", {}).items():
+        keys = tuple(s.strip() for s in name.split(","))
+        for k in keys:
+            _check_setting_key(k, "grid")
+        if not isinstance(values, list):
+            raise SweepError(f"grid.{name!r} = {values!r}: a list of values")
+        if not values:
+            raise SweepError(f"grid.{name!r}: empty list of values (an empty range)")
+        rows = []
+        for v in values:
+            tup = tuple(v) if len(keys) > 1 else (v,)
+            if len(keys) > 1 and (not isinstance(v, list) or len(v) != len(keys)):
+                raise SweepError(f"grid.{name!r}: each value must be a list of {len(keys)} "
+                                 f"(one per key), got {v!r}")
+            for x in tup:
+                _toml_value(x)
+            rows.append(tup)
+        if len(set(map(repr, rows))) != len(rows):
+            raise SweepError(f"grid.{name!r}: repeated values {values!r}")
+        grid[name] = (keys, rows)
+
+    rnd = dict(data.get("random", {}))
+    samples = rnd.pop("samples", 0)
+    if isinstance(samples, bool) or not isinstance(samples, int) or samples < 0:
+        raise SweepError(f"random.samples = {samples!r}: a whole number >= 0")
+    if rnd and samples == 0:
+        raise SweepError("random.samples is missing or 0: give the number of Monte Carlo draws")
+    if samples and not rnd:
+        raise SweepError("random.samples is set but no random setting is given")
+    for k, d in rnd.items():
+        _check_setting_key(k, "random")
+        if not isinstance(d, dict):
+            raise SweepError(f"random.{k} = {d!r}: a table like {{dist = \"uniform\", low = 0, "
+                             f"high = 1}}")
+        kind = d.get("dist")
+        need = {"uniform": ("low", "high"), "normal": ("mean", "std")}.get(kind)
+        if need is None:
+            raise SweepError(f"random.{k}.dist = {kind!r}: allowed uniform, normal")
+        extra = set(d) - {"dist", *need}
+        if extra:
+            raise SweepError(f"random.{k}: unknown key(s) {sorted(extra)} for dist = {kind!r} "
+                             f"(expected {', '.join(need)})")
+        for n in need:
+            if n not in d:
+                raise SweepError(f"random.{k}.{n} is missing")
+            _number(f"random.{k}.{n}", d[n])
+        if kind == "uniform" and not d["low"] < d["high"]:
+            raise SweepError(f"random.{k}: empty range, low = {d['low']} >= high = {d['high']}")
+        if kind == "normal" and not d["std"] > 0:
+            raise SweepError(f"random.{k}.std = {d['std']}: must be > 0")
+    keys_seen = list(fixed) + [k for ks, _ in grid.values() for k in ks] + list(rnd)
+    dup = {k for k in keys_seen if keys_seen.count(k) > 1}
+    if dup:
+        raise SweepError(f"setting(s) {sorted(dup)} appear in more than one of fixed, grid, "
+                         f"random")
+    if not grid and not rnd:
+        raise SweepError("the spec sweeps nothing: give a [grid] or a [random] table")
+    return SweepSpec(str(path), base, tuple(modes), engine, t_end, mf, seed, timeout, dist,
+                     dict(fixed), grid, rnd, samples)
+
+
+def _draw(spec: SweepSpec, sample: int) -> dict:
+    rng = np.random.default_rng([spec.seed, sample])
+    out = {}
+    for k, d in spec.random.items():      # TOML order: stable
+        if d["dist"] == "uniform":
+            out[k] = float(rng.uniform(d["low"], d["high"]))
+        else:
+            out[k] = float(rng.normal(d["mean"], d["std"]))
+    return out
+
+
+def point_key(spec: SweepSpec, settings: dict, mode: str) -> str:
+    """Stable hash of what determines a row: base, engine, time settings, fixed + point
+    settings and the mode."""
+    doc = {"base": Path(spec.base).name if Path(spec.base).is_file() else spec.base,
+           "engine": spec.engine, "t_end": spec.t_end, "metrics_from": spec.metrics_from,
+           "fixed": spec.fixed, "settings": settings, "mode": mode}
+    return hashlib.sha256(json.dumps(doc, sort_keys=True, default=repr).encode()).hexdigest()[:16]
+
+
+def expand(spec: SweepSpec, max_points: int = DEFAULT_MAX_POINTS) -> list[Task]:
+    """All (point, mode) tasks, each point checked with ``load_scenario`` first."""
+    n_grid = math.prod(len(rows) for _, rows in spec.grid.values()) if spec.grid else 1
+    n_points = n_grid * max(1, spec.samples)
+    if n_points * len(spec.modes) > max_points:
+        raise SweepError(f"the spec gives {n_points} points x {len(spec.modes)} modes = "
+                         f"{n_points * len(spec.modes)} runs, more than --max-points "
+                         f"{max_points}")
+    head = [f"scenario.modes={_toml_value(list(spec.modes))}"]
+    if spec.t_end is not None:
+        head.append(f"scenario.t_end={float(spec.t_end)!r}")
+    if spec.metrics_from is not None:
+        head.append(f"scenario.metrics_from={float(spec.metrics_from)!r}")
+    fixed = [f"{k}={_toml_value(v)}" for k, v in spec.fixed.items()]
+    axes = list(spec.grid.values())
+    tasks = []
+    point = 0
+    for combo in itertools.product(*[rows for _, rows in axes]):
+        grid_settings = {}
+        for (keys, _), values in zip(axes, combo):
+            grid_settings.update(zip(keys, values))
+        for sample in (range(spec.samples) if spec.samples else [None]):
+            settings = dict(grid_settings)
+            if sample is not None:
+                settings.update(_draw(spec, sample))
+            assigns = tuple(head + fixed + [f"{k}={_toml_value(v)}" for k, v in settings.items()])
+            try:
+                load_scenario(spec.base, assigns)
+            except ScenarioError as exc:
+                raise SweepError(f"point {point} ({_describe(settings)}): {exc}") from None
+            for mode in spec.modes:
+                tasks.append(Task(point_key(spec, settings, mode), point, mode, settings,
+                                  assigns, spec.seed if sample is not None else None, sample,
+                                  spec.base, spec.engine, spec.dist, spec.timeout))
+            point += 1
+    return tasks
+
+
+def _describe(settings: dict) -> str:
+    return ", ".join(f"{k}={v!r}" for k, v in settings.items())
+
+
+# -- worker side ----------------------------------------------------------------------------------
+_SESSIONS: dict = {}   # (engine, dist) -> CosimSession, one per worker process
+
+
+def _session(dist: str):
+    key = ("harness", str(Path(dist).resolve()))
+    s = _SESSIONS.get(key)
+    if s is None:
+        from .master import CosimSession
+        s = _SESSIONS[key] = CosimSession(key[1])
+    return s
+
+
+class _Watchdog:
+    """Raise TimeoutError in the calling thread after ``seconds`` (at its next bytecode)."""
+
+    def __init__(self, seconds):
+        self.seconds = seconds
+        self.fired = False
+        self._lock = threading.Lock()
+        self._done = False
+        self._tid = threading.get_ident()
+        self._timer = None
+
+    def __enter__(self):
+        if self.seconds:
+            self._timer = threading.Timer(self.seconds, self._fire)
+            self._timer.daemon = True
+            self._timer.start()
+        return self
+
+    def _fire(self):
+        with self._lock:
+            if not self._done:
+                self.fired = True
+                ctypes.pythonapi.PyThreadState_SetAsyncExc(ctypes.c_ulong(self._tid),
+                                                           ctypes.py_object(TimeoutError))
+
+    def __exit__(self, *exc):
+        with self._lock:
+            self._done = True
+        if self._timer:
+            self._timer.cancel()
+        return False
+
+
+def _worker_address() -> str:
+    try:
+        from distributed import get_worker
+        return get_worker().address
+    except Exception:
+        return f"local-{os.getpid()}"
+
+
+def run_point(task: Task) -> dict:
+    """Run one (point, mode) and return its row; never raises for a failed run."""
+    from dobcore.fmu_variables import params_from_values
+    from .metrics import compute_metrics
+
+    t0 = time.perf_counter()
+    row = _base_row(task)
+    row["worker"] = _worker_address()
+    wd = _Watchdog(task.timeout)
+    try:
+        try:
+            with wd:
+                scenario = load_scenario(task.base, task.assignments + (
+                    f"scenario.modes={_toml_value([task.mode])}",))
+                (_, mode, ctrl, plant), = list(scenario.runs())
+                res = _run_one(task, scenario, ctrl, plant)
+                p = params_from_values(ctrl)
+                m = compute_metrics(res.data, metrics_from=scenario.metrics_from,
+                                    t_end=scenario.t_end, ref_freq=p.ref_freq1,
+                                    tau_max=p.tau_max1, error=res.error)
+            row.update(m)
+            if res.error or m["diverged"]:
+                row["status"] = "diverged"
+                row["error"] = res.error or "diverged (short or non-finite record)"
+            else:
+                row["status"] = "ok"
+        except TimeoutError:
+            if not wd.fired:
+                raise
+            row["status"] = "timeout"
+            row["error"] = f"timeout: the point ran longer than {task.timeout:g} s"
+    except BaseException as exc:   # noqa: BLE001 - a failed point is a row
+        if isinstance(exc, (KeyboardInterrupt, SystemExit)) and not wd.fired:
+            raise
+        row["status"] = "failed"
+        row["error"] = f"{type(exc).__name__}: {exc}"
+    row["wall_time"] = time.perf_counter() - t0
+    return row
+
+
+def _run_one(task: Task, scenario, ctrl, plant):
+    if task.engine == "reference":
+        from .cmd_run import _reference_runner
+        return _reference_runner(scenario)(ctrl, plant)
+    from .cmd_build import DIST
+    session = _session(task.dist or str(DIST))
+    return session.run(ctrl, plant, t_end=scenario.t_end, master=scenario.master,
+                       comm_divisor=scenario.comm_divisor, x0=scenario.x0,
+                       solver_step=scenario.solver_step)
+
+
+def _base_row(task: Task) -> dict:
+    row = {"key": task.key, "point": task.point, "mode": task.mode, "status": "failed",
+           "error": "", "wall_time": math.nan, "worker": "", "seed": task.seed,
+           "sample": task.sample, "assignments": json.dumps(list(task.assignments))}
+    row.update(task.settings)
+    row.update({k: math.nan for k in METRIC_KEYS})
+    return row
+
+
+# -- client side ----------------------------------------------------------------------------------
+def make_client(scheduler: str | None = None, workers: int | None = None,
+                connect_timeout: float = 3.0):
+    """A Dask client: a LocalCluster of process workers, or an existing scheduler."""
+    from distributed import Client, LocalCluster
+    if scheduler:
+        if "://" not in scheduler:
+            raise SweepError(f"--scheduler {scheduler!r}: an address like tcp://host:port")
+        try:
+            return Client(scheduler, timeout=connect_timeout)
+        except Exception as exc:   # OSError, TimeoutError, ...
+            raise SweepError(f"cannot reach the Dask scheduler at {scheduler} within "
+                             f"{connect_timeout:g} s: {type(exc).__name__}: {exc}") from None
+    n = workers or max(1, os.cpu_count() or 1)
+    cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+                           host="127.0.0.1", dashboard_address=":0")
+    return Client(cluster)
+
+
+def _load_existing(out: Path):
+    import pandas as pd
+    frames = []
+    pq, csv = out / "results.parquet", out / "results.csv"
+    if pq.is_file():
+        try:
+            frames.append(pd.read_parquet(pq))
+        except Exception:
+            pass
+    if csv.is_file():
+        try:
+            frames.append(pd.read_csv(csv, on_bad_lines="skip", keep_default_na=False,
+                                      na_values=["nan", "NaN", ""]))
+        except Exception:
+            pass
+    if not frames:
+        return []
+    df = pd.concat(frames, ignore_index=True)
+    df = df[df["key"].astype(str).str.len() == 16]
+    df = df[df["status"].isin(STATUSES)]
+    df = df.drop_duplicates("key", keep="first")
+    return [{k: _plain(v) for k, v in r.items()} for r in df.to_dict("records")]
+
+
+def _plain(v):
+    if isinstance(v, np.generic):
+        return v.item()
+    return v
+
+
+class _Table:
+    """Rows as they arrive: the CSV gets a line per row at once; the Parquet file is
+    rewritten at most every ``every`` seconds and at the end (atomically)."""
+
+    def __init__(self, out: Path, columns: list[str], rows: list[dict], every: float = 2.0):
+        self.out, self.columns, self.rows, self.every = out, columns, list(rows), every
+        self._last = 0.0
+        self.csv = out / "results.csv"
+        self._fh = open(self.csv, "w", newline="")
+        import csv as _csv
+        self._w = _csv.DictWriter(self._fh, fieldnames=columns, extrasaction="ignore")
+        self._w.writeheader()
+        for r in self.rows:
+            self._w.writerow(r)
+        self._fh.flush()
+        self.write_parquet()
+
+    def add(self, row: dict):
+        self.rows.append(row)
+        self._w.writerow(row)
+        self._fh.flush()
+        if time.monotonic() - self._last > self.every:
+            self.write_parquet()
+
+    def frame(self):
+        import pandas as pd
+        df = pd.DataFrame(self.rows)
+        for c in self.columns:
+            if c not in df:
+                df[c] = None
+        return df[self.columns + [c for c in df.columns if c not in self.columns]]
+
+    def write_parquet(self):
+        tmp = self.out / "results.parquet.tmp"
+        df = self.frame()
+        for c in df.columns:   # mixed-type object columns (settings) as text
+            if df[c].dtype == object and c not in ("error", "worker", "assignments", "key",
+                                                  "mode", "status"):
+                kinds = {type(v) for v in df[c] if v is not None}
+                if len(kinds) > 1:
+                    df[c] = df[c].map(lambda v: None if v is None else str(v))
+        df.to_parquet(tmp, index=False)
+        os.replace(tmp, self.out / "results.parquet")
+        self._last = time.monotonic()
+
+    def close(self):
+        self._fh.close()
+        self.write_parquet()
+
+
+def run_sweep(spec_path, out, *, scheduler: str | None = None, workers: int | None = None,
+              resume: bool = False, max_points: int = DEFAULT_MAX_POINTS, client=None,
+              progress: bool = True, max_new_points: int | None = None,
+              plots: bool = True) -> dict:
+    """Run a sweep; return a summary dict. Everything is checked before any point runs.
+
+    ``client``: an existing ``distributed.Client`` (tests); ``max_new_points``: stop after
+    that many new rows have arrived (simulates an interrupted sweep; in-flight points are
+    cancelled).
+    """
+    from distributed import as_completed
+    from tqdm import tqdm
+
+    spec = load_spec(spec_path)
+    tasks = expand(spec, max_points)
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise SweepError(f"--out {out}: not a folder")
+    existing = _load_existing(out) if resume else []
+    if not resume and (out / "results.csv").exists():
+        raise SweepError(f"{out / 'results.csv'} exists: pass --resume to continue it, or "
+                         f"choose another --out")
+    done_keys = {r["key"] for r in existing}
+    todo = [t for t in tasks if t.key not in done_keys]
+    wanted = {t.key for t in tasks}
+    existing = [r for r in existing if r["key"] in wanted]
+    settings_cols = list(dict.fromkeys(k for t in tasks for k in t.settings))
+    columns = ["key", "point", "mode", "status", "error", "wall_time", "worker", "seed",
+               "sample", "assignments"] + settings_cols + list(METRIC_KEYS)
+    own_client = client is None
+    if own_client:
+        client = make_client(scheduler, workers)
+    out.mkdir(parents=True, exist_ok=True)
+    table = _Table(out, columns, existing)
+    n_failed = 0
+    n_new = 0
+    t_start = time.perf_counter()
+    interrupted = False
+    try:
+        run_id = uuid.uuid4().hex[:8]
+        futures = [client.submit(run_point, t, key=f"sweep-{t.key}-{run_id}", pure=False)
+                   for t in todo]
+        by_future = dict(zip(futures, todo))
+        bar = tqdm(total=len(todo), desc="sweep", unit="pt", disable=not progress)
+        ac = as_completed(futures)
+        for fut in ac:
+            task = by_future[fut]
+            try:
+                row = fut.result()
+            except Exception as exc:   # a lost worker, an unpicklable result...
+                row = _base_row(task)
+                row["error"] = f"{type(exc).__name__}: {exc}"
+            table.add(row)
+            n_new += 1
+            n_failed += row["status"] != "ok"
+            bar.update(1)
+            bar.set_postfix(failed=n_failed, refresh=False)
+            if max_new_points is not None and n_new >= max_new_points:
+                interrupted = True
+                client.cancel([f for f in futures if not f.done()])
+                break
+        bar.close()
+    finally:
+        table.close()
+        if own_client:
+            cluster = getattr(client, "cluster", None)
+            client.close()
+            if cluster is not None:
+                cluster.close()
+    elapsed = time.perf_counter() - t_start
+    summary = {"rows": len(table.rows), "new": n_new, "skipped": len(tasks) - len(todo),
+               "failed_new": n_failed, "elapsed": elapsed,
+               "rate": n_new / elapsed if elapsed > 0 else math.nan,
+               "interrupted": interrupted, "out": str(out)}
+    if plots and not interrupted:
+        from .sweep_plots import write_plots_and_report
+        summary["figures"] = write_plots_and_report(spec, table.frame(), out, summary)
+    return summary

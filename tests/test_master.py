@@ -1,0 +1,148 @@
+"""Co-simulation of the two FMUs by harness.master against the plain-Python reference loop.
+
+Builds both FMUs (and the SSP) into a temporary folder once per module.
+"""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from dobcore.fmu_variables import params_from_values
+from harness.connections import CONNECTIONS, check_against_tables, inputs_of
+from harness.master import CosimSession, write_csv
+from harness.reference_loop import COLUMNS, run_reference_loop
+from harness.scenarios import load_scenario, plant_params
+
+pytestmark = [pytest.mark.fmu, pytest.mark.cosim]
+
+T_FULL = 60.0
+
+
+@pytest.fixture(scope="module")
+def dist(tmp_path_factory):
+    from harness.cmd_build import build_all
+    d = tmp_path_factory.mktemp("dist")
+    build_all(d, quiet=True)
+    return d
+
+
+@pytest.fixture(scope="module")
+def session(dist):
+    with CosimSession(dist) as s:
+        yield s
+
+
+@pytest.fixture(scope="module")
+def paper():
+    sc = load_scenario("paper")
+    return sc, {m: (c, p) for _, m, c, p in sc.runs()}
+
+
+@pytest.fixture(scope="module")
+def gs_attractor(session, paper):
+    sc, runs = paper
+    c, p = runs["attractor"]
+    return session.run(c, p, t_end=T_FULL, x0=sc.x0, solver_step=sc.solver_step)
+
+
+def test_wiring_matches_the_variable_tables():
+    assert check_against_tables() == []
+    assert set(inputs_of("controller")) == {"theta1", "theta2", "omega1", "omega2"}
+    assert set(inputs_of("plant")) == {"tau1", "tau2"}
+    assert len(CONNECTIONS) == 6
+
+
+def test_gauss_seidel_reproduces_the_reference_loop(paper, gs_attractor):
+    sc, runs = paper
+    c, p = runs["attractor"]
+    ref = run_reference_loop(params_from_values(c), plant_params(p), t_end=T_FULL,
+                             solver_step=sc.solver_step, x0=sc.x0)
+    r = gs_attractor
+    assert r.error is None and ref.error is None
+    assert len(r["time"]) == len(ref["time"]) == round(T_FULL / c["Ts"])
+    assert list(r.data) == list(COLUMNS)
+    for name in ("theta1", "theta2"):
+        assert np.max(np.abs(r[name] - ref[name])) < 1e-9, name
+    # the loop is the same loop, not just close angles: torques, estimates, predictor state
+    for name in ("tau1", "d_est1", "d_fb1", "d_true1"):
+        assert np.max(np.abs(r[name] - ref[name])) < 1e-6, name
+    assert np.array_equal(r["predictor_ready"], ref["predictor_ready"])
+    assert r["predictor_ready"][-1] == 1.0  # the attractor predictor did switch on
+    assert np.max(np.abs(r["theta1"])) > 0.2  # and the arm moved
+
+
+def test_communication_step_below_Ts_keeps_the_sampling(session, paper, gs_attractor):
+    """Controller samples at k*Ts whatever the communication step: GS at Ts/2 is the same loop."""
+    sc, runs = paper
+    c, p = runs["attractor"]
+    r2 = session.run(c, p, t_end=10.0, x0=sc.x0, comm_divisor=2)
+    n = len(r2["time"])
+    assert r2.error is None and n == 1000
+    assert np.max(np.abs(r2["theta1"] - gs_attractor["theta1"][:n])) < 1e-9
+
+
+def test_jacobi_delays_the_torque_and_a_finer_step_shrinks_the_delay(session, paper, gs_attractor):
+    sc, runs = paper
+    c, p = runs["attractor"]
+    T = 10.0
+    n = int(round(T / c["Ts"]))
+    gs = gs_attractor["theta1"][:n]
+    j1 = session.run(c, p, t_end=T, x0=sc.x0, master="jacobi")
+    j10 = session.run(c, p, t_end=T, x0=sc.x0, master="jacobi", comm_divisor=10)
+    e1 = np.max(np.abs(j1["theta1"] - gs))
+    e10 = np.max(np.abs(j10["theta1"] - gs))
+    assert e1 > 1e-4          # a one-sample delay is a different loop
+    assert e10 < 0.5 * e1     # a delay of Ts/10 is closer to the sampled loop
+
+
+def test_session_reuse_gives_fresh_runs(session, paper, gs_attractor):
+    sc, runs = paper
+    c, p = runs["attractor"]
+    cl, pl = runs["linear"]
+    lin = session.run(cl, pl, t_end=5.0, x0=sc.x0)
+    again = session.run(c, p, t_end=5.0, x0=sc.x0)
+    n = len(again["time"])
+    assert np.max(np.abs(lin["theta1"] - again["theta1"])) > 1e-6  # the mode took effect
+    assert np.array_equal(again["theta1"], gs_attractor["theta1"][:n])  # nothing left over
+
+
+def test_a_failing_plant_call_keeps_the_partial_record(session, paper, gs_attractor, tmp_path):
+    sc, runs = paper
+    c, p = runs["attractor"]
+    r = session.run(c, dict(p, omega_max=0.5), t_end=5.0, x0=sc.x0)
+    assert r.error is not None
+    assert "plant" in r.error and "fmi2DoStep" in r.error
+    assert "omega_max" in r.error          # the FMU's own message
+    assert "t = 1.16 s" in r.error or "t = 1.1" in r.error
+    k = len(r["time"])
+    assert 10 < k < 500
+    assert np.array_equal(r["theta1"], gs_attractor["theta1"][:k])
+    assert np.isnan(r["d_true1"][-1]) and np.isfinite(r["d_true1"][:-1]).all()
+    path = write_csv(r, tmp_path / "partial.csv")
+    from fmpy.util import read_csv
+    back = read_csv(str(path))
+    assert back.dtype.names[0] == "time" and len(back) == k
+    assert np.array_equal(back["theta1"], r["theta1"])
+    # and the session still works after the failure
+    ok = session.run(c, p, t_end=1.0, x0=sc.x0)
+    assert ok.error is None and len(ok["time"]) == 100
+
+
+def test_a_failing_controller_initialisation_is_reported(session, paper):
+    sc, runs = paper
+    c, p = runs["attractor"]
+    r = session.run(dict(c, tau=0.085), p, t_end=1.0, x0=sc.x0)
+    assert r.error is not None and r.error.startswith("controller:")
+    assert "tau = 0.085" in r.error and "multiple of Ts" in r.error
+    assert len(r["time"]) == 0
+
+
+def test_bad_arguments_are_refused_before_running(session, paper):
+    sc, runs = paper
+    c, p = runs["attractor"]
+    with pytest.raises(ValueError, match="master"):
+        session.run(c, p, t_end=1.0, master="seidel")
+    with pytest.raises(ValueError, match="comm_divisor"):
+        session.run(c, p, t_end=1.0, comm_divisor=0)
+    with pytest.raises(KeyError, match="no variable 'nonsense'"):
+        session.run(dict(c, nonsense=1.0), p, t_end=1.0)

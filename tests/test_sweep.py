@@ -1,0 +1,168 @@
+"""Sweeps on a real Dask LocalCluster with 2 process workers (harness/sweep.py)."""
+from __future__ import annotations
+
+import json
+import math
+import time
+
+import pandas as pd
+import pytest
+
+pytest.importorskip("distributed")
+
+from harness.cmd_run import _reference_runner  # noqa: E402
+from harness.metrics import METRIC_KEYS, compute_metrics  # noqa: E402
+from harness.scenarios import load_scenario  # noqa: E402
+from harness.sweep import SweepError, expand, load_spec, make_client, run_sweep  # noqa: E402
+
+pytestmark = pytest.mark.dask
+
+SPEC6 = """
+[sweep]
+base = "paper"
+modes = ["estimate", "attractor"]
+engine = "reference"
+t_end = 6.0
+metrics_from = 3.0
+[grid]
+"controller.q" = [2, 3, 4]
+"""
+
+
+@pytest.fixture(scope="module")
+def client():
+    from distributed import Client, LocalCluster
+    cluster = LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                           host="127.0.0.1", dashboard_address=":0")
+    c = Client(cluster)
+    yield c
+    c.close()
+    cluster.close()
+
+
+def _spec(tmp_path, text, name="spec.toml"):
+    p = tmp_path / name
+    p.write_text(text)
+    return p
+
+
+def _alone(row):
+    """The same point run alone: the runner + compute_metrics, in this process."""
+    from dobcore.fmu_variables import params_from_values
+    sc = load_scenario("paper", json.loads(row["assignments"]) + [f'scenario.modes=["{row["mode"]}"]'])
+    (_, _, ctrl, plant), = list(sc.runs())
+    res = _reference_runner(sc)(ctrl, plant)
+    p = params_from_values(ctrl)
+    return compute_metrics(res.data, metrics_from=sc.metrics_from, t_end=sc.t_end,
+                           ref_freq=p.ref_freq1, tau_max=p.tau_max1, error=res.error)
+
+
+def test_six_points_match_runs_alone(tmp_path, client):
+    out = tmp_path / "out"
+    s = run_sweep(_spec(tmp_path, SPEC6), out, client=client, progress=False)
+    assert s["rows"] == 6 and s["new"] == 6
+    df = pd.read_parquet(out / "results.parquet")
+    assert len(df) == 6 and set(df["status"]) == {"ok"}
+    assert df["key"].is_unique
+    assert len(set(df["worker"])) == 2          # both process workers took points
+    for _, row in df.iterrows():
+        alone = _alone(row)
+        for k in METRIC_KEYS:
+            a, b = row[k], alone[k]
+            if isinstance(b, float) and math.isnan(b):
+                assert math.isnan(a), k
+            else:
+                assert a == b, (k, a, b)
+    csv = pd.read_csv(out / "results.csv")
+    assert len(csv) == 6
+    assert (out / "report.md").is_file() and (out / "lines_theta1_rms_error.png").is_file()
+
+
+def test_failing_point_is_an_error_row(tmp_path, client):
+    # omega1_0 passes the scenario check but drives the loop out of bounds at once; a tiny
+    # per-point timeout on a long point gives a timeout row; the rest complete
+    spec = SPEC6.replace('"controller.q" = [2, 3, 4]',
+                         '"plant.omega1_0" = [0.0, 5000.0]')
+    out = tmp_path / "out"
+    s = run_sweep(_spec(tmp_path, spec), out, client=client, progress=False)
+    df = pd.read_parquet(out / "results.parquet")
+    assert len(df) == 4 and s["failed_new"] == 2
+    bad = df[df["plant.omega1_0"] == 5000.0]
+    assert set(bad["status"]) == {"diverged"}
+    assert all("bounds" in e for e in bad["error"])
+    assert set(df[df["plant.omega1_0"] == 0.0]["status"]) == {"ok"}
+
+
+def test_timeout_row(tmp_path, client):
+    spec = SPEC6.replace("t_end = 6.0", "t_end = 120.0").replace(
+        'engine = "reference"', 'engine = "reference"\ntimeout = 0.5').replace(
+        '"controller.q" = [2, 3, 4]', '"controller.q" = [3]')
+    t0 = time.perf_counter()
+    run_sweep(_spec(tmp_path, spec), tmp_path / "out", client=client, progress=False,
+              plots=False)
+    assert time.perf_counter() - t0 < 10
+    df = pd.read_parquet(tmp_path / "out" / "results.parquet")
+    assert list(df["status"]) == ["timeout", "timeout"]
+    assert "0.5 s" in df["error"].iloc[0]
+
+
+def test_interrupt_then_resume_runs_every_point_once(tmp_path, client):
+    spec = _spec(tmp_path, SPEC6)
+    out = tmp_path / "out"
+    s1 = run_sweep(spec, out, client=client, progress=False, max_new_points=2)
+    assert s1["interrupted"] and s1["new"] == 2
+    assert len(pd.read_csv(out / "results.csv")) == 2
+    with pytest.raises(SweepError, match="--resume"):
+        run_sweep(spec, out, client=client, progress=False)
+    s2 = run_sweep(spec, out, client=client, progress=False, resume=True)
+    assert s2["skipped"] == 2 and s2["new"] == 4
+    df = pd.read_parquet(out / "results.parquet")
+    assert len(df) == 6 and df["key"].is_unique
+    assert sorted(zip(df["point"], df["mode"])) == sorted(
+        (p, m) for p in range(3) for m in ("estimate", "attractor"))
+    s3 = run_sweep(spec, out, client=client, progress=False, resume=True)
+    assert s3["new"] == 0 and len(pd.read_parquet(out / "results.parquet")) == 6
+
+
+@pytest.mark.parametrize("text, match", [
+    ('[grid]\n"controller.qq" = [1, 2]', "controller.qq"),
+    ('[grid]\n"contoller.q" = [1, 2]', "contoller"),
+    ('[grid]\n"controller.q" = []', "empty"),
+    ('[random]\nsamples = 3\n"plant.Jm1" = {dist = "uniform", low = 1.0, high = 0.5}',
+     "plant.Jm1"),
+    ('[random]\nsamples = 3\n"plant.Jm1" = {dist = "gamma", low = 1.0, high = 0.5}',
+     "plant.Jm1.dist"),
+    ('[sweep]\nengin = "reference"\n[grid]\n"controller.q" = [1]', "sweep.engin"),
+    ('[grid]\n"controller.q" = [1.5, 2]', "controller.q"),
+])
+def test_bad_spec_errors_before_running(tmp_path, text, match):
+    out = tmp_path / "out"
+    with pytest.raises(SweepError, match=match):
+        run_sweep(_spec(tmp_path, text), out, scheduler="tcp://127.0.0.1:1", progress=False)
+    assert not out.exists()
+
+
+def test_max_points_guard(tmp_path):
+    spec = load_spec(_spec(tmp_path, SPEC6))
+    with pytest.raises(SweepError, match="max-points 5"):
+        expand(spec, max_points=5)
+    assert len(expand(spec, max_points=6)) == 6
+
+
+def test_random_points_are_seeded(tmp_path):
+    text = ('[sweep]\nseed = 7\nmodes = ["estimate"]\n[random]\nsamples = 4\n'
+            '"plant.Jm1" = {dist = "uniform", low = 0.4, high = 0.6}\n'
+            '"plant.b2" = {dist = "normal", mean = 0.1, std = 0.01}\n')
+    a = expand(load_spec(_spec(tmp_path, text)))
+    b = expand(load_spec(_spec(tmp_path, text)))
+    assert [t.settings for t in a] == [t.settings for t in b]
+    assert len({t.settings["plant.Jm1"] for t in a}) == 4
+    assert all(t.seed == 7 and t.sample == i for i, t in enumerate(a))
+    assert all(0.4 <= t.settings["plant.Jm1"] <= 0.6 for t in a)
+
+
+def test_unreachable_scheduler_names_address():
+    t0 = time.perf_counter()
+    with pytest.raises(SweepError, match=r"tcp://127\.0\.0\.1:1"):
+        make_client("tcp://127.0.0.1:1", connect_timeout=2.0)
+    assert time.perf_counter() - t0 < 8
