@@ -16,6 +16,7 @@ SUBCOMMAND_MODULES = [
     "harness.cmd_build",
     "harness.cmd_run",
     "harness.cmd_embed",
+    "harness.cmd_sweep",
 ]
 
 

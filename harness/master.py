@@ -336,20 +336,12 @@ class CosimSession:
         Jn = [(self._parameter(c, controller_values, f"Jn{i}"),
                self._parameter(c, controller_values, f"Jn{i}_cos")) for i in (1, 2)]
 
-        rec_p = np.full((n, len(self._p_out_names)), np.nan)
-        rec_c = np.full((n, len(self._c_out_names)), np.nan)
-        rec_b = np.zeros((n, len(self._c_bool_names)))
-        rec_tau = np.full((n, len(self._p_in_names)), np.nan)
-        omega_next = np.full((n, 2), np.nan)
-        pview = np.ctypeslib.as_array(self._pbuf)
-        cview = np.ctypeslib.as_array(self._cbuf)
-        bview = np.ctypeslib.as_array(self._bbuf)
-        tview = np.ctypeslib.as_array(self._tau_applied)
+        # rows as Python lists of ctypes slices (cheaper per step than numpy row writes)
+        rec_p, rec_c, rec_b, rec_tau, omega_next = [], [], [], [], []
         i_w1 = self._p_out_names.index("omega1")
         i_w2 = self._p_out_names.index("omega2")
 
         error = None
-        k_done = 0
         t = 0.0
         try:
             for f in (p, c):
@@ -366,76 +358,67 @@ class CosimSession:
             npo, npi, nco, nb = len(pvr), len(pin), len(cvr), len(bvr)
             jacobi = master == "jacobi"
             pmsg, cmsg = p.messages, c.messages
+            warnings = self.warnings
             p.check(P_get(pc, pvr, npo, pbuf), "fmi2GetReal", 0.0)
             c.check(C_get(cc, cvr, nco, cbuf), "fmi2GetReal", 0.0)
             for k in range(n):
-                rec_p[k] = pview
-                tsum = np.zeros(npi)
+                rec_p.append(pbuf[:])
+                tsum = [0.0] * npi
                 for j in range(M):
-                    i = k * M + j
-                    t = i * h
-                    if jacobi:
-                        st = C_set(cc, cin, npo, pbuf)
-                        if st > 1:
-                            c.check(st, "fmi2SetReal", t)
+                    t = (k * M + j) * h
+                    st = C_set(cc, cin, npo, pbuf)
+                    if st > 1:
+                        c.check(st, "fmi2SetReal", t)
+                    if jacobi:  # the plant gets the controller's outputs exchanged at t
                         st = P_set(pc, pin, npi, cbuf)
                         if st > 1:
                             p.check(st, "fmi2SetReal", t)
-                        tsum += cview[:npi]
-                        st = C_step(cc, t, h, 1)
-                        if st or len(cmsg) > c.seen:
-                            c.step_failed(st, t, h, self.warnings)
-                        st = P_step(pc, t, h, 1)
-                        if st or len(pmsg) > p.seen:
-                            p.step_failed(st, t, h, self.warnings)
-                        st = C_get(cc, cvr, nco, cbuf)
-                        if st > 1:
-                            c.check(st, "fmi2GetReal", t + h)
-                        if j == 0:
-                            rec_c[k] = cview
-                            if nb:
-                                c.check(C_getb(cc, bvr, nb, bbuf), "fmi2GetBoolean", t + h)
-                                rec_b[k] = bview[:nb]
-                    else:
-                        st = C_set(cc, cin, npo, pbuf)
-                        if st > 1:
-                            c.check(st, "fmi2SetReal", t)
-                        st = C_step(cc, t, h, 1)
-                        if st or len(cmsg) > c.seen:
-                            c.step_failed(st, t, h, self.warnings)
-                        st = C_get(cc, cvr, nco, cbuf)
-                        if st > 1:
-                            c.check(st, "fmi2GetReal", t + h)
-                        if j == 0:
-                            rec_c[k] = cview
-                            if nb:
-                                c.check(C_getb(cc, bvr, nb, bbuf), "fmi2GetBoolean", t + h)
-                                rec_b[k] = bview[:nb]
+                        for q in range(npi):
+                            tsum[q] += cbuf[q]
+                    st = C_step(cc, t, h, 1)
+                    if st or len(cmsg) > c.seen:
+                        c.step_failed(st, t, h, warnings)
+                    st = C_get(cc, cvr, nco if j == 0 else npi, cbuf)
+                    if st > 1:
+                        c.check(st, "fmi2GetReal", t + h)
+                    if j == 0:
+                        rec_c.append(cbuf[:])
+                        if nb:
+                            st = C_getb(cc, bvr, nb, bbuf)
+                            if st > 1:
+                                c.check(st, "fmi2GetBoolean", t + h)
+                            rec_b.append(bbuf[:nb])
+                    if not jacobi:  # Gauss-Seidel: the plant gets the new outputs
                         st = P_set(pc, pin, npi, cbuf)
                         if st > 1:
                             p.check(st, "fmi2SetReal", t)
-                        tsum += cview[:npi]
-                        st = P_step(pc, t, h, 1)
-                        if st or len(pmsg) > p.seen:
-                            p.step_failed(st, t, h, self.warnings)
+                        for q in range(npi):
+                            tsum[q] += cbuf[q]
+                    st = P_step(pc, t, h, 1)
+                    if st or len(pmsg) > p.seen:
+                        p.step_failed(st, t, h, warnings)
                     st = P_get(pc, pvr, npo, pbuf)
                     if st > 1:
                         p.check(st, "fmi2GetReal", t + h)
-                rec_tau[k] = tsum / M
-                omega_next[k] = (pbuf[i_w1], pbuf[i_w2])
-                k_done = k + 1
+                rec_tau.append([v / M for v in tsum])
+                omega_next.append((pbuf[i_w1], pbuf[i_w2]))
         except CosimError as exc:
             error = str(exc)
-            if k_done < n:  # the sample in progress: keep its state and outputs if recorded
-                k_keep = k_done + (0 if np.isnan(rec_c[k_done]).all() else 1)
-            else:
-                k_keep = n
-        else:
-            k_keep = n
-        return LoopResult(self._columns(rec_p, rec_c, rec_b, rec_tau, omega_next, k_keep, Ts, Jn),
+        k = len(rec_c)  # samples whose state and controller outputs were recorded
+        return LoopResult(self._columns(rec_p[:k], rec_c, rec_b[:k], rec_tau, omega_next, k, Ts, Jn),
                           error)
 
     def _columns(self, rec_p, rec_c, rec_b, rec_tau, omega_next, k, Ts, Jn):
+        def table(rows, width):
+            out = np.full((k, width), np.nan)
+            if rows:
+                out[:len(rows)] = np.asarray(rows, dtype=float)
+            return out
+        rec_p = table(rec_p, len(self._p_out_names))
+        rec_c = table(rec_c, len(self._c_out_names))
+        rec_b = table(rec_b, len(self._c_bool_names))
+        rec_tau = table(rec_tau, len(self._p_in_names))
+        omega_next = table(omega_next, 2)
         data = {"time": np.arange(k) * Ts}
         for j, name in enumerate(self._p_out_names):
             data[name] = rec_p[:k, j].copy()

@@ -308,9 +308,14 @@ def c_table() -> str:
 
 def _check_table() -> None:
     names = [v.name for v in VARIABLES]
-    assert len(set(names)) == len(names), "duplicate variable names"
-    assert {f.name for f in fields(PlantParams)} <= set(names), "a PlantParams field has no FMU variable"
-    assert all(v.unit in UNITS for v in VARIABLES), "undefined unit"
+    if len(set(names)) != len(names):
+        raise RuntimeError("plant variable table: duplicate variable names")
+    missing = {f.name for f in fields(PlantParams)} - set(names)
+    if missing:
+        raise RuntimeError(f"plant variable table: PlantParams fields without an FMU variable: {sorted(missing)}")
+    undefined = {v.unit for v in VARIABLES} - set(UNITS)
+    if undefined:
+        raise RuntimeError(f"plant variable table: undefined units {sorted(undefined)}")
 
 
 _check_table()

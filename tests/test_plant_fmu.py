@@ -209,3 +209,48 @@ def test_fmpy_compile_rebuilds_the_binary_from_the_fmu_sources(fmu_path, tmp_pat
     b = simulate_fmu(str(fmu_path), start_values=start, stop_time=1.0, output_interval=0.01)
     assert abs(a["theta1"] - b["theta1"]).max() < 1e-12
     assert abs(a["theta1"]).max() > 0.4
+
+
+def test_a_variable_missing_from_the_c_switches_fails_the_build(tmp_path):
+    """The enum is generated from the table; model.c's switches are compiled with -Wswitch-enum -Werror."""
+    from plant_model.build import FmuBuildError, compile_binary, write_sources
+
+    sources = tmp_path / "sources"
+    write_sources(sources)
+    header = (sources / "variables.h").read_text()
+    last = list(variables.VALUE_REFERENCES)[-1]
+    n = len(variables.VARIABLES)
+    header = header.replace(f"vr_{last} = {n - 1}\n", f"vr_{last} = {n - 1},\n    vr_extra = {n}\n")
+    header = header.replace(f"#define N_VARIABLES {n}", f"#define N_VARIABLES {n + 1}")
+    (sources / "variables.h").write_text(header)
+    with pytest.raises(FmuBuildError, match="vr_extra"):
+        compile_binary(sources, tmp_path / "x.so")
+    write_sources(sources)  # the real table compiles
+    compile_binary(sources, tmp_path / "x.so")
+    assert (tmp_path / "x.so").is_file()
+
+
+def test_debug_logging_reports_the_sub_steps(fmu_path):
+    with PlantInstance("CoSimulation", fmu_path) as fmu:
+        fmu.initialize()
+        fmu.do_step(0.0, 0.0101)
+        assert fmu.messages == []  # silent by default
+        fmu.fmu.setDebugLogging(True, ["logInfo"])
+        fmu.do_step(0.0101, 0.0101)
+    (status, category, message), = fmu.messages
+    assert status == 0 and category == "logInfo"
+    assert "40 RK4 steps of 0.00025 s + 0.0001 s" in message
+
+
+def test_fmpy_simulate_fmu_runs_both_interfaces_to_the_same_answer(fmu_path):
+    """What a user of fmpy does first: simulate_fmu with start values, CVode for Model Exchange."""
+    from fmpy import simulate_fmu
+
+    start = {"theta1_0": 1.0, "omega2_0": 2.0, "b1": 0.0}
+    cs = simulate_fmu(str(fmu_path), fmi_type="CoSimulation", start_values=start, stop_time=3.0,
+                      output_interval=0.01)
+    me = simulate_fmu(str(fmu_path), fmi_type="ModelExchange", start_values=start, stop_time=3.0,
+                      output_interval=0.01, relative_tolerance=1e-10)
+    assert cs["time"][-1] == pytest.approx(3.0) and me["time"][-1] == pytest.approx(3.0)
+    assert abs(cs["theta1"][-1] - me["theta1"][-1]) < 1e-6 and abs(cs["theta2"][-1] - me["theta2"][-1]) < 1e-6
+    assert cs["energy"][0] > cs["energy"][-1] > 0.5 * cs["energy"][0]  # b2 dissipates, slowly

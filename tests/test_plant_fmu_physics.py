@@ -209,7 +209,7 @@ def test_co_simulation_matches_the_python_reference_step_by_step():
             alpha = ref.accelerations(x, tau, p)
             np.testing.assert_allclose(fmu.get("alpha1", "alpha2"), alpha, rtol=1e-9, atol=1e-9)
             assert fmu.get("energy")[0] == pytest.approx(ref.energy(x, p), rel=1e-10)
-    assert worst < 1e-10, worst
+    assert worst < 1e-12, worst  # same arithmetic in C and Python: measured bit-identical with gcc -O2
 
 
 def test_a_step_that_is_not_a_multiple_ends_with_one_short_rk4_step():
