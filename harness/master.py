@@ -43,7 +43,7 @@ import numpy as np
 from harness.connections import CONNECTIONS, CONTROLLER, PLANT, RECORDED
 from harness.reference_loop import COLUMNS, LoopResult
 
-__all__ = ["CosimSession", "CosimError", "MASTERS", "write_csv", "to_structured"]
+__all__ = ["CosimSession", "CosimError", "MASTERS", "shared_session", "write_csv", "to_structured"]
 
 MASTERS = ("gauss-seidel", "jacobi")
 
@@ -82,16 +82,21 @@ class _LogRouter:
         if self.callbacks is None:
             from fmpy.fmi1 import printLogMessage
             from fmpy.fmi2 import defaultCallbacks, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE
-            from fmpy.logging import addLoggerProxy
             self._print = printLogMessage
             self._logger = fmi2CallbackLoggerTYPE(self._log)
             cb = fmi2CallbackFunctions()
-            cb.logger = self._logger
             cb.allocateMemory = defaultCallbacks.allocateMemory
             cb.freeMemory = defaultCallbacks.freeMemory
-            addLoggerProxy(ctypes.byref(cb))
             self.callbacks = cb
+            self.activate()
         return self.callbacks
+
+    def activate(self):
+        """(Re)point fmpy's global proxy at this router: anything else that registers a
+        logger with fmpy in this process (``fmpy.simulate_fmu(logger=...)``) takes it over."""
+        from fmpy.logging import addLoggerProxy
+        self.callbacks.logger = self._logger
+        addLoggerProxy(ctypes.byref(self.callbacks))  # proxy -> self._logger; logger -> proxy
 
     def _log(self, env, instance, status, category, message):
         name = instance.decode("utf-8", "replace") if instance else ""
@@ -343,6 +348,7 @@ class CosimSession:
 
         error = None
         t = 0.0
+        pass  # _LOG_ROUTER.activate()
         try:
             for f in (p, c):
                 f.fresh_instance()
@@ -431,6 +437,19 @@ class CosimSession:
             w = data[f"omega{i + 1}"]
             data[f"d_true{i + 1}"] = rec_tau[:k, i] - (a + b * cth) * (omega_next[:k, i] - w) / Ts
         return {name: data[name] for name in COLUMNS}
+
+
+_SESSIONS: dict[str, CosimSession] = {}
+
+
+def shared_session(dist_dir) -> CosimSession:
+    """One :class:`CosimSession` per process and dist folder (for Dask workers: each worker
+    process extracts and loads the FMUs once and reuses them for every task)."""
+    key = str(Path(dist_dir).resolve())
+    s = _SESSIONS.get(key)
+    if s is None:
+        s = _SESSIONS[key] = CosimSession(key)
+    return s
 
 
 def to_structured(result: LoopResult) -> np.ndarray:

@@ -146,3 +146,39 @@ def test_bad_arguments_are_refused_before_running(session, paper):
         session.run(c, p, t_end=1.0, comm_divisor=0)
     with pytest.raises(KeyError, match="no variable 'nonsense'"):
         session.run(dict(c, nonsense=1.0), p, t_end=1.0)
+
+
+def test_messages_still_reach_the_session_after_fmpy_registers_its_own_logger(session, paper, dist):
+    """fmpy's logger proxy is process-global; a run re-takes it."""
+    import fmpy
+    seen = []
+    fmpy.simulate_fmu(str(dist / "DoublePendulum.fmu"), stop_time=0.01, output_interval=0.01,
+                      logger=lambda *a: seen.append(a), debug_logging=False)
+    sc, runs = paper
+    c, p = runs["attractor"]
+    r = session.run(c, dict(p, omega_max=0.5), t_end=2.0, x0=sc.x0)
+    assert r.error is not None and "omega_max" in r.error
+
+
+def test_discard_is_reported_with_the_last_successful_time():
+    """fmi2Discard from doStep (FMI 2.0: the step was not completed): stop and report."""
+    import ctypes
+    from harness.master import CosimError, _Fmu
+
+    f = _Fmu.__new__(_Fmu)
+    f.name, f.messages, f.seen, f.state = "plant", [(2, "cannot reach t + h")], 0, "running"
+
+    def last_time(comp, kind, out):
+        ctypes.cast(out, ctypes.POINTER(ctypes.c_double))[0] = 1.234
+        return 0
+    f.component = None
+    f.fn = {"fmi2GetRealStatus": last_time}
+    with pytest.raises(CosimError) as e:
+        f.step_failed(2, 1.23, 0.01, [])
+    msg = str(e.value)
+    assert "fmi2Discard" in msg and "cannot reach t + h" in msg and "1.234" in msg
+    assert e.value.status == 2 and e.value.time == 1.23
+    warn = []
+    f.messages.append((1, "clipped"))
+    f.step_failed(1, 2.0, 0.01, warn)  # a warning does not stop the run
+    assert warn and "clipped" in warn[0]

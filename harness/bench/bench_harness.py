@@ -94,7 +94,7 @@ def main(argv=None) -> int:
                                    solver_step=sc.solver_step, x0=sc.x0)
                 w_r = time.perf_counter() - t0
                 rows.append((Ts, mode, t_end, w_h, t_end / w_h, w_r, t_end / w_r, r.error))
-        mode, c, p = next(((m, c, p) for m, c, p in runs if m == "attractor"), runs[0])
+        ov_mode, c, p = next(((m, c, p) for m, c, p in runs if m == "attractor"), runs[0])
         ov = [(Ts, *overhead(s, dict(c, Ts=Ts), p, sc, t)) for Ts, t in
               ((0.01, args.t_end), (0.001, args.t_end_1ms))]
     total = time.perf_counter() - t_all
