@@ -121,7 +121,8 @@ def compile_loader(output: Path, *, python_include: str | os.PathLike | None = N
     return output
 
 
-def loader_cfg_text(info: Mapping, require: Iterable[str], error_status_vr: int | None = None) -> str:
+def loader_cfg_text(info: Mapping, require: Iterable[str], error_status_vr: int | None = None,
+                    set_vrs: Iterable[int] | None = None) -> str:
     lines = [
         "# Python recorded by harness/build_controller.py for the FMU's native loader.",
         f"# Override at run time with {ENV_PYTHON}=/path/to/python (and optionally {ENV_LIBPYTHON}).",
@@ -135,7 +136,30 @@ def loader_cfg_text(info: Mapping, require: Iterable[str], error_status_vr: int 
         lines += ["# value reference of the slave's Integer error flag (dobcore.fmu_variables): after the calls",
                   "# that can fail, the loader returns fmi2Error when it is nonzero",
                   f"error_status_vr={int(error_status_vr)}"]
+        if set_vrs is not None:
+            lines += ["# fmi2Set* calls are checked only when they touch one of these value references (all but the",
+                      "# inputs, whose setters cannot fail); without this line every fmi2Set* is checked",
+                      f"error_status_set_vrs={_ranges(set_vrs)}"]
     return "\n".join(lines) + "\n"
+
+
+def _ranges(vrs: Iterable[int]) -> str:
+    """``[0, 1, 2, 5, 7, 8]`` -> ``"0-2,5,7-8"``."""
+    out: list[list[int]] = []
+    for v in sorted(set(int(v) for v in vrs)):
+        if out and v == out[-1][1] + 1:
+            out[-1][1] = v
+        else:
+            out.append([v, v])
+    return ",".join(f"{lo}-{hi}" if hi > lo else str(lo) for lo, hi in out)
+
+
+def settable_fallible_vrs(xml: str) -> list[int]:
+    """Value references whose fmi2Set* the loader checks: every variable that is not an input."""
+    import xml.etree.ElementTree as ET
+
+    root = ET.fromstring(xml)
+    return [int(sv.get("valueReference")) for sv in root.iter("ScalarVariable") if sv.get("causality") != "input"]
 
 
 class _FromTable:
@@ -273,7 +297,9 @@ def build_controller_fmu(
                     name = f"binaries/linux64/{ident}{REAL_SUFFIX}"
                 zout.writestr(_zinfo(name, executable=name.endswith(".so")), data)
             zout.writestr(_zinfo(pyfmu_bin, executable=True), loader.read_bytes())
-            zout.writestr(_zinfo(f"resources/{CFG_NAME}"), loader_cfg_text(info, require, status_vr))
+            zout.writestr(_zinfo(f"resources/{CFG_NAME}"), loader_cfg_text(
+                info, require, status_vr,
+                settable_fallible_vrs(xml) if status_vr is not None else None))
             for src in sorted(LOADER_DIR.glob("*.[ch]")):
                 zout.writestr(_zinfo(f"resources/loader/{src.name}"), src.read_bytes())
         os.replace(partial, out)

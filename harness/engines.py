@@ -30,6 +30,7 @@ libcosim (libcosimpy 0.0.6)
 """
 from __future__ import annotations
 
+from contextlib import contextmanager, nullcontext
 from pathlib import Path
 
 import numpy as np
@@ -37,7 +38,7 @@ import numpy as np
 from harness.connections import CONNECTIONS, CONTROLLER, PLANT, RECORDED
 from harness.reference_loop import COLUMNS
 
-__all__ = ["run_ssp_fmpy", "run_ssp_libcosim", "EngineError", "ssp_parameters"]
+__all__ = ["run_ssp_fmpy", "run_ssp_libcosim", "scenario_runner", "EngineError", "ssp_parameters"]
 
 _STATE = ("theta1", "theta2", "omega1", "omega2")
 
@@ -125,9 +126,35 @@ def _divisor(Ts, step):
     return M
 
 
-def run_ssp_fmpy(ssp_path, t_end: float, step: float) -> dict:
+@contextmanager
+def _fmpy_string_parameters():
+    """Let fmpy's SSP runner set String variables (its ``set_value`` raises for them); the
+    runner is otherwise unchanged. Used only when a String parameter differs from the
+    FMU's start value."""
+    import fmpy.ssp.simulation as sim
+    original = sim.set_value
+
+    def set_value(component, name, value):
+        variable = component.variables[name]
+        if variable.type == "String":
+            component.fmu.setString([variable.valueReference], [str(value)])
+        else:
+            original(component, name, value)
+    sim.set_value = set_value
+    try:
+        yield
+    finally:
+        sim.set_value = original
+
+
+def run_ssp_fmpy(ssp_path, t_end: float, step: float, *, allow_strings: bool = False) -> dict:
     """Run the SSP with fmpy's ``simulate_ssp`` from 0 to ``t_end`` s at communication step
-    ``step`` s; return the per-sample record (numpy arrays by column name)."""
+    ``step`` s; return the per-sample record (numpy arrays by column name).
+
+    fmpy 0.3.32 cannot set String parameters; with ``allow_strings`` a String parameter
+    that differs from the FMU's start value is set through a small shim of its
+    ``set_value`` (:func:`_fmpy_string_parameters`), else it raises :class:`EngineError`.
+    """
     from fmpy.ssp.ssd import Parameter, ParameterSet
     from fmpy.ssp.simulation import simulate_ssp
 
@@ -135,22 +162,27 @@ def run_ssp_fmpy(ssp_path, t_end: float, step: float) -> dict:
     params = ssp_parameters(ssp_path)
     starts = _fmu_starts(ssp_path)
     pset = ParameterSet(name="from-ssd")
+    needs_shim = False
     for comp, vals in params.items():
         for name, (typ, text) in vals.items():
             if typ == "String":
                 start = starts[comp].get(name, (None, None))[1]
                 if text == start:
                     continue  # equal to the FMU's start value: nothing to set
-                raise EngineError(f"fmpy's SSP runner cannot set String parameters "
-                                  f"({comp}.{name} = {text!r}, FMU start {start!r})")
+                if not allow_strings:
+                    raise EngineError(f"fmpy's SSP runner cannot set String parameters "
+                                      f"({comp}.{name} = {text!r}, FMU start {start!r}); "
+                                      f"allow_strings=True sets them through a shim")
+                needs_shim = True
             pset.parameters.append(Parameter(name=f"{comp}.{name}", type=typ,
                                              value=_python_value(typ, text)))
     get = _sample_controller_params(params, starts)
     Ts = get("Ts")
     M = _divisor(Ts, step)
     n_steps = int(round(t_end / Ts)) * M
-    res = simulate_ssp(str(ssp_path), start_time=0.0, stop_time=float(t_end), step_size=float(step),
-                       parameter_set=pset)
+    with _fmpy_string_parameters() if needs_shim else nullcontext():
+        res = simulate_ssp(str(ssp_path), start_time=0.0, stop_time=float(t_end),
+                           step_size=float(step), parameter_set=pset)
     if len(res) < n_steps:
         raise EngineError(f"fmpy returned {len(res)} rows, expected {n_steps}")
     res = res[:n_steps]
@@ -189,7 +221,7 @@ def run_ssp_libcosim(ssp_path, t_end: float, step: float) -> dict:
     log_output_level(CosimLogLevel.ERROR)
     try:
         ex = CosimExecution.from_ssp_file(str(ssp_path), step_size=step_ns)
-    except AssertionError as exc:
+    except AssertionError as exc:  # libcosimpy reports a failed load by assert
         raise EngineError(f"libcosim could not load {ssp_path}: {exc}") from None
     obs = CosimObserver.create_time_series(buffer_size=n_steps + 16)
     ex.add_observer(obs)
@@ -204,7 +236,10 @@ def run_ssp_libcosim(ssp_path, t_end: float, step: float) -> dict:
                 raise EngineError(f"libcosim: cannot observe {comp}.{n}")
             index[(comp, n)] = (si, refs[n])
     if not ex.simulate_until(n_steps * step_ns):
-        raise EngineError("libcosim: simulate_until failed")
+        from libcosimpy._internal import get_last_error_message
+        t = ex.status().current_time * 1e-9
+        raise EngineError(f"libcosim: the simulation failed at t = {t:.10g} s: "
+                          f"{get_last_error_message()}")
     done = ex.status().current_time // step_ns
     if done < n_steps:
         raise EngineError(f"libcosim stopped after {done} of {n_steps} steps")
@@ -229,3 +264,51 @@ def run_ssp_libcosim(ssp_path, t_end: float, step: float) -> dict:
             applied[c.end_connector] = c_all[c.start_connector][:-1]
     Jn = [(get(f"Jn{i}"), get(f"Jn{i}_cos")) for i in (1, 2)]
     return _record_from_grid(state, ctrl, applied, Ts=Ts, M=M, Jn=Jn)
+
+
+def scenario_runner(engine: str, scenario, dist):
+    """A ``run(controller_values, plant_values) -> LoopResult`` that runs each of a
+    scenario's runs through ``engine`` ("fmpy-ssp" or "libcosim"): it writes an SSP with
+    that run's parameter values and the FMUs of ``dist`` into a temporary folder and runs
+    it at the step Ts / comm_divisor (always Jacobi: both tools are Jacobi masters).
+
+    The plant table's theta1_0..omega2_0 and solver_step win over the scenario's x0 and
+    solver_step (as in the reference and harness runners). A failed engine run returns an
+    empty record with the error (neither tool hands back a partial record); libcosim's
+    record has ``predictor_ready`` as NaN (not observable through libcosimpy).
+    """
+    import tempfile
+    from dobcore.fmu_variables import BY_NAME
+    from harness.reference_loop import LoopResult
+    from harness.ssp import write_ssp_for
+
+    runners = {"fmpy-ssp": lambda p, t, h: run_ssp_fmpy(p, t, h, allow_strings=True),
+               "libcosim": run_ssp_libcosim}
+    if engine not in runners:
+        raise ValueError(f"engine {engine!r}: allowed {', '.join(runners)}")
+    dist = Path(dist)
+    tmp = Path(tempfile.mkdtemp(prefix=f"adob-{engine}-"))
+    counter = [0]
+
+    def run(ctrl, plant):
+        pvals = dict(zip(("theta1_0", "theta2_0", "omega1_0", "omega2_0"), map(float, scenario.x0)))
+        pvals["solver_step"] = float(scenario.solver_step)
+        pvals.update(plant)
+        Ts = float(ctrl.get("Ts", BY_NAME["Ts"].start))
+        step = Ts / scenario.comm_divisor
+        counter[0] += 1
+        path = write_ssp_for(tmp / f"run{counter[0]}.ssp", dist, ctrl, pvals,
+                             t_end=scenario.t_end, step=step, set_name=f"run{counter[0]}")
+        try:
+            data = runners[engine](path, scenario.t_end, step)
+            error = None
+        except Exception as exc:  # an engine or FMU failure is a result with its error
+            data = {c: np.zeros(0) for c in COLUMNS}
+            error = f"{engine}: {type(exc).__name__}: {exc}"
+        finally:
+            path.unlink(missing_ok=True)
+        n = len(data["time"])
+        for c in COLUMNS:
+            data.setdefault(c, np.full(n, np.nan))
+        return LoopResult({c: data[c] for c in COLUMNS}, error)
+    return run

@@ -27,8 +27,16 @@ averaged over the interval (Jacobi delays it).
 Errors: a call that returns fmi2Error or fmi2Fatal, or a doStep that returns fmi2Discard
 (the FMU cannot complete the step; the standard lets the master stop there), stops the run;
 ``LoopResult.error`` gives the component, the call, the time and the FMU's logged message;
-the rows recorded so far are kept. fmi2Warning is logged (``CosimSession.warnings``) and the
-run continues.
+the rows recorded so far are kept (the caller writes them, e.g. with :func:`write_csv`).
+fmi2Warning is kept in ``CosimSession.warnings`` and the run continues. A call that returns
+fmi2OK but logs a message with status fmi2Error also stops the run: the controller's native
+loader is meant to turn the slave's logged errors into fmi2Error, and until it does (its
+build config lacks ``error_status_vr``) this is how a bad controller parameter is caught.
+
+Messages: both FMUs log through one router that files each message under its instance
+(fmpy's native logger proxy keeps a single, process-wide Python logger; each run re-takes
+it). The controller is instantiated with loggingOn (pythonfmu forwards no message without
+it), the plant without (it logs errors regardless, and an info line per step with it).
 """
 from __future__ import annotations
 
@@ -36,6 +44,7 @@ import ctypes
 import math
 import shutil
 import tempfile
+import time
 from pathlib import Path
 
 import numpy as np
@@ -263,6 +272,8 @@ class CosimSession:
             shutil.rmtree(self._tmp, ignore_errors=True)
             raise
         self.warnings: list[str] = []
+        #: wall time of the last run: {"init_s", "loop_s", "comm_steps"}
+        self.last_timing: dict = {}
         p, c = self.plant, self.controller
         # wiring, from harness.connections: plant -> controller and controller -> plant,
         # each through one shared buffer (the connected outputs first, in connection order)
@@ -283,7 +294,6 @@ class CosimSession:
         self._pbuf = (ctypes.c_double * len(self._p_out_names))()
         self._cbuf = (ctypes.c_double * len(self._c_out_names))()
         self._bbuf = (ctypes.c_int * max(1, len(self._c_bool_names)))()
-        self._tau_applied = (ctypes.c_double * len(self._p_in_names))()
         for need in ("theta2", "omega1", "omega2"):
             if need not in self._p_out_names:
                 raise ValueError(f"the wiring does not carry plant.{need}, which the record needs")
@@ -316,7 +326,9 @@ class CosimSession:
 
         ``controller_values`` and ``plant_values`` are parameter values by FMU name (the
         plant's may include theta1_0..omega2_0 and solver_step, as scenarios give them);
-        ``x0 = (theta1, theta2, omega1, omega2)`` and ``solver_step`` override those. The run
+        ``x0 = (theta1, theta2, omega1, omega2)`` and ``solver_step`` are the defaults for
+        those, used where ``plant_values`` does not set them (so a sweep over
+        ``plant.theta1_0`` takes effect with the scenario's x0 passed as well). The run
         stops at the first failed FMU call; then ``error`` says why and the record holds the
         samples completed before it.
         """
@@ -325,13 +337,14 @@ class CosimSession:
         if isinstance(comm_divisor, bool) or not isinstance(comm_divisor, int) or comm_divisor < 1:
             raise ValueError(f"comm_divisor = {comm_divisor!r}: a whole number >= 1")
         p, c = self.plant, self.controller
-        pvals = dict(plant_values)
+        pvals = {}
         if x0 is not None:
             if len(x0) != 4:
                 raise ValueError(f"x0 = {x0!r}: four numbers (theta1, theta2, omega1, omega2)")
             pvals.update(zip(("theta1_0", "theta2_0", "omega1_0", "omega2_0"), map(float, x0)))
         if solver_step is not None:
             pvals["solver_step"] = float(solver_step)
+        pvals.update(plant_values)  # the plant table's own entries win (as in the reference runner)
         Ts = self._parameter(c, controller_values, "Ts")
         if not (math.isfinite(Ts) and Ts > 0):
             raise ValueError(f"controller Ts = {Ts!r} s: must be > 0")
@@ -348,7 +361,8 @@ class CosimSession:
 
         error = None
         t = 0.0
-        pass  # _LOG_ROUTER.activate()
+        _LOG_ROUTER.activate()
+        t_start, t_loop = time.perf_counter(), None
         try:
             for f in (p, c):
                 f.fresh_instance()
@@ -367,6 +381,7 @@ class CosimSession:
             warnings = self.warnings
             p.check(P_get(pc, pvr, npo, pbuf), "fmi2GetReal", 0.0)
             c.check(C_get(cc, cvr, nco, cbuf), "fmi2GetReal", 0.0)
+            t_loop = time.perf_counter()
             for k in range(n):
                 rec_p.append(pbuf[:])
                 tsum = [0.0] * npi
@@ -410,6 +425,10 @@ class CosimSession:
                 omega_next.append((pbuf[i_w1], pbuf[i_w2]))
         except CosimError as exc:
             error = str(exc)
+        t_end_wall = time.perf_counter()
+        t_loop = t_loop or t_end_wall
+        self.last_timing = {"init_s": t_loop - t_start, "loop_s": t_end_wall - t_loop,
+                            "comm_steps": len(rec_tau) * M}  # completed steps
         k = len(rec_c)  # samples whose state and controller outputs were recorded
         return LoopResult(self._columns(rec_p[:k], rec_c, rec_b[:k], rec_tau, omega_next, k, Ts, Jn),
                           error)
@@ -448,7 +467,11 @@ def shared_session(dist_dir) -> CosimSession:
     key = str(Path(dist_dir).resolve())
     s = _SESSIONS.get(key)
     if s is None:
+        import atexit
         s = _SESSIONS[key] = CosimSession(key)
+        # at exit remove only the extracted files: freeing embedded-Python FMU instances
+        # while the interpreter shuts down is not safe
+        atexit.register(shutil.rmtree, s._tmp, True)
     return s
 
 

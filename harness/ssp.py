@@ -24,7 +24,7 @@ from xml.sax.saxutils import quoteattr
 
 from harness.connections import COMPONENTS, CONNECTIONS, CONTROLLER, PLANT, RECORDED
 
-__all__ = ["write_ssp", "ssd_xml", "paper_parameters", "SSP_NAME", "SYSTEM_NAME"]
+__all__ = ["write_ssp", "write_ssp_for", "ssd_xml", "paper_parameters", "SSP_NAME", "SYSTEM_NAME"]
 
 SSP_NAME = "ClosedLoop.ssp"
 SYSTEM_NAME = "ClosedLoop"
@@ -128,7 +128,7 @@ def ssd_xml(controller_values: dict, plant_values: dict, *, t_end: float, step: 
            f'<ssd:SystemStructureDescription {ns} version="1.0" name="{SYSTEM_NAME}" '
            'generationTool="attractor-dob harness.ssp">',
            f'  <ssd:System name="{SYSTEM_NAME}" description="double pendulum (plant) in closed loop with the '
-           f'attractor-predictor DOB controller; paper scenario, mode {SSP_MODE}">',
+           f'attractor-predictor DOB controller; parameter set {set_name}">',
            "    <ssd:Elements>"]
     for comp in COMPONENTS:
         out.append(f'      <ssd:Component name="{comp.name}" type="application/x-fmu-sharedlibrary" '
@@ -162,14 +162,21 @@ def _validate(text: str) -> None:
 def write_ssp(dist: Path) -> Path:
     """Write ``dist/ClosedLoop.ssp`` from the FMUs in ``dist`` and the paper scenario (mode
     attractor); return its path."""
-    dist = Path(dist)
+    ctrl, plant, exp = paper_parameters()
+    return write_ssp_for(Path(dist) / SSP_NAME, Path(dist), ctrl, plant,
+                         t_end=exp["t_end"], step=exp["step"], set_name=f"paper-{SSP_MODE}")
+
+
+def write_ssp_for(path: Path, dist: Path, controller_values: dict, plant_values: dict, *,
+                  t_end: float, step: float, set_name: str = "paper") -> Path:
+    """Write an SSP at ``path`` for these parameter values, with the FMUs of ``dist``
+    (what :func:`harness.engines.scenario_runner` does for every run of a scenario)."""
+    path, dist = Path(path), Path(dist)
     for comp in COMPONENTS:
         if not (dist / comp.fmu).is_file():
             raise FileNotFoundError(f"{dist / comp.fmu} is missing: build the FMUs first")
-    ctrl, plant, exp = paper_parameters()
-    text = ssd_xml(ctrl, plant, t_end=exp["t_end"], step=exp["step"])
+    text = ssd_xml(controller_values, plant_values, t_end=t_end, step=step, set_name=set_name)
     _validate(text)
-    path = dist / SSP_NAME
     tmp = path.with_suffix(".ssp.part")
     with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as z:
         z.writestr("SystemStructure.ssd", text)

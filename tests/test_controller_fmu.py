@@ -155,7 +155,13 @@ def test_validate_fmu_clean(controller):
 
 
 def test_loader_cfg_has_error_status_vr_from_table(controller):
-    assert f"error_status_vr={value_reference('error_status')}" in controller.cfg.splitlines()
+    from harness.build_controller import _ranges
+
+    lines = controller.cfg.splitlines()
+    assert f"error_status_vr={value_reference('error_status')}" in lines
+    not_inputs = [value_reference(v.name) for v in VARIABLES if v.causality != "input"]
+    assert f"error_status_set_vrs={_ranges(not_inputs)}" in lines
+    assert _ranges([0, 1, 2, 5, 7, 8]) == "0-2,5,7-8"
 
 
 def test_model_description_matches_table(controller):

@@ -182,3 +182,10 @@ def test_discard_is_reported_with_the_last_successful_time():
     f.messages.append((1, "clipped"))
     f.step_failed(1, 2.0, 0.01, warn)  # a warning does not stop the run
     assert warn and "clipped" in warn[0]
+
+
+def test_the_plant_table_initial_state_wins_over_the_default_x0(session, paper):
+    sc, runs = paper
+    c, p = runs["attractor"]
+    r = session.run(c, dict(p, theta1_0=0.1, omega2_0=-0.2), t_end=0.5, x0=(0.0, 0.0, 0.0, 0.0))
+    assert r["theta1"][0] == 0.1 and r["omega2"][0] == -0.2 and r["theta2"][0] == 0.0

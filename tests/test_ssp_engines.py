@@ -117,3 +117,54 @@ def test_the_jacobi_run_is_not_the_gauss_seidel_run(dist, harness_jacobi):
         gs = s.run(c, p, t_end=5.0)
     n = len(gs["time"])
     assert np.max(np.abs(gs["theta1"] - harness_jacobi["theta1"][:n])) > 1e-4
+
+
+def test_libcosim_takes_the_step_from_the_ssd(dist):
+    """Without a step size libcosim uses the SSD's OSP FixedStepAlgorithm annotation (Ts)."""
+    pytest.importorskip("libcosimpy")
+    from libcosimpy.CosimExecution import CosimExecution
+    ex = CosimExecution.from_ssp_file(str(dist / SSP_NAME))
+    assert ex.num_slaves() == 2
+    assert ex.step(3)
+    assert ex.status().current_time == 3 * 10_000_000  # ns
+
+
+def test_engines_agree_at_a_communication_step_of_half_Ts(dist):
+    pytest.importorskip("libcosimpy")
+    from harness.engines import run_ssp_fmpy, run_ssp_libcosim
+    c, p, _ = paper_parameters()
+    T = 5.0
+    with CosimSession(dist) as s:
+        h = s.run(c, p, t_end=T, master="jacobi", comm_divisor=2)
+        one = s.run(c, p, t_end=T, master="jacobi", comm_divisor=1)
+    f = run_ssp_fmpy(dist / SSP_NAME, T, c["Ts"] / 2)
+    lc = run_ssp_libcosim(dist / SSP_NAME, T, c["Ts"] / 2)
+    for name, r in (("fmpy", f), ("libcosim", lc)):
+        assert len(r["time"]) == 500, name
+        for k in ("theta1", "theta2"):
+            assert np.max(np.abs(r[k] - h[k])) < TOL, (name, k)
+        assert np.max(np.abs(r["d_true1"] - h["d_true1"])) < 1e-6, name
+    assert np.max(np.abs(h["theta1"] - one["theta1"])) > 1e-6  # the step did change the loop
+
+
+def test_scenario_runner_runs_each_mode_through_an_engine(dist, tmp_path):
+    """`run --engine fmpy-ssp|libcosim`: one SSP per run with that run's values."""
+    pytest.importorskip("libcosimpy")
+    from harness.engines import EngineError, run_ssp_fmpy, scenario_runner
+    from harness.scenarios import load_scenario
+    from harness.ssp import write_ssp_for
+    sc = load_scenario("paper", ["scenario.t_end=3.0", "scenario.metrics_from=1.0"])
+    runs = {m: (c, p) for _, m, c, p in sc.runs()}
+    c, p = runs["linear"]  # predictor = "linear": a String fmpy's runner cannot set itself
+    with CosimSession(dist) as s:
+        h = s.run(c, p, t_end=sc.t_end, master="jacobi", x0=sc.x0)
+    for engine in ("fmpy-ssp", "libcosim"):
+        r = scenario_runner(engine, sc, dist)(c, p)
+        assert r.error is None, engine
+        assert np.max(np.abs(r["theta1"] - h["theta1"])) < TOL, engine
+    # without the shim, fmpy's runner refuses rather than silently running another mode
+    path = write_ssp_for(tmp_path / "linear.ssp", dist, c, p, t_end=1.0, step=0.01)
+    with pytest.raises(EngineError, match="String"):
+        run_ssp_fmpy(path, 1.0, 0.01)
+    bad = scenario_runner("libcosim", sc, dist)(runs["attractor"][0], dict(p, omega_max=0.5))
+    assert bad.error and "omega_max" in bad.error and "t = " in bad.error

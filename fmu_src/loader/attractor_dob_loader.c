@@ -25,7 +25,8 @@
  * Error status: after fmi2SetupExperiment, fmi2EnterInitializationMode, fmi2ExitInitializationMode, fmi2DoStep and
  * fmi2Set{Real,Integer,Boolean,String}, when pythonfmu returned fmi2OK/fmi2Warning and the cfg names the slave's
  * error flag (error_status_vr=<value reference>), the loader reads that Integer and returns fmi2Error when it is
- * nonzero (then clears it); see adob_checked below.
+ * nonzero (then clears it); fmi2Set* calls are checked when they touch a value reference listed in
+ * error_status_set_vrs=<lo-hi,...> (the parameters), or always when that key is absent; see adob_checked below.
  *
  * fmi2GetTypesPlatform and fmi2GetVersion answer without Python. When Python cannot be found or started,
  * fmi2Instantiate returns NULL after logging (fmi2Error) what was looked for and how to point the FMU elsewhere.
@@ -136,6 +137,9 @@ typedef struct {
     int n_require;
     int found;
     long error_status_vr; /* value reference of the slave's Integer error flag, -1: none (no check) */
+    /* value references whose fmi2Set* can fail (ranges lo..hi); n_set_ranges < 0: every fmi2Set* is checked */
+    unsigned long set_lo[ADOB_MAX_LIST], set_hi[ADOB_MAX_LIST];
+    int n_set_ranges;
 } adob_cfg;
 
 static adob_cfg g_cfg;
@@ -190,6 +194,7 @@ static int adob_self_path(char *out, size_t n) {
 static void adob_read_cfg(const char *self, adob_cfg *cfg) {
     memset(cfg, 0, sizeof *cfg);
     cfg->error_status_vr = -1;
+    cfg->n_set_ranges = -1;
     char dir[PATH_MAX];
     adob_strlcpy(dir, self, sizeof dir);
     adob_dirname(dir); /* binaries/linux64 */
@@ -216,6 +221,28 @@ static void adob_read_cfg(const char *self, adob_cfg *cfg) {
             char *end = NULL;
             long v = strtol(val, &end, 10);
             cfg->error_status_vr = (end != val && *end == '\0' && v >= 0 && v <= 0xFFFFFFFFL) ? v : -1;
+        } else if (strcmp(key, "error_status_set_vrs") == 0) {
+            /* "lo-hi,lo-hi,v,...": anything malformed falls back to checking every fmi2Set* */
+            int n = 0, ok = 1;
+            const char *q = val;
+            while (*q != '\0' && ok) {
+                char *end = NULL;
+                unsigned long lo = strtoul(q, &end, 10), hi = lo;
+                if (end == q) { ok = 0; break; }
+                q = end;
+                if (*q == '-') {
+                    hi = strtoul(q + 1, &end, 10);
+                    if (end == q + 1 || hi < lo) { ok = 0; break; }
+                    q = end;
+                }
+                if (n == ADOB_MAX_LIST) { ok = 0; break; }
+                cfg->set_lo[n] = lo;
+                cfg->set_hi[n] = hi;
+                ++n;
+                if (*q == ',') ++q;
+                else if (*q != '\0') ok = 0;
+            }
+            cfg->n_set_ranges = ok ? n : -1;
         }
     }
     fclose(f);
@@ -670,8 +697,20 @@ void fmi2FreeInstance(fmi2Component c) {
  * fmi2OK or fmi2Warning, the loader reads error_status (value reference from the cfg key error_status_vr,
  * written by the build step from dobcore.fmu_variables; absent: no check) and returns fmi2Error when it is
  * nonzero. It then clears the flag, so that each call reports its own failure only (the slave itself clears it
- * only at the start of fmi2ExitInitializationMode and fmi2DoStep). Cost: one forwarded fmi2GetInteger per call,
- * one more fmi2SetInteger on the error path. */
+ * only at the start of fmi2ExitInitializationMode and fmi2DoStep). Cost: one forwarded fmi2GetInteger per call
+ * (~7 us with pythonfmu 0.7; fmi2Set* of inputs only are not checked, see adob_set_can_fail), one more
+ * fmi2SetInteger on the error path. */
+/* fmi2Set* of these value references can fail (the cfg's error_status_set_vrs: the parameters, which refuse to
+ * change after initialisation); a set of inputs only is not checked, so the usual step (set inputs, doStep)
+ * costs one check. Without the key every fmi2Set* is checked. */
+static int adob_set_can_fail(const fmi2ValueReference vr[], size_t nvr) {
+    if (g_cfg.n_set_ranges < 0) return 1;
+    for (size_t i = 0; i < nvr; ++i)
+        for (int r = 0; r < g_cfg.n_set_ranges; ++r)
+            if (vr[i] >= g_cfg.set_lo[r] && vr[i] <= g_cfg.set_hi[r]) return 1;
+    return 0;
+}
+
 static fmi2Status adob_checked(fmi2Component c, fmi2Status st) {
     if (g_cfg.error_status_vr < 0 || (st != fmi2OK && st != fmi2Warning)) return st;
     const fmi2ValueReference vr = (fmi2ValueReference)g_cfg.error_status_vr;
@@ -717,16 +756,20 @@ fmi2Status fmi2GetString(fmi2Component c, const fmi2ValueReference vr[], size_t 
     ADOB_GUARD return real.GetString(c, vr, nvr, value);
 }
 fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const fmi2Real value[]) {
-    ADOB_GUARD return adob_checked(c, real.SetReal(c, vr, nvr, value));
+    ADOB_GUARD fmi2Status st = real.SetReal(c, vr, nvr, value);
+    return adob_set_can_fail(vr, nvr) ? adob_checked(c, st) : st;
 }
 fmi2Status fmi2SetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const fmi2Integer value[]) {
-    ADOB_GUARD return adob_checked(c, real.SetInteger(c, vr, nvr, value));
+    ADOB_GUARD fmi2Status st = real.SetInteger(c, vr, nvr, value);
+    return adob_set_can_fail(vr, nvr) ? adob_checked(c, st) : st;
 }
 fmi2Status fmi2SetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const fmi2Boolean value[]) {
-    ADOB_GUARD return adob_checked(c, real.SetBoolean(c, vr, nvr, value));
+    ADOB_GUARD fmi2Status st = real.SetBoolean(c, vr, nvr, value);
+    return adob_set_can_fail(vr, nvr) ? adob_checked(c, st) : st;
 }
 fmi2Status fmi2SetString(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const fmi2String value[]) {
-    ADOB_GUARD return adob_checked(c, real.SetString(c, vr, nvr, value));
+    ADOB_GUARD fmi2Status st = real.SetString(c, vr, nvr, value);
+    return adob_set_can_fail(vr, nvr) ? adob_checked(c, st) : st;
 }
 
 fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *s) { ADOB_GUARD return real.GetFMUstate(c, s); }

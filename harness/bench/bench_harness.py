@@ -44,22 +44,23 @@ def _timer_cost(n=200_000):
 
 
 def overhead(session, ctrl, plant, sc, t_end):
-    """(mean step [s], overhead per step [s]) of a Gauss-Seidel run."""
+    """(mean step [s], overhead per step [s], initialisation [s]) of a Gauss-Seidel run;
+    the step is the loop's wall time (instantiation and initialisation excluded) per step."""
     acc = [0.0]
     raw = {f: f.fn["fmi2DoStep"] for f in (session.plant, session.controller)}
     try:
         for f in raw:
             f.fn["fmi2DoStep"] = _timed(raw[f], acc)
-        t0 = time.perf_counter()
-        r = session.run(ctrl, plant, t_end=t_end, x0=sc.x0, solver_step=sc.solver_step)
-        wall = time.perf_counter() - t0
+        session.run(ctrl, plant, t_end=t_end, x0=sc.x0, solver_step=sc.solver_step)
     finally:
         for f, fn in raw.items():
             f.fn["fmi2DoStep"] = fn
-    steps = len(r["time"])
-    per_step = wall / steps
+    tm = session.last_timing
+    steps = tm["comm_steps"]
+    wall = tm["loop_s"]
+    per_step = wall / steps - 2 * _timer_cost()
     over = (wall - acc[0]) / steps - 2 * _timer_cost()
-    return per_step, over
+    return per_step, over, tm["init_s"]
 
 
 def main(argv=None) -> int:
@@ -109,9 +110,10 @@ def main(argv=None) -> int:
         print(f"{Ts * 1e3:7.0f} {'all modes':<18} {sel[0][2]:7.0f} {sum(r[3] for r in sel):11.2f} "
               f"{'':>7} {sum(r[5] for r in sel):13.2f}")
     print()
-    print(f"{'Ts [ms]':>7} {'step [us]':>10} {'overhead [us]':>14} {'overhead / step':>16}   (mode {mode})")
-    for Ts, step, over in ov:
-        print(f"{Ts * 1e3:7.0f} {step * 1e6:10.1f} {over * 1e6:14.1f} {over / step:16.1%}")
+    print(f"{'Ts [ms]':>7} {'step [us]':>10} {'overhead [us]':>14} {'overhead / step':>16} "
+          f"{'init [ms]':>10}   (mode {ov_mode}, Gauss-Seidel)")
+    for Ts, step, over, init in ov:
+        print(f"{Ts * 1e3:7.0f} {step * 1e6:10.1f} {over * 1e6:14.1f} {over / step:16.1%} {init * 1e3:10.1f}")
     print(f"\nwhole benchmark: {total:.1f} s")
     if tmp is not None:
         tmp.cleanup()

@@ -129,6 +129,7 @@ def main(argv=None) -> int:
               f"predictor_ready = {ready}", flush=True)
 
         times = {k: [] for k in inst}
+        set_times = {k: [] for k in inst if k.startswith("controller")}
         getint = []
         es = [value_reference("error_status")]
         clock = time.perf_counter_ns
@@ -138,7 +139,9 @@ def main(argv=None) -> int:
             u = _meas(t)
             for label, (s, vr) in inst.items():
                 if label.startswith("controller"):
+                    c0 = clock()
                     s.setReal(vin, u)
+                    set_times[label].append(clock() - c0)
                 else:
                     s.setReal([vr["u"]], [u[0]])
                 c0 = clock()
@@ -163,6 +166,8 @@ def main(argv=None) -> int:
         print(f"error_status check: +{check_cost:.1f} us per doStep (difference of medians); "
               f"an fmi2GetInteger of error_status from Python via fmpy: {statistics.median(getint) / 1e3:.1f} us "
               f"(includes ctypes; the loader calls it from C)")
+        print("fmi2SetReal of the 4 measured inputs (not checked: inputs cannot fail at set time): "
+              + ", ".join(f"{k} {statistics.median(v) / 1e3:.1f} us" for k, v in set_times.items()))
         for s, _ in inst.values():
             s.terminate()
             s.freeInstance()
