@@ -15,6 +15,7 @@ __all__ = ["main", "build_parser"]
 SUBCOMMAND_MODULES = [
     "harness.cmd_build",
     "harness.cmd_run",
+    "harness.cmd_validate",
     "harness.cmd_embed",
     "harness.cmd_sweep",
 ]
