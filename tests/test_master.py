@@ -1,6 +1,6 @@
 """Co-simulation of the two FMUs by harness.master against the plain-Python reference loop.
 
-Builds both FMUs (and the SSP) into a temporary folder once per module.
+Uses the FMUs built once per session (tests/conftest.py).
 """
 from __future__ import annotations
 
@@ -16,14 +16,6 @@ from harness.scenarios import load_scenario, plant_params
 pytestmark = [pytest.mark.fmu, pytest.mark.cosim]
 
 T_FULL = 60.0
-
-
-@pytest.fixture(scope="module")
-def dist(tmp_path_factory):
-    from harness.cmd_build import build_all
-    d = tmp_path_factory.mktemp("dist")
-    build_all(d, quiet=True)
-    return d
 
 
 @pytest.fixture(scope="module")

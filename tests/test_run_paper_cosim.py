@@ -23,14 +23,6 @@ pytestmark = [pytest.mark.fmu, pytest.mark.cosim]
 
 
 @pytest.fixture(scope="module")
-def dist(tmp_path_factory):
-    from harness.cmd_build import build_all
-    d = tmp_path_factory.mktemp("dist")
-    build_all(d, quiet=True)
-    return d
-
-
-@pytest.fixture(scope="module")
 def paper_run(dist, tmp_path_factory):
     out = tmp_path_factory.mktemp("paper")
     rc = cli_main(["run", "paper", "--out", str(out), "--dist", str(dist), "--strict"])

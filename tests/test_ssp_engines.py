@@ -21,15 +21,6 @@ TOL = 1e-9
 
 
 @pytest.fixture(scope="module")
-def dist(tmp_path_factory):
-    from harness.cmd_build import build_all
-    d = tmp_path_factory.mktemp("dist")
-    written = build_all(d, quiet=True)
-    assert d / SSP_NAME in written
-    return d
-
-
-@pytest.fixture(scope="module")
 def ssd(dist):
     with zipfile.ZipFile(dist / SSP_NAME) as z:
         return ET.fromstring(z.read("SystemStructure.ssd"))
