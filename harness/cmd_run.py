@@ -53,21 +53,31 @@ def _harness_runner(scenario, dist: Path):
 
 def run_scenario(scenario, out: Path, *, engine: str = "harness", dist: Path | None = None,
                  progress: bool = True) -> dict:
-    """Run every (variant, mode) of ``scenario`` and write the outputs; return metrics.json."""
+    """Run every (variant, mode) of ``scenario`` and write the outputs; return metrics.json.
+
+    A run whose predictor is ``auto`` is first resolved by :mod:`harness.auto_embedding` on a
+    warm-up run through the same engine; ``doc["modes"][key]["auto_embedding"]`` records the
+    choice, and the run's wall time includes the warm-up and the selection."""
+    from . import auto_embedding
     from .metrics import compute_metrics
     from .report import write_outputs
     from .cmd_build import DIST
 
     dist = Path(dist or DIST)
-    if engine == "reference":
-        runner = _reference_runner(scenario)
-    elif engine == "harness":
-        runner = _harness_runner(scenario, dist)
-    elif engine in ("fmpy-ssp", "libcosim"):
-        from .engines import scenario_runner
-        runner = scenario_runner(engine, scenario, dist)
-    else:
+
+    def make_runner(sc):
+        if engine == "reference":
+            return _reference_runner(sc)
+        if engine == "harness":
+            return _harness_runner(sc, dist)
+        if engine in ("fmpy-ssp", "libcosim"):
+            from .engines import scenario_runner
+            return scenario_runner(engine, sc, dist)
         raise ScenarioError(f"--engine {engine!r}: allowed {', '.join(ENGINES)}")
+    runner = make_runner(scenario)
+    warmup = auto_embedding.lazy_runner(
+        lambda: make_runner(auto_embedding.warmup_scenario(scenario)))
+    auto = {}
     runs = list(scenario.runs())
     records, metrics, errors, timings = {}, {}, {}, {}
     bar = tqdm(runs, desc=f"{scenario.name}", unit="run", disable=not progress)
@@ -75,7 +85,10 @@ def run_scenario(scenario, out: Path, *, engine: str = "harness", dist: Path | N
         key = f"{label}/{mode}" if label else mode
         bar.set_postfix_str(key)
         t0 = time.perf_counter()
-        res = runner(ctrl, plant)
+        if auto_embedding.is_auto(ctrl):
+            res, ctrl, auto[key] = auto_embedding.run_auto(runner, warmup, scenario, ctrl, plant)
+        else:
+            res = runner(ctrl, plant)
         timings[key] = time.perf_counter() - t0
         records[key] = res.data
         if res.error:
@@ -85,6 +98,8 @@ def run_scenario(scenario, out: Path, *, engine: str = "harness", dist: Path | N
         metrics[key] = compute_metrics(res.data, metrics_from=scenario.metrics_from,
                                        t_end=scenario.t_end, ref_freq=p.ref_freq1,
                                        tau_max=p.tau_max1, error=res.error)
+        if key in auto:
+            metrics[key]["auto_embedding"] = auto[key]
     return write_outputs(out, scenario, records, metrics, errors, engine=engine, timings=timings)
 
 

@@ -50,6 +50,15 @@ def _fmt(v, scale=1.0):
     return f"{v * scale:.3g}"
 
 
+def _auto_line(key: str, a: dict) -> str:
+    """One report line on the embedding an ``auto`` run chose (harness.auto_embedding)."""
+    if "error" in a:
+        return f"- `{key}`: failed: {a['error']}"
+    return (f"- `{key}`: q = {a['q']}, tau = {a['tau']:g} s, N = {a['N']}, ridge = "
+            f"{a['ridge']:g}, chosen on d_est1 over {a['segment_s'][0]:g}..{a['segment_s'][1]:g}"
+            f" s of a {a['warmup_s']:g} s warm-up with predictor estimate")
+
+
 def write_outputs(out: Path, scenario, records: dict, metrics: dict, errors: dict,
                   *, engine: str, timings: dict) -> dict:
     """Write everything under ``out``; return the metrics document."""
@@ -100,6 +109,10 @@ def write_outputs(out: Path, scenario, records: dict, metrics: dict, errors: dic
             f"{_fmt(m['theta2_irregularity'])} | {_fmt(m['theta2_revolutions'])} | "
             f"{_fmt(m['torque_chatter'])} | {_fmt(m['saturated'])} | {_fmt(m['diverged'])} | "
             f"{timings.get(key, float('nan')):.2f} |")
+    auto = [_auto_line(k, m["auto_embedding"]) for k, m in metrics.items()
+            if "auto_embedding" in m]
+    if auto:
+        lines += ["", "## Automatic embedding (predictor `auto`)", ""] + auto
     if errors:
         lines += ["", "## Errors", ""] + [f"- `{k}`: {v}" for k, v in errors.items()]
     lines += ["", "Metric definitions: see `harness/metrics.py` and the README.", "",

@@ -4,13 +4,22 @@ A scenario file has these tables (every key optional except ``scenario.name``)::
 
     [scenario]            name, t_end (s), metrics_from (s), modes (list), master
                           ("gauss-seidel" | "jacobi"), comm_divisor (communication steps
-                          per controller sample, >= 1), solver_step (s), x0 (4 floats)
+                          per controller sample, >= 1), solver_step (s), x0 (4 floats),
+                          auto_warmup (s, default 20: the warm-up of ``auto`` modes)
     [controller]          controller FMU parameters by their FMU names (Ts, dob_cutoff, q, ...)
     [plant]               plant parameters by their FMU names (m1, b2, fc1, Jm1, ...)
     [modes.<mode>]        controller overrides for one mode; a mode's ``predictor`` defaults to
-                          its own name (none, estimate, linear, attractor, attractor_literal)
+                          its own name (none, estimate, linear, attractor, attractor_literal,
+                          auto)
     [[variants]]          optional list of runs of the whole mode set, each a table with a
                           ``label`` and ``controller`` / ``plant`` overrides (the ts-sweep)
+
+``predictor = "auto"`` (any controller table; the bare mode name ``auto`` means the same) is
+a scenario-level setting, not a controller FMU predictor: ``harness.auto_embedding`` resolves
+it before the run to ``attractor`` with q, tau, N and ridge chosen on a warm-up run of
+``auto_warmup`` s. It is validated as ``attractor`` with the run's other values, and needs
+``ref_ramp < auto_warmup <= t_end`` with at least ``auto_embedding.MIN_SAMPLES`` samples after
+the ramp.
 
 Unknown tables or keys, wrong types and bad values raise :class:`ScenarioError` naming the key,
 before any FMU is loaded.
@@ -28,6 +37,8 @@ from dobcore.fmu_variables import PARAMETERS, params_from_values
 from dobcore.params import PREDICTOR_KINDS
 from plant_model.reference import PlantParams
 
+from .auto_embedding import AUTO, MIN_SAMPLES, warmup_segment
+
 __all__ = ["Scenario", "ScenarioError", "load_scenario", "builtin_scenarios", "apply_set",
            "SCENARIO_DIR"]
 
@@ -36,6 +47,8 @@ _CONTROLLER_KEYS = {p.name: p for p in PARAMETERS}
 _PLANT_KEYS = {f.name for f in fields(PlantParams)} | {
     "theta1_0", "theta2_0", "omega1_0", "omega2_0", "solver_step"}
 _MASTERS = ("gauss-seidel", "jacobi")
+#: What a scenario's ``predictor`` may be: the controller's kinds and ``auto``.
+_MODE_KINDS = PREDICTOR_KINDS + (AUTO,)
 
 
 class ScenarioError(ValueError):
@@ -61,6 +74,7 @@ class Scenario:
     comm_divisor: int = 1
     solver_step: float = 0.25e-3
     x0: tuple = (0.0, 0.0, 0.0, 0.0)
+    auto_warmup: float = 20.0
     controller: dict = field(default_factory=dict)
     plant: dict = field(default_factory=dict)
     mode_overrides: dict = field(default_factory=dict)
@@ -74,8 +88,8 @@ class Scenario:
             for mode in self.modes:
                 ctrl = dict(self.controller)
                 ctrl.update(var.controller)
-                ctrl.setdefault("predictor", mode if mode in PREDICTOR_KINDS else "attractor")
-                if mode in PREDICTOR_KINDS:
+                ctrl.setdefault("predictor", mode if mode in _MODE_KINDS else "attractor")
+                if mode in _MODE_KINDS:
                     ctrl["predictor"] = mode
                 ctrl.update(self.mode_overrides.get(mode, {}))
                 plant = dict(self.plant)
@@ -88,6 +102,7 @@ class Scenario:
             "t_end": self.t_end, "metrics_from": self.metrics_from, "modes": list(self.modes),
             "master": self.master, "comm_divisor": self.comm_divisor,
             "solver_step": self.solver_step, "x0": list(self.x0),
+            "auto_warmup": self.auto_warmup,
             "controller": dict(self.controller), "plant": dict(self.plant),
             "mode_overrides": copy.deepcopy(self.mode_overrides),
             "variants": [{"label": v.label, "controller": v.controller, "plant": v.plant}
@@ -111,25 +126,53 @@ class Scenario:
         if not self.modes:
             raise ScenarioError("scenario.modes is empty: give at least one mode")
         for m in self.modes:
-            if m not in PREDICTOR_KINDS and "predictor" not in self.mode_overrides.get(m, {}):
+            if m not in _MODE_KINDS and "predictor" not in self.mode_overrides.get(m, {}):
                 raise ScenarioError(f"scenario.modes: {m!r} is neither a predictor kind "
-                                    f"({', '.join(PREDICTOR_KINDS)}) nor a mode with a "
+                                    f"({', '.join(_MODE_KINDS)}) nor a mode with a "
                                     f"[modes.{m}] predictor setting")
+        tables = [("controller", self.controller)]
+        tables += [(f"modes.{m}", t) for m, t in self.mode_overrides.items()]
+        tables += [(f"variants[{i}].controller", v.controller)
+                   for i, v in enumerate(self.variants)]
+        for where, table in tables:
+            if "predictor" in table and table["predictor"] not in _MODE_KINDS:
+                raise ScenarioError(f"{where}.predictor = {table['predictor']!r}: allowed "
+                                    f"{', '.join(_MODE_KINDS)}")
+        _num("scenario.auto_warmup", self.auto_warmup, positive=True)
         if len(self.x0) != 4:
             raise ScenarioError(f"scenario.x0 = {list(self.x0)!r}: four numbers")
         for i, v in enumerate(self.x0):
             _num(f"scenario.x0[{i}]", v)
         for label, mode, ctrl, plant in self.runs():
             where = f" (mode {mode}{', variant ' + label if label else ''})"
+            auto = ctrl.get("predictor") == AUTO
+            values = dict(ctrl, predictor="attractor") if auto else ctrl
             try:
-                params_from_values(ctrl).validate()
+                p = params_from_values(values).validate()
             except DobError as exc:
                 raise ScenarioError(f"controller.{exc.name}: {exc}{where}") from None
+            if auto:
+                self._check_auto_warmup(p, where)
             try:
                 plant_params(plant)
             except ValueError as exc:
                 raise ScenarioError(f"plant: {exc}{where}") from None
         return self
+
+    def _check_auto_warmup(self, p, where: str) -> None:
+        """``ref_ramp < auto_warmup <= t_end`` and enough samples in between, for an auto run
+        whose controller parameters (validated as attractor) are ``p``."""
+        w = self.auto_warmup
+        if not p.ref_ramp < w <= self.t_end:
+            raise ScenarioError(f"scenario.auto_warmup = {w!r} s must lie in (ref_ramp = "
+                                f"{p.ref_ramp:g}, t_end = {self.t_end:g}] s{where}")
+        k0, k1 = warmup_segment(p.ref_ramp, w, p.Ts)
+        if k1 - k0 < MIN_SAMPLES:
+            raise ScenarioError(
+                f"scenario.auto_warmup = {w!r} s leaves {k1 - k0} samples after the reference "
+                f"ramp of {p.ref_ramp:g} s; the embedding selection needs at least "
+                f"{MIN_SAMPLES} (auto_warmup >= {p.ref_ramp + MIN_SAMPLES * p.Ts:g} s at "
+                f"Ts = {p.Ts:g} s){where}")
 
 
 def plant_params(values: dict) -> PlantParams:
@@ -178,7 +221,7 @@ def _plant_table(table: dict, where: str) -> dict:
 
 _SCENARIO_KEYS = {"name": str, "t_end": float, "metrics_from": float, "modes": list,
                   "master": str, "comm_divisor": int, "solver_step": float, "x0": list,
-                  "description": str}
+                  "auto_warmup": float, "description": str}
 
 
 def from_dict(data: dict) -> Scenario:

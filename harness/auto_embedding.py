@@ -1,0 +1,157 @@
+"""The scenario predictor setting ``auto``: choose q, tau, N and ridge on a warm-up run.
+
+``predictor = "auto"`` (in any controller table of a scenario, or the bare mode name ``auto``)
+is not a predictor of the controller FMU. Before such a run, :func:`resolve_auto`
+
+1. runs the same controller and plant values with ``predictor = "estimate"`` (the DOB alone)
+   for ``scenario.auto_warmup`` seconds, through the runner it is given (the same engine as
+   the run itself: on the harness engine a co-simulation of the FMUs);
+2. takes the DOB estimate ``d_est1`` of the samples ``ref_ramp <= t < auto_warmup`` (the
+   reference ramp is start-up, not the steady disturbance);
+3. calls :func:`dobcore.selection.recommend` on it with its defaults (the same choice as
+   ``attractor-dob embed`` makes on that series) and, as ``base``, the run's own attractor
+   settings (library_size, theiler, gate, ...), which the online validation then uses;
+4. returns the run's controller values with ``predictor = "attractor"`` and the chosen
+   ``q``, ``tau`` (a whole multiple of Ts: the selection works in samples), ``N`` and
+   ``ridge``; every other value is the run's own.
+
+The segment must hold at least :data:`MIN_SAMPLES` samples; :class:`harness.scenarios.Scenario`
+checks that, and ``ref_ramp < auto_warmup <= t_end``, before any FMU is loaded. The cost is one
+warm-up run plus the selection (about 4 s for the 1,700 samples of the default 20 s warm-up
+of the paper scenario, roughly linear in the samples).
+
+A warm-up that stops before ``auto_warmup`` (an engine error, a diverged state) or a failed
+selection raises :class:`AutoEmbeddingError`; :func:`run_auto` turns that into a failed run
+with the reason, as a failed engine run is, so the scenario's other modes still run.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+
+import numpy as np
+
+__all__ = ["AUTO", "MIN_SAMPLES", "AutoEmbeddingError", "is_auto", "warmup_segment",
+           "warmup_scenario", "resolve_auto", "run_auto", "lazy_runner"]
+
+#: The scenario-level predictor setting resolved here.
+AUTO = "auto"
+#: Fewest samples of d_est1 after the reference ramp that the selection is given (half of them
+#: are the validation's warm-up, so fewer leave too few scored predictions to compare q by).
+MIN_SAMPLES = 500
+
+
+class AutoEmbeddingError(RuntimeError):
+    """The warm-up run or the selection of an ``auto`` mode failed; the message says why."""
+
+
+def is_auto(ctrl: dict) -> bool:
+    """Whether a run's controller values ask for the automatic embedding."""
+    return ctrl.get("predictor") == AUTO
+
+
+def warmup_segment(ref_ramp: float, warmup: float, Ts: float) -> tuple[int, int]:
+    """Sample indices ``(k0, k1)`` of the segment ``ref_ramp <= k Ts < warmup`` (times in s,
+    compared with a tolerance of 1e-9 Ts); ``k1 - k0`` is its length in samples."""
+    k0 = math.ceil(ref_ramp / Ts - 1e-9)
+    k1 = int(round(warmup / Ts))
+    return k0, k1
+
+
+def warmup_scenario(scenario):
+    """The scenario whose runs last ``scenario.auto_warmup`` seconds (for a warm-up runner)."""
+    return dataclasses.replace(scenario, t_end=scenario.auto_warmup)
+
+
+def lazy_runner(make):
+    """A runner that calls ``make()`` on its first use and then delegates to what it returned
+    (so that a scenario without an ``auto`` mode never builds a warm-up runner)."""
+    made = []
+
+    def run(ctrl, plant):
+        if not made:
+            made.append(make())
+        return made[0](ctrl, plant)
+    return run
+
+
+def resolve_auto(runner, scenario, ctrl: dict, plant: dict) -> tuple[dict, dict]:
+    """Resolve one ``auto`` run: warm-up with the DOB estimate, then choose the embedding.
+
+    Parameters
+    ----------
+    runner : callable
+        ``runner(controller_values, plant_values) -> LoopResult``, run for at least
+        ``scenario.auto_warmup`` s (a longer record is cut there, so the scenario's own
+        runner works too, at the cost of a longer warm-up run).
+    scenario : harness.scenarios.Scenario
+        Gives ``auto_warmup`` (s).
+    ctrl, plant : dict
+        The run's controller values (``predictor = "auto"``) and plant values.
+
+    Returns
+    -------
+    (dict, dict)
+        The controller values to run (``predictor = "attractor"`` with the chosen q, tau, N,
+        ridge), and the record of the choice for metrics.json: ``q``, ``tau`` (s),
+        ``lag_samples``, ``N``, ``ridge``, ``warmup_s``, ``segment_s`` ([from, to) in s),
+        ``samples``, ``warmup_wall_s``, ``selection_wall_s`` and ``notes`` (why, in words).
+
+    Raises
+    ------
+    AutoEmbeddingError
+        The warm-up failed or diverged, or the selection refused the series.
+    """
+    from dobcore.errors import DobError
+    from dobcore.fmu_variables import params_from_values
+    from dobcore.selection import recommend
+
+    params = params_from_values(dict(ctrl, predictor="attractor")).validate()
+    Ts, warmup = params.Ts, float(scenario.auto_warmup)
+    t0 = time.perf_counter()
+    res = runner(dict(ctrl, predictor="estimate"), plant)
+    t1 = time.perf_counter()
+    k0, k1 = warmup_segment(params.ref_ramp, warmup, Ts)
+    d = np.asarray(res.data["d_est1"], dtype=float)
+    if d.size < k1:
+        raise AutoEmbeddingError(
+            f"auto embedding: the {warmup:g} s warm-up with predictor estimate failed: "
+            f"{res.error or f'{d.size} of {k1} samples recorded'}")
+    try:
+        rec = recommend(d[k0:k1], Ts, base=params.attractor, name="warm-up d_est1")
+    except DobError as exc:
+        raise AutoEmbeddingError(f"auto embedding: the selection failed on the warm-up's "
+                                 f"d_est1 ({k1 - k0} samples): {exc}") from None
+    t2 = time.perf_counter()
+    resolved = dict(ctrl, predictor="attractor", q=rec.q, tau=rec.tau, N=rec.N,
+                    ridge=rec.ridge)
+    try:
+        params_from_values(resolved).validate()
+    except DobError as exc:  # the selection validates against Ts; this is a safety net
+        raise AutoEmbeddingError(f"auto embedding: the chosen settings are refused: {exc}") \
+            from None
+    info = {"q": rec.q, "tau": rec.tau, "lag_samples": rec.lag, "N": rec.N, "ridge": rec.ridge,
+            "warmup_s": warmup, "segment_s": [round(k0 * Ts, 12), round(k1 * Ts, 12)],
+            "samples": k1 - k0,
+            "warmup_wall_s": t1 - t0, "selection_wall_s": t2 - t1, "notes": list(rec.notes)}
+    return resolved, info
+
+
+def run_auto(runner, warmup_runner, scenario, ctrl: dict, plant: dict):
+    """Resolve an ``auto`` run with ``warmup_runner`` (see :func:`resolve_auto`) and run it
+    with ``runner``; return ``(LoopResult, controller values run, choice record)``.
+
+    If the resolution fails, the result is an empty record whose ``error`` gives the reason,
+    the controller values are the run's with ``predictor = "attractor"`` (so that metrics can
+    read Ts, ref_freq1 and tau_max1), and the choice record is ``{"warmup_s", "error"}``.
+    """
+    from .reference_loop import COLUMNS, LoopResult
+
+    try:
+        resolved, info = resolve_auto(warmup_runner, scenario, ctrl, plant)
+    except AutoEmbeddingError as exc:
+        empty = {c: np.zeros(0) for c in COLUMNS}
+        return (LoopResult(empty, str(exc)), dict(ctrl, predictor="attractor"),
+                {"warmup_s": float(scenario.auto_warmup), "error": str(exc)})
+    return runner(resolved, plant), resolved, info
