@@ -17,7 +17,8 @@ def _run(args) -> int:
     from .sweep import SweepError, run_sweep
     try:
         s = run_sweep(args.spec, args.out, scheduler=args.scheduler, workers=args.workers,
-                      resume=args.resume, max_points=args.max_points)
+                      resume=args.resume, max_points=args.max_points,
+                      dist=args.dist)
     except (SweepError, ScenarioError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
@@ -39,4 +40,6 @@ def register(sub) -> None:
                    help="skip the points already in DIR/results.*")
     p.add_argument("--max-points", type=int, default=DEFAULT_MAX_POINTS,
                    help="refuse specs with more runs than this (default: %(default)s)")
+    p.add_argument("--dist", help="folder with the FMUs for the harness engine (default: the "
+                                   "spec's sweep.dist, else dist/)")
     p.set_defaults(func=_run)

@@ -50,8 +50,9 @@ def plot_angles(records: dict, path: Path, *, window: tuple[float, float] | None
 
 def plot_disturbance(records: dict, path: Path, *, modes=("attractor", "linear"),
                      window: tuple[float, float]) -> Path:
-    """Fed-back (predicted) vs DOB estimate vs true disturbance on axis 1 (Figs. 8-9)."""
-    modes = [m for m in records if m.split("/")[-1] in modes]
+    """Fed-back (predicted) vs DOB estimate vs true disturbance on axis 1 (Figs. 8-9), for
+    the proposed and the conventional predictor; for every run when neither was run."""
+    modes = [m for m in records if m.split("/")[-1] in modes] or list(records)
     fig, axes = plt.subplots(len(modes), 1, figsize=(11, 2.8 * len(modes) + 0.4), squeeze=False)
     for ax, mode in zip(axes[:, 0], modes):
         d = records[mode]

@@ -5,7 +5,8 @@ A spec is a TOML file::
     [sweep]
     base = "paper"                 # a scenario name or TOML path (harness/scenarios.py)
     modes = ["estimate", "attractor"]   # default: the base scenario's modes
-    engine = "reference"           # "harness" (FMUs in dist/) | "reference" (plain Python)
+    engine = "harness"             # "harness" (default: the FMUs in dist/) | "reference" (plain Python)
+    dist = "dist"                  # folder with the FMUs (default: the repo's dist/; or --dist)
     t_end = 30.0                   # optional overrides of the base scenario
     metrics_from = 15.0
     seed = 1                       # Monte Carlo seed (default 0)
@@ -36,6 +37,7 @@ time, the worker address, a status (ok | diverged | failed | timeout) and the er
 from __future__ import annotations
 
 import ctypes
+import dataclasses
 import hashlib
 import itertools
 import json
@@ -74,7 +76,7 @@ class SweepSpec:
     path: str
     base: str
     modes: tuple
-    engine: str = "reference"
+    engine: str = "harness"
     t_end: float | None = None
     metrics_from: float | None = None
     seed: int = 0
@@ -156,7 +158,7 @@ def load_spec(path) -> SweepSpec:
         raise SweepError(f"sweep.base = {base!r}: a scenario name or path")
     if not Path(base).is_absolute() and (path.parent / base).is_file():
         base = str((path.parent / base).resolve())
-    engine = sw.get("engine", "reference")
+    engine = sw.get("engine", "harness")
     if engine not in ENGINES:
         raise SweepError(f"sweep.engine = {engine!r}: allowed {', '.join(ENGINES)}")
     modes = sw.get("modes")
@@ -526,11 +528,25 @@ class _Table:
         self.write_parquet()
 
 
+def _check_fmus(dist: str) -> None:
+    """SweepError when an FMU the harness engine needs is not in ``dist``."""
+    folder = Path(dist)
+    missing = [n for n in ("AttractorDOB.fmu", "DoublePendulum.fmu") if not (folder / n).is_file()]
+    if missing:
+        raise SweepError(f"engine harness: {', '.join(missing)} not in {folder}: run "
+                         f"`attractor-dob build` first (or --dist DIR, or sweep.engine = "
+                         f"\"reference\")")
+
+
 def run_sweep(spec_path, out, *, scheduler: str | None = None, workers: int | None = None,
               resume: bool = False, max_points: int = DEFAULT_MAX_POINTS, client=None,
               progress: bool = True, max_new_points: int | None = None,
-              plots: bool = True) -> dict:
+              plots: bool = True, dist=None) -> dict:
     """Run a sweep; return a summary dict. Everything is checked before any point runs.
+
+    ``dist``: the folder with the FMUs for the harness engine (overrides the spec's
+    ``sweep.dist``; default the repo's ``dist/``); a folder without both FMUs is a
+    :class:`SweepError` before anything runs.
 
     ``client``: an existing ``distributed.Client`` (tests); ``max_new_points``: stop after
     that many new rows have arrived (simulates an interrupted sweep; in-flight points are
@@ -540,7 +556,14 @@ def run_sweep(spec_path, out, *, scheduler: str | None = None, workers: int | No
     from tqdm import tqdm
 
     spec = load_spec(spec_path)
-    tasks = expand(spec, max_points)
+    if dist is not None:
+        spec = dataclasses.replace(spec, dist=str(dist))
+    if spec.engine == "harness":   # the workers get an absolute folder
+        from .cmd_build import DIST
+        spec = dataclasses.replace(spec, dist=str(Path(spec.dist or DIST).resolve()))
+    tasks = expand(spec, max_points)  # every point checked first, then the FMUs
+    if spec.engine == "harness":
+        _check_fmus(spec.dist)
     out = Path(out)
     if out.exists() and not out.is_dir():
         raise SweepError(f"--out {out}: not a folder")

@@ -12,7 +12,8 @@ from pathlib import Path
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
+import matplotlib.pyplot as plt
+from matplotlib import patheffects  # noqa: E402
 import numpy as np  # noqa: E402
 
 METRIC = "theta1_rms_error"
@@ -49,8 +50,10 @@ def _heat(ax, xs, ys, z, title, x, y, cmap="viridis", center=None):
             v = z[i, j]
             txt = "x" if not math.isfinite(v) else (f"{2 ** v:.2f}" if center is not None
                                                      else f"{v * 1e3:.2f}")
-            ax.text(j, i, txt, ha="center", va="center", fontsize=7, color="w")
-    plt.colorbar(im, ax=ax)
+            ax.text(j, i, txt, ha="center", va="center", fontsize=7, color="k",
+                    path_effects=[patheffects.withStroke(linewidth=2, foreground="w")])
+    bar = plt.colorbar(im, ax=ax)
+    bar.set_label("log2 of the ratio" if center is not None else "theta1 RMS error (rad)")
 
 
 def write_plots_and_report(spec, df, out: Path, summary: dict) -> list[str]:

@@ -166,3 +166,29 @@ def test_unreachable_scheduler_names_address():
     with pytest.raises(SweepError, match=r"tcp://127\.0\.0\.1:1"):
         make_client("tcp://127.0.0.1:1", connect_timeout=2.0)
     assert time.perf_counter() - t0 < 8
+
+
+def test_harness_engine_points_equal_run_alone_through_the_fmus(tmp_path, client, dist):
+    """The default engine: each point a co-simulation of the built FMUs on a worker; its
+    metrics equal those of `attractor-dob run` on the same point in this process."""
+    from harness.cmd_run import run_scenario
+    spec = SPEC6.replace('engine = "reference"\n', "").replace("[2, 3, 4]", "[2, 4]")
+    out = tmp_path / "out"
+    s = run_sweep(_spec(tmp_path, spec), out, client=client, progress=False, plots=False,
+                  dist=dist)
+    assert s["rows"] == 4
+    df = pd.read_parquet(out / "results.parquet")
+    assert set(df["status"]) == {"ok"}
+    for _, row in df.iterrows():
+        sc = load_scenario("paper", json.loads(row["assignments"]) + [f'scenario.modes=["{row["mode"]}"]'])
+        alone = run_scenario(sc, tmp_path / f"alone{row['point']}{row['mode']}", engine="harness",
+                             dist=dist, progress=False)["modes"][row["mode"]]
+        for k in ("theta1_rms_error", "prediction_nrmse_true", "torque_chatter"):
+            assert row[k] == alone[k], (k, row[k], alone[k])
+
+
+def test_harness_engine_without_fmus_errors_before_running(tmp_path):
+    spec = SPEC6.replace('engine = "reference"\n', "")
+    with pytest.raises(SweepError, match="attractor-dob build"):
+        run_sweep(_spec(tmp_path, spec), tmp_path / "out", progress=False, dist=tmp_path / "empty")
+    assert not (tmp_path / "out" / "results.csv").exists()
