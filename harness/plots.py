@@ -15,11 +15,12 @@ from dobcore.embedding import delay_embed  # noqa: E402
 __all__ = ["plot_angles", "plot_disturbance", "plot_attractor", "plot_metric_bars"]
 
 _COLORS = {"none": "tab:gray", "estimate": "tab:blue", "linear": "tab:red",
-           "attractor": "tab:green", "attractor_literal": "tab:olive"}
+           "attractor": "tab:green", "attractor_literal": "tab:olive", "auto": "tab:purple"}
+_OTHER = "tab:brown"  # a mode the table does not name (a scenario's own [modes.<name>])
 
 
 def _color(mode):
-    return _COLORS.get(mode.split("/")[-1], None)
+    return _COLORS.get(mode.split("/")[-1], _OTHER)
 
 
 def plot_angles(records: dict, path: Path, *, window: tuple[float, float] | None = None) -> Path:

@@ -384,7 +384,7 @@ def run_point(task: Task) -> dict:
                 scenario = load_scenario(task.base, task.assignments + (
                     f"scenario.modes={_toml_value([task.mode])}",))
                 (_, mode, ctrl, plant), = list(scenario.runs())
-                res = _run_one(task, scenario, ctrl, plant)
+                res, ctrl = _run_one(task, scenario, ctrl, plant)
                 p = params_from_values(ctrl)
                 m = compute_metrics(res.data, metrics_from=scenario.metrics_from,
                                     t_end=scenario.t_end, ref_freq=p.ref_freq1,
@@ -409,15 +409,30 @@ def run_point(task: Task) -> dict:
     return row
 
 
-def _run_one(task: Task, scenario, ctrl, plant):
+def _runner(task: Task, scenario):
+    """``run(ctrl, plant) -> LoopResult`` on the task's engine (one session per worker)."""
     if task.engine == "reference":
         from .cmd_run import _reference_runner
-        return _reference_runner(scenario)(ctrl, plant)
+        return _reference_runner(scenario)
     from .cmd_build import DIST
     session = _session(task.dist or str(DIST))
-    return session.run(ctrl, plant, t_end=scenario.t_end, master=scenario.master,
-                       comm_divisor=scenario.comm_divisor, x0=scenario.x0,
-                       solver_step=scenario.solver_step)
+
+    def run(ctrl, plant):
+        return session.run(ctrl, plant, t_end=scenario.t_end, master=scenario.master,
+                           comm_divisor=scenario.comm_divisor, x0=scenario.x0,
+                           solver_step=scenario.solver_step)
+    return run
+
+
+def _run_one(task: Task, scenario, ctrl, plant):
+    """Run one point; return ``(LoopResult, controller values run)`` (an ``auto`` mode runs
+    its warm-up and selection first, on the same engine: harness.auto_embedding)."""
+    from . import auto_embedding
+    if auto_embedding.is_auto(ctrl):
+        warm = _runner(task, auto_embedding.warmup_scenario(scenario))
+        res, ctrl, _ = auto_embedding.run_auto(_runner(task, scenario), warm, scenario, ctrl, plant)
+        return res, ctrl
+    return _runner(task, scenario)(ctrl, plant), ctrl
 
 
 def _base_row(task: Task) -> dict:

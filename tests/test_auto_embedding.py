@@ -11,7 +11,7 @@ import pytest
 
 from dobcore.fmu_variables import params_from_values
 from dobcore.selection import recommend
-from harness import auto_embedding, plots
+from harness import auto_embedding
 from harness.cmd_run import _reference_runner, run_scenario
 from harness.scenarios import ScenarioError, from_dict, load_scenario
 
@@ -32,11 +32,7 @@ def paper_doc(tmp_path_factory):
     """The shortened paper scenario with estimate, attractor and auto, through run_scenario."""
     out = tmp_path_factory.mktemp("auto")
     scenario = _paper('scenario.modes=["estimate", "attractor", "auto"]')
-    # harness.plots has no colour for mode names other than the predictor kinds, and a None
-    # colour makes the metric bar chart fail; give "auto" one here (see the report of this work)
-    with pytest.MonkeyPatch.context() as mp:
-        mp.setitem(plots._COLORS, "auto", "tab:purple")
-        doc = run_scenario(scenario, out, engine="reference", progress=False)
+    doc = run_scenario(scenario, out, engine="reference", progress=False)
     return scenario, out, doc
 
 
@@ -144,3 +140,13 @@ def test_a_failed_warmup_is_a_failed_run_with_its_reason():
     assert info["error"] == res.error and info["warmup_s"] == 10.0
     assert run_ctrl["predictor"] == "attractor" and len(res["time"]) == 0
     assert np.isfinite(params_from_values(run_ctrl).validate().Ts)
+
+
+def test_a_mode_with_its_own_name_gets_every_figure(tmp_path):
+    """A [modes.<name>] of the user's own (not a predictor kind) is plotted like the others."""
+    f = tmp_path / "s.toml"
+    f.write_text('[scenario]\nname = "own"\nt_end = 6.0\nmetrics_from = 3.0\n'
+                 'modes = ["estimate", "mine"]\n[modes.mine]\npredictor = "attractor"\nN = 12\n')
+    doc = run_scenario(load_scenario(str(f)), tmp_path / "out", engine="reference", progress=False)
+    assert set(doc["modes"]) == {"estimate", "mine"}
+    assert all((tmp_path / "out" / f"{p}.png").is_file() for p in ("angles", "metrics", "disturbance"))

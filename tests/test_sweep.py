@@ -192,3 +192,19 @@ def test_harness_engine_without_fmus_errors_before_running(tmp_path):
     with pytest.raises(SweepError, match="attractor-dob build"):
         run_sweep(_spec(tmp_path, spec), tmp_path / "out", progress=False, dist=tmp_path / "empty")
     assert not (tmp_path / "out" / "results.csv").exists()
+
+
+def test_auto_mode_in_a_sweep_equals_run_alone(tmp_path, client):
+    """A point of mode `auto` runs its warm-up and selection on the worker, as `run` does."""
+    from harness.cmd_run import run_scenario
+    spec = SPEC6.replace('modes = ["estimate", "attractor"]', 'modes = ["auto"]').replace(
+        "t_end = 6.0", "t_end = 16.0").replace("metrics_from = 3.0", "metrics_from = 10.0").replace(
+        '"controller.q" = [2, 3, 4]', '"controller.dob_cutoff" = [100.0]') + \
+        '[fixed]\n"scenario.auto_warmup" = 12.0\n'
+    out = tmp_path / "out"
+    run_sweep(_spec(tmp_path, spec), out, client=client, progress=False, plots=False)
+    (_, row), = pd.read_parquet(out / "results.parquet").iterrows()
+    assert row["status"] == "ok", row["error"]
+    sc = load_scenario("paper", json.loads(row["assignments"]) + ['scenario.modes=["auto"]'])
+    alone = run_scenario(sc, tmp_path / "alone", engine="reference", progress=False)["modes"]["auto"]
+    assert row["theta1_rms_error"] == alone["theta1_rms_error"]
