@@ -110,20 +110,23 @@ class AttractorDOB(Fmi2Slave):
             setattr(self, v.name, v.start)
 
     def do_step(self, current_time: float, step_size: float) -> bool:
+        """Run every sample k*Ts in [current_time, current_time + step_size); False on a failure
+        (logged, error_status = 1), which pythonfmu reports as fmi2Discard and the native loader
+        turns into fmi2Error; the outputs then keep their last values."""
         self.error_status = 0
         ctrl = self._controller
         if ctrl is None:
             self._fail("doStep called before a successful initialisation")
-            return True
+            return False
         Ts = ctrl.params.Ts
         tol = 1e-9 * Ts
         if not (math.isfinite(step_size) and step_size >= 0.0):
             self._fail(f"communication step {step_size!r} s is not allowed: a finite step >= 0")
-            return True
+            return False
         if abs(current_time - self._time) > tol:
             self._fail(f"doStep at t = {current_time!r} s does not start at the current time "
                        f"{self._time!r} s")
-            return True
+            return False
         end = current_time + step_size
         t0 = self._start
         try:
@@ -137,7 +140,7 @@ class AttractorDOB(Fmi2Slave):
                 self.predictor_ready = o.predictor_ready
         except DobError as exc:
             self._fail(str(exc))
-            return True
+            return False
         self._time = end
         return True
 

@@ -22,8 +22,9 @@
  *      finalise an interpreter it finds running). The interpreter lives until the process exits.
  *   3. checks that the required modules import, dlopens <id>_pythonfmu.so and forwards every fmi2 function.
  *
- * Error status: after fmi2SetupExperiment, fmi2EnterInitializationMode, fmi2ExitInitializationMode, fmi2DoStep and
- * fmi2Set{Real,Integer,Boolean,String}, when pythonfmu returned fmi2OK/fmi2Warning and the cfg names the slave's
+ * Error status: after fmi2SetupExperiment, fmi2EnterInitializationMode, fmi2ExitInitializationMode and
+ * fmi2Set{Real,Integer,Boolean,String} when pythonfmu returned fmi2OK/fmi2Warning, and after fmi2DoStep when it
+ * returned fmi2Discard (the slave's do_step returns False on failure), and when the cfg names the slave's
  * error flag (error_status_vr=<value reference>), the loader reads that Integer and returns fmi2Error when it is
  * nonzero (then clears it); fmi2Set* calls are checked when they touch a value reference listed in
  * error_status_set_vrs=<lo-hi,...> (the parameters), or always when that key is absent; see adob_checked below.
@@ -697,9 +698,9 @@ void fmi2FreeInstance(fmi2Component c) {
  * fmi2OK or fmi2Warning, the loader reads error_status (value reference from the cfg key error_status_vr,
  * written by the build step from dobcore.fmu_variables; absent: no check) and returns fmi2Error when it is
  * nonzero. It then clears the flag, so that each call reports its own failure only (the slave itself clears it
- * only at the start of fmi2ExitInitializationMode and fmi2DoStep). Cost: one forwarded fmi2GetInteger per call
- * (~7 us with pythonfmu 0.7; fmi2Set* of inputs only are not checked, see adob_set_can_fail), one more
- * fmi2SetInteger on the error path. */
+ * only at the start of fmi2ExitInitializationMode and fmi2DoStep). Cost: one forwarded fmi2GetInteger per
+ * checked call (~7 us with pythonfmu 0.7); a successful doStep and an fmi2Set* of inputs only are not checked
+ * (see fmi2DoStep and adob_set_can_fail); one more fmi2SetInteger on the error path. */
 /* fmi2Set* of these value references can fail (the cfg's error_status_set_vrs: the parameters, which refuse to
  * change after initialisation); a set of inputs only is not checked, so the usual step (set inputs, doStep)
  * costs one check. Without the key every fmi2Set* is checked. */
@@ -711,8 +712,9 @@ static int adob_set_can_fail(const fmi2ValueReference vr[], size_t nvr) {
     return 0;
 }
 
-static fmi2Status adob_checked(fmi2Component c, fmi2Status st) {
-    if (g_cfg.error_status_vr < 0 || (st != fmi2OK && st != fmi2Warning)) return st;
+/* fmi2Error when the slave's error flag is set (then cleared), else st; st when the cfg names no flag. */
+static fmi2Status adob_flagged(fmi2Component c, fmi2Status st) {
+    if (g_cfg.error_status_vr < 0) return st;
     const fmi2ValueReference vr = (fmi2ValueReference)g_cfg.error_status_vr;
     fmi2Integer flag = 0;
     fmi2Status gs = real.GetInteger(c, &vr, 1, &flag);
@@ -721,6 +723,11 @@ static fmi2Status adob_checked(fmi2Component c, fmi2Status st) {
     const fmi2Integer zero = 0;
     real.SetInteger(c, &vr, 1, &zero);
     return fmi2Error;
+}
+
+static fmi2Status adob_checked(fmi2Component c, fmi2Status st) {
+    if (st != fmi2OK && st != fmi2Warning) return st;
+    return adob_flagged(c, st);
 }
 
 fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean loggingOn, size_t nCategories,
@@ -801,10 +808,15 @@ fmi2Status fmi2GetRealOutputDerivatives(fmi2Component c, const fmi2ValueReferenc
     ADOB_GUARD return real.GetRealOutputDerivatives(c, vr, nvr, order, value);
 }
 
+/* fmi2DoStep: the slave's do_step returns False when it failed (pythonfmu then says fmi2Discard), so the
+ * successful step costs no check; a Discard is turned into fmi2Error when error_status is set (a failure a user
+ * caused, logged by the slave), and stays fmi2Discard otherwise. */
 fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint, fmi2Real communicationStepSize,
                       fmi2Boolean noSetFMUStatePriorToCurrentPoint) {
-    ADOB_GUARD return adob_checked(c, real.DoStep(c, currentCommunicationPoint, communicationStepSize,
-                                                  noSetFMUStatePriorToCurrentPoint));
+    ADOB_GUARD fmi2Status st = real.DoStep(c, currentCommunicationPoint, communicationStepSize,
+                                           noSetFMUStatePriorToCurrentPoint);
+    if (st != fmi2Discard) return st;
+    return adob_flagged(c, st);
 }
 fmi2Status fmi2CancelStep(fmi2Component c) { ADOB_GUARD return real.CancelStep(c); }
 

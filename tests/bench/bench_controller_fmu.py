@@ -133,11 +133,14 @@ def main(argv=None) -> int:
         getint = []
         es = [value_reference("error_status")]
         clock = time.perf_counter_ns
+        items = list(inst.items())
         for j in range(a.steps):
             i = warm + j
             t = i * Ts
             u = _meas(t)
-            for label, (s, vr) in inst.items():
+            # the instance stepped first in a round runs a few us slower (measured: ~5 us, whichever
+            # it is), so the order alternates between rounds
+            for label, (s, vr) in (items if j % 2 == 0 else items[::-1]):
                 if label.startswith("controller"):
                     c0 = clock()
                     s.setReal(vin, u)
@@ -163,7 +166,8 @@ def main(argv=None) -> int:
             print(f"{k:34s} {med[k]:10.1f} {p90:10.1f} {med[k] / floor:8.2f}")
         check_cost = med["controller (check)"] - med["controller (no check)"]
         print(f"\nratio controller (as built) / floor: {med['controller (check)'] / floor:.2f}x (target <= 4x)")
-        print(f"error_status check: +{check_cost:.1f} us per doStep (difference of medians); "
+        print(f"error_status check: {check_cost:+.1f} us per doStep (difference of medians; a successful "
+              f"doStep is not checked since the slave reports failures as fmi2Discard); "
               f"an fmi2GetInteger of error_status from Python via fmpy: {statistics.median(getint) / 1e3:.1f} us "
               f"(includes ctypes; the loader calls it from C)")
         print("fmi2SetReal of the 4 measured inputs (not checked: inputs cannot fail at set time): "
