@@ -12,8 +12,9 @@ the outputs.
 Errors: nothing a user can cause escapes as a Python exception (pythonfmu would turn it into
 fmi2Fatal). A bad parameter, a non-finite input, a step that does not start at the current
 time, or a parameter set after initialisation logs the message with status error and sets
-``error_status`` to 1; the native loader of the FMU then returns fmi2Error for that call. The
-instance stays usable (fmi2Reset, fmi2FreeInstance).
+``error_status`` to 1 (and ``do_step`` returns False, which pythonfmu reports as fmi2Discard);
+the native loader of the FMU then returns fmi2Error for that call. The instance stays usable
+(fmi2Reset, fmi2FreeInstance).
 """
 from __future__ import annotations
 
@@ -54,6 +55,29 @@ class AttractorDOB(Fmi2Slave):
         self._time = 0.0
         for v in VARIABLES:
             self._register(v)
+        # value reference -> attribute, for the per-step fast paths below
+        self._real_names = {vr: var.name for vr, var in self.vars.items() if isinstance(var, Real)}
+        self._real_input_names = {vr: var.name for vr, var in self.vars.items()
+                                  if isinstance(var, Real) and var.causality == Fmi2Causality.input}
+
+    # -- per-step value exchange: same results as pythonfmu's, without its per-variable
+    # isinstance checks and getter/setter closures (measured: the controller's get/set calls
+    # were two thirds of the harness's per-step overhead); anything else takes pythonfmu's path
+    def get_real(self, vrs):
+        names = self._real_names
+        try:
+            return [float(getattr(self, names[vr])) for vr in vrs]
+        except KeyError:
+            return super().get_real(vrs)
+
+    def set_real(self, vrs, values):
+        names = self._real_input_names
+        try:
+            pairs = [(names[vr], value) for vr, value in zip(vrs, values)]
+        except KeyError:  # not only inputs: parameters go through their checking setters
+            return super().set_real(vrs, values)
+        for name, value in pairs:
+            setattr(self, name, value)
 
     # -- registration from the table ----------------------------------------------------
     def _register(self, v):

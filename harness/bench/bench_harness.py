@@ -44,23 +44,30 @@ def _timer_cost(n=200_000):
 
 
 def overhead(session, ctrl, plant, sc, t_end):
-    """(mean step [s], overhead per step [s], initialisation [s]) of a Gauss-Seidel run;
-    the step is the loop's wall time (instantiation and initialisation excluded) per step."""
-    acc = [0.0]
-    raw = {f: f.fn["fmi2DoStep"] for f in (session.plant, session.controller)}
+    """(mean step, overhead per step, of which the controller's get/set calls, initialisation),
+    all in s, of a Gauss-Seidel run; the step is the loop's wall time (instantiation and
+    initialisation excluded) per step. The controller's fmi2Get/SetReal and fmi2GetBoolean go
+    through pythonfmu into Python, so they are timed apart from the master's own work."""
+    step_acc, io_acc = [0.0], [0.0]
+    wrapped = [(session.plant, "fmi2DoStep", step_acc), (session.controller, "fmi2DoStep", step_acc)]
+    wrapped += [(session.controller, n, io_acc) for n in ("fmi2SetReal", "fmi2GetReal", "fmi2GetBoolean")]
+    raw = [(f, n, f.fn[n]) for f, n, _ in wrapped]
+    n_io = 3  # timed controller get/set calls per step (set inputs, get outputs, get ready)
     try:
-        for f in raw:
-            f.fn["fmi2DoStep"] = _timed(raw[f], acc)
+        for f, n, acc in wrapped:
+            f.fn[n] = _timed(f.fn[n], acc)
         session.run(ctrl, plant, t_end=t_end, x0=sc.x0, solver_step=sc.solver_step)
     finally:
-        for f, fn in raw.items():
-            f.fn["fmi2DoStep"] = fn
+        for f, n, fn in raw:
+            f.fn[n] = fn
     tm = session.last_timing
     steps = tm["comm_steps"]
     wall = tm["loop_s"]
-    per_step = wall / steps - 2 * _timer_cost()
-    over = (wall - acc[0]) / steps - 2 * _timer_cost()
-    return per_step, over, tm["init_s"]
+    timer = _timer_cost()
+    per_step = wall / steps - (2 + n_io) * timer
+    io = io_acc[0] / steps
+    over = (wall - step_acc[0]) / steps - (2 + n_io) * timer
+    return per_step, over, io, tm["init_s"]
 
 
 def main(argv=None) -> int:
@@ -111,9 +118,13 @@ def main(argv=None) -> int:
               f"{'':>7} {sum(r[5] for r in sel):13.2f}")
     print()
     print(f"{'Ts [ms]':>7} {'step [us]':>10} {'overhead [us]':>14} {'overhead / step':>16} "
-          f"{'init [ms]':>10}   (mode {ov_mode}, Gauss-Seidel)")
-    for Ts, step, over, init in ov:
-        print(f"{Ts * 1e3:7.0f} {step * 1e6:10.1f} {over * 1e6:14.1f} {over / step:16.1%} {init * 1e3:10.1f}")
+          f"{'ctrl get/set [us]':>18} {'master own / step':>18} {'init [ms]':>10}   "
+          f"(mode {ov_mode}, Gauss-Seidel)")
+    for Ts, step, over, io, init in ov:
+        print(f"{Ts * 1e3:7.0f} {step * 1e6:10.1f} {over * 1e6:14.1f} {over / step:16.1%} "
+              f"{io * 1e6:18.1f} {(over - io) / step:18.1%} {init * 1e3:10.1f}")
+    print("overhead = everything but the two fmi2DoStep calls; ctrl get/set = the controller's "
+          "fmi2SetReal, fmi2GetReal, fmi2GetBoolean (pythonfmu, into Python); master own = the rest")
     print(f"\nwhole benchmark: {total:.1f} s")
     if tmp is not None:
         tmp.cleanup()
