@@ -12,7 +12,7 @@ times; the median is reported.
 - rate = points / wall time of ``run_sweep`` (submission to last row written);
 - scaling efficiency = rate(2 workers) / (2 rate(1 worker));
 - overhead per point = (wall time x workers / points - t_alone) / t_alone, where t_alone is
-  the median of the same points co-simulated in this process without Dask (session reused).
+  the mean of the same points co-simulated in this process without Dask (session reused).
 """
 from __future__ import annotations
 
@@ -67,7 +67,7 @@ def main(argv=None) -> int:
     spec = root / "spec.toml"
     spec.write_text(_spec_text(args.points, args.t_end))
     alone = _alone(dist, args.points, args.t_end)
-    t_alone = statistics.median(alone)
+    t_alone = statistics.fmean(alone)  # wall x workers / points is a mean too
 
     rows = []
     for workers in (1, 2):
@@ -95,8 +95,9 @@ def main(argv=None) -> int:
 
     print(f"paper scenario, mode attractor, {args.t_end:g} s simulated per point, {args.points} "
           f"points, median of {args.repeats} sweeps per worker count (machine: 2 cores)")
-    print(f"co-simulation alone (this process, no Dask): median {t_alone * 1e3:.0f} ms per point "
-          f"(min {min(alone) * 1e3:.0f}, max {max(alone) * 1e3:.0f})")
+    print(f"co-simulation alone (this process, no Dask): mean {t_alone * 1e3:.0f} ms per point "
+          f"(median {statistics.median(alone) * 1e3:.0f}, min {min(alone) * 1e3:.0f}, "
+          f"max {max(alone) * 1e3:.0f})")
     print(f"{'workers':>7} {'wall [s]':>9} {'points/s':>9} {'warm-up [s]':>12} {'overhead/point':>15}")
     for workers, wall, rate, warm, over in rows:
         print(f"{workers:7d} {wall:9.2f} {rate:9.2f} {warm:12.2f} {over:15.1%}")
