@@ -151,3 +151,13 @@ def test_bad_scenario_file_names_the_key(tmp_path):
     f.write_text('[scenario]\nname = "x"\n[controler]\nq = 3\n')
     with pytest.raises(ScenarioError, match="controler"):
         load_scenario(str(f))
+
+
+def test_friction_scenario_keeps_the_ordering(dist, tmp_path):
+    """Coulomb friction (0.5 / 0.05 N m, tanh-smoothed) is part of the disturbance the
+    predictor learns: the attractor predictor still halves the DOB's error."""
+    sc = load_scenario("friction", ['scenario.modes=["estimate", "attractor"]'])
+    doc = run_scenario(sc, tmp_path, engine="harness", dist=dist, progress=False)
+    e = {k: v["theta1_rms_error"] for k, v in doc["modes"].items()}
+    assert e["attractor"] < 0.5 * e["estimate"]
+    assert sc.plant["fc1"] > 0 and sc.plant["fc2"] > 0
