@@ -60,26 +60,37 @@ class AttractorLibrary:
     always the contiguous slice ``rows[start:end]``, so a time-successor of the row at position
     p is at p + 1 and no modulo is needed on the per-sample path.
 
+    With ``norm_cols = m > 0`` the library also keeps, in ``sq`` (aligned with ``rows``), the
+    squared norm of the first m columns of each row, so that an exact neighbour scan needs one
+    matrix-vector product instead of a pass over a temporary of the whole window
+    (:meth:`squared_distances`).
+
     Parameters
     ----------
     width : int
         Length of a row (q + 1).
     capacity : int
         Maximum number of rows kept.
+    norm_cols : int
+        Number of leading columns whose squared norm is kept per row (0: none).
     """
 
-    __slots__ = ("width", "capacity", "rows", "count", "start", "end")
+    __slots__ = ("width", "capacity", "rows", "count", "start", "end", "norm_cols", "sq")
 
-    def __init__(self, width: int, capacity: int):
+    def __init__(self, width: int, capacity: int, norm_cols: int = 0):
         if int(capacity) != capacity or capacity < 1:
             raise ParameterError("library_size", capacity, "a whole number >= 1")
         self.width = int(width)
         self.capacity = int(capacity)
+        self.norm_cols = int(norm_cols)
         self.rows = np.zeros((2 * self.capacity, self.width))
+        self.sq = np.zeros(2 * self.capacity) if self.norm_cols else None
         self.reset()
 
     def reset(self) -> None:
         self.rows.fill(0.0)
+        if self.sq is not None:
+            self.sq.fill(0.0)
         self.count = 0  # rows ever appended
         self.start = 0  # position of the oldest valid row
         self.end = 0    # one past the newest valid row
@@ -94,10 +105,17 @@ class AttractorLibrary:
         if self.end == self.rows.shape[0]:
             cap = self.capacity
             self.rows[:cap] = self.rows[cap:]
+            if self.sq is not None:
+                self.sq[:cap] = self.sq[cap:]
             self.start -= cap
             self.end -= cap
             compacted = True
         self.rows[self.end] = row
+        if self.sq is not None:
+            sq = 0.0
+            for v in row[:self.norm_cols]:
+                sq += v * v
+            self.sq[self.end] = sq
         self.end += 1
         self.count += 1
         if self.end - self.start > self.capacity:
@@ -107,3 +125,13 @@ class AttractorLibrary:
     def window(self) -> np.ndarray:
         """The valid rows, oldest first (a view)."""
         return self.rows[self.start:self.end]
+
+    def squared_distances(self, x: np.ndarray) -> np.ndarray:
+        """Squared Euclidean distance from ``x`` (``norm_cols`` values) to the leading
+        ``norm_cols`` columns of every valid row, oldest first:
+        ``|r|^2 - 2 r.x + |x|^2`` (clipped at 0 against rounding)."""
+        a, b = self.start, self.end
+        d2 = self.rows[a:b, :self.norm_cols] @ (-2.0 * x)
+        d2 += self.sq[a:b]
+        d2 += float(x @ x)
+        return np.maximum(d2, 0.0, out=d2)

@@ -114,7 +114,7 @@ class AttractorPredictor:
         #: history length: d(k) back to d(k - 1 - theiler - span)
         self._H = self.span + self.theiler + 2
         self._xoff = [r * self.lag for r in range(q)]
-        self._lib = AttractorLibrary(q + 1, p.library_size)  # rows [x(j), d(j+1)]
+        self._lib = AttractorLibrary(q + 1, p.library_size, norm_cols=q)  # rows [x(j), d(j+1)]
         self._reseed_every = p.reseed_every or max(50, p.library_size // 100)
         self._prior = 1.0 if p.shrink_to == "persistence" else 0.0
         self._ridge = p.ridge
@@ -123,8 +123,6 @@ class AttractorPredictor:
         self._lstsq = p.solver == "lstsq"
         self._gate2 = (p.gate ** 2) * q
         self._onesN = np.ones(N)
-        self._wq = np.ones(q + 1)
-        self._wq[q] = 0.0  # squared distances use the x columns only
         self.reset()
 
     # -- state -------------------------------------------------------------------------
@@ -197,11 +195,7 @@ class AttractorPredictor:
         t = self._tracked
         N = self.N
         if self._exact or reseed or t is None or self._countdown <= 0:
-            q = self.q
-            xa = np.empty(q + 1)
-            xa[:q] = x
-            xa[q] = 0.0
-            d2 = ((lib.window() - xa) ** 2) @ self._wq
+            d2 = lib.squared_distances(np.array(x))
             sel = np.argpartition(d2, N - 1)[:N]
             t = self._tracked = sel + lib.start
             self._countdown = self._reseed_every
@@ -312,9 +306,24 @@ def _solve_shifted(S, q, lam, prior):
     G = A[:q, :q] + lam * np.eye(q)
     b = A[:q, q].copy()
     b[0] += lam * prior
-    if not np.all(np.isfinite(G)) or np.linalg.cond(G) > 1e14:
+    if not np.all(np.isfinite(G)):
+        return None
+    # conditioning from the Cholesky factor, far cheaper than np.linalg.cond (an SVD):
+    # cond(G) = cond(L)^2 >= (max l_ii / min l_ii)^2, so a ratio above the bound proves G too
+    # ill-conditioned for the normal equations; a factorisation that fails proves it singular
+    try:
+        dL = np.linalg.cholesky(G).diagonal()
+    except np.linalg.LinAlgError:
+        return None
+    lo = dL.min()
+    if not lo > 0.0 or (dL.max() / lo) ** 2 > _COND_LIMIT:
         return None
     return np.linalg.solve(G, b).tolist()
+
+
+#: normal equations are solved only below this (estimated) condition number of G; above it
+#: the SVD least squares of :meth:`AttractorPredictor._solve_lstsq` is used
+_COND_LIMIT = 1e10
 
 
 def make_predictor(kind: str, Ts: float, params: AttractorParams | None = None):

@@ -225,18 +225,16 @@ def print_table(cfg: Config, rows, m: int, n: int) -> None:
     ref = {r[0]: r for r in rows}
     smap_b = ref["pyEDM SMap theta=0, batch, fixed library"]
     smap_o = ref["pyEDM SMap theta=0, online call per step"]
-    exact = ref["project exact search, lstsq, ridge 0"]
-    fast = ref["project tracking search, normal eq., ridge 0"]
+    configs = [("exact/lstsq", ref["project exact search, lstsq, ridge 0"]),
+               ("exact/normal", ref["project exact search, normal eq., ridge 0"]),
+               ("tracking/normal", ref["project tracking search, normal eq., ridge 0"])]
     print(f"\nNRMSE ratio to pyEDM SMap online (first {m}, same library growth; target <= 1.1): "
-          f"project exact/lstsq {exact[2] / smap_o[2]:.3f}, tracking/normal "
-          f"{fast[2] / smap_o[2]:.3f}")
-    print(f"NRMSE ratio, whole test, project (learning online) / pyEDM SMap batch (fixed "
-          f"library): exact/lstsq {exact[1] / smap_b[1]:.3f}, tracking/normal "
-          f"{fast[1] / smap_b[1]:.3f}")
-    print(f"cost ratio pyEDM SMap online / project (target >= 100x): exact/lstsq "
-          f"{smap_o[3][0] / exact[3][0]:.0f}x wall, {smap_o[3][1] / exact[3][1]:.0f}x CPU; "
-          f"tracking/normal {smap_o[3][0] / fast[3][0]:.0f}x wall, "
-          f"{smap_o[3][1] / fast[3][1]:.0f}x CPU")
+          + ", ".join(f"{k} {r[2] / smap_o[2]:.3f}" for k, r in configs))
+    print("NRMSE ratio, whole test, project (learning online) / pyEDM SMap batch (fixed "
+          "library): " + ", ".join(f"{k} {r[1] / smap_b[1]:.3f}" for k, r in configs))
+    print("cost ratio pyEDM SMap online / project (target >= 100x): "
+          + "; ".join(f"{k} {smap_o[3][0] / r[3][0]:.0f}x wall, {smap_o[3][1] / r[3][1]:.0f}x CPU"
+                      for k, r in configs))
 
 
 def main(argv: list[str] | None = None) -> int:
