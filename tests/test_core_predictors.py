@@ -103,6 +103,19 @@ def test_library_is_bounded_and_keeps_the_newest_rows():
     np.testing.assert_array_equal(lib.window()[:, 0], [18, 19, 20, 21, 22])
 
 
+def test_library_squared_distances_equal_the_direct_ones_across_compactions():
+    """The norms kept per row follow the rows through every compaction of the storage."""
+    rng = np.random.default_rng(4)
+    lib = AttractorLibrary(4, 50, norm_cols=3)
+    for j in range(237):  # 237 rows into a capacity of 50: several compactions
+        lib.append(rng.normal(size=4).tolist())
+        if j % 17 == 0 or j > 230:
+            x = rng.normal(size=3)
+            direct = ((lib.window()[:, :3] - x) ** 2).sum(axis=1)
+            np.testing.assert_allclose(lib.squared_distances(x), direct, rtol=1e-12, atol=1e-12)
+    assert len(lib) == 50
+
+
 def test_predictor_library_cap_holds_over_a_long_series():
     p = AttractorPredictor(AttractorParams(library_size=500, min_library=100), TS)
     for v in periodic(5000).tolist():
