@@ -457,9 +457,15 @@ def make_client(scheduler: str | None = None, workers: int | None = None,
         except Exception as exc:   # OSError, TimeoutError, ...
             raise SweepError(f"cannot reach the Dask scheduler at {scheduler} within "
                              f"{connect_timeout:g} s: {type(exc).__name__}: {exc}") from None
+    import dask
     n = workers or max(1, os.cpu_count() or 1)
-    cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                           host="127.0.0.1", dashboard_address=":0")
+    # Dask's statistical profiler samples each worker's stacks every 10 ms, which slows the
+    # co-simulations (measured on 2 cores, 1 worker: 12 points as one task 3.9 s with it,
+    # 2.7..2.9 s without; a 24-point sweep 7.5 s with it, 6.5 s without, medians of 3); the
+    # task stream and the rest of the dashboard keep working
+    with dask.config.set({"distributed.worker.profile.enabled": False}):
+        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+                               host="127.0.0.1", dashboard_address=":0")
     return Client(cluster)
 
 

@@ -5,19 +5,22 @@ efficiency, and the per-point overhead beyond the co-simulation itself.
 
 Each point is the paper scenario's attractor mode at ``--t-end`` s simulated (a different DOB
 cutoff per point, so no two are the same task), co-simulated from the FMUs (harness engine).
-Per worker count: a LocalCluster is started and warmed up (each worker runs one point first,
-so its imports and FMU extraction are not counted), then the sweep is timed ``--repeats``
-times; the median is reported.
+Both LocalClusters (1 and 2 workers) are started and warmed up first (each worker runs a point,
+so its imports and FMU extraction are not counted).
 
 - rate = points / wall time of ``run_sweep`` (submission to last row written);
 - scaling efficiency = rate(2 workers) / (2 rate(1 worker));
-- overhead per point = (wall time x workers / points - t_alone) / t_alone, where t_alone is
-  the mean of the same points co-simulated in this process without Dask (session reused).
+- overhead per point = wall time x workers / (the same points co-simulated one after the other
+  in a process of their own without Dask, session reused) - 1, per repeat (alone, 1 worker, 2 workers
+  back to back), median over the repeats. With 2 workers on 2 cores it includes the two
+  co-simulations slowing each other down.
 """
 from __future__ import annotations
 
 import argparse
 import statistics
+import subprocess
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -34,20 +37,28 @@ def _spec_text(points: int, t_end: float, first: float = 60.0) -> str:
             f'[grid]\n"controller.dob_cutoff" = [{cutoffs}]\n')
 
 
-def _alone(dist: Path, points: int, t_end: float) -> list[float]:
-    """Wall time of each point co-simulated in this process (no Dask), session reused."""
-    times = []
-    with CosimSession(dist) as s:
-        for i in range(points + 1):
-            sc = load_scenario("paper", [f"controller.dob_cutoff={60.0 + 2.0 * i}",
-                                         f"scenario.t_end={t_end}", f"scenario.metrics_from={t_end / 2}",
-                                         'scenario.modes=["attractor"]'])
-            (_, _, c, p), = list(sc.runs())
-            t0 = time.perf_counter()
-            s.run(c, p, t_end=sc.t_end, x0=sc.x0, solver_step=sc.solver_step)
-            if i:  # the first run imports and instantiates: not counted
-                times.append(time.perf_counter() - t0)
-    return times
+def _alone(session, points: int, t_end: float) -> float:
+    """Wall time of the points co-simulated one after the other in this process (no Dask)."""
+    total = 0.0
+    for i in range(points):
+        sc = load_scenario("paper", [f"controller.dob_cutoff={60.0 + 2.0 * i}",
+                                     f"scenario.t_end={t_end}", f"scenario.metrics_from={t_end / 2}",
+                                     'scenario.modes=["attractor"]'])
+        (_, _, c, p), = list(sc.runs())
+        t0 = time.perf_counter()
+        session.run(c, p, t_end=sc.t_end, x0=sc.x0, solver_step=sc.solver_step)
+        total += time.perf_counter() - t0
+    return total
+
+
+def _alone_elsewhere(dist: Path, points: int, t_end: float) -> float:
+    """:func:`_alone` in a fresh process: this one runs Dask's client and scheduler threads,
+    and any Python thread beside a co-simulation slows it (every ctypes call into an FMU hands
+    the GIL over)."""
+    out = subprocess.run([sys.executable, "-m", "harness.bench.bench_sweep", "--alone",
+                          "--dist", str(dist), "--points", str(points), "--t-end", str(t_end)],
+                         check=True, capture_output=True, text=True).stdout
+    return float(out.split()[-1])
 
 
 def main(argv=None) -> int:
@@ -56,7 +67,15 @@ def main(argv=None) -> int:
     ap.add_argument("--points", type=int, default=24)
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--t-end", type=float, default=20.0)
+    ap.add_argument("--alone", action="store_true",
+                    help="only time the points in this process and print the seconds (used by the "
+                         "benchmark itself, in a process of its own)")
     args = ap.parse_args(argv)
+    if args.alone:
+        with CosimSession(args.dist) as session:
+            _alone(session, 1, 1.0)  # imports and the first instantiation: not counted
+            print(_alone(session, args.points, args.t_end))
+        return 0
 
     tmp = tempfile.TemporaryDirectory(prefix="adob-bench-sweep-")
     root = Path(tmp.name)
@@ -66,43 +85,49 @@ def main(argv=None) -> int:
         build_all(dist, quiet=True)
     spec = root / "spec.toml"
     spec.write_text(_spec_text(args.points, args.t_end))
-    alone = _alone(dist, args.points, args.t_end)
-    t_alone = statistics.fmean(alone)  # wall x workers / points is a mean too
-
-    rows = []
-    for workers in (1, 2):
-        client = make_client(workers=workers)
-        try:
+    clients, warm = {}, {}
+    try:
+        for workers in (1, 2):
+            clients[workers] = make_client(workers=workers)
             t0 = time.perf_counter()
-            warm = root / f"warm{workers}.toml"
-            warm.write_text(_spec_text(2 * workers, 1.0, first=20.0))
-            run_sweep(warm, root / f"warm{workers}", client=client, progress=False, plots=False,
-                      dist=dist)
-            t_warm = time.perf_counter() - t0
-            walls = []
-            for r in range(args.repeats):
+            w = root / f"warm{workers}.toml"
+            w.write_text(_spec_text(2 * workers, 1.0, first=20.0))
+            run_sweep(w, root / f"warm{workers}", client=clients[workers], progress=False,
+                      plots=False, dist=dist)
+            warm[workers] = time.perf_counter() - t0
+        # one repeat = the points alone, then swept with 1 and with 2 workers, back to back,
+        # so that the machine's load drifts alike over the three; ratios are per repeat
+        rows = {1: [], 2: []}
+        alone = []
+        for r in range(args.repeats):
+            alone.append(_alone_elsewhere(dist, args.points, args.t_end))
+            for workers, client in clients.items():
                 s = run_sweep(spec, root / f"w{workers}r{r}", client=client, progress=False,
                               plots=False, dist=dist)
                 assert s["new"] == args.points and s["failed_new"] == 0, s
-                walls.append(s["elapsed"])
-        finally:
+                rows[workers].append((s["elapsed"], s["elapsed"] * workers / alone[-1] - 1.0))
+    finally:
+        for client in clients.values():
             cluster = client.cluster
             client.close()
             cluster.close()
-        wall = statistics.median(walls)
-        rows.append((workers, wall, args.points / wall, t_warm,
-                     (wall * workers / args.points - t_alone) / t_alone))
 
+    med = statistics.median
     print(f"paper scenario, mode attractor, {args.t_end:g} s simulated per point, {args.points} "
-          f"points, median of {args.repeats} sweeps per worker count (machine: 2 cores)")
-    print(f"co-simulation alone (this process, no Dask): mean {t_alone * 1e3:.0f} ms per point "
-          f"(median {statistics.median(alone) * 1e3:.0f}, min {min(alone) * 1e3:.0f}, "
-          f"max {max(alone) * 1e3:.0f})")
-    print(f"{'workers':>7} {'wall [s]':>9} {'points/s':>9} {'warm-up [s]':>12} {'overhead/point':>15}")
-    for workers, wall, rate, warm, over in rows:
-        print(f"{workers:7d} {wall:9.2f} {rate:9.2f} {warm:12.2f} {over:15.1%}")
-    eff = rows[1][2] / (2 * rows[0][2])
-    print(f"scaling efficiency 1 -> 2 workers: {eff:.0%}")
+          f"points, {args.repeats} repeats (machine: 2 cores); medians over the repeats")
+    print(f"points alone (a process of their own, no Dask): {med(alone):.2f} s "
+          f"({med(alone) / args.points * 1e3:.0f} ms a point; repeats "
+          + ", ".join(f"{a:.2f}" for a in alone) + " s)")
+    print(f"{'workers':>7} {'wall [s]':>9} {'points/s':>9} {'warm-up [s]':>12} {'overhead/point':>15}"
+          f"  per repeat")
+    rate = {}
+    for workers in (1, 2):
+        wall = med(w for w, _ in rows[workers])
+        rate[workers] = args.points / wall
+        print(f"{workers:7d} {wall:9.2f} {rate[workers]:9.2f} {warm[workers]:12.2f} "
+              f"{med(o for _, o in rows[workers]):15.1%}  "
+              + ", ".join(f"{o:.0%}" for _, o in rows[workers]))
+    print(f"scaling efficiency 1 -> 2 workers: {rate[2] / (2 * rate[1]):.0%}")
     tmp.cleanup()
     return 0
 
