@@ -41,8 +41,11 @@ def _reference_runner(scenario):
 
 
 def _harness_runner(scenario, dist: Path):
-    from .master import CosimSession
-    session = CosimSession(dist)
+    """Runs on the FMUs of ``dist`` through this process's one session for that folder
+    (:func:`harness.master.shared_session`: extracted once, re-instantiated per run), so a
+    warm-up, the runs and later calls share it."""
+    from .master import shared_session
+    session = shared_session(dist)
 
     def run(ctrl, plant):
         return session.run(ctrl, plant, t_end=scenario.t_end, master=scenario.master,

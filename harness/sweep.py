@@ -316,18 +316,6 @@ def _describe(settings: dict) -> str:
 
 
 # -- worker side ----------------------------------------------------------------------------------
-_SESSIONS: dict = {}   # (engine, dist) -> CosimSession, one per worker process
-
-
-def _session(dist: str):
-    key = ("harness", str(Path(dist).resolve()))
-    s = _SESSIONS.get(key)
-    if s is None:
-        from .master import CosimSession
-        s = _SESSIONS[key] = CosimSession(key[1])
-    return s
-
-
 class _Watchdog:
     """Raise TimeoutError in the calling thread after ``seconds`` (at its next bytecode)."""
 
@@ -415,7 +403,8 @@ def _runner(task: Task, scenario):
         from .cmd_run import _reference_runner
         return _reference_runner(scenario)
     from .cmd_build import DIST
-    session = _session(task.dist or str(DIST))
+    from .master import shared_session  # one per worker process: FMUs extracted once
+    session = shared_session(task.dist or str(DIST))
 
     def run(ctrl, plant):
         return session.run(ctrl, plant, t_end=scenario.t_end, master=scenario.master,
