@@ -13,7 +13,10 @@ so its imports and FMU extraction are not counted).
 - overhead per point = wall time x workers / (the same points co-simulated one after the other
   in a process of their own without Dask, session reused) - 1, per repeat (alone, 1 worker, 2 workers
   back to back), median over the repeats. With 2 workers on 2 cores it includes the two
-  co-simulations slowing each other down.
+  co-simulations slowing each other down;
+- the same in CPU time: the CPU time of the worker processes and of this process (client and
+  scheduler) over the sweep, against the CPU time of the points alone: what the sweep machinery
+  itself costs, less sensitive to the load of a shared machine than the wall time.
 """
 from __future__ import annotations
 
@@ -37,9 +40,11 @@ def _spec_text(points: int, t_end: float, first: float = 60.0) -> str:
             f'[grid]\n"controller.dob_cutoff" = [{cutoffs}]\n')
 
 
-def _alone(session, points: int, t_end: float) -> float:
-    """Wall time of the points co-simulated one after the other in this process (no Dask)."""
+def _alone(session, points: int, t_end: float) -> tuple[float, float]:
+    """(wall, CPU) time of the points co-simulated one after the other in this process (no
+    Dask), in s; CPU = this process's user + system time over the loop."""
     total = 0.0
+    cpu0 = time.process_time()
     for i in range(points):
         sc = load_scenario("paper", [f"controller.dob_cutoff={60.0 + 2.0 * i}",
                                      f"scenario.t_end={t_end}", f"scenario.metrics_from={t_end / 2}",
@@ -48,17 +53,27 @@ def _alone(session, points: int, t_end: float) -> float:
         t0 = time.perf_counter()
         session.run(c, p, t_end=sc.t_end, x0=sc.x0, solver_step=sc.solver_step)
         total += time.perf_counter() - t0
-    return total
+    return total, time.process_time() - cpu0
 
 
-def _alone_elsewhere(dist: Path, points: int, t_end: float) -> float:
+def _process_cpu() -> float:
+    return time.process_time()
+
+
+def _sweep_cpu(client) -> float:
+    """CPU time (s) used so far by the worker processes and by this one (client, scheduler)."""
+    return sum(client.run(_process_cpu).values()) + time.process_time()
+
+
+def _alone_elsewhere(dist: Path, points: int, t_end: float) -> tuple[float, float]:
     """:func:`_alone` in a fresh process: this one runs Dask's client and scheduler threads,
     and any Python thread beside a co-simulation slows it (every ctypes call into an FMU hands
     the GIL over)."""
     out = subprocess.run([sys.executable, "-m", "harness.bench.bench_sweep", "--alone",
                           "--dist", str(dist), "--points", str(points), "--t-end", str(t_end)],
                          check=True, capture_output=True, text=True).stdout
-    return float(out.split()[-1])
+    wall, cpu = out.split()[-2:]
+    return float(wall), float(cpu)
 
 
 def main(argv=None) -> int:
@@ -74,7 +89,7 @@ def main(argv=None) -> int:
     if args.alone:
         with CosimSession(args.dist) as session:
             _alone(session, 1, 1.0)  # imports and the first instantiation: not counted
-            print(_alone(session, args.points, args.t_end))
+            print(*_alone(session, args.points, args.t_end))
         return 0
 
     tmp = tempfile.TemporaryDirectory(prefix="adob-bench-sweep-")
@@ -102,10 +117,13 @@ def main(argv=None) -> int:
         for r in range(args.repeats):
             alone.append(_alone_elsewhere(dist, args.points, args.t_end))
             for workers, client in clients.items():
+                cpu0 = _sweep_cpu(client)
                 s = run_sweep(spec, root / f"w{workers}r{r}", client=client, progress=False,
                               plots=False, dist=dist)
+                cpu = _sweep_cpu(client) - cpu0
                 assert s["new"] == args.points and s["failed_new"] == 0, s
-                rows[workers].append((s["elapsed"], s["elapsed"] * workers / alone[-1] - 1.0))
+                rows[workers].append((s["elapsed"], s["elapsed"] * workers / alone[-1][0] - 1.0,
+                                      cpu / alone[-1][1] - 1.0))
     finally:
         for client in clients.values():
             cluster = client.cluster
@@ -115,18 +133,21 @@ def main(argv=None) -> int:
     med = statistics.median
     print(f"paper scenario, mode attractor, {args.t_end:g} s simulated per point, {args.points} "
           f"points, {args.repeats} repeats (machine: 2 cores); medians over the repeats")
-    print(f"points alone (a process of their own, no Dask): {med(alone):.2f} s "
-          f"({med(alone) / args.points * 1e3:.0f} ms a point; repeats "
-          + ", ".join(f"{a:.2f}" for a in alone) + " s)")
-    print(f"{'workers':>7} {'wall [s]':>9} {'points/s':>9} {'warm-up [s]':>12} {'overhead/point':>15}"
-          f"  per repeat")
+    walls = [a[0] for a in alone]
+    print(f"points alone (a process of their own, no Dask): {med(walls):.2f} s "
+          f"({med(walls) / args.points * 1e3:.0f} ms a point; repeats "
+          + ", ".join(f"{a:.2f}" for a in walls) + " s)")
+    print(f"{'workers':>7} {'wall [s]':>9} {'points/s':>9} {'warm-up [s]':>12} {'overhead (wall)':>16}"
+          f" {'overhead (CPU)':>15}  per repeat (wall / CPU)")
     rate = {}
     for workers in (1, 2):
-        wall = med(w for w, _ in rows[workers])
+        wall = med(w for w, _, _ in rows[workers])
         rate[workers] = args.points / wall
         print(f"{workers:7d} {wall:9.2f} {rate[workers]:9.2f} {warm[workers]:12.2f} "
-              f"{med(o for _, o in rows[workers]):15.1%}  "
-              + ", ".join(f"{o:.0%}" for _, o in rows[workers]))
+              f"{med(o for _, o, _ in rows[workers]):16.1%} {med(c for _, _, c in rows[workers]):15.1%}  "
+              + ", ".join(f"{o:.0%}/{c:.0%}" for _, o, c in rows[workers]))
+    print("overhead (CPU): CPU time of the worker processes and of the client/scheduler process "
+          "over the sweep, against the CPU time of the points alone")
     print(f"scaling efficiency 1 -> 2 workers: {rate[2] / (2 * rate[1]):.0%}")
     tmp.cleanup()
     return 0
