@@ -9,6 +9,11 @@ executes every sample k with t <= k*Ts < t + h (times compared with a tolerance 
 with the inputs as set before the call; a step shorter than Ts that contains no sample holds
 the outputs.
 
+Exchange buffer: the inputs and outputs live in one float64 array (``self._x``, layout of
+:mod:`dobcore.compiled`); their attributes are views of it. The controller runs all the samples
+of a step in one call on that array (``run``), and the FMU's native loader answers fmi2SetReal of
+inputs and fmi2GetReal/GetBoolean of inputs and outputs from it directly (:mod:`dobcore.exchange`).
+
 Errors: nothing a user can cause escapes as a Python exception (pythonfmu would turn it into
 fmi2Fatal). A bad parameter, a non-finite input, a step that does not start at the current
 time, or a parameter set after initialisation logs the message with status error and sets
@@ -21,12 +26,16 @@ from __future__ import annotations
 import math
 import pickle
 
+import numpy as np
+
 from pythonfmu import Boolean, DefaultExperiment, Fmi2Causality, Fmi2Slave, Fmi2Variability, Integer, Real, String
 from pythonfmu.enums import Fmi2Initial, Fmi2Status
 
-from dobcore.controller import Controller
+from dobcore import exchange
+from dobcore.compiled import EXCHANGE_INPUTS, EXCHANGE_OUTPUTS, EXCHANGE_SIZE
+from dobcore.controller import make_controller
 from dobcore.errors import DobError
-from dobcore.fmu_variables import INPUTS, OUTPUTS, PARAMETERS, VARIABLES, params_from_values
+from dobcore.fmu_variables import OUTPUTS, PARAMETERS, VARIABLES, params_from_values, value_reference
 
 _TYPES = {"Real": Real, "Integer": Integer, "Boolean": Boolean, "String": String}
 _CAUSALITY = {"input": Fmi2Causality.input, "output": Fmi2Causality.output,
@@ -46,6 +55,7 @@ class AttractorDOB(Fmi2Slave):
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
         self.modelName = "AttractorDOB"
+        self._x = np.zeros(EXCHANGE_SIZE)  # inputs then outputs; the attributes are views of it
         for v in VARIABLES:
             setattr(self, v.name, v.start)
         self.error_status = 0
@@ -59,6 +69,16 @@ class AttractorDOB(Fmi2Slave):
         self._real_names = {vr: var.name for vr, var in self.vars.items() if isinstance(var, Real)}
         self._real_input_names = {vr: var.name for vr, var in self.vars.items()
                                   if isinstance(var, Real) and var.causality == Fmi2Causality.input}
+        exchange.publish(self._exchange_line())
+
+    def _exchange_line(self) -> str:
+        """The buffer's description for the native loader (see :mod:`dobcore.exchange`)."""
+        n_in = len(EXCHANGE_INPUTS)
+        real = {value_reference(name): (i, i < n_in)
+                for i, name in enumerate(EXCHANGE_INPUTS + EXCHANGE_OUTPUTS)
+                if name != "predictor_ready"}
+        boolean = {value_reference("predictor_ready"): EXCHANGE_SIZE - 1}
+        return exchange.describe(self._x.ctypes.data, EXCHANGE_SIZE, real, boolean)
 
     # -- per-step value exchange: same results as pythonfmu's, without its per-variable
     # isinstance checks and getter/setter closures (measured: the controller's get/set calls
@@ -118,7 +138,7 @@ class AttractorDOB(Fmi2Slave):
         self.error_status = 0
         try:
             params = params_from_values({v.name: getattr(self, v.name) for v in PARAMETERS})
-            self._controller = Controller(params)
+            self._controller = make_controller(params)
         except DobError as exc:
             self._fail(f"invalid parameter: {exc}")
             return
@@ -153,15 +173,12 @@ class AttractorDOB(Fmi2Slave):
             return False
         end = current_time + step_size
         t0 = self._start
+        k = ctrl.k
+        n = 0
+        while t0 + (k + n) * Ts < end - tol:
+            n += 1
         try:
-            while t0 + ctrl.k * Ts < end - tol:
-                o = ctrl.sample(self.theta1, self.theta2, self.omega1, self.omega2,
-                                self.theta1_ref, self.theta2_ref)
-                self.tau1, self.tau2 = o.tau1, o.tau2
-                self.d_est1, self.d_est2 = o.d_est1, o.d_est2
-                self.d_fb1, self.d_fb2 = o.d_fb1, o.d_fb2
-                self.ref1, self.ref2 = o.ref1, o.ref2
-                self.predictor_ready = o.predictor_ready
+            ctrl.run(self._x, n)
         except DobError as exc:
             self._fail(str(exc))
             return False
@@ -172,7 +189,8 @@ class AttractorDOB(Fmi2Slave):
     def _get_fmu_state(self):
         state = super()._get_fmu_state()
         state["__internal__"] = pickle.dumps(
-            (self._controller, self._initialized, self._start, self._time, self.error_status))
+            (self._controller, self._initialized, self._start, self._time, self.error_status,
+             self._x.tobytes()))
         return state
 
     def _set_fmu_state(self, state):
@@ -184,7 +202,8 @@ class AttractorDOB(Fmi2Slave):
         self._initialized = initialized
         if internal is not None:
             (self._controller, self._initialized, self._start, self._time,
-             self.error_status) = pickle.loads(internal)
+             self.error_status, x) = pickle.loads(internal)
+            self._x[:] = np.frombuffer(x)  # in place: the loader holds this memory
 
     @staticmethod
     def _fmu_state_to_bytes(state) -> bytes:
@@ -193,3 +212,17 @@ class AttractorDOB(Fmi2Slave):
     @staticmethod
     def _fmu_state_from_bytes(state: bytes):
         return pickle.loads(state)
+
+
+def _exchange_property(slot: int, boolean: bool):
+    """An attribute stored in slot ``slot`` of the exchange buffer."""
+    if boolean:
+        return property(lambda self: bool(self._x[slot]),
+                        lambda self, v: self._x.__setitem__(slot, 1.0 if v else 0.0))
+    return property(lambda self: float(self._x[slot]),
+                    lambda self, v: self._x.__setitem__(slot, v))
+
+
+for _slot, _name in enumerate(EXCHANGE_INPUTS + EXCHANGE_OUTPUTS):
+    setattr(AttractorDOB, _name, _exchange_property(_slot, _name == "predictor_ready"))
+del _slot, _name

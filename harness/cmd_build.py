@@ -1,7 +1,7 @@
 """``attractor-dob build``: write every FMU (and the SSP) into dist/, validated.
 
-``build`` compiles the plant FMU from its C sources, builds the controller FMU with pythonfmu
-plus the native loader, completes its modelDescription from the variable table, writes the
+``build`` compiles the plant FMU from its C sources, compiles the controller's per-sample kernel
+(``fmu_src/dobcore/_ckernel.c``), builds the controller FMU with pythonfmu plus the native loader, completes its modelDescription from the variable table, writes the
 SSP when its writer is present, and runs fmpy's validator on each FMU (a problem is an error).
 """
 from __future__ import annotations
@@ -20,7 +20,9 @@ CORE_PACKAGE = REPO / "fmu_src" / "dobcore"
 
 def build_controller(dist: Path) -> Path:
     from harness.build_controller import build_controller_fmu
+    from harness.build_kernel import compile_kernel
     from harness.controller_description import patch_model_description
+    compile_kernel()  # the compiled per-sample path, copied into the FMU with the core
     return build_controller_fmu(CONTROLLER_SCRIPT, [CORE_PACKAGE], dist,
                                 model_description_patch=patch_model_description)
 

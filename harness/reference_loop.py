@@ -1,7 +1,8 @@
 """The whole paper loop in plain Python: the ground truth of the FMU co-simulation.
 
 The plant (``plant_model.reference``) is integrated with fixed-step RK4 at ``solver_step``; the
-controller (``dobcore.controller.Controller``) samples at k*Ts and its torques are held over
+controller (``dobcore.controller.make_controller``: the C kernel or the Python controller, as
+``ctrl.backend`` says) samples at k*Ts and its torques are held over
 [k*Ts, (k+1)*Ts) (zero-order hold). This is the Gauss-Seidel semantics the harness's default
 master reproduces with the FMUs: u(k) is computed from theta(t_k) and acts on the interval
 that starts at t_k.
@@ -16,7 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from dobcore.controller import Controller
+from dobcore.controller import make_controller
 from dobcore.params import ControllerParams
 from plant_model.reference import PlantParams
 
@@ -122,12 +123,12 @@ def run_reference_loop(ctrl: ControllerParams, plant: PlantParams | None = None,
     there and ``error`` says why.
     """
     plant = plant or PlantParams()
-    c = Controller(ctrl)
+    c = make_controller(ctrl)
     Ts = c.params.Ts
     integ = PlantIntegrator(plant)
     n = int(round(t_end / Ts))
     cols = {k: np.full(n, np.nan) for k in COLUMNS}
-    (a1, b1), (a2, b2) = c._Jn
+    a1, b1, a2, b2 = c.params.Jn1, c.params.Jn1_cos, c.params.Jn2, c.params.Jn2_cos
     x = tuple(float(v) for v in x0)
     error = None
     k = 0

@@ -2,7 +2,8 @@
 
 The FMU is built once per session with :func:`harness.cmd_build.build_controller` (the patched
 modelDescription, the native loader with the error_status check). Every run is compared with the
-core (:class:`dobcore.controller.Controller`) or the plain-Python reference loop.
+core (:func:`dobcore.controller.make_controller`, on the same backend as the FMU) or the reference loop;
+the closed-loop and sampling comparisons run once per backend (compiled C kernel, Python).
 """
 from __future__ import annotations
 
@@ -22,7 +23,7 @@ from fmpy.fmi1 import FMICallException  # noqa: E402
 from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,  # noqa: E402
                        fmi2CallbackFunctions, fmi2CallbackLoggerTYPE, fmi2Error)
 
-from dobcore.controller import Controller  # noqa: E402
+from dobcore.controller import make_controller  # noqa: E402
 from dobcore.fmu_variables import INPUTS, OUTPUTS, PARAMETERS, VARIABLES, value_reference  # noqa: E402
 from dobcore.params import ControllerParams  # noqa: E402
 
@@ -219,19 +220,24 @@ def test_fmu_defaults_equal_core_defaults():
 # closed loop and sampling
 # ---------------------------------------------------------------------------------------------------------------
 
-def test_cosim_with_python_plant_reproduces_reference_loop(controller):
+BACKENDS = ("compiled", "python")
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_cosim_with_python_plant_reproduces_reference_loop(controller, backend):
     from harness.reference_loop import PlantIntegrator, run_reference_loop
     from plant_model.reference import PlantParams
 
     t_end, solver_step = 10.0, 0.25e-3
-    ref = run_reference_loop(ControllerParams(), PlantParams(), t_end=t_end, solver_step=solver_step)
+    ref = run_reference_loop(ControllerParams(backend=backend), PlantParams(), t_end=t_end,
+                             solver_step=solver_step)
     assert ref.error is None
     n = len(ref["tau1"])
     assert n == int(round(t_end / TS))
     integ = PlantIntegrator(PlantParams())
     s = Slave(controller)
     try:
-        s.init()
+        s.init(backend=backend)
         x = (0.0, 0.0, 0.0, 0.0)
         got = {k: np.empty(n) for k in ("tau1", "tau2", "d_fb1", "d_est1", "ref1", "predictor_ready")}
         for k in range(n):
@@ -250,15 +256,16 @@ def test_cosim_with_python_plant_reproduces_reference_loop(controller):
     assert np.max(np.abs(ref["tau1"])) > 0.0
 
 
+@pytest.mark.parametrize("backend", BACKENDS)
 @pytest.mark.parametrize("ratio", [0.25, 3.0], ids=["Ts/4", "3Ts"])
-def test_sampling_at_k_Ts_whatever_the_communication_step(controller, ratio):
+def test_sampling_at_k_Ts_whatever_the_communication_step(controller, ratio, backend):
     h = ratio * TS
     t_end = 3.0
     n_steps = int(round(t_end / h))
-    ctrl = Controller(ControllerParams())
+    ctrl = make_controller(ControllerParams(backend=backend))
     s = Slave(controller)
     try:
-        s.init()
+        s.init(backend=backend)
         last = None
         k = 0
         for i in range(n_steps):
@@ -342,7 +349,7 @@ def test_reset_restores_defaults(controller):
 
 def test_two_instances_are_independent(controller):
     pa, pb = ControllerParams(), ControllerParams(predictor="estimate", kp1=250.0)
-    ca, cb = Controller(pa), Controller(pb)
+    ca, cb = make_controller(pa), make_controller(pb)
     a, b = Slave(controller, "A"), Slave(controller, "B")
     try:
         a.init()
@@ -488,8 +495,8 @@ def test_one_hour_at_10ms_memory_bounded_outputs_finite(controller):
         s.s.freeFMUstate(st)
         ctrl = pickle.loads(state["__internal__"])[0]
         assert ctrl.k == n
-        libs = [p._lib for p in ctrl.predictors if p is not None]
-        assert libs and all(len(L) == lib and L.rows.shape[0] == 2 * lib for L in libs)
+        appended, kept = ctrl.library_count(0)  # the compiled kernel, the FMU's default backend
+        assert appended > 10 * lib and kept == lib
         marks = sorted(rss)
         growth = rss[marks[-1]] - rss[marks[0]]
         print(f"\nRSS (KiB) at sample: {rss}; growth {growth} KiB; max |output| {worst:.3g}")

@@ -17,7 +17,7 @@ from .observer import DisturbanceObserver
 from .params import ControllerParams
 from .predictors import make_predictor
 
-__all__ = ["Controller", "ControllerOutput"]
+__all__ = ["Controller", "ControllerOutput", "make_controller"]
 
 
 @dataclass(frozen=True)
@@ -116,3 +116,25 @@ class Controller:
         return ControllerOutput(out_tau[0], out_tau[1], out_est[0], out_est[1],
                                 out_fb[0], out_fb[1], out_ref[0], out_ref[1],
                                 self.predictor_ready)
+
+    def run(self, buffer, n: int) -> int:
+        """Run ``n`` samples on an exchange buffer (float64: the 6 inputs of :meth:`sample`,
+        then the 9 outputs in :class:`ControllerOutput` order, ``predictor_ready`` as 0/1), the
+        same inputs for each; the interface of :meth:`dobcore.compiled.CompiledController.run`.
+        Returns ``n``; a non-finite input raises :class:`~dobcore.errors.InputError`."""
+        for _ in range(n):
+            o = self.sample(*(float(v) for v in buffer[:6]))
+            buffer[6:15] = (o.tau1, o.tau2, o.d_est1, o.d_est2, o.d_fb1, o.d_fb2, o.ref1,
+                            o.ref2, 1.0 if o.predictor_ready else 0.0)
+        return n
+
+
+def make_controller(params: ControllerParams | None = None):
+    """The controller of ``params.backend``: :class:`Controller` (``"python"``) or
+    :class:`dobcore.compiled.CompiledController` (``"compiled"``, the default); both have the
+    same interface."""
+    p = (params or ControllerParams()).validate()
+    if p.backend == "python":
+        return Controller(p)
+    from .compiled import CompiledController
+    return CompiledController(p)

@@ -127,6 +127,9 @@ VARIABLES: tuple[FmuVariable, ...] = (
     FmuVariable("error_status", "local", "Integer",
                 "1 when the last call failed (the loader returns fmi2Error then); 0 otherwise",
                 None, 0),
+    # added after error_status so that every earlier value reference stays as it was
+    _par("backend", "String", "implementation of the per-sample path: compiled (C kernel) | python "
+         "(the readable reference); same algorithm, results equal to rounding"),
 )
 
 BY_NAME = {v.name: v for v in VARIABLES}

@@ -19,6 +19,7 @@ from .errors import ParameterError
 
 __all__ = [
     "PREDICTOR_KINDS",
+    "BACKENDS",
     "AttractorParams",
     "ControllerParams",
     "seconds_to_samples",
@@ -27,6 +28,9 @@ __all__ = [
 
 #: Predictor kinds, as the FMU parameter ``predictor`` spells them.
 PREDICTOR_KINDS = ("none", "estimate", "linear", "attractor", "attractor_literal")
+
+#: Implementations of the per-sample path (the parameter ``backend``).
+BACKENDS = ("compiled", "python")
 
 
 def _finite(name, value):
@@ -182,6 +186,11 @@ class ControllerParams:
     cos(theta2)`` in kg m^2. Defaults are the paper plant of METHOD_NOTES (point masses 1 kg at
     0.5 m, motor inertia 0.5 kg m^2 on axis 1): Jn1 = 1.25, Jn1_cos = 0.5, Jn2 = 0.25.
     The PD law is at acceleration level: a_ref = ref'' + kp e + kd e', u = Jn a_ref + d_fb.
+
+    ``backend`` chooses the implementation of the per-sample path (:func:`dobcore.controller.
+    make_controller`): ``"compiled"`` (the C kernel ``dobcore._ckernel``, default) or
+    ``"python"`` (:class:`dobcore.controller.Controller`, the readable reference). Both compute
+    the same algorithm; they differ at rounding level (``tests/test_compiled_kernel.py``).
     """
 
     Ts: float = 0.01
@@ -206,6 +215,7 @@ class ControllerParams:
     ref_ramp: float = 3.0
     predictor: str = "attractor"
     attractor: AttractorParams = field(default_factory=AttractorParams)
+    backend: str = "compiled"
 
     def validate(self) -> "ControllerParams":
         _positive("Ts", self.Ts)
@@ -227,6 +237,8 @@ class ControllerParams:
         _nonneg("ref_ramp", self.ref_ramp)
         if self.ref_source not in ("internal", "input"):
             raise ParameterError("ref_source", self.ref_source, "one of internal, input")
+        if self.backend not in BACKENDS:
+            raise ParameterError("backend", self.backend, "one of " + ", ".join(BACKENDS))
         if self.predictor not in PREDICTOR_KINDS:
             raise ParameterError("predictor", self.predictor, "one of " + ", ".join(PREDICTOR_KINDS))
         att = self.attractor

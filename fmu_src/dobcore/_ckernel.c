@@ -1,0 +1,844 @@
+/*
+ * _ckernel.c -- the controller's per-sample path compiled: DOB + predictor + PD of two axes.
+ *
+ * A CPython extension module (dobcore._ckernel) with one type, Kernel. It is the same algorithm as the pure-Python
+ * dobcore.controller.Controller (observer.py, predictors.py, embedding.py, control_law.py), written so that the
+ * scalar arithmetic happens in the same order (compile with -ffp-contract=off: no fused multiply-add), and
+ * checked against it by tests/test_compiled_kernel.py. What cannot be replicated bit for bit is numpy's order of
+ * summation in matrix products and its order of the selected neighbours; those differ at rounding level.
+ *
+ * The Python side (dobcore.compiled) validates the parameters, designs the observer's filter with python-control
+ * and passes plain numbers to Kernel(...) in the order of KERNEL_ARGS below. Units as in dobcore: s, rad, rad/s,
+ * kg m^2, N m.
+ *
+ * Kernel methods
+ *   sample(theta1, theta2, omega1, omega2, ref1_in, ref2_in) -> (tau1, tau2, d_est1, d_est2, d_fb1, d_fb2, ref1,
+ *       ref2, predictor_ready): one sample k; a non-finite input raises ValueError("input <i>") and changes nothing
+ *   run(buffer, n) -> int: n samples on a float64 buffer laid out as EXCHANGE_LAYOUT (inputs read, outputs
+ *       written at each sample); returns n, or -(i + 1) when input i is not finite (nothing changed by that sample)
+ *   reset(); state() -> bytes; set_state(bytes); attributes k, predictor_ready
+ */
+#define PY_SSIZE_T_CLEAN
+#include <Python.h>
+
+#include <math.h>
+#include <stdlib.h>
+#include <string.h>
+
+#define KMAX_Q 32
+#define KMAX_W (KMAX_Q + 1)
+#define N_IN 6
+#define N_OUT 9
+#define STATE_MAGIC 0x41444f424b320001ULL /* "ADOBK2" + format version 1 */
+
+enum { K_NONE = 0, K_ESTIMATE = 1, K_LINEAR = 2, K_ATTRACTOR = 3 };
+
+/* ---------------------------------------------------------------------------------------------------------- */
+/* predictor of one axis                                                                                        */
+/* ---------------------------------------------------------------------------------------------------------- */
+
+/* everything that changes while running and has no pointer: copied as it is into the serialised state */
+typedef struct {
+    double last;
+    int has_last;
+    long count, start, end; /* library: rows ever appended, first valid position, one past the last */
+    long i, seen;           /* history ring: newest at hist[i]; samples seen since reset */
+    int has_tracked;
+    long countdown;
+    double radius2, mean, m2;
+    int ready, gated;
+} PredRun;
+
+typedef struct {
+    int kind;
+    /* attractor configuration */
+    int q, N, lag, theiler, H, W;
+    long cap, reseed_every, min_library;
+    double prior, ridge, gate2;
+    int nearest, exact, lstsq;
+    /* storage */
+    double *rows; /* 2 cap x W */
+    double *sq;   /* 2 cap: squared norm of the first q columns of each row */
+    double *hist; /* 2 H, mirrored */
+    long *tracked; /* N positions in rows */
+    double *D;     /* N x W scratch */
+    long *heap;    /* N scratch (exact selection) */
+    double *heapd; /* N scratch */
+    double *Aw;    /* (N + q) x q scratch (least squares) */
+    double *yw;    /* N + q scratch */
+    PredRun s;
+} Pred;
+
+typedef struct {
+    double r0[KMAX_W];
+    double S[KMAX_W][KMAX_W];
+    double m[KMAX_W];
+    double radius2;
+} Fit;
+
+static void pred_free(Pred *P) {
+    free(P->rows); free(P->sq); free(P->hist); free(P->tracked); free(P->D); free(P->heap); free(P->heapd);
+    free(P->Aw); free(P->yw);
+    memset(P, 0, sizeof *P);
+}
+
+static void pred_reset(Pred *P) {
+    memset(&P->s, 0, sizeof P->s);
+    if (P->kind != K_ATTRACTOR) return;
+    memset(P->rows, 0, sizeof(double) * 2 * P->cap * P->W);
+    memset(P->sq, 0, sizeof(double) * 2 * P->cap);
+    memset(P->hist, 0, sizeof(double) * 2 * P->H);
+    memset(P->tracked, 0, sizeof(long) * P->N);
+}
+
+static int pred_alloc(Pred *P) {
+    if (P->kind != K_ATTRACTOR) return 0;
+    P->W = P->q + 1;
+    P->rows = calloc((size_t)(2 * P->cap * P->W), sizeof(double));
+    P->sq = calloc((size_t)(2 * P->cap), sizeof(double));
+    P->hist = calloc((size_t)(2 * P->H), sizeof(double));
+    P->tracked = calloc((size_t)P->N, sizeof(long));
+    P->D = calloc((size_t)(P->N * P->W), sizeof(double));
+    P->heap = calloc((size_t)P->N, sizeof(long));
+    P->heapd = calloc((size_t)P->N, sizeof(double));
+    P->Aw = calloc((size_t)((P->N + P->q) * P->q), sizeof(double));
+    P->yw = calloc((size_t)(P->N + P->q), sizeof(double));
+    if (!P->rows || !P->sq || !P->hist || !P->tracked || !P->D || !P->heap || !P->heapd || !P->Aw || !P->yw)
+        return -1;
+    return 0;
+}
+
+/* AttractorLibrary.append: returns 1 when the storage was compacted */
+static int lib_append(Pred *P, const double *row) {
+    int compacted = 0;
+    const int W = P->W;
+    const long cap = P->cap;
+    if (P->s.end == 2 * cap) {
+        memmove(P->rows, P->rows + cap * W, sizeof(double) * cap * W);
+        memmove(P->sq, P->sq + cap, sizeof(double) * cap);
+        P->s.start -= cap;
+        P->s.end -= cap;
+        compacted = 1;
+    }
+    double *dst = P->rows + P->s.end * W;
+    double sq = 0.0;
+    for (int c = 0; c < W; ++c) dst[c] = row[c];
+    for (int c = 0; c < P->q; ++c) sq += row[c] * row[c];
+    P->sq[P->s.end] = sq;
+    P->s.end += 1;
+    P->s.count += 1;
+    if (P->s.end - P->s.start > cap) P->s.start += 1;
+    return compacted;
+}
+
+/* heap of the N smallest squared distances (max at the root) */
+static void heap_sift_down(double *d, long *p, int n, int i) {
+    for (;;) {
+        int l = 2 * i + 1, r = l + 1, big = i;
+        if (l < n && d[l] > d[big]) big = l;
+        if (r < n && d[r] > d[big]) big = r;
+        if (big == i) return;
+        double td = d[i]; d[i] = d[big]; d[big] = td;
+        long tp = p[i]; p[i] = p[big]; p[big] = tp;
+        i = big;
+    }
+}
+
+static void heap_sift_up(double *d, long *p, int i) {
+    while (i > 0) {
+        int up = (i - 1) / 2;
+        if (d[up] >= d[i]) return;
+        double td = d[i]; d[i] = d[up]; d[up] = td;
+        long tp = p[i]; p[i] = p[up]; p[up] = tp;
+        i = up;
+    }
+}
+
+/* exact scan: the N valid rows nearest to x, as AttractorLibrary.squared_distances computes the distances */
+static void exact_select(Pred *P, const double *x) {
+    const int q = P->q, W = P->W, N = P->N;
+    double m2x[KMAX_Q], xx = 0.0;
+    for (int r = 0; r < q; ++r) {
+        m2x[r] = -2.0 * x[r];
+        xx += x[r] * x[r];
+    }
+    int n = 0;
+    double *hd = P->heapd;
+    long *hp = P->heap;
+    for (long pos = P->s.start; pos < P->s.end; ++pos) {
+        const double *row = P->rows + pos * W;
+        double d = 0.0;
+        for (int r = 0; r < q; ++r) d += row[r] * m2x[r];
+        d += P->sq[pos];
+        d += xx;
+        if (d < 0.0) d = 0.0;
+        if (n < N) {
+            hd[n] = d; hp[n] = pos; heap_sift_up(hd, hp, n); ++n;
+        } else if (d < hd[0]) {
+            hd[0] = d; hp[0] = pos; heap_sift_down(hd, hp, N, 0);
+        }
+    }
+    for (int j = 0; j < N; ++j) P->tracked[j] = hp[j];
+}
+
+/* AttractorPredictor._neighbours */
+static void neighbours(Pred *P, const double *x, int reseed, Fit *f) {
+    const int q = P->q, W = P->W, N = P->N;
+    P->s.countdown -= 1;
+    int fresh;
+    if (P->exact || reseed || !P->s.has_tracked || P->s.countdown <= 0) {
+        exact_select(P, x);
+        P->s.has_tracked = 1;
+        P->s.countdown = P->reseed_every;
+        fresh = 1;
+    } else {
+        for (int j = 0; j < N; ++j) P->tracked[j] += 1;
+        fresh = 0;
+    }
+    const double *first = P->rows + P->tracked[0] * W;
+    for (int c = 0; c < W; ++c) f->r0[c] = first[c];
+    double *D = P->D;
+    for (int j = 0; j < N; ++j) {
+        const double *row = P->rows + P->tracked[j] * W;
+        for (int c = 0; c < W; ++c) D[j * W + c] = row[c] - f->r0[c];
+    }
+    for (int a = 0; a < W; ++a) {
+        double sm = 0.0;
+        for (int j = 0; j < N; ++j) sm += D[j * W + a];
+        f->m[a] = sm;
+        for (int b = a; b < W; ++b) {
+            double s = 0.0;
+            for (int j = 0; j < N; ++j) s += D[j * W + a] * D[j * W + b];
+            f->S[a][b] = f->S[b][a] = s;
+        }
+    }
+    double radius2 = 0.0;
+    for (int r = 0; r < q; ++r) {
+        double e = f->r0[r] - x[r];
+        radius2 += f->S[r][r] / N + 2.0 * e * f->m[r] / N + e * e;
+    }
+    if (fresh) {
+        P->s.radius2 = radius2;
+    } else if (radius2 > 4.0 * P->s.radius2) {
+        neighbours(P, x, 1, f);
+        return;
+    }
+    f->radius2 = radius2;
+}
+
+/* min-norm least squares of the M x n row-major A (destroyed) against y, by one-sided Jacobi SVD; singular
+ * values at or below eps * max(M, n) * s_max count as zero (numpy.linalg.lstsq's default rcond) */
+static void jacobi_lstsq(double *A, int M, int n, const double *y, double *out) {
+    double V[KMAX_Q * KMAX_Q];
+    for (int i = 0; i < n * n; ++i) V[i] = 0.0;
+    for (int i = 0; i < n; ++i) V[i * n + i] = 1.0;
+    for (int sweep = 0; sweep < 80; ++sweep) {
+        int rotated = 0;
+        for (int p = 0; p < n - 1; ++p)
+            for (int k = p + 1; k < n; ++k) {
+                double alpha = 0.0, beta = 0.0, gamma = 0.0;
+                for (int i = 0; i < M; ++i) {
+                    double ap = A[i * n + p], ak = A[i * n + k];
+                    alpha += ap * ap; beta += ak * ak; gamma += ap * ak;
+                }
+                if (gamma == 0.0 || fabs(gamma) <= 1e-15 * sqrt(alpha * beta)) continue;
+                rotated = 1;
+                double zeta = (beta - alpha) / (2.0 * gamma);
+                double t = (zeta >= 0.0 ? 1.0 : -1.0) / (fabs(zeta) + sqrt(1.0 + zeta * zeta));
+                double c = 1.0 / sqrt(1.0 + t * t), s = c * t;
+                for (int i = 0; i < M; ++i) {
+                    double ap = A[i * n + p], ak = A[i * n + k];
+                    A[i * n + p] = c * ap - s * ak;
+                    A[i * n + k] = s * ap + c * ak;
+                }
+                for (int i = 0; i < n; ++i) {
+                    double vp = V[i * n + p], vk = V[i * n + k];
+                    V[i * n + p] = c * vp - s * vk;
+                    V[i * n + k] = s * vp + c * vk;
+                }
+            }
+        if (!rotated) break;
+    }
+    double sv[KMAX_Q], smax = 0.0;
+    for (int j = 0; j < n; ++j) {
+        double s2 = 0.0;
+        for (int i = 0; i < M; ++i) s2 += A[i * n + j] * A[i * n + j];
+        sv[j] = sqrt(s2);
+        if (sv[j] > smax) smax = sv[j];
+    }
+    double cut = 2.220446049250313e-16 * (M > n ? M : n) * smax;
+    for (int r = 0; r < n; ++r) out[r] = 0.0;
+    for (int j = 0; j < n; ++j) {
+        if (!(sv[j] > cut)) continue;
+        double uy = 0.0;
+        for (int i = 0; i < M; ++i) uy += A[i * n + j] * y[i];
+        double w = uy / (sv[j] * sv[j]);
+        for (int r = 0; r < n; ++r) out[r] += V[r * n + j] * w;
+    }
+}
+
+/* AttractorPredictor._solve_lstsq on the rows D - c */
+static void solve_lstsq(Pred *P, const double *c, double *a) {
+    const int q = P->q, W = P->W, N = P->N;
+    double *A = P->Aw, *y = P->yw;
+    double lam = 0.0;
+    for (int j = 0; j < N; ++j) {
+        for (int r = 0; r < q; ++r) {
+            double z = P->D[j * W + r] - c[r];
+            A[j * q + r] = z;
+            lam += z * z;
+        }
+        y[j] = P->D[j * W + q] - c[q];
+    }
+    lam *= P->ridge;
+    int M = N;
+    if (lam > 0.0) {
+        double s = sqrt(lam);
+        for (int r = 0; r < q; ++r) {
+            for (int k = 0; k < q; ++k) A[(N + r) * q + k] = r == k ? s : 0.0;
+            y[N + r] = r == 0 ? s * P->prior : 0.0;
+        }
+        M = N + q;
+    }
+    jacobi_lstsq(A, M, q, y, a);
+}
+
+/* _solve_shifted: (G + lam I) a = r + lam prior e1; 0 on success, -1 when singular/ill-conditioned */
+static int solve_shifted(double S[KMAX_W][KMAX_W], int q, double lam, double prior, double *out) {
+    if (q == 1) {
+        double g = S[0][0] + lam;
+        if (g <= 1e-300) return -1;
+        out[0] = (S[0][1] + lam * prior) / g;
+        return 0;
+    }
+    if (q == 2) {
+        double a00 = S[0][0] + lam, a01 = S[0][1], a11 = S[1][1] + lam;
+        double b0 = S[0][2] + lam * prior, b1 = S[1][2];
+        double det = a00 * a11 - a01 * a01;
+        if (det <= 1e-14 * a00 * a11 || det <= 1e-300) return -1;
+        out[0] = (a11 * b0 - a01 * b1) / det;
+        out[1] = (a00 * b1 - a01 * b0) / det;
+        return 0;
+    }
+    if (q == 3) {
+        double a00 = S[0][0] + lam, a01 = S[0][1], a02 = S[0][2];
+        double a11 = S[1][1] + lam, a12 = S[1][2], a22 = S[2][2] + lam;
+        double b0 = S[0][3] + lam * prior, b1 = S[1][3], b2 = S[2][3];
+        double c00 = a11 * a22 - a12 * a12;
+        double c01 = a02 * a12 - a01 * a22;
+        double c02 = a01 * a12 - a02 * a11;
+        double det = a00 * c00 + a01 * c01 + a02 * c02;
+        if (det <= 1e-14 * a00 * a11 * a22 || det <= 1e-300) return -1;
+        double c11 = a00 * a22 - a02 * a02;
+        double c12 = a01 * a02 - a00 * a12;
+        double c22 = a00 * a11 - a01 * a01;
+        out[0] = (c00 * b0 + c01 * b1 + c02 * b2) / det;
+        out[1] = (c01 * b0 + c11 * b1 + c12 * b2) / det;
+        out[2] = (c02 * b0 + c12 * b1 + c22 * b2) / det;
+        return 0;
+    }
+    /* q > 3: Cholesky with the conditioning bound of predictors._COND_LIMIT */
+    double L[KMAX_Q][KMAX_Q], b[KMAX_Q];
+    for (int r = 0; r < q; ++r) {
+        for (int s = 0; s < q; ++s) {
+            double g = S[r][s] + (r == s ? lam : 0.0);
+            if (!isfinite(g)) return -1;
+            L[r][s] = g;
+        }
+        b[r] = S[r][q] + (r == 0 ? lam * prior : 0.0);
+    }
+    for (int j = 0; j < q; ++j) {
+        double d = L[j][j];
+        for (int k = 0; k < j; ++k) d -= L[j][k] * L[j][k];
+        if (!(d > 0.0)) return -1;
+        L[j][j] = sqrt(d);
+        for (int i = j + 1; i < q; ++i) {
+            double v = L[i][j];
+            for (int k = 0; k < j; ++k) v -= L[i][k] * L[j][k];
+            L[i][j] = v / L[j][j];
+        }
+    }
+    double lo = L[0][0], hi = L[0][0];
+    for (int j = 1; j < q; ++j) {
+        if (L[j][j] < lo) lo = L[j][j];
+        if (L[j][j] > hi) hi = L[j][j];
+    }
+    if (!(lo > 0.0) || (hi / lo) * (hi / lo) > 1e10) return -1;
+    double z[KMAX_Q];
+    for (int i = 0; i < q; ++i) {
+        double v = b[i];
+        for (int k = 0; k < i; ++k) v -= L[i][k] * z[k];
+        z[i] = v / L[i][i];
+    }
+    for (int i = q - 1; i >= 0; --i) {
+        double v = z[i];
+        for (int k = i + 1; k < q; ++k) v -= L[k][i] * out[k];
+        out[i] = v / L[i][i];
+    }
+    return 0;
+}
+
+/* AttractorPredictor._predict */
+static double predict(Pred *P, Fit *f, const double *x) {
+    const int q = P->q, W = P->W, N = P->N;
+    double c[KMAX_W];
+    if (P->nearest) {
+        double xa[KMAX_Q];
+        for (int r = 0; r < q; ++r) xa[r] = x[r] - f->r0[r];
+        int jn = 0;
+        double best = 0.0;
+        for (int j = 0; j < N; ++j) {
+            double d = 0.0;
+            for (int r = 0; r < q; ++r) {
+                double e = P->D[j * W + r] - xa[r];
+                d += e * e;
+            }
+            if (j == 0 || d < best) { best = d; jn = j; }
+        }
+        for (int s = 0; s < W; ++s) c[s] = P->D[jn * W + s];
+        for (int a = 0; a < W; ++a)
+            for (int b = a; b < W; ++b) {
+                double s = 0.0;
+                for (int j = 0; j < N; ++j) s += (P->D[j * W + a] - c[a]) * (P->D[j * W + b] - c[b]);
+                f->S[a][b] = f->S[b][a] = s;
+            }
+    } else {
+        for (int r = 0; r < W; ++r) c[r] = f->m[r] / N;
+        for (int r = 0; r < W; ++r) {
+            double cr = c[r] * N;
+            for (int s = 0; s < W; ++s) f->S[r][s] -= cr * c[s];
+        }
+    }
+    double u[KMAX_Q];
+    for (int r = 0; r < q; ++r) u[r] = x[r] - f->r0[r] - c[r];
+    double base = f->r0[q] + c[q];
+    double a[KMAX_Q];
+    if (P->lstsq) {
+        solve_lstsq(P, c, a);
+    } else {
+        double lam = 0.0;
+        for (int r = 0; r < q; ++r) lam += f->S[r][r];
+        lam = P->ridge * lam;
+        if (solve_shifted(f->S, q, lam, P->prior, a) != 0) solve_lstsq(P, c, a);
+    }
+    for (int r = 0; r < q; ++r) base += a[r] * u[r];
+    return base;
+}
+
+/* the predictors' update(value): d(k) in, prediction of d(k+1) out */
+static double pred_update(Pred *P, double v) {
+    switch (P->kind) {
+    case K_NONE: return 0.0;
+    case K_ESTIMATE: return v;
+    case K_LINEAR: {
+        double last = P->s.last;
+        int had = P->s.has_last;
+        P->s.last = v;
+        P->s.has_last = 1;
+        return had ? 2.0 * v - last : v;
+    }
+    default: break;
+    }
+    const long H = P->H;
+    long i = P->s.i - 1;
+    if (i < 0) i = H - 1;
+    P->s.i = i;
+    double *hist = P->hist;
+    hist[i] = hist[i + H] = v;
+    long n = P->s.seen = P->s.seen + 1;
+    double delta = v - P->s.mean;
+    P->s.mean += delta / (double)n;
+    P->s.m2 += delta * (v - P->s.mean);
+    const int q = P->q;
+    if (n >= H) {
+        long j = i + 1 + P->theiler;
+        double row[KMAX_W];
+        for (int r = 0; r < q; ++r) row[r] = hist[j + (long)r * P->lag];
+        row[q] = hist[j - 1];
+        if (lib_append(P, row) && P->s.has_tracked)
+            for (int t = 0; t < P->N; ++t) P->tracked[t] -= P->cap;
+    }
+    if (P->s.count < P->min_library) {
+        P->s.ready = 0;
+        return v;
+    }
+    P->s.ready = 1;
+    double x[KMAX_Q];
+    for (int r = 0; r < q; ++r) x[r] = hist[i + (long)r * P->lag];
+    Fit f;
+    neighbours(P, x, 0, &f);
+    if (P->gate2 > 0.0) {
+        double limit = P->gate2 * (P->s.m2 / (double)n);
+        if (f.radius2 > limit && !P->exact) neighbours(P, x, 1, &f);
+        if (f.radius2 > limit) {
+            P->s.gated = 1;
+            return v;
+        }
+    }
+    P->s.gated = 0;
+    return predict(P, &f, x);
+}
+
+/* ---------------------------------------------------------------------------------------------------------- */
+/* the controller                                                                                               */
+/* ---------------------------------------------------------------------------------------------------------- */
+
+typedef struct {
+    double d_hat, omega_prev, u_prev, Jn_prev;
+    int started;
+} Obs;
+
+typedef struct {
+    long long k;
+    Obs obs[2];
+    double ref_prev[2];
+    int ref_prev_set[2];
+} CtrlRun;
+
+typedef struct {
+    PyObject_HEAD
+    double Ts, pole, gain;
+    double Jn_a[2], Jn_b[2], kp[2], kd[2], tmax[2];
+    int actuated[2];
+    int ref_internal;
+    double ref_amp[2], ref_freq[2], ref_ramp;
+    Pred pred[2];
+    CtrlRun s;
+} Kernel;
+
+static void kernel_reset(Kernel *K) {
+    memset(&K->s, 0, sizeof K->s);
+    for (int ax = 0; ax < 2; ++ax)
+        if (K->actuated[ax]) pred_reset(&K->pred[ax]);
+}
+
+/* SineReference.at */
+static void sine_at(double amp, double freq, double ramp, double t, double out[3]) {
+    double w = 2.0 * M_PI * freq;
+    double sn = sin(w * t), cs = cos(w * t);
+    double r, dr, ddr;
+    if (ramp > 0.0 && t < ramp) {
+        double T = ramp;
+        double s = (t > 0.0 ? t : 0.0) / T;
+        r = 3 * s * s - 2 * pow(s, 3.0);
+        dr = (6 * s - 6 * s * s) / T;
+        ddr = (6 - 12 * s) / (T * T);
+    } else {
+        r = 1.0; dr = 0.0; ddr = 0.0;
+    }
+    double A = amp;
+    out[0] = A * r * sn;
+    out[1] = A * (dr * sn + r * w * cs);
+    out[2] = A * (ddr * sn + 2 * dr * w * cs - r * w * w * sn);
+}
+
+/* Controller.sample: in = theta1, theta2, omega1, omega2, ref1_in, ref2_in; out = tau1, tau2, d_est1, d_est2,
+ * d_fb1, d_fb2, ref1, ref2, predictor_ready. Returns 0, or -(i + 1) for a non-finite input i (nothing changed). */
+static int kernel_sample(Kernel *K, const double *in, double *out) {
+    for (int i = 0; i < N_IN; ++i)
+        if (!isfinite(in[i])) return -(i + 1);
+    double t = (double)K->s.k * K->Ts;
+    double c2 = cos(in[1]);
+    for (int ax = 0; ax < 2; ++ax) {
+        Obs *o = &K->s.obs[ax];
+        double omega = in[2 + ax];
+        if (o->started) {
+            double raw = o->u_prev - o->Jn_prev * (omega - o->omega_prev) / K->Ts;
+            o->d_hat = K->pole * o->d_hat + K->gain * raw;
+        }
+        o->started = 1;
+        o->omega_prev = omega;
+        double d_hat = o->d_hat;
+        double ref[3];
+        if (K->ref_internal) {
+            sine_at(K->ref_amp[ax], K->ref_freq[ax], K->ref_ramp, t, ref);
+        } else {
+            double rin = in[4 + ax];
+            ref[0] = rin;
+            ref[1] = K->s.ref_prev_set[ax] ? (rin - K->s.ref_prev[ax]) / K->Ts : 0.0;
+            ref[2] = 0.0;
+            K->s.ref_prev[ax] = rin;
+            K->s.ref_prev_set[ax] = 1;
+        }
+        double Jn = K->Jn_a[ax] + K->Jn_b[ax] * c2;
+        double u = 0.0, d_fb = 0.0;
+        if (K->actuated[ax]) {
+            d_fb = pred_update(&K->pred[ax], d_hat);
+            double a_ref = ref[2] + K->kp[ax] * (ref[0] - in[ax]) + K->kd[ax] * (ref[1] - omega);
+            u = Jn * a_ref + d_fb;
+            if (u > K->tmax[ax]) u = K->tmax[ax];
+            else if (u < -K->tmax[ax]) u = -K->tmax[ax];
+        }
+        o->u_prev = u;
+        o->Jn_prev = Jn;
+        out[ax] = u;
+        out[2 + ax] = d_hat;
+        out[4 + ax] = d_fb;
+        out[6 + ax] = ref[0];
+    }
+    K->s.k += 1;
+    int ready = 1;
+    for (int ax = 0; ax < 2; ++ax)
+        if (K->actuated[ax] && K->pred[ax].kind == K_ATTRACTOR && !K->pred[ax].s.ready) ready = 0;
+    out[8] = ready ? 1.0 : 0.0;
+    return 0;
+}
+
+/* ---------------------------------------------------------------------------------------------------------- */
+/* Python type                                                                                                  */
+/* ---------------------------------------------------------------------------------------------------------- */
+
+static void Kernel_dealloc(Kernel *K) {
+    pred_free(&K->pred[0]);
+    pred_free(&K->pred[1]);
+    Py_TYPE(K)->tp_free((PyObject *)K);
+}
+
+static int Kernel_init(Kernel *K, PyObject *args, PyObject *kwds) {
+    int kind, q, N, lag, theiler, nearest, exact, lstsq;
+    Py_ssize_t cap, reseed_every, min_library;
+    double prior, ridge, gate2;
+    if (kwds && PyDict_Size(kwds) > 0) {
+        PyErr_SetString(PyExc_TypeError, "Kernel takes positional arguments only");
+        return -1;
+    }
+    pred_free(&K->pred[0]);
+    pred_free(&K->pred[1]);
+    if (!PyArg_ParseTuple(args, "ddd" "dddd" "dddddd" "pp" "p" "ddddd" "i" "iiii" "nnn" "ddd" "ppp:Kernel",
+                          &K->Ts, &K->pole, &K->gain,
+                          &K->Jn_a[0], &K->Jn_b[0], &K->Jn_a[1], &K->Jn_b[1],
+                          &K->kp[0], &K->kd[0], &K->tmax[0], &K->kp[1], &K->kd[1], &K->tmax[1],
+                          &K->actuated[0], &K->actuated[1], &K->ref_internal,
+                          &K->ref_amp[0], &K->ref_freq[0], &K->ref_amp[1], &K->ref_freq[1], &K->ref_ramp,
+                          &kind, &q, &N, &lag, &theiler, &cap, &reseed_every, &min_library,
+                          &prior, &ridge, &gate2, &nearest, &exact, &lstsq))
+        return -1;
+    if (kind < K_NONE || kind > K_ATTRACTOR) {
+        PyErr_Format(PyExc_ValueError, "predictor kind code %d is not allowed: 0..3", kind);
+        return -1;
+    }
+    if (kind == K_ATTRACTOR) {
+        if (q < 1 || q > KMAX_Q) {
+            PyErr_Format(PyExc_ValueError, "q = %d is not allowed by the compiled kernel: 1..%d", q, KMAX_Q);
+            return -1;
+        }
+        if (N < q + 1 || lag < 1 || theiler < 0 || cap < N + theiler + 1 || min_library < N) {
+            PyErr_SetString(PyExc_ValueError, "attractor parameters not validated (N, lag, theiler, cap, min_library)");
+            return -1;
+        }
+    }
+    for (int ax = 0; ax < 2; ++ax) {
+        Pred *P = &K->pred[ax];
+        memset(P, 0, sizeof *P);
+        if (!K->actuated[ax]) continue;
+        P->kind = kind;
+        P->q = q; P->N = N; P->lag = lag; P->theiler = theiler;
+        P->H = (q - 1) * lag + theiler + 2;
+        P->cap = cap; P->reseed_every = reseed_every; P->min_library = min_library;
+        P->prior = prior; P->ridge = ridge; P->gate2 = gate2;
+        P->nearest = nearest; P->exact = exact; P->lstsq = lstsq;
+        if (pred_alloc(P) != 0) {
+            PyErr_NoMemory();
+            return -1;
+        }
+    }
+    kernel_reset(K);
+    return 0;
+}
+
+static PyObject *outputs_tuple(const double *out) {
+    return Py_BuildValue("(ddddddddO)", out[0], out[1], out[2], out[3], out[4], out[5], out[6], out[7],
+                         out[8] != 0.0 ? Py_True : Py_False);
+}
+
+static PyObject *Kernel_sample(Kernel *K, PyObject *const *args, Py_ssize_t nargs) {
+    if (nargs != N_IN) {
+        PyErr_Format(PyExc_TypeError, "sample() takes %d arguments (%zd given)", N_IN, nargs);
+        return NULL;
+    }
+    double in[N_IN], out[N_OUT];
+    for (int i = 0; i < N_IN; ++i) {
+        in[i] = PyFloat_AsDouble(args[i]);
+        if (in[i] == -1.0 && PyErr_Occurred()) return NULL;
+    }
+    int rc = kernel_sample(K, in, out);
+    if (rc < 0) {
+        PyErr_Format(PyExc_ValueError, "input %d", -rc - 1);
+        return NULL;
+    }
+    return outputs_tuple(out);
+}
+
+/* run(buffer, n): n samples on a float64 buffer [inputs (6) | outputs (9)] */
+static PyObject *Kernel_run(Kernel *K, PyObject *const *args, Py_ssize_t nargs) {
+    if (nargs != 2) {
+        PyErr_SetString(PyExc_TypeError, "run(buffer, n) takes 2 arguments");
+        return NULL;
+    }
+    Py_ssize_t n = PyLong_AsSsize_t(args[1]);
+    if (n == -1 && PyErr_Occurred()) return NULL;
+    Py_buffer view;
+    if (PyObject_GetBuffer(args[0], &view, PyBUF_WRITABLE | PyBUF_C_CONTIGUOUS) != 0) return NULL;
+    if (view.len < (Py_ssize_t)((N_IN + N_OUT) * sizeof(double))) {
+        PyBuffer_Release(&view);
+        PyErr_Format(PyExc_ValueError, "run() needs a buffer of at least %d float64", N_IN + N_OUT);
+        return NULL;
+    }
+    double *buf = view.buf;
+    Py_ssize_t done = 0;
+    int rc = 0;
+    for (; done < n; ++done) {
+        rc = kernel_sample(K, buf, buf + N_IN);
+        if (rc < 0) break;
+    }
+    PyBuffer_Release(&view);
+    return PyLong_FromSsize_t(rc < 0 ? (Py_ssize_t)rc : done);
+}
+
+static PyObject *Kernel_reset(Kernel *K, PyObject *unused) {
+    (void)unused;
+    kernel_reset(K);
+    Py_RETURN_NONE;
+}
+
+/* serialised state: magic, sizes, CtrlRun, then per actuated attractor axis PredRun + arrays */
+typedef struct {
+    unsigned long long magic;
+    long long ctrl_size, pred_size;
+    long long kind, q, N, cap, H;
+} StateHeader;
+
+static size_t pred_arrays_size(const Pred *P) {
+    if (P->kind != K_ATTRACTOR) return 0;
+    return sizeof(double) * (size_t)(2 * P->cap * P->W + 2 * P->cap + 2 * P->H) + sizeof(long) * (size_t)P->N;
+}
+
+static PyObject *Kernel_state(Kernel *K, PyObject *unused) {
+    (void)unused;
+    size_t size = sizeof(StateHeader) + sizeof(CtrlRun);
+    for (int ax = 0; ax < 2; ++ax)
+        if (K->actuated[ax]) size += sizeof(PredRun) + pred_arrays_size(&K->pred[ax]);
+    PyObject *bytes = PyBytes_FromStringAndSize(NULL, (Py_ssize_t)size);
+    if (bytes == NULL) return NULL;
+    char *p = PyBytes_AS_STRING(bytes);
+    const Pred *P0 = K->actuated[0] ? &K->pred[0] : &K->pred[1];
+    StateHeader h = {STATE_MAGIC, sizeof(CtrlRun), sizeof(PredRun), P0->kind, P0->q, P0->N, P0->cap, P0->H};
+    memcpy(p, &h, sizeof h); p += sizeof h;
+    memcpy(p, &K->s, sizeof K->s); p += sizeof K->s;
+    for (int ax = 0; ax < 2; ++ax) {
+        if (!K->actuated[ax]) continue;
+        const Pred *P = &K->pred[ax];
+        memcpy(p, &P->s, sizeof P->s); p += sizeof P->s;
+        if (P->kind != K_ATTRACTOR) continue;
+        size_t n;
+        n = sizeof(double) * 2 * P->cap * P->W; memcpy(p, P->rows, n); p += n;
+        n = sizeof(double) * 2 * P->cap; memcpy(p, P->sq, n); p += n;
+        n = sizeof(double) * 2 * P->H; memcpy(p, P->hist, n); p += n;
+        n = sizeof(long) * P->N; memcpy(p, P->tracked, n); p += n;
+    }
+    return bytes;
+}
+
+static PyObject *Kernel_set_state(Kernel *K, PyObject *arg) {
+    char *p;
+    Py_ssize_t len;
+    if (PyBytes_AsStringAndSize(arg, &p, &len) != 0) return NULL;
+    size_t size = sizeof(StateHeader) + sizeof(CtrlRun);
+    for (int ax = 0; ax < 2; ++ax)
+        if (K->actuated[ax]) size += sizeof(PredRun) + pred_arrays_size(&K->pred[ax]);
+    StateHeader h;
+    const Pred *P0 = K->actuated[0] ? &K->pred[0] : &K->pred[1];
+    if ((size_t)len != size) goto mismatch;
+    memcpy(&h, p, sizeof h);
+    if (h.magic != STATE_MAGIC || h.ctrl_size != (long long)sizeof(CtrlRun) ||
+        h.pred_size != (long long)sizeof(PredRun) || h.kind != P0->kind || h.q != P0->q || h.N != P0->N ||
+        h.cap != P0->cap || h.H != P0->H)
+        goto mismatch;
+    p += sizeof h;
+    memcpy(&K->s, p, sizeof K->s); p += sizeof K->s;
+    for (int ax = 0; ax < 2; ++ax) {
+        if (!K->actuated[ax]) continue;
+        Pred *P = &K->pred[ax];
+        memcpy(&P->s, p, sizeof P->s); p += sizeof P->s;
+        if (P->kind != K_ATTRACTOR) continue;
+        size_t n;
+        n = sizeof(double) * 2 * P->cap * P->W; memcpy(P->rows, p, n); p += n;
+        n = sizeof(double) * 2 * P->cap; memcpy(P->sq, p, n); p += n;
+        n = sizeof(double) * 2 * P->H; memcpy(P->hist, p, n); p += n;
+        n = sizeof(long) * P->N; memcpy(P->tracked, p, n); p += n;
+    }
+    Py_RETURN_NONE;
+mismatch:
+    PyErr_SetString(PyExc_ValueError, "the state was saved by a kernel of other parameters or another build");
+    return NULL;
+}
+
+static PyObject *Kernel_get_k(Kernel *K, void *c) { (void)c; return PyLong_FromLongLong(K->s.k); }
+
+static PyObject *Kernel_get_ready(Kernel *K, void *c) {
+    (void)c;
+    for (int ax = 0; ax < 2; ++ax)
+        if (K->actuated[ax] && K->pred[ax].kind == K_ATTRACTOR && !K->pred[ax].s.ready) Py_RETURN_FALSE;
+    Py_RETURN_TRUE;
+}
+
+static PyObject *Kernel_library_count(Kernel *K, PyObject *arg) {
+    long ax = PyLong_AsLong(arg);
+    if (ax == -1 && PyErr_Occurred()) return NULL;
+    if (ax < 0 || ax > 1) {
+        PyErr_Format(PyExc_ValueError, "axis %ld is not allowed: 0 or 1", ax);
+        return NULL;
+    }
+    const Pred *P = &K->pred[ax];
+    return Py_BuildValue("(ll)", P->s.count, P->s.end - P->s.start);
+}
+
+static PyMethodDef Kernel_methods[] = {
+    {"sample", (PyCFunction)(void (*)(void))Kernel_sample, METH_FASTCALL, "one sample; returns the 9 outputs"},
+    {"run", (PyCFunction)(void (*)(void))Kernel_run, METH_FASTCALL, "n samples on an exchange buffer"},
+    {"reset", (PyCFunction)Kernel_reset, METH_NOARGS, "back to the state after construction"},
+    {"state", (PyCFunction)Kernel_state, METH_NOARGS, "the whole running state as bytes"},
+    {"set_state", (PyCFunction)Kernel_set_state, METH_O, "restore a state() of a kernel of the same parameters"},
+    {"library_count", (PyCFunction)Kernel_library_count, METH_O, "(rows ever appended, rows kept) of an axis"},
+    {NULL, NULL, 0, NULL},
+};
+
+static PyGetSetDef Kernel_getset[] = {
+    {"k", (getter)Kernel_get_k, NULL, "index of the next sample", NULL},
+    {"predictor_ready", (getter)Kernel_get_ready, NULL, "every actuated attractor predictor is on", NULL},
+    {NULL, NULL, NULL, NULL, NULL},
+};
+
+static PyTypeObject KernelType = {
+    PyVarObject_HEAD_INIT(NULL, 0)
+    .tp_name = "dobcore._ckernel.Kernel",
+    .tp_basicsize = sizeof(Kernel),
+    .tp_flags = Py_TPFLAGS_DEFAULT,
+    .tp_doc = "compiled per-sample path of dobcore.controller.Controller (see dobcore.compiled)",
+    .tp_new = PyType_GenericNew,
+    .tp_init = (initproc)Kernel_init,
+    .tp_dealloc = (destructor)Kernel_dealloc,
+    .tp_methods = Kernel_methods,
+    .tp_getset = Kernel_getset,
+};
+
+static struct PyModuleDef kernel_module = {
+    PyModuleDef_HEAD_INIT, "_ckernel", "compiled per-sample path of the controller (see dobcore.compiled)", -1,
+    NULL, NULL, NULL, NULL, NULL,
+};
+
+PyMODINIT_FUNC PyInit__ckernel(void) {
+    if (PyType_Ready(&KernelType) < 0) return NULL;
+    PyObject *m = PyModule_Create(&kernel_module);
+    if (m == NULL) return NULL;
+    Py_INCREF(&KernelType);
+    if (PyModule_AddObject(m, "Kernel", (PyObject *)&KernelType) < 0) {
+        Py_DECREF(&KernelType);
+        Py_DECREF(m);
+        return NULL;
+    }
+    PyModule_AddIntConstant(m, "N_INPUTS", N_IN);
+    PyModule_AddIntConstant(m, "N_OUTPUTS", N_OUT);
+    PyModule_AddIntConstant(m, "MAX_Q", KMAX_Q);
+    return m;
+}

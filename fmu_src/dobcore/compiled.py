@@ -1,0 +1,147 @@
+"""The controller on the compiled per-sample path (``backend = "compiled"``).
+
+:class:`CompiledController` has the interface of :class:`dobcore.controller.Controller`
+(``sample``, ``reset``, ``k``, ``time``, ``predictor_ready``, pickling) and runs the same
+algorithm in C (``_ckernel.c`` beside this file, compiled by ``attractor-dob build`` into
+``dobcore/_ckernel<EXT_SUFFIX>``). Parameters are validated here, in Python, and the observer's
+filter is designed with python-control as for the Python controller
+(:func:`dobcore.observer.discretise_lowpass`); the kernel receives plain numbers.
+
+The FMU uses :meth:`CompiledController.run` on its exchange buffer: ``EXCHANGE_INPUTS`` then
+``EXCHANGE_OUTPUTS`` as float64 (``predictor_ready`` as 0.0/1.0), so that one call runs every
+sample of a communication step without building Python objects.
+"""
+from __future__ import annotations
+
+import math
+
+from .controller import ControllerOutput
+from .errors import InputError, ParameterError
+from .observer import discretise_lowpass
+from .params import ControllerParams
+
+__all__ = ["CompiledController", "kernel_available", "EXCHANGE_INPUTS", "EXCHANGE_OUTPUTS",
+           "EXCHANGE_SIZE"]
+
+#: Layout of the exchange buffer of :meth:`CompiledController.run` (FMU variable names).
+EXCHANGE_INPUTS = ("theta1", "theta2", "omega1", "omega2", "theta1_ref", "theta2_ref")
+EXCHANGE_OUTPUTS = ("tau1", "tau2", "d_est1", "d_est2", "d_fb1", "d_fb2", "ref1", "ref2",
+                    "predictor_ready")
+EXCHANGE_SIZE = len(EXCHANGE_INPUTS) + len(EXCHANGE_OUTPUTS)
+
+_KIND = {"none": 0, "estimate": 1, "linear": 2, "attractor": 3, "attractor_literal": 3}
+
+try:
+    from . import _ckernel
+except ImportError as exc:  # not built yet
+    _ckernel = None
+    _IMPORT_ERROR = str(exc)
+else:
+    _IMPORT_ERROR = ""
+
+
+def kernel_available() -> bool:
+    """True when the compiled kernel imports (``attractor-dob build`` compiles it)."""
+    return _ckernel is not None
+
+
+def kernel_arguments(p: ControllerParams) -> tuple:
+    """The positional arguments of ``_ckernel.Kernel`` for validated parameters ``p``
+    (the order of ``Kernel_init`` in ``_ckernel.c``)."""
+    pole, gain = discretise_lowpass(p.dob_cutoff, p.Ts)
+    a = p.attractor
+    kind = _KIND[p.predictor]
+    if kind == 3:
+        q, N = a.q, a.N
+        lag = a.lag_samples(p.Ts) if q > 1 else 1
+        theiler = a.theiler_samples(p.Ts)
+        reseed = a.reseed_every or max(50, a.library_size // 100)
+        att = (q, N, lag, theiler, a.library_size, reseed, a.min_library,
+               1.0 if a.shrink_to == "persistence" else 0.0, a.ridge, (a.gate ** 2) * q,
+               a.expansion == "nearest", a.search == "exact", a.solver == "lstsq")
+    else:
+        att = (1, 2, 1, 0, 3, 1, 2, 0.0, 0.0, 0.0, False, False, False)
+    return (p.Ts, pole, gain, p.Jn1, p.Jn1_cos, p.Jn2, p.Jn2_cos,
+            p.kp1, p.kd1, p.tau_max1, p.kp2, p.kd2, p.tau_max2,
+            p.actuated1, p.actuated2, p.ref_source == "internal",
+            p.ref_amp1, p.ref_freq1, p.ref_amp2, p.ref_freq2, p.ref_ramp, kind) + att
+
+
+class CompiledController:
+    """Observer + predictor + PD for axes 1 and 2, per-sample path in C.
+
+    Parameters
+    ----------
+    params : ControllerParams
+        Validated here; a bad value raises :class:`~dobcore.errors.ParameterError`, as does
+        ``q`` above the kernel's limit (``_ckernel.MAX_Q``, 32).
+    """
+
+    def __init__(self, params: ControllerParams | None = None):
+        if _ckernel is None:
+            raise ParameterError(
+                "backend", "compiled", "a backend that is available here",
+                f"the compiled kernel is not built ({_IMPORT_ERROR}); run `attractor-dob build`, "
+                "which compiles fmu_src/dobcore/_ckernel.c, or set backend = python")
+        self.params = p = (params or ControllerParams()).validate()
+        if p.predictor.startswith("attractor") and p.attractor.q > _ckernel.MAX_Q:
+            raise ParameterError("q", p.attractor.q, f"<= {_ckernel.MAX_Q} with backend = compiled",
+                                 "or set backend = python")
+        self._kernel = _ckernel.Kernel(*kernel_arguments(p))
+
+    def reset(self) -> None:
+        """Back to the state after construction (sample counter 0)."""
+        self._kernel.reset()
+
+    @property
+    def k(self) -> int:
+        """Index of the next sample."""
+        return self._kernel.k
+
+    @property
+    def time(self) -> float:
+        """Time of the next sample, s."""
+        return self._kernel.k * self.params.Ts
+
+    @property
+    def predictor_ready(self) -> bool:
+        return self._kernel.predictor_ready
+
+    def library_count(self, axis: int) -> tuple[int, int]:
+        """(rows ever appended, rows kept) of the attractor library of ``axis`` (0 or 1)."""
+        return self._kernel.library_count(axis)
+
+    def input_error(self, index: int, value: float) -> InputError:
+        """The error :meth:`sample` raises for input ``index`` (0..5) = ``value``."""
+        return InputError(f"input {EXCHANGE_INPUTS[index]} = {value!r} is not allowed: a "
+                          f"finite number (sample {self.k}, t = {self.time:g} s)")
+
+    def sample(self, theta1: float, theta2: float, omega1: float, omega2: float,
+               ref1_in: float = 0.0, ref2_in: float = 0.0) -> ControllerOutput:
+        """As :meth:`dobcore.controller.Controller.sample`."""
+        try:
+            return ControllerOutput(*self._kernel.sample(theta1, theta2, omega1, omega2,
+                                                         ref1_in, ref2_in))
+        except ValueError:
+            meas = (theta1, theta2, omega1, omega2, ref1_in, ref2_in)
+            bad = next(i for i, v in enumerate(meas) if not math.isfinite(v))
+            raise self.input_error(bad, meas[bad]) from None
+
+    def run(self, buffer, n: int) -> int:
+        """Run ``n`` samples on ``buffer`` (float64, at least :data:`EXCHANGE_SIZE`, laid out as
+        :data:`EXCHANGE_INPUTS` + :data:`EXCHANGE_OUTPUTS`): the same inputs for each, outputs
+        written after each. Returns ``n``, or raises :class:`InputError` for a non-finite input
+        (the controller's state is then as before the failing sample)."""
+        done = self._kernel.run(buffer, n)
+        if done < 0:
+            i = -done - 1
+            raise self.input_error(i, float(buffer[i]))
+        return done
+
+    # -- pickling: the parameters and the kernel's whole running state ----------------------
+    def __getstate__(self):
+        return {"params": self.params, "state": self._kernel.state()}
+
+    def __setstate__(self, d):
+        self.__init__(d["params"])
+        self._kernel.set_state(d["state"])

@@ -1,0 +1,60 @@
+"""Compile the controller's per-sample kernel (``fmu_src/dobcore/_ckernel.c``) for a Python.
+
+The result is ``fmu_src/dobcore/_ckernel<EXT_SUFFIX>`` (e.g. ``_ckernel.cpython-311-x86_64-
+linux-gnu.so``), imported by :mod:`dobcore.compiled` in the harness's process and copied into
+the controller FMU's ``resources/dobcore/`` with the rest of the core. ``attractor-dob build``
+calls :func:`compile_kernel` before it builds the FMU; the extension is rebuilt only when the
+source or the compiler flags changed (``build/<name>.sha1`` records their hash).
+
+Flags: ``-O2 -ffp-contract=off`` (no fused multiply-add, so the scalar arithmetic rounds as in
+the Python implementation).
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+__all__ = ["KERNEL_SOURCE", "compile_kernel", "KernelBuildError"]
+
+REPO_ROOT = Path(__file__).resolve().parents[1]
+KERNEL_SOURCE = REPO_ROOT / "fmu_src" / "dobcore" / "_ckernel.c"
+FLAGS = ("-shared", "-fPIC", "-O2", "-ffp-contract=off", "-fno-strict-aliasing", "-Wall", "-Wextra",
+         "-Wno-missing-field-initializers", "-Wno-cast-function-type")
+
+_INFO_SRC = ("import json, sysconfig; print(json.dumps({'include': sysconfig.get_paths()['include'], "
+             "'suffix': sysconfig.get_config_var('EXT_SUFFIX')}))")
+
+
+class KernelBuildError(RuntimeError):
+    """The kernel did not compile (no compiler, no Python headers, or a compiler error)."""
+
+
+def compile_kernel(python: str | None = None, *, cc: str = "gcc", force: bool = False) -> Path:
+    """Compile the kernel for ``python`` (default: the running interpreter); return the path."""
+    exe = str(python or sys.executable)
+    res = subprocess.run([exe, "-c", _INFO_SRC], capture_output=True, text=True, check=False)
+    if res.returncode != 0:
+        raise KernelBuildError(f"cannot query Python {exe}: {res.stderr.strip()}")
+    info = json.loads(res.stdout)
+    include = Path(info["include"])
+    if not (include / "Python.h").is_file():
+        raise KernelBuildError(f"Python.h not found in {include}: install the Python development headers")
+    out = KERNEL_SOURCE.with_name("_ckernel" + info["suffix"])
+    cmd = [cc, *FLAGS, f"-I{include}", str(KERNEL_SOURCE), "-o", str(out), "-lm"]
+    digest = hashlib.sha1(KERNEL_SOURCE.read_bytes() + " ".join(cmd).encode()).hexdigest()
+    stamp = REPO_ROOT / "build" / (out.name + ".sha1")
+    stamp.parent.mkdir(exist_ok=True)
+    if not force and out.is_file() and stamp.is_file() and stamp.read_text().strip() == digest:
+        return out
+    res = subprocess.run(cmd, capture_output=True, text=True, check=False)
+    if res.returncode != 0:
+        raise KernelBuildError(f"compiling the kernel failed:\n{' '.join(cmd)}\n{res.stderr}")
+    stamp.write_text(digest + "\n")
+    return out
+
+
+if __name__ == "__main__":  # pragma: no cover
+    print(compile_kernel(force="--force" in sys.argv))
