@@ -122,7 +122,7 @@ def compile_loader(output: Path, *, python_include: str | os.PathLike | None = N
 
 
 def loader_cfg_text(info: Mapping, require: Iterable[str], error_status_vr: int | None = None,
-                    set_vrs: Iterable[int] | None = None) -> str:
+                    set_vrs: Iterable[int] | None = None, exchange_module: str | None = None) -> str:
     lines = [
         "# Python recorded by harness/build_controller.py for the FMU's native loader.",
         f"# Override at run time with {ENV_PYTHON}=/path/to/python (and optionally {ENV_LIBPYTHON}).",
@@ -140,6 +140,10 @@ def loader_cfg_text(info: Mapping, require: Iterable[str], error_status_vr: int 
             lines += ["# fmi2Set* calls are checked only when they touch one of these value references (all but the",
                       "# inputs, whose setters cannot fail); without this line every fmi2Set* is checked",
                       f"error_status_set_vrs={_ranges(set_vrs)}"]
+    if exchange_module:
+        lines += ["# after fmi2Instantiate/fmi2Reset the loader takes the slave's exchange buffer from this module's",
+                  "# take() and serves fmi2SetReal of inputs and fmi2GetReal/GetBoolean of inputs/outputs from it",
+                  f"exchange_module={exchange_module}"]
     return "\n".join(lines) + "\n"
 
 
@@ -230,6 +234,7 @@ def build_controller_fmu(
     require: Sequence[str] = DEFAULT_REQUIRE,
     builder_options: Mapping[str, object] | None = None,
     error_status_vr: "int | None | _FromTable" = FROM_TABLE,
+    exchange_module: str | None = None,
 ) -> Path:
     """Build ``slave_script`` with pythonfmu and make the FMU loadable in non-Python hosts.
 
@@ -246,6 +251,8 @@ def build_controller_fmu(
             loader returns fmi2Error after a fallible call that left it nonzero. Default ``FROM_TABLE``: the
             ``error_status`` of ``dobcore.fmu_variables`` when the FMU has that variable, else no check; None: no
             check (see :func:`resolve_error_status_vr`).
+        exchange_module: module whose ``take()`` hands the loader the slave's exchange buffer after
+            fmi2Instantiate/fmi2Reset (the controller: ``dobcore.exchange``); None: every call is forwarded.
 
     Returns the path of the FMU.
     """
@@ -299,7 +306,7 @@ def build_controller_fmu(
             zout.writestr(_zinfo(pyfmu_bin, executable=True), loader.read_bytes())
             zout.writestr(_zinfo(f"resources/{CFG_NAME}"), loader_cfg_text(
                 info, require, status_vr,
-                settable_fallible_vrs(xml) if status_vr is not None else None))
+                settable_fallible_vrs(xml) if status_vr is not None else None, exchange_module))
             for src in sorted(LOADER_DIR.glob("*.[ch]")):
                 zout.writestr(_zinfo(f"resources/loader/{src.name}"), src.read_bytes())
         os.replace(partial, out)

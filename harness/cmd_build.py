@@ -24,7 +24,8 @@ def build_controller(dist: Path) -> Path:
     from harness.controller_description import patch_model_description
     compile_kernel()  # the compiled per-sample path, copied into the FMU with the core
     return build_controller_fmu(CONTROLLER_SCRIPT, [CORE_PACKAGE], dist,
-                                model_description_patch=patch_model_description)
+                                model_description_patch=patch_model_description,
+                                exchange_module="dobcore.exchange")
 
 
 def build_plant(dist: Path) -> Path:

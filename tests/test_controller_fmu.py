@@ -367,6 +367,58 @@ def test_two_instances_are_independent(controller):
 
 
 # ---------------------------------------------------------------------------------------------------------------
+# exchange buffer: the loader answers get/set of inputs and outputs from the slave's own memory
+# ---------------------------------------------------------------------------------------------------------------
+
+def _python_view(s: Slave) -> np.ndarray:
+    """The slave's exchange buffer as Python sees it, read through the FMU state (pythonfmu's path)."""
+    import pickle
+
+    st = s.s.getFMUstate()
+    state = pickle.loads(s.s.serializeFMUstate(st))
+    s.s.freeFMUstate(st)
+    return np.frombuffer(pickle.loads(state["__internal__"])[5])
+
+
+def test_loader_serves_inputs_and_outputs_from_the_slave_buffer(controller):
+    from dobcore.compiled import EXCHANGE_INPUTS, EXCHANGE_OUTPUTS
+
+    assert "exchange_module=dobcore.exchange" in controller.cfg
+    names = EXCHANGE_INPUTS + EXCHANGE_OUTPUTS
+    s = Slave(controller, "exchange")
+    try:
+        s.init()
+        u = {"theta1": 0.11, "theta2": -0.7, "omega1": 1.5, "omega2": -2.25, "theta1_ref": 0.3,
+             "theta2_ref": -0.1}
+        s.s.setReal([VR[k] for k in u], list(u.values()))  # served by the loader
+        assert s.s.getReal([VR[k] for k in u]) == list(u.values())
+        view = _python_view(s)
+        assert [view[names.index(k)] for k in u] == list(u.values())  # the slave sees the loader's writes
+        for i in range(3):
+            s.step(TS)
+        view = _python_view(s)
+        got = s.s.getReal([VR[k] for k in REAL_OUTPUTS])
+        assert got == [view[names.index(k)] for k in REAL_OUTPUTS]
+        assert got[0] != 0.0
+        # a set that also touches a parameter is forwarded whole, to the checking setters
+        s.s.reset()
+        s.s.setupExperiment(startTime=0.0)
+        s.s.enterInitializationMode()
+        s.s.setReal([VR["theta1"], VR["kp1"]], [0.25, 200.0])
+        assert s.s.getReal([VR["theta1"], VR["kp1"]]) == [0.25, 200.0]
+        s.s.exitInitializationMode()
+        s.t = 0.0
+        # after fmi2Reset the loader holds the new slave's buffer: the sample sees these inputs
+        u2 = {"theta1": -0.05, "theta2": 0.4, "omega1": 0.2, "omega2": 0.9}
+        s.step(TS, u2)
+        core = make_controller(ControllerParams(kp1=200.0))
+        assert s.outputs() == core_outputs(core.sample(*(u2[m] for m in MEAS)))
+        assert not s.errors()
+    finally:
+        s.free()
+
+
+# ---------------------------------------------------------------------------------------------------------------
 # bad input
 # ---------------------------------------------------------------------------------------------------------------
 

@@ -29,6 +29,13 @@
  * nonzero (then clears it); fmi2Set* calls are checked when they touch a value reference listed in
  * error_status_set_vrs=<lo-hi,...> (the parameters), or always when that key is absent; see adob_checked below.
  *
+ * Exchange buffer: when the cfg has exchange_module=<module> (the controller: dobcore.exchange), right after
+ * fmi2Instantiate and fmi2Reset the loader calls <module>.take() in the same thread and parses the line the new
+ * slave published there (its inputs' and outputs' float64 buffer: address, size, value reference -> slot; see
+ * dobcore/exchange.py). fmi2SetReal of inputs only and fmi2GetReal/GetBoolean of exchange variables only are then
+ * answered from that memory without entering Python; any other call is forwarded as before. The component the
+ * host sees is the loader's own small struct around pythonfmu's.
+ *
  * fmi2GetTypesPlatform and fmi2GetVersion answer without Python. When Python cannot be found or started,
  * fmi2Instantiate returns NULL after logging (fmi2Error) what was looked for and how to point the FMU elsewhere.
  *
@@ -51,6 +58,7 @@
 #include <limits.h>
 #include <pthread.h>
 #include <stdarg.h>
+#include <stdint.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -141,7 +149,19 @@ typedef struct {
     /* value references whose fmi2Set* can fail (ranges lo..hi); n_set_ranges < 0: every fmi2Set* is checked */
     unsigned long set_lo[ADOB_MAX_LIST], set_hi[ADOB_MAX_LIST];
     int n_set_ranges;
+    char exchange_module[128]; /* module whose take() returns the slave's exchange line; "" = none */
 } adob_cfg;
+
+/* what the host holds: pythonfmu's component and, when the slave published one, its exchange buffer */
+#define ADOB_EX_VRS 256 /* value references below this can be served from the buffer */
+typedef struct {
+    fmi2Component real;
+    double *x;                   /* the slave's buffer, NULL: forward everything */
+    size_t nx;
+    short real_slot[ADOB_EX_VRS]; /* -1: not in the buffer */
+    unsigned char real_writable[ADOB_EX_VRS];
+    short bool_slot[ADOB_EX_VRS];
+} adob_inst;
 
 static adob_cfg g_cfg;
 
@@ -218,6 +238,7 @@ static void adob_read_cfg(const char *self, adob_cfg *cfg) {
         else if (strcmp(key, "python_version") == 0) adob_strlcpy(cfg->python_version, val, 32);
         else if (strcmp(key, "site") == 0 && cfg->n_site < ADOB_MAX_LIST) adob_strlcpy(cfg->site[cfg->n_site++], val, PATH_MAX);
         else if (strcmp(key, "require") == 0 && cfg->n_require < ADOB_MAX_LIST) adob_strlcpy(cfg->require[cfg->n_require++], val, 128);
+        else if (strcmp(key, "exchange_module") == 0) adob_strlcpy(cfg->exchange_module, val, sizeof cfg->exchange_module);
         else if (strcmp(key, "error_status_vr") == 0) {
             char *end = NULL;
             long v = strtol(val, &end, 10);
@@ -645,6 +666,87 @@ static void adob_log(const fmi2CallbackFunctions *f, fmi2String instanceName, fm
 }
 
 /* ------------------------------------------------------------------------------------------------------------ */
+/* exchange buffer                                                                                              */
+/* ------------------------------------------------------------------------------------------------------------ */
+
+/* "vr:slot[:w],..." into the table; returns -1 on a malformed list or a slot outside the buffer */
+static int adob_parse_slots(const char *p, const char *stop, size_t nx, short *slot, unsigned char *writable) {
+    while (p < stop && *p != '\0' && *p != ';') {
+        char *end = NULL;
+        unsigned long vr = strtoul(p, &end, 10);
+        if (end == p || *end != ':' || vr >= ADOB_EX_VRS) return -1;
+        p = end + 1;
+        unsigned long sl = strtoul(p, &end, 10);
+        if (end == p || sl >= nx) return -1;
+        p = end;
+        int w = 0;
+        if (p[0] == ':' && p[1] == 'w') { w = 1; p += 2; }
+        slot[vr] = (short)sl;
+        if (writable != NULL) writable[vr] = (unsigned char)w;
+        if (*p == ',') ++p;
+    }
+    return 0;
+}
+
+/* Parse "addr=<hex>;n=<doubles>;real=...;bool=..." (dobcore/exchange.py) into w; 0 on success. */
+static int adob_parse_exchange(adob_inst *w, const char *line) {
+    const char *a = strstr(line, "addr="), *n = strstr(line, ";n="), *r = strstr(line, ";real="),
+               *b = strstr(line, ";bool=");
+    if (a == NULL || n == NULL || r == NULL || b == NULL) return -1;
+    char *end = NULL;
+    unsigned long long addr = strtoull(a + 5, &end, 16);
+    if (end == a + 5 || addr == 0) return -1;
+    unsigned long nx = strtoul(n + 3, &end, 10);
+    if (end == n + 3 || nx == 0 || nx > 4096) return -1;
+    for (int i = 0; i < ADOB_EX_VRS; ++i) w->real_slot[i] = w->bool_slot[i] = -1;
+    memset(w->real_writable, 0, sizeof w->real_writable);
+    if (adob_parse_slots(r + 6, b, nx, w->real_slot, w->real_writable) != 0) return -1;
+    if (adob_parse_slots(b + 6, b + strlen(b), nx, w->bool_slot, NULL) != 0) return -1;
+    w->nx = nx;
+    w->x = (double *)(uintptr_t)addr;
+    return 0;
+}
+
+/* After fmi2Instantiate/fmi2Reset (g_lock held): fetch the line the new slave published in this thread. Any
+ * failure leaves w->x NULL, i.e. every call is forwarded to pythonfmu. */
+static void adob_take_exchange(adob_inst *w) {
+    w->x = NULL;
+    if (g_cfg.exchange_module[0] == '\0') return;
+    char src[512];
+    snprintf(src, sizeof src,
+             "try:\n"
+             "    import importlib\n"
+             "    adob_line = importlib.import_module('%s').take()\n"
+             "except Exception as e:\n"
+             "    adob_line = ''\n",
+             g_cfg.exchange_module);
+    int gil = py.GILState_Ensure();
+    PyObj d = py.Dict_New();
+    if (d != NULL && py.Dict_SetItemString(d, "__builtins__", py.Eval_GetBuiltins()) == 0) {
+        PyObj res = py.Run_StringFlags(src, ADOB_PY_FILE_INPUT, d, d, NULL);
+        if (res == NULL) {
+            py.Err_Print();
+        } else {
+            py.DecRef(res);
+            PyObj line = py.Dict_GetItemString(d, "adob_line");
+            const char *ls = line ? py.Unicode_AsUTF8(line) : NULL;
+            if (ls != NULL && ls[0] != '\0' && adob_parse_exchange(w, ls) != 0) w->x = NULL;
+        }
+    }
+    if (d != NULL) py.DecRef(d);
+    py.GILState_Release(gil);
+}
+
+/* every value reference has a slot (and, with writable, may be set there) */
+static int adob_served(const short *slot, const unsigned char *writable, const fmi2ValueReference vr[], size_t nvr) {
+    for (size_t i = 0; i < nvr; ++i) {
+        if (vr[i] >= ADOB_EX_VRS || slot[vr[i]] < 0) return 0;
+        if (writable != NULL && !writable[vr[i]]) return 0;
+    }
+    return 1;
+}
+
+/* ------------------------------------------------------------------------------------------------------------ */
 /* FMI 2.0 functions                                                                                            */
 /* ------------------------------------------------------------------------------------------------------------ */
 
@@ -675,21 +777,38 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
      * running, as it always is here, so drop it right away through pythonfmu's own finalizePythonInterpreter():
      * the global is then empty and both exit-time resets are no-ops. Serialised with g_lock because pythonfmu
      * touches that global without a lock. */
+    adob_inst *w = calloc(1, sizeof *w);
+    if (w == NULL) {
+        adob_log(functions, instanceName, fmi2Error, "logStatusError", "attractor-dob loader: out of memory");
+        return NULL;
+    }
     pthread_mutex_lock(&g_lock);
-    fmi2Component c =
-        real.Instantiate(instanceName, fmuType, fmuGUID, fmuResourceLocation, functions, visible, loggingOn);
+    w->real = real.Instantiate(instanceName, fmuType, fmuGUID, fmuResourceLocation, functions, visible, loggingOn);
     if (g_real_finalize != NULL) g_real_finalize();
+    if (w->real != NULL) adob_take_exchange(w);
     pthread_mutex_unlock(&g_lock);
-    return c;
+    if (w->real == NULL) {
+        free(w);
+        return NULL;
+    }
+    return w;
 }
 
 void fmi2FreeInstance(fmi2Component c) {
-    if (c != NULL && real.FreeInstance != NULL) real.FreeInstance(c);
+    if (c == NULL) return;
+    adob_inst *w = (adob_inst *)c;
+    w->x = NULL;
+    if (real.FreeInstance != NULL) real.FreeInstance(w->real);
+    free(w);
 }
 
-/* c comes from pythonfmu's fmi2Instantiate, so its library is loaded whenever c is not NULL */
+/* c is the loader's adob_inst; from here on c names pythonfmu's component (its library is loaded whenever the
+ * instance exists) and w_ the loader's struct */
 #define ADOB_GUARD                                                                                              \
-    if (c == NULL) return fmi2Error;
+    if (c == NULL) return fmi2Error;                                                                            \
+    adob_inst *w_ = (adob_inst *)c;                                                                             \
+    c = w_->real;                                                                                               \
+    (void)w_;
 
 /* Error status mapping. pythonfmu returns fmi2OK for every call whose Python code does not raise, and turns a
  * raised exception into fmi2Fatal; the slave therefore reports what a user can cause (bad parameter, non-finite
@@ -748,22 +867,46 @@ fmi2Status fmi2ExitInitializationMode(fmi2Component c) {
     ADOB_GUARD return adob_checked(c, real.ExitInitializationMode(c));
 }
 fmi2Status fmi2Terminate(fmi2Component c) { ADOB_GUARD return real.Terminate(c); }
-fmi2Status fmi2Reset(fmi2Component c) { ADOB_GUARD return real.Reset(c); }
+/* pythonfmu's reset makes a new Python slave, which publishes a new buffer */
+fmi2Status fmi2Reset(fmi2Component c) {
+    ADOB_GUARD
+    pthread_mutex_lock(&g_lock);
+    w_->x = NULL;
+    fmi2Status st = real.Reset(c);
+    adob_take_exchange(w_);
+    pthread_mutex_unlock(&g_lock);
+    return st;
+}
 
 fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2Real value[]) {
-    ADOB_GUARD return real.GetReal(c, vr, nvr, value);
+    ADOB_GUARD
+    if (w_->x != NULL && adob_served(w_->real_slot, NULL, vr, nvr)) {
+        for (size_t i = 0; i < nvr; ++i) value[i] = w_->x[w_->real_slot[vr[i]]];
+        return fmi2OK;
+    }
+    return real.GetReal(c, vr, nvr, value);
 }
 fmi2Status fmi2GetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2Integer value[]) {
     ADOB_GUARD return real.GetInteger(c, vr, nvr, value);
 }
 fmi2Status fmi2GetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2Boolean value[]) {
-    ADOB_GUARD return real.GetBoolean(c, vr, nvr, value);
+    ADOB_GUARD
+    if (w_->x != NULL && adob_served(w_->bool_slot, NULL, vr, nvr)) {
+        for (size_t i = 0; i < nvr; ++i) value[i] = w_->x[w_->bool_slot[vr[i]]] != 0.0 ? fmi2True : fmi2False;
+        return fmi2OK;
+    }
+    return real.GetBoolean(c, vr, nvr, value);
 }
 fmi2Status fmi2GetString(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2String value[]) {
     ADOB_GUARD return real.GetString(c, vr, nvr, value);
 }
 fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const fmi2Real value[]) {
-    ADOB_GUARD fmi2Status st = real.SetReal(c, vr, nvr, value);
+    ADOB_GUARD
+    if (w_->x != NULL && adob_served(w_->real_slot, w_->real_writable, vr, nvr)) {
+        for (size_t i = 0; i < nvr; ++i) w_->x[w_->real_slot[vr[i]]] = value[i];
+        return fmi2OK;
+    }
+    fmi2Status st = real.SetReal(c, vr, nvr, value);
     return adob_set_can_fail(vr, nvr) ? adob_checked(c, st) : st;
 }
 fmi2Status fmi2SetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const fmi2Integer value[]) {
