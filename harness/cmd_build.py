@@ -1,7 +1,7 @@
 """``attractor-dob build``: write every FMU (and the SSP) into dist/, validated.
 
 ``build`` compiles the plant FMU from its C sources, compiles the controller's per-sample kernel
-(``fmu_src/dobcore/_ckernel.c``), builds the controller FMU with pythonfmu plus the native loader, completes its modelDescription from the variable table, writes the
+(``fmu_src/dobcore/_ckernel.c``) and the master's inner loop (``harness/_cosim.c``), builds the controller FMU with pythonfmu plus the native loader, completes its modelDescription from the variable table, writes the
 SSP when its writer is present, and runs fmpy's validator on each FMU (a problem is an error).
 """
 from __future__ import annotations
@@ -20,7 +20,7 @@ CORE_PACKAGE = REPO / "fmu_src" / "dobcore"
 
 def build_controller(dist: Path) -> Path:
     from harness.build_controller import build_controller_fmu
-    from harness.build_kernel import compile_kernel
+    from harness.build_extensions import compile_kernel
     from harness.controller_description import patch_model_description
     compile_kernel()  # the compiled per-sample path, copied into the FMU with the core
     return build_controller_fmu(CONTROLLER_SCRIPT, [CORE_PACKAGE], dist,
@@ -37,8 +37,11 @@ def build_all(dist: Path = DIST, *, quiet: bool = False) -> list[Path]:
     """Build the FMUs (and the SSP when available) into ``dist``; return the paths written."""
     from fmpy.validation import validate_fmu
 
+    from harness.build_extensions import compile_master_loop
+
     dist = Path(dist)
     dist.mkdir(parents=True, exist_ok=True)
+    compile_master_loop()  # the co-simulation master's inner loop (harness/_cosim.c)
     written = []
     for label, fn in (("plant", build_plant), ("controller", build_controller)):
         path = fn(dist)

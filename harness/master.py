@@ -33,6 +33,11 @@ fmi2OK but logs a message with status fmi2Error also stops the run: the controll
 loader is meant to turn the slave's logged errors into fmi2Error, and until it does (its
 build config lacks ``error_status_vr``) this is how a bad controller parameter is caught.
 
+Inner loop: ``loop="compiled"`` (the default when ``harness/_cosim.c`` is built, as
+``attractor-dob build`` does) makes the calls from C through the function pointers fmpy loaded;
+``loop="python"`` makes the same calls from Python with ctypes. The two give identical records
+(``tests/test_master.py``); the C one removes the Python statements between the calls.
+
 Messages: both FMUs log through one router that files each message under its instance
 (fmpy's native logger proxy keeps a single, process-wide Python logger; each run re-takes
 it). The controller is instantiated with loggingOn (pythonfmu forwards no message without
@@ -52,9 +57,20 @@ import numpy as np
 from harness.connections import CONNECTIONS, CONTROLLER, PLANT, RECORDED
 from harness.reference_loop import COLUMNS, LoopResult
 
-__all__ = ["CosimSession", "CosimError", "MASTERS", "shared_session", "write_csv", "to_structured"]
+try:
+    from harness import _cosim
+except ImportError:  # not built: the Python loop runs the same calls
+    _cosim = None
+
+__all__ = ["CosimSession", "CosimError", "MASTERS", "LOOPS", "shared_session", "write_csv",
+           "to_structured"]
 
 MASTERS = ("gauss-seidel", "jacobi")
+#: implementations of the inner loop: the C one (``harness/_cosim.c``) and the Python one; they
+#: make the same fmi2 calls in the same order and give the same record
+LOOPS = ("auto", "compiled", "python")
+#: samples per call of the C loop (the progress callback runs between calls)
+_CHUNK = 2000
 
 _STATUS = ("ok", "warning", "discard", "error", "fatal", "pending")
 _OK, _WARNING, _DISCARD, _ERROR, _FATAL = 0, 1, 2, 3, 4
@@ -272,6 +288,7 @@ class CosimSession:
             shutil.rmtree(self._tmp, ignore_errors=True)
             raise
         self.warnings: list[str] = []
+        self._loop_state = None
         #: wall time of the last run: {"init_s", "loop_s", "comm_steps"}
         self.last_timing: dict = {}
         p, c = self.plant, self.controller
@@ -320,7 +337,7 @@ class CosimSession:
 
     def run(self, controller_values: dict, plant_values: dict, *, t_end: float,
             master: str = "gauss-seidel", comm_divisor: int = 1, x0=None,
-            solver_step: float | None = None) -> LoopResult:
+            solver_step: float | None = None, loop: str = "auto") -> LoopResult:
         """Run the closed loop for ``t_end`` s (whole controller samples) and return the
         per-sample record.
 
@@ -330,8 +347,15 @@ class CosimSession:
         those, used where ``plant_values`` does not set them (so a sweep over
         ``plant.theta1_0`` takes effect with the scenario's x0 passed as well). The run
         stops at the first failed FMU call; then ``error`` says why and the record holds the
-        samples completed before it.
+        samples completed before it. ``loop`` picks the inner loop (:data:`LOOPS`; ``"auto"``:
+        the C one when it is built).
         """
+        if loop not in LOOPS:
+            raise ValueError(f"loop = {loop!r}: allowed {', '.join(LOOPS)}")
+        if loop == "compiled" and _cosim is None:
+            raise ValueError("loop = 'compiled' but harness/_cosim.c is not built: run `attractor-dob build`")
+        compiled = loop == "compiled" or (loop == "auto" and _cosim is not None)
+        self._loop_state = None
         if master not in MASTERS:
             raise ValueError(f"master = {master!r}: allowed {', '.join(MASTERS)}")
         if isinstance(comm_divisor, bool) or not isinstance(comm_divisor, int) or comm_divisor < 1:
@@ -382,6 +406,9 @@ class CosimSession:
             p.check(P_get(pc, pvr, npo, pbuf), "fmi2GetReal", 0.0)
             c.check(C_get(cc, cvr, nco, cbuf), "fmi2GetReal", 0.0)
             t_loop = time.perf_counter()
+            if compiled:
+                self._compiled_loop(n, M, h, jacobi, i_w1, i_w2)
+                n = 0  # the Python loop below does nothing
             for k in range(n):
                 rec_p.append(pbuf[:])
                 tsum = [0.0] * npi
@@ -427,16 +454,67 @@ class CosimSession:
             error = str(exc)
         t_end_wall = time.perf_counter()
         t_loop = t_loop or t_end_wall
+        if compiled and self._loop_state is not None:
+            rec_p, rec_c, rec_b, rec_tau, omega_next, k, done = self._loop_arrays()
+        else:
+            k, done = len(rec_c), len(rec_tau)  # samples recorded; samples completed
         self.last_timing = {"init_s": t_loop - t_start, "loop_s": t_end_wall - t_loop,
-                            "comm_steps": len(rec_tau) * M}  # completed steps
-        k = len(rec_c)  # samples whose state and controller outputs were recorded
-        return LoopResult(self._columns(rec_p[:k], rec_c, rec_b[:k], rec_tau, omega_next, k, Ts, Jn),
-                          error)
+                            "comm_steps": done * M, "loop": "compiled" if compiled else "python"}
+        return LoopResult(self._columns(rec_p[:k], rec_c[:k], rec_b[:k], rec_tau[:done],
+                                        omega_next[:done], k, Ts, Jn), error)
+
+    # -- the C inner loop ------------------------------------------------------------------
+    def _compiled_loop(self, n, M, h, jacobi, i_w1, i_w2):
+        """Run the samples with ``harness._cosim.advance``; handle its events as the Python
+        loop handles a failed call (raise :class:`CosimError`, or keep a warning and go on)."""
+        p, c = self.plant, self.controller
+        addr = lambda obj: ctypes.cast(obj, ctypes.c_void_p).value  # noqa: E731
+        fns = tuple(addr(f) for f in (c.fn["fmi2SetReal"], c.fn["fmi2DoStep"], c.fn["fmi2GetReal"],
+                                      c.fn["fmi2GetBoolean"], p.fn["fmi2SetReal"], p.fn["fmi2DoStep"],
+                                      p.fn["fmi2GetReal"]))
+        comps = tuple(v if isinstance(v, int) else v.value for v in (p.component, c.component))
+        vrs = tuple(addr(v) for v in (self._p_out_vr, self._p_in_vr, self._c_in_vr, self._c_out_vr,
+                                      self._c_bool_vr))
+        npo, npi, nco, nb = (len(self._p_out_vr), len(self._p_in_vr), len(self._c_out_vr),
+                             len(self._c_bool_names))
+        counts = (npo, npi, nco, nb)
+        bufs = (addr(self._pbuf), addr(self._cbuf), addr(self._bbuf))
+        recs = (np.full((n, npo), np.nan), np.full((n, nco), np.nan), np.full((n, max(nb, 1)), np.nan),
+                np.full((n, npi), np.nan), np.full((n, 2), np.nan), np.zeros(npi))
+        st = self._loop_state = {"recs": recs, "k": 0, "j": 0, "phase": 0, "nb": nb}
+        while st["k"] < n:
+            stop = min(n, st["k"] + _CHUNK)
+            k, j, phase, status = _cosim.advance(
+                fns, comps, vrs, counts, bufs, *recs, M, h, int(jacobi), i_w1, i_w2,
+                c.messages, c.seen, p.messages, p.seen, st["k"], st["j"], st["phase"], stop)
+            st.update(k=k, j=j, phase=phase)
+            if status < 0:
+                continue
+            t = (k * M + j) * h
+            if phase in (3, 7):  # a doStep: warning kept and the loop goes on, else raise
+                (c if phase == 3 else p).step_failed(status, t, h, self.warnings)
+            else:
+                fmu, call, when = {1: (c, "fmi2SetReal", t), 2: (p, "fmi2SetReal", t),
+                                   4: (c, "fmi2GetReal", t + h), 5: (c, "fmi2GetBoolean", t + h),
+                                   6: (p, "fmi2SetReal", t), 8: (p, "fmi2GetReal", t + h)}[phase]
+                fmu.check(status, call, when)
+            st["phase"] = phase + 1
+        return recs
+
+    def _loop_arrays(self):
+        """The C loop's records and how far they go: (rec_p, rec_c, rec_b, rec_tau,
+        omega_next, samples recorded, samples completed)."""
+        st = self._loop_state
+        self._loop_state = None
+        rec_p, rec_c, rec_b, rec_tau, omega_next, _ = st["recs"]
+        k, j, phase = st["k"], st["j"], st["phase"]
+        recorded = k + (1 if (j > 0 or phase >= 5) else 0)  # rec_c of sample k: written in phase 5
+        return rec_p, rec_c, rec_b[:, :st["nb"]], rec_tau, omega_next, recorded, k
 
     def _columns(self, rec_p, rec_c, rec_b, rec_tau, omega_next, k, Ts, Jn):
         def table(rows, width):
             out = np.full((k, width), np.nan)
-            if rows:
+            if len(rows):
                 out[:len(rows)] = np.asarray(rows, dtype=float)
             return out
         rec_p = table(rec_p, len(self._p_out_names))

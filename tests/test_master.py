@@ -181,3 +181,33 @@ def test_the_plant_table_initial_state_wins_over_the_default_x0(session, paper):
     c, p = runs["attractor"]
     r = session.run(c, dict(p, theta1_0=0.1, omega2_0=-0.2), t_end=0.5, x0=(0.0, 0.0, 0.0, 0.0))
     assert r["theta1"][0] == 0.1 and r["omega2"][0] == -0.2 and r["theta2"][0] == 0.0
+
+
+@pytest.mark.parametrize("master,M", [("gauss-seidel", 1), ("gauss-seidel", 3), ("jacobi", 1),
+                                      ("jacobi", 2)])
+def test_the_c_inner_loop_makes_the_same_run_as_the_python_loop(session, paper, master, M):
+    """harness/_cosim.c and the Python loop of CosimSession.run: identical records, bit for bit."""
+    sc, runs = paper
+    c, p = runs["attractor"]
+    a = session.run(c, p, t_end=8.0, x0=sc.x0, master=master, comm_divisor=M, loop="python")
+    assert session.last_timing["loop"] == "python"
+    b = session.run(c, p, t_end=8.0, x0=sc.x0, master=master, comm_divisor=M, loop="compiled")
+    assert session.last_timing["loop"] == "compiled"
+    assert a.error is None and b.error is None
+    for name in COLUMNS:
+        assert np.array_equal(a[name], b[name], equal_nan=True), name
+    assert session.last_timing["comm_steps"] == 800 * M
+
+
+def test_the_c_inner_loop_stops_at_a_failing_call_as_the_python_loop(session, paper):
+    sc, runs = paper
+    c, p = runs["attractor"]
+    p = dict(p, omega_max=0.5)
+    a = session.run(c, p, t_end=5.0, x0=sc.x0, loop="python")
+    b = session.run(c, p, t_end=5.0, x0=sc.x0, loop="compiled")
+    assert a.error is not None and a.error == b.error
+    assert len(a["time"]) == len(b["time"]) > 10
+    for name in COLUMNS:
+        assert np.array_equal(a[name], b[name], equal_nan=True), name
+    with pytest.raises(ValueError, match="loop = 'fast'"):
+        session.run(c, p, t_end=1.0, loop="fast")

@@ -1,0 +1,164 @@
+/*
+ * _cosim.c -- the master's inner loop in C (harness._cosim.advance), called by harness.master.CosimSession.run.
+ *
+ * It makes exactly the fmi2 calls of the Python loop in master.py (same order, same arguments, same records)
+ * through the FMUs' own function pointers as fmpy loaded them, without a Python statement per call. It runs
+ * with the GIL held: the FMUs' callbacks (the logger, pythonfmu's slave) take it again in this thread.
+ *
+ * One communication step (k, j), t = (k M + j) h, is the phase sequence
+ *   0 record the plant's outputs at t_k (j == 0)     5 record the controller's outputs (+ Booleans) (j == 0)
+ *   1 controller fmi2SetReal(plant outputs)          6 Gauss-Seidel: plant fmi2SetReal(controller outputs)
+ *   2 Jacobi: plant fmi2SetReal(controller outputs)  7 plant fmi2DoStep(t, h)
+ *   3 controller fmi2DoStep(t, h)                    8 plant fmi2GetReal(outputs)
+ *   4 controller fmi2GetReal(outputs)                9 end of step (end of sample when j == M - 1)
+ * A call that returns more than fmi2Warning (set/get) or anything but fmi2OK or logs a message (doStep) is an
+ * event: advance returns (k, j, phase, status) and the caller decides (stop with the FMU's message, or keep a
+ * warning and resume at phase + 1). Returns (k_stop, 0, 0, -1) when the samples up to k_stop are done.
+ */
+#define PY_SSIZE_T_CLEAN
+#include <Python.h>
+
+typedef int (*set_real_t)(void *, const unsigned int *, size_t, const double *);
+typedef int (*get_real_t)(void *, const unsigned int *, size_t, double *);
+typedef int (*get_bool_t)(void *, const unsigned int *, size_t, int *);
+typedef int (*do_step_t)(void *, double, double, int);
+
+static int grew(PyObject *list, Py_ssize_t seen) { return PyList_GET_SIZE(list) > seen; }
+
+static PyObject *advance(PyObject *self, PyObject *args) {
+    (void)self;
+    unsigned long long f_cset, f_cstep, f_cget, f_cgetb, f_pset, f_pstep, f_pget, pc, cc;
+    unsigned long long pvr, pin, cin, cvr, bvr, pbuf_a, cbuf_a, bbuf_a;
+    int npo, npi, nco, nb, M, jacobi, iw1, iw2;
+    double h;
+    Py_ssize_t k, j, phase, k_stop, cseen, pseen;
+    PyObject *cmsg, *pmsg;
+    Py_buffer b_recp, b_recc, b_recb, b_tau, b_wn, b_tsum;
+    if (!PyArg_ParseTuple(args, "(KKKKKKK)(KK)(KKKKK)(iiii)(KKK)w*w*w*w*w*w*" "idiii" "O!nO!n" "nnnn:advance",
+                          &f_cset, &f_cstep, &f_cget, &f_cgetb, &f_pset, &f_pstep, &f_pget, &pc, &cc,
+                          &pvr, &pin, &cin, &cvr, &bvr, &npo, &npi, &nco, &nb, &pbuf_a, &cbuf_a, &bbuf_a,
+                          &b_recp, &b_recc, &b_recb, &b_tau, &b_wn, &b_tsum,
+                          &M, &h, &jacobi, &iw1, &iw2, &PyList_Type, &cmsg, &cseen, &PyList_Type, &pmsg, &pseen,
+                          &k, &j, &phase, &k_stop))
+        return NULL;
+    set_real_t C_set = (set_real_t)(uintptr_t)f_cset, P_set = (set_real_t)(uintptr_t)f_pset;
+    get_real_t C_get = (get_real_t)(uintptr_t)f_cget, P_get = (get_real_t)(uintptr_t)f_pget;
+    get_bool_t C_getb = (get_bool_t)(uintptr_t)f_cgetb;
+    do_step_t C_step = (do_step_t)(uintptr_t)f_cstep, P_step = (do_step_t)(uintptr_t)f_pstep;
+    void *P = (void *)(uintptr_t)pc, *C = (void *)(uintptr_t)cc;
+    const unsigned int *Vpo = (const unsigned int *)(uintptr_t)pvr, *Vpi = (const unsigned int *)(uintptr_t)pin,
+                       *Vci = (const unsigned int *)(uintptr_t)cin, *Vco = (const unsigned int *)(uintptr_t)cvr,
+                       *Vb = (const unsigned int *)(uintptr_t)bvr;
+    double *pbuf = (double *)(uintptr_t)pbuf_a, *cbuf = (double *)(uintptr_t)cbuf_a;
+    int *bbuf = (int *)(uintptr_t)bbuf_a;
+    double *rec_p = b_recp.buf, *rec_c = b_recc.buf, *rec_b = b_recb.buf, *rec_tau = b_tau.buf, *wn = b_wn.buf;
+    double *tsum = b_tsum.buf;
+    int nbw = nb > 0 ? nb : 1;
+    int st = 0;
+    Py_ssize_t ok = (b_recp.len >= (Py_ssize_t)(k_stop * npo * sizeof(double)) &&
+                     b_recc.len >= (Py_ssize_t)(k_stop * nco * sizeof(double)) &&
+                     b_recb.len >= (Py_ssize_t)(k_stop * nbw * sizeof(double)) &&
+                     b_tau.len >= (Py_ssize_t)(k_stop * npi * sizeof(double)) &&
+                     b_wn.len >= (Py_ssize_t)(k_stop * 2 * sizeof(double)) &&
+                     b_tsum.len >= (Py_ssize_t)(npi * sizeof(double)));
+    if (!ok) {
+        PyErr_SetString(PyExc_ValueError, "advance: a record buffer is smaller than k_stop rows");
+        goto fail;
+    }
+    while (k < k_stop) {
+        double t = (double)(k * M + j) * h;
+        switch (phase) {
+        case 0:
+            if (j == 0) {
+                for (int q = 0; q < npo; ++q) rec_p[k * npo + q] = pbuf[q];
+                for (int q = 0; q < npi; ++q) tsum[q] = 0.0;
+            }
+            /* fall through */
+        case 1:
+            phase = 1;
+            st = C_set(C, Vci, (size_t)npo, pbuf);
+            if (st > 1) goto event;
+            /* fall through */
+        case 2:
+            phase = 2;
+            if (jacobi) {
+                st = P_set(P, Vpi, (size_t)npi, cbuf);
+                if (st > 1) goto event;
+                for (int q = 0; q < npi; ++q) tsum[q] += cbuf[q];
+            }
+            /* fall through */
+        case 3:
+            phase = 3;
+            st = C_step(C, t, h, 1);
+            if (st != 0 || grew(cmsg, cseen)) goto event;
+            /* fall through */
+        case 4:
+            phase = 4;
+            st = C_get(C, Vco, (size_t)(j == 0 ? nco : npi), cbuf);
+            if (st > 1) goto event;
+            /* fall through */
+        case 5:
+            phase = 5;
+            if (j == 0) {
+                for (int q = 0; q < nco; ++q) rec_c[k * nco + q] = cbuf[q];
+                if (nb) {
+                    st = C_getb(C, Vb, (size_t)nb, bbuf);
+                    if (st > 1) goto event;
+                    for (int q = 0; q < nb; ++q) rec_b[k * nbw + q] = (double)bbuf[q];
+                }
+            }
+            /* fall through */
+        case 6:
+            phase = 6;
+            if (!jacobi) {
+                st = P_set(P, Vpi, (size_t)npi, cbuf);
+                if (st > 1) goto event;
+                for (int q = 0; q < npi; ++q) tsum[q] += cbuf[q];
+            }
+            /* fall through */
+        case 7:
+            phase = 7;
+            st = P_step(P, t, h, 1);
+            if (st != 0 || grew(pmsg, pseen)) goto event;
+            /* fall through */
+        case 8:
+            phase = 8;
+            st = P_get(P, Vpo, (size_t)npo, pbuf);
+            if (st > 1) goto event;
+            /* fall through */
+        default:
+            phase = 0;
+            if (++j == M) {
+                for (int q = 0; q < npi; ++q) rec_tau[k * npi + q] = tsum[q] / M;
+                wn[2 * k] = pbuf[iw1];
+                wn[2 * k + 1] = pbuf[iw2];
+                j = 0;
+                ++k;
+            }
+        }
+        if (PyErr_Occurred()) goto fail; /* an exception left behind by a callback */
+    }
+    PyBuffer_Release(&b_recp); PyBuffer_Release(&b_recc); PyBuffer_Release(&b_recb);
+    PyBuffer_Release(&b_tau); PyBuffer_Release(&b_wn); PyBuffer_Release(&b_tsum);
+    return Py_BuildValue("(nnni)", k, j, (Py_ssize_t)0, -1);
+event:
+    PyBuffer_Release(&b_recp); PyBuffer_Release(&b_recc); PyBuffer_Release(&b_recb);
+    PyBuffer_Release(&b_tau); PyBuffer_Release(&b_wn); PyBuffer_Release(&b_tsum);
+    return Py_BuildValue("(nnni)", k, j, phase, st);
+fail:
+    PyBuffer_Release(&b_recp); PyBuffer_Release(&b_recc); PyBuffer_Release(&b_recb);
+    PyBuffer_Release(&b_tau); PyBuffer_Release(&b_wn); PyBuffer_Release(&b_tsum);
+    return NULL;
+}
+
+static PyMethodDef methods[] = {
+    {"advance", advance, METH_VARARGS, "run the master's calls up to sample k_stop or the next event"},
+    {NULL, NULL, 0, NULL},
+};
+
+static struct PyModuleDef cosim_module = {
+    PyModuleDef_HEAD_INIT, "_cosim", "the co-simulation master's inner loop (see harness.master)", -1, methods,
+    NULL, NULL, NULL, NULL,
+};
+
+PyMODINIT_FUNC PyInit__cosim(void) { return PyModule_Create(&cosim_module); }
