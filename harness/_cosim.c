@@ -55,6 +55,7 @@ static PyObject *advance(PyObject *self, PyObject *args) {
     double *tsum = b_tsum.buf;
     int nbw = nb > 0 ? nb : 1;
     int st = 0;
+    PyObject *result = NULL;
     Py_ssize_t ok = (b_recp.len >= (Py_ssize_t)(k_stop * npo * sizeof(double)) &&
                      b_recc.len >= (Py_ssize_t)(k_stop * nco * sizeof(double)) &&
                      b_recb.len >= (Py_ssize_t)(k_stop * nbw * sizeof(double)) &&
@@ -138,17 +139,14 @@ static PyObject *advance(PyObject *self, PyObject *args) {
         }
         if (PyErr_Occurred()) goto fail; /* an exception left behind by a callback */
     }
-    PyBuffer_Release(&b_recp); PyBuffer_Release(&b_recc); PyBuffer_Release(&b_recb);
-    PyBuffer_Release(&b_tau); PyBuffer_Release(&b_wn); PyBuffer_Release(&b_tsum);
-    return Py_BuildValue("(nnni)", k, j, (Py_ssize_t)0, -1);
+    result = Py_BuildValue("(nnni)", k, j, (Py_ssize_t)0, -1);
+    goto fail;
 event:
+    result = Py_BuildValue("(nnni)", k, j, phase, st);
+fail: /* also the normal exit: release the buffers, return the result (NULL on an error) */
     PyBuffer_Release(&b_recp); PyBuffer_Release(&b_recc); PyBuffer_Release(&b_recb);
     PyBuffer_Release(&b_tau); PyBuffer_Release(&b_wn); PyBuffer_Release(&b_tsum);
-    return Py_BuildValue("(nnni)", k, j, phase, st);
-fail:
-    PyBuffer_Release(&b_recp); PyBuffer_Release(&b_recc); PyBuffer_Release(&b_recb);
-    PyBuffer_Release(&b_tau); PyBuffer_Release(&b_wn); PyBuffer_Release(&b_tsum);
-    return NULL;
+    return result;
 }
 
 static PyMethodDef methods[] = {
