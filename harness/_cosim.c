@@ -14,9 +14,20 @@
  * A call that returns more than fmi2Warning (set/get) or anything but fmi2OK or logs a message (doStep) is an
  * event: advance returns (k, j, phase, status) and the caller decides (stop with the FMU's message, or keep a
  * warning and resume at phase + 1). Returns (k_stop, 0, 0, -1) when the samples up to k_stop are done.
+ *
+ * Optional last argument: a float64 buffer of 3 that, when given, accumulates the wall time of the controller's
+ * and the plant's fmi2DoStep calls (s) and holds the cost of one clock pair (s), for the benchmark of the
+ * master's overhead (harness/bench/bench_harness.py).
  */
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
+#include <time.h>
+
+static double now(void) {
+    struct timespec ts;
+    clock_gettime(CLOCK_MONOTONIC, &ts);
+    return (double)ts.tv_sec + 1e-9 * (double)ts.tv_nsec;
+}
 
 typedef int (*set_real_t)(void *, const unsigned int *, size_t, const double *);
 typedef int (*get_real_t)(void *, const unsigned int *, size_t, double *);
@@ -33,14 +44,16 @@ static PyObject *advance(PyObject *self, PyObject *args) {
     double h;
     Py_ssize_t k, j, phase, k_stop, cseen, pseen;
     PyObject *cmsg, *pmsg;
-    Py_buffer b_recp, b_recc, b_recb, b_tau, b_wn, b_tsum;
-    if (!PyArg_ParseTuple(args, "(KKKKKKK)(KK)(KKKKK)(iiii)(KKK)w*w*w*w*w*w*" "idiii" "O!nO!n" "nnnn:advance",
+    Py_buffer b_recp, b_recc, b_recb, b_tau, b_wn, b_tsum, b_time = {0};
+    if (!PyArg_ParseTuple(args, "(KKKKKKK)(KK)(KKKKK)(iiii)(KKK)w*w*w*w*w*w*" "idiii" "O!nO!n" "nnnn|w*:advance",
                           &f_cset, &f_cstep, &f_cget, &f_cgetb, &f_pset, &f_pstep, &f_pget, &pc, &cc,
                           &pvr, &pin, &cin, &cvr, &bvr, &npo, &npi, &nco, &nb, &pbuf_a, &cbuf_a, &bbuf_a,
                           &b_recp, &b_recc, &b_recb, &b_tau, &b_wn, &b_tsum,
                           &M, &h, &jacobi, &iw1, &iw2, &PyList_Type, &cmsg, &cseen, &PyList_Type, &pmsg, &pseen,
-                          &k, &j, &phase, &k_stop))
+                          &k, &j, &phase, &k_stop, &b_time))
         return NULL;
+    double *timing = b_time.buf != NULL && b_time.len >= (Py_ssize_t)(3 * sizeof(double)) ? b_time.buf : NULL;
+    double t0 = 0.0;
     set_real_t C_set = (set_real_t)(uintptr_t)f_cset, P_set = (set_real_t)(uintptr_t)f_pset;
     get_real_t C_get = (get_real_t)(uintptr_t)f_cget, P_get = (get_real_t)(uintptr_t)f_pget;
     get_bool_t C_getb = (get_bool_t)(uintptr_t)f_cgetb;
@@ -90,7 +103,9 @@ static PyObject *advance(PyObject *self, PyObject *args) {
             /* fall through */
         case 3:
             phase = 3;
+            if (timing) t0 = now();
             st = C_step(C, t, h, 1);
+            if (timing) timing[0] += now() - t0;
             if (st != 0 || grew(cmsg, cseen)) goto event;
             /* fall through */
         case 4:
@@ -119,7 +134,9 @@ static PyObject *advance(PyObject *self, PyObject *args) {
             /* fall through */
         case 7:
             phase = 7;
+            if (timing) t0 = now();
             st = P_step(P, t, h, 1);
+            if (timing) timing[1] += now() - t0;
             if (st != 0 || grew(pmsg, pseen)) goto event;
             /* fall through */
         case 8:
@@ -144,6 +161,13 @@ static PyObject *advance(PyObject *self, PyObject *args) {
 event:
     result = Py_BuildValue("(nnni)", k, j, phase, st);
 fail: /* also the normal exit: release the buffers, return the result (NULL on an error) */
+    if (timing) {
+        volatile double sink = 0.0;
+        double a = now();
+        for (int i = 0; i < 1000; ++i) sink += now() - now();
+        timing[2] = (now() - a) / 1000.0; /* one clock pair, as around each doStep */
+    }
+    if (b_time.buf != NULL) PyBuffer_Release(&b_time);
     PyBuffer_Release(&b_recp); PyBuffer_Release(&b_recc); PyBuffer_Release(&b_recb);
     PyBuffer_Release(&b_tau); PyBuffer_Release(&b_wn); PyBuffer_Release(&b_tsum);
     return result;

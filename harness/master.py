@@ -289,6 +289,10 @@ class CosimSession:
             raise
         self.warnings: list[str] = []
         self._loop_state = None
+        #: benchmark hook: a float64 array of 3 makes the C loop accumulate the wall time of the
+        #: controller's and the plant's fmi2DoStep calls into [0] and [1] (s) and put the cost of
+        #: one clock pair into [2] (harness/bench/bench_harness.py)
+        self.step_timing = None
         #: wall time of the last run: {"init_s", "loop_s", "comm_steps"}
         self.last_timing: dict = {}
         p, c = self.plant, self.controller
@@ -486,7 +490,8 @@ class CosimSession:
             stop = min(n, st["k"] + _CHUNK)
             k, j, phase, status = _cosim.advance(
                 fns, comps, vrs, counts, bufs, *recs, M, h, int(jacobi), i_w1, i_w2,
-                c.messages, c.seen, p.messages, p.seen, st["k"], st["j"], st["phase"], stop)
+                c.messages, c.seen, p.messages, p.seen, st["k"], st["j"], st["phase"], stop,
+                *(() if self.step_timing is None else (self.step_timing,)))
             st.update(k=k, j=j, phase=phase)
             if status < 0:
                 continue

@@ -6,8 +6,8 @@ plain-Python reference loop in the same run, and the master's per-step overhead.
 Builds the FMUs into a temporary folder unless ``--dist`` names a folder that has them.
 Real-time factor = simulated time / wall time (> 1: faster than real time). The overhead is
 everything the master does per communication step except the two fmi2DoStep calls (getting
-and setting values, recording, the loop), measured by timing the doStep calls inside a run
-(timer cost subtracted), as a fraction of the mean step.
+and setting values, recording, the loop), measured by the C inner loop timing the doStep calls
+inside a run (clock cost subtracted), as a fraction of the mean step.
 """
 from __future__ import annotations
 
@@ -22,52 +22,24 @@ from harness.reference_loop import run_reference_loop
 from harness.scenarios import load_scenario, plant_params
 
 
-def _timed(fn, acc):
-    pc = time.perf_counter
-
-    def wrapper(*args):
-        t0 = pc()
-        st = fn(*args)
-        acc[0] += pc() - t0
-        return st
-    return wrapper
-
-
-def _timer_cost(n=200_000):
-    acc = [0.0]
-    w = _timed(lambda *a: 0, acc)
-    t0 = time.perf_counter()
-    for _ in range(n):
-        w(1, 2, 3, 4)
-    total = time.perf_counter() - t0
-    return (total - acc[0]) / n  # per call, outside the timed region
-
-
 def overhead(session, ctrl, plant, sc, t_end):
-    """(mean step, overhead per step, of which the controller's get/set calls, initialisation),
-    all in s, of a Gauss-Seidel run; the step is the loop's wall time (instantiation and
-    initialisation excluded) per step. The controller's fmi2Get/SetReal and fmi2GetBoolean go
-    through pythonfmu into Python, so they are timed apart from the master's own work."""
-    step_acc, io_acc = [0.0], [0.0]
-    wrapped = [(session.plant, "fmi2DoStep", step_acc), (session.controller, "fmi2DoStep", step_acc)]
-    wrapped += [(session.controller, n, io_acc) for n in ("fmi2SetReal", "fmi2GetReal", "fmi2GetBoolean")]
-    raw = [(f, n, f.fn[n]) for f, n, _ in wrapped]
-    n_io = 3  # timed controller get/set calls per step (set inputs, get outputs, get ready)
+    """(mean step, overhead per step, controller doStep, plant doStep, initialisation), all in s,
+    of a Gauss-Seidel run with the C inner loop; the step is the loop's wall time per
+    communication step (instantiation and initialisation excluded). The C loop times the two
+    fmi2DoStep calls itself (``CosimSession.step_timing``); the clock's own cost is subtracted."""
+    import numpy as np
+
+    session.step_timing = acc = np.zeros(3)
     try:
-        for f, n, acc in wrapped:
-            f.fn[n] = _timed(f.fn[n], acc)
-        session.run(ctrl, plant, t_end=t_end, x0=sc.x0, solver_step=sc.solver_step)
+        session.run(ctrl, plant, t_end=t_end, x0=sc.x0, solver_step=sc.solver_step, loop="compiled")
     finally:
-        for f, n, fn in raw:
-            f.fn[n] = fn
+        session.step_timing = None
     tm = session.last_timing
     steps = tm["comm_steps"]
-    wall = tm["loop_s"]
-    timer = _timer_cost()
-    per_step = wall / steps - (2 + n_io) * timer
-    io = io_acc[0] / steps
-    over = (wall - step_acc[0]) / steps - (2 + n_io) * timer
-    return per_step, over, io, tm["init_s"]
+    clock = acc[2]  # one clock pair; two per step
+    per_step = tm["loop_s"] / steps - 2 * clock
+    c_step, p_step = acc[0] / steps - clock, acc[1] / steps - clock
+    return per_step, per_step - c_step - p_step, c_step, p_step, tm["init_s"]
 
 
 def main(argv=None) -> int:
@@ -117,14 +89,13 @@ def main(argv=None) -> int:
         print(f"{Ts * 1e3:7.0f} {'all modes':<18} {sel[0][2]:7.0f} {sum(r[3] for r in sel):11.2f} "
               f"{'':>7} {sum(r[5] for r in sel):13.2f}")
     print()
-    print(f"{'Ts [ms]':>7} {'step [us]':>10} {'overhead [us]':>14} {'overhead / step':>16} "
-          f"{'ctrl get/set [us]':>18} {'master own / step':>18} {'init [ms]':>10}   "
-          f"(mode {ov_mode}, Gauss-Seidel)")
-    for Ts, step, over, io, init in ov:
-        print(f"{Ts * 1e3:7.0f} {step * 1e6:10.1f} {over * 1e6:14.1f} {over / step:16.1%} "
-              f"{io * 1e6:18.1f} {(over - io) / step:18.1%} {init * 1e3:10.1f}")
-    print("overhead = everything but the two fmi2DoStep calls; ctrl get/set = the controller's "
-          "fmi2SetReal, fmi2GetReal, fmi2GetBoolean (pythonfmu, into Python); master own = the rest")
+    print(f"{'Ts [ms]':>7} {'step [us]':>10} {'ctrl doStep':>12} {'plant doStep':>13} "
+          f"{'overhead [us]':>14} {'overhead / step':>16} {'init [ms]':>10}   (mode {ov_mode}, Gauss-Seidel)")
+    for Ts, step, over, c_step, p_step, init in ov:
+        print(f"{Ts * 1e3:7.0f} {step * 1e6:10.2f} {c_step * 1e6:12.2f} {p_step * 1e6:13.2f} "
+              f"{over * 1e6:14.2f} {over / step:16.1%} {init * 1e3:10.1f}")
+    print("overhead = everything but the two fmi2DoStep calls (the controller's and the plant's "
+          "get/set, recording, the loop)")
     print(f"\nwhole benchmark: {total:.1f} s")
     if tmp is not None:
         tmp.cleanup()
