@@ -4,6 +4,9 @@ from __future__ import annotations
 import csv
 import json
 import math
+import multiprocessing
+import os
+from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -11,7 +14,7 @@ import numpy as np
 from . import plots
 from .metrics import METRIC_KEYS
 
-__all__ = ["write_csv", "write_outputs"]
+__all__ = ["write_csv", "write_outputs", "render_figures"]
 
 
 def write_csv(data: dict, path: Path) -> Path:
@@ -59,6 +62,31 @@ def _auto_line(key: str, a: dict) -> str:
             f" s of a {a['warmup_s']:g} s warm-up with predictor estimate")
 
 
+def _call(job):
+    fn, args, kwargs = job
+    return fn(*args, **kwargs)
+
+
+def render_figures(jobs: list, while_rendering=None) -> list[Path]:
+    """Run the figure jobs ``(plot function, args, kwargs)``; return their paths in order.
+
+    On a machine with more than one core they are drawn in forked worker processes (at most
+    two, the heaviest first), and ``while_rendering()`` runs in this process meanwhile (the CSV
+    files); otherwise, or in a daemonic process (a Dask worker), one after the other.
+    """
+    parallel = (len(jobs) > 1 and (os.cpu_count() or 1) > 1 and not multiprocessing.current_process().daemon
+                and "fork" in multiprocessing.get_all_start_methods())
+    if not parallel:
+        if while_rendering is not None:
+            while_rendering()
+        return [_call(j) for j in jobs]
+    with ProcessPoolExecutor(max_workers=2, mp_context=multiprocessing.get_context("fork")) as pool:
+        futures = [pool.submit(_call, j) for j in jobs]
+        if while_rendering is not None:
+            while_rendering()
+        return [f.result() for f in futures]
+
+
 def write_outputs(out: Path, scenario, records: dict, metrics: dict, errors: dict,
                   *, engine: str, timings: dict) -> dict:
     """Write everything under ``out``; return the metrics document."""
@@ -67,8 +95,10 @@ def write_outputs(out: Path, scenario, records: dict, metrics: dict, errors: dic
     doc = {"scenario": scenario.name, "engine": engine, "settings": scenario.settings(),
            "modes": metrics, "errors": errors, "wall_time_s": timings}
     (out / "metrics.json").write_text(json.dumps(_jsonable(doc), indent=2) + "\n")
-    for key, data in records.items():
-        write_csv(data, out / f"{key.replace('/', '_')}.csv")
+
+    def write_csvs():
+        for key, data in records.items():
+            write_csv(data, out / f"{key.replace('/', '_')}.csv")
 
     figs = []
     lo = scenario.metrics_from
@@ -79,9 +109,9 @@ def write_outputs(out: Path, scenario, records: dict, metrics: dict, errors: dic
         groups.setdefault(label, {})[key] = records[key]
     for label, recs in groups.items():
         suffix = f"_{label.replace('=', '').replace('/', '_')}" if label else ""
-        figs.append(plots.plot_angles(recs, out / f"angles{suffix}.png"))
-        figs.append(plots.plot_disturbance(recs, out / f"disturbance{suffix}.png",
-                                           window=(lo, min(hi, lo + 3.0))))
+        figs.append((plots.plot_angles, (recs, out / f"angles{suffix}.png"), {}))
+        figs.append((plots.plot_disturbance, (recs, out / f"disturbance{suffix}.png"),
+                     {"window": (lo, min(hi, lo + 3.0))}))
         att = next((k for k in recs if k.endswith("attractor")), None)
         if att is not None:
             ctrl = dict(scenario.controller)
@@ -89,10 +119,11 @@ def write_outputs(out: Path, scenario, records: dict, metrics: dict, errors: dic
             lag = int(round(float(ctrl.get("tau", 0.08)) / Ts))
             d = recs[att]
             sel = d["time"] >= lo
-            figs.append(plots.plot_attractor(d["d_est1"][sel], lag, out / f"attractor{suffix}.png",
-                                             title=f"reconstructed attractor of d_est1 "
-                                                   f"({att}, q = 3, lag = {lag} samples)"))
-        figs.append(plots.plot_metric_bars({k: metrics[k] for k in recs}, out / f"metrics{suffix}.png"))
+            figs.append((plots.plot_attractor, (d["d_est1"][sel], lag, out / f"attractor{suffix}.png"),
+                         {"title": f"reconstructed attractor of d_est1 ({att}, q = 3, lag = {lag} samples)"}))
+        figs.append((plots.plot_metric_bars, ({k: metrics[k] for k in recs}, out / f"metrics{suffix}.png"),
+                     {}))
+    figs = render_figures(figs, write_csvs)
 
     lines = [f"# Scenario `{scenario.name}`", "",
              f"Engine: `{engine}`; master: `{scenario.master}`; {scenario.t_end:g} s per run, "

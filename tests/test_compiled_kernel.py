@@ -1,0 +1,145 @@
+"""The compiled per-sample path (dobcore._ckernel via dobcore.compiled) against the Python
+controller (dobcore.controller.Controller): two implementations of one algorithm.
+
+Where the arithmetic is scalar and in the same order (observer, references, PD, none/estimate/
+linear) the outputs must be bit-identical; the attractor predictor's matrix sums and neighbour
+order differ from numpy's at rounding level, so there the bound is relative to the signal.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+import pickle
+
+import numpy as np
+import pytest
+
+from dobcore.compiled import EXCHANGE_SIZE, CompiledController, kernel_available
+from dobcore.controller import Controller, make_controller
+from dobcore.errors import InputError, ParameterError
+from dobcore.params import AttractorParams, ControllerParams
+
+pytestmark = pytest.mark.skipif(not kernel_available(), reason="kernel not built (attractor-dob build)")
+
+TS = 0.01
+
+
+def measurements(n: int):
+    """A quasi-periodic measurement that fills the library and keeps the predictor busy."""
+    t = np.arange(n) * TS
+    th1 = 0.3 * np.sin(2 * np.pi * 0.7 * t) + 0.01 * np.sin(2 * np.pi * 3.1 * t)
+    th2 = np.sin(2 * np.pi * 0.45 * t) + 0.5 * np.sin(2 * np.pi * 1.3 * t)
+    return np.column_stack([th1, th2, np.gradient(th1, TS), np.gradient(th2, TS)])
+
+
+def both(params: ControllerParams, n: int = 3000):
+    a, b = Controller(params), CompiledController(params)
+    out_a, out_b = [], []
+    for row in measurements(n).tolist():
+        out_a.append(dataclasses.astuple(a.sample(*row)))
+        out_b.append(dataclasses.astuple(b.sample(*row)))
+    return np.array(out_a, float), np.array(out_b, float), a, b
+
+
+@pytest.mark.parametrize("kind", ["none", "estimate", "linear"])
+@pytest.mark.parametrize("ref_source", ["internal", "input"])
+def test_scalar_paths_are_bit_identical(kind, ref_source):
+    p = ControllerParams(predictor=kind, ref_source=ref_source, actuated2=True, kp2=100.0)
+    a, b, *_ = both(p, 1500)
+    assert np.array_equal(a, b)
+    assert np.abs(a[:, 0]).max() > 0.1  # torques were computed, not all clipped or zero
+
+
+@pytest.mark.parametrize("extra", [{}, {"search": "exact"}, {"solver": "lstsq"}, {"q": 2, "N": 6}, {"q": 5}, {"expansion": "nearest"},
+                                   {"gate": 0.0, "shrink_to": "zero"}, {"ridge": 0.0, "solver": "lstsq"}],
+                         ids=lambda e: ",".join(f"{k}={v}" for k, v in e.items()) or "default")
+def test_attractor_predictions_agree_to_rounding(extra):
+    p = ControllerParams(predictor="attractor", attractor=dataclasses.replace(AttractorParams(), **extra))
+    a, b, ca, cb = both(p)
+    assert ca.predictor_ready and cb.predictor_ready  # the predictor was on
+    scale = np.abs(a[:, 4]).max()
+    assert scale > 1.0
+    assert np.max(np.abs(a - b)) <= 1e-7 * scale, np.max(np.abs(a - b))
+    # the predictor's own output differs from the plain estimate: the comparison covers it
+    assert np.max(np.abs(a[:, 4] - a[:, 2])) > 1e-3 * scale
+
+
+def test_q1_agrees_until_rounding_is_amplified():
+    """q = 1 fits a slope through near-equal neighbour values; fed back through u(k-1) into the
+    observer, a rounding difference grows (measured: first departure above 1e-9 near sample
+    270, 60 samples after the predictor switched on). Up to there the two agree."""
+    p = ControllerParams(attractor=AttractorParams(q=1, N=4))
+    a, b, ca, cb = both(p, 260)
+    assert ca.predictor_ready and cb.predictor_ready
+    assert np.max(np.abs(a - b)) <= 1e-9 * np.abs(a[:, 4]).max()
+
+
+def test_literal_form_agrees_to_rounding():
+    a, b, *_ = both(ControllerParams(predictor="attractor_literal"))
+    assert np.max(np.abs(a - b)) <= 1e-7 * np.abs(a[:, 4]).max()
+
+
+@pytest.mark.parametrize("predictor", ["attractor", "estimate"])
+def test_closed_loop_reference_runs_agree(predictor):
+    from harness.reference_loop import run_reference_loop
+
+    a = run_reference_loop(ControllerParams(predictor=predictor, backend="python"), t_end=20.0)
+    b = run_reference_loop(ControllerParams(predictor=predictor, backend="compiled"), t_end=20.0)
+    assert np.max(np.abs(a["theta1"] - b["theta1"])) < 1e-12
+    assert np.max(np.abs(a["tau1"] - b["tau1"])) < 1e-9
+
+
+def test_run_on_a_buffer_equals_repeated_samples():
+    p = ControllerParams()
+    a, b = CompiledController(p), CompiledController(p)
+    buf = np.zeros(EXCHANGE_SIZE)
+    for k, row in enumerate(measurements(600).tolist()):
+        buf[:4] = row
+        n = 1 + k % 3
+        assert a.run(buf, n) == n
+        for _ in range(n):
+            last = dataclasses.astuple(b.sample(*row))
+        assert list(buf[6:]) == [float(v) for v in last]
+    assert a.k == b.k
+
+
+def test_pickled_state_continues_bit_for_bit_and_refuses_other_parameters():
+    rows = measurements(2500).tolist()
+    c = CompiledController(ControllerParams())
+    for row in rows[:1500]:
+        c.sample(*row)
+    copy = pickle.loads(pickle.dumps(c))
+    assert copy.k == c.k and copy.library_count(0) == c.library_count(0)
+    for row in rows[1500:]:
+        assert c.sample(*row) == copy.sample(*row)
+    other = CompiledController(ControllerParams(attractor=AttractorParams(library_size=4000)))
+    with pytest.raises(ValueError, match="other parameters"):
+        other._kernel.set_state(c._kernel.state())
+
+
+@pytest.mark.parametrize("index,name", [(0, "theta1"), (3, "omega2"), (4, "theta1_ref")])
+def test_non_finite_input_is_an_input_error_and_changes_nothing(index, name):
+    rows = measurements(400).tolist()
+    c, ref = CompiledController(ControllerParams()), CompiledController(ControllerParams())
+    for row in rows[:300]:
+        c.sample(*row)
+        ref.sample(*row)
+    bad = rows[300] + [0.0, 0.0]
+    bad[index] = math.nan
+    with pytest.raises(InputError, match=f"input {name} = nan is not allowed: a finite number \\(sample 300"):
+        c.sample(*bad)
+    buf = np.zeros(EXCHANGE_SIZE)
+    buf[:6] = bad
+    with pytest.raises(InputError, match=name):
+        c.run(buf, 2)
+    assert c.k == 300
+    assert c.sample(*rows[300]) == ref.sample(*rows[300])
+
+
+def test_kernel_limits_and_backend_choice():
+    with pytest.raises(ParameterError, match="q = 40"):
+        CompiledController(ControllerParams(attractor=AttractorParams(q=40, N=41, library_size=5000)))
+    assert isinstance(make_controller(ControllerParams(backend="python")), Controller)
+    assert isinstance(make_controller(ControllerParams()), CompiledController)
+    with pytest.raises(ParameterError, match="backend = 'fortran' is not allowed"):
+        make_controller(ControllerParams(backend="fortran"))
