@@ -18,7 +18,7 @@ def _run(args) -> int:
     try:
         s = run_sweep(args.spec, args.out, scheduler=args.scheduler, workers=args.workers,
                       resume=args.resume, max_points=args.max_points,
-                      dist=args.dist)
+                      dist=args.dist, batch=args.batch)
     except (SweepError, ScenarioError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
@@ -42,4 +42,7 @@ def register(sub) -> None:
                    help="refuse specs with more runs than this (default: %(default)s)")
     p.add_argument("--dist", help="folder with the FMUs for the harness engine (default: the "
                                    "spec's sweep.dist, else dist/)")
+    p.add_argument("--batch", type=int, default=None,
+                   help="points per Dask task (default: about four tasks per worker, at most 16 "
+                        "points a task)")
     p.set_defaults(func=_run)

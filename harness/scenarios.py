@@ -303,8 +303,24 @@ def load_scenario(name_or_path: str, assignments=()) -> Scenario:
     if not path.is_file():
         raise ScenarioError(f"scenario {name_or_path!r}: neither a built-in scenario "
                             f"({', '.join(known)}) nor a TOML file")
-    try:
-        data = tomllib.loads(path.read_text())
-    except tomllib.TOMLDecodeError as exc:
-        raise ScenarioError(f"{path}: not valid TOML: {exc}") from None
-    return from_dict(apply_set(data, assignments))
+    return from_dict(apply_set(_read_toml(path), assignments))
+
+
+#: parsed scenario files by (path, modification time, size): a sweep worker loads the same base
+#: scenario for every point (apply_set copies before it changes anything)
+_PARSED: dict[tuple, dict] = {}
+
+
+def _read_toml(path: Path) -> dict:
+    st = path.stat()
+    key = (str(path.resolve()), st.st_mtime_ns, st.st_size)
+    data = _PARSED.get(key)
+    if data is None:
+        try:
+            data = tomllib.loads(path.read_text())
+        except tomllib.TOMLDecodeError as exc:
+            raise ScenarioError(f"{path}: not valid TOML: {exc}") from None
+        if len(_PARSED) > 64:
+            _PARSED.clear()
+        _PARSED[key] = data
+    return data

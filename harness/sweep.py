@@ -372,7 +372,9 @@ def run_point(task: Task) -> dict:
                 scenario = load_scenario(task.base, task.assignments + (
                     f"scenario.modes={_toml_value([task.mode])}",))
                 (_, mode, ctrl, plant), = list(scenario.runs())
+                t_cosim = time.perf_counter()
                 res, ctrl = _run_one(task, scenario, ctrl, plant)
+                row["cosim_time"] = time.perf_counter() - t_cosim
                 p = params_from_values(ctrl)
                 m = compute_metrics(res.data, metrics_from=scenario.metrics_from,
                                     t_end=scenario.t_end, ref_freq=p.ref_freq1,
@@ -395,6 +397,20 @@ def run_point(task: Task) -> dict:
         row["error"] = f"{type(exc).__name__}: {exc}"
     row["wall_time"] = time.perf_counter() - t0
     return row
+
+
+def run_points(tasks: list[Task]) -> list[dict]:
+    """Run a batch of points one after the other on this worker; one row each (never raises
+    for a failed point: see :func:`run_point`)."""
+    return [run_point(t) for t in tasks]
+
+
+def batch_size(n_points: int, n_workers: int) -> int:
+    """Points per Dask task when the caller does not say: enough tasks for about four per
+    worker (load balance, progress), at most 16 points a task. A task costs the scheduler a
+    few milliseconds (measured: with one point a task, 24 points of 28 ms each took 71% more
+    wall time on one worker than alone), which a batch shares."""
+    return max(1, min(16, n_points // (4 * max(1, n_workers))))
 
 
 def _runner(task: Task, scenario):
@@ -426,7 +442,7 @@ def _run_one(task: Task, scenario, ctrl, plant):
 
 def _base_row(task: Task) -> dict:
     row = {"key": task.key, "point": task.point, "mode": task.mode, "status": "failed",
-           "error": "", "wall_time": math.nan, "worker": "", "seed": task.seed,
+           "error": "", "wall_time": math.nan, "cosim_time": math.nan, "worker": "", "seed": task.seed,
            "sample": task.sample, "assignments": json.dumps(list(task.assignments))}
     row.update(task.settings)
     row.update({k: math.nan for k in METRIC_KEYS})
@@ -551,7 +567,7 @@ def _check_fmus(dist: str) -> None:
 def run_sweep(spec_path, out, *, scheduler: str | None = None, workers: int | None = None,
               resume: bool = False, max_points: int = DEFAULT_MAX_POINTS, client=None,
               progress: bool = True, max_new_points: int | None = None,
-              plots: bool = True, dist=None) -> dict:
+              plots: bool = True, dist=None, batch: int | None = None) -> dict:
     """Run a sweep; return a summary dict. Everything is checked before any point runs.
 
     ``dist``: the folder with the FMUs for the harness engine (overrides the spec's
@@ -560,7 +576,9 @@ def run_sweep(spec_path, out, *, scheduler: str | None = None, workers: int | No
 
     ``client``: an existing ``distributed.Client`` (tests); ``max_new_points``: stop after
     that many new rows have arrived (simulates an interrupted sweep; in-flight points are
-    cancelled).
+    cancelled). ``batch``: points per Dask task (default :func:`batch_size`); the rows of a
+    task are written when it completes, so an interrupted sweep loses at most the points of the
+    tasks in flight.
     """
     from distributed import as_completed
     from tqdm import tqdm
@@ -586,38 +604,49 @@ def run_sweep(spec_path, out, *, scheduler: str | None = None, workers: int | No
     wanted = {t.key for t in tasks}
     existing = [r for r in existing if r["key"] in wanted]
     settings_cols = list(dict.fromkeys(k for t in tasks for k in t.settings))
-    columns = ["key", "point", "mode", "status", "error", "wall_time", "worker", "seed",
+    columns = ["key", "point", "mode", "status", "error", "wall_time", "cosim_time", "worker", "seed",
                "sample", "assignments"] + settings_cols + list(METRIC_KEYS)
     own_client = client is None
     if own_client:
         client = make_client(scheduler, workers)
     out.mkdir(parents=True, exist_ok=True)
+    if batch is not None and (isinstance(batch, bool) or not isinstance(batch, int) or batch < 1):
+        raise SweepError(f"--batch {batch!r}: a whole number of points per task >= 1")
     table = _Table(out, columns, existing)
     n_failed = 0
     n_new = 0
+    size = batch or 1
     t_start = time.perf_counter()
     interrupted = False
     try:
         run_id = uuid.uuid4().hex[:8]
-        futures = [client.submit(run_point, t, key=f"sweep-{t.key}-{run_id}", pure=False)
-                   for t in todo]
-        by_future = dict(zip(futures, todo))
+        size = batch or batch_size(len(todo), len(client.scheduler_info().get("workers", {})))
+        batches = [todo[i:i + size] for i in range(0, len(todo), size)]
+        futures = [client.submit(run_points, b, key=f"sweep-{b[0].key}-{len(b)}-{run_id}",
+                                 pure=False) for b in batches]
+        by_future = dict(zip(futures, batches))
         bar = tqdm(total=len(todo), desc="sweep", unit="pt", disable=not progress)
         ac = as_completed(futures)
         for fut in ac:
-            task = by_future[fut]
+            tasks_done = by_future[fut]
             try:
-                row = fut.result()
+                rows = fut.result()
             except Exception as exc:   # a lost worker, an unpicklable result...
-                row = _base_row(task)
-                row["error"] = f"{type(exc).__name__}: {exc}"
-            table.add(row)
-            n_new += 1
-            n_failed += row["status"] != "ok"
-            bar.update(1)
-            bar.set_postfix(failed=n_failed, refresh=False)
-            if max_new_points is not None and n_new >= max_new_points:
-                interrupted = True
+                rows = []
+                for task in tasks_done:
+                    row = _base_row(task)
+                    row["error"] = f"{type(exc).__name__}: {exc}"
+                    rows.append(row)
+            for row in rows:
+                table.add(row)
+                n_new += 1
+                n_failed += row["status"] != "ok"
+                bar.update(1)
+                bar.set_postfix(failed=n_failed, refresh=False)
+                if max_new_points is not None and n_new >= max_new_points:
+                    interrupted = True
+                    break
+            if interrupted:
                 client.cancel([f for f in futures if not f.done()])
                 break
         bar.close()
@@ -631,7 +660,7 @@ def run_sweep(spec_path, out, *, scheduler: str | None = None, workers: int | No
     elapsed = time.perf_counter() - t_start
     summary = {"rows": len(table.rows), "new": n_new, "skipped": len(tasks) - len(todo),
                "failed_new": n_failed, "elapsed": elapsed,
-               "rate": n_new / elapsed if elapsed > 0 else math.nan,
+               "rate": n_new / elapsed if elapsed > 0 else math.nan, "batch": size,
                "interrupted": interrupted, "out": str(out)}
     if plots and not interrupted:
         from .sweep_plots import write_plots_and_report

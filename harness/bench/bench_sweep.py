@@ -16,7 +16,15 @@ so its imports and FMU extraction are not counted).
   co-simulations slowing each other down;
 - the same in CPU time: the CPU time of the worker processes and of this process (client and
   scheduler) over the sweep, against the CPU time of the points alone: what the sweep machinery
-  itself costs, less sensitive to the load of a shared machine than the wall time.
+  itself costs, less sensitive to the load of a shared machine than the wall time;
+- per point and per sweep apart: each repeat also sweeps ``--points / --scale`` points, so that
+  the marginal cost of a point, (wall(P) - wall(P/scale)) / (P - P/scale), separates from the
+  fixed cost of a sweep (tables opened and written, tasks submitted and collected); the
+  per-point overhead is that marginal cost x workers / (alone time per point) - 1;
+- in the same run: wall time x workers / (the sum of the rows' ``cosim_time``, the time each
+  point spent inside the co-simulation on its worker) - 1. It compares the sweep with its own
+  co-simulations, so the machine's drift between separate runs (identical co-simulations took
+  27..42 ms of CPU from one minute to the next here) does not enter it.
 """
 from __future__ import annotations
 
@@ -79,7 +87,9 @@ def _alone_elsewhere(dist: Path, points: int, t_end: float) -> tuple[float, floa
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--dist", help="folder with the built FMUs (default: build into a temp folder)")
-    ap.add_argument("--points", type=int, default=24)
+    ap.add_argument("--points", type=int, default=96)
+    ap.add_argument("--scale", type=int, default=4,
+                    help="also sweep points / scale points, for the marginal cost of a point")
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--t-end", type=float, default=20.0)
     ap.add_argument("--alone", action="store_true",
@@ -100,6 +110,9 @@ def main(argv=None) -> int:
         build_all(dist, quiet=True)
     spec = root / "spec.toml"
     spec.write_text(_spec_text(args.points, args.t_end))
+    small_n = max(1, args.points // args.scale)
+    small = root / "small.toml"
+    small.write_text(_spec_text(small_n, args.t_end))
     clients, warm = {}, {}
     try:
         for workers in (1, 2):
@@ -113,10 +126,15 @@ def main(argv=None) -> int:
         # one repeat = the points alone, then swept with 1 and with 2 workers, back to back,
         # so that the machine's load drifts alike over the three; ratios are per repeat
         rows = {1: [], 2: []}
+        marginal = {1: [], 2: []}
+        in_run = {1: [], 2: []}
         alone = []
         for r in range(args.repeats):
             alone.append(_alone_elsewhere(dist, args.points, args.t_end))
+            per_point = alone[-1][0] / args.points
             for workers, client in clients.items():
+                s_small = run_sweep(small, root / f"s{workers}r{r}", client=client, progress=False,
+                                    plots=False, dist=dist)
                 cpu0 = _sweep_cpu(client)
                 s = run_sweep(spec, root / f"w{workers}r{r}", client=client, progress=False,
                               plots=False, dist=dist)
@@ -124,6 +142,12 @@ def main(argv=None) -> int:
                 assert s["new"] == args.points and s["failed_new"] == 0, s
                 rows[workers].append((s["elapsed"], s["elapsed"] * workers / alone[-1][0] - 1.0,
                                       cpu / alone[-1][1] - 1.0))
+                m = (s["elapsed"] - s_small["elapsed"]) / (args.points - small_n)
+                fixed = s_small["elapsed"] - small_n * m
+                marginal[workers].append((m * workers / per_point - 1.0, fixed, s["batch"]))
+                import pandas as pd
+                cosim = pd.read_csv(root / f"w{workers}r{r}" / "results.csv")["cosim_time"].sum()
+                in_run[workers].append(s["elapsed"] * workers / cosim - 1.0)
     finally:
         for client in clients.values():
             cluster = client.cluster
@@ -148,6 +172,17 @@ def main(argv=None) -> int:
               + ", ".join(f"{o:.0%}/{c:.0%}" for _, o, c in rows[workers]))
     print("overhead (CPU): CPU time of the worker processes and of the client/scheduler process "
           "over the sweep, against the CPU time of the points alone")
+    print(f"\nper point and per sweep apart (sweeps of {small_n} and {args.points} points):")
+    print(f"{'workers':>7} {'points/task':>12} {'overhead per point':>19} {'fixed per sweep [s]':>20}"
+          f"  per repeat")
+    for workers in (1, 2):
+        ms = marginal[workers]
+        print(f"{workers:7d} {ms[-1][2]:12d} {med(o for o, _, _ in ms):19.1%} "
+              f"{med(f for _, f, _ in ms):20.3f}  " + ", ".join(f"{o:.0%}/{f:.2f} s" for o, f, _ in ms))
+    print("\noverhead in the same run (wall x workers / sum of the points' cosim_time - 1):")
+    for workers in (1, 2):
+        print(f"{workers:7d} workers {med(in_run[workers]):8.1%}  per repeat "
+              + ", ".join(f"{o:.1%}" for o in in_run[workers]))
     print(f"scaling efficiency 1 -> 2 workers: {rate[2] / (2 * rate[1]):.0%}")
     tmp.cleanup()
     return 0
