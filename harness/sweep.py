@@ -109,6 +109,9 @@ class Task:
     engine: str
     dist: str | None
     timeout: float | None
+    #: the point's scenario as :func:`expand` loaded and checked it (every mode), so that a
+    #: worker need not parse it again; None: loaded from ``base`` + ``assignments``
+    scenario: object = field(default=None, compare=False, repr=False)
 
 
 # -- spec ---------------------------------------------------------------------------------------
@@ -300,13 +303,13 @@ def expand(spec: SweepSpec, max_points: int = DEFAULT_MAX_POINTS) -> list[Task]:
                 settings.update(_draw(spec, sample))
             assigns = tuple(head + fixed + [f"{k}={_toml_value(v)}" for k, v in settings.items()])
             try:
-                load_scenario(spec.base, assigns)
+                scenario = load_scenario(spec.base, assigns)
             except ScenarioError as exc:
                 raise SweepError(f"point {point} ({_describe(settings)}): {exc}") from None
             for mode in spec.modes:
                 tasks.append(Task(point_key(spec, settings, mode), point, mode, settings,
                                   assigns, spec.seed if sample is not None else None, sample,
-                                  spec.base, spec.engine, spec.dist, spec.timeout))
+                                  spec.base, spec.engine, spec.dist, spec.timeout, scenario))
             point += 1
     return tasks
 
@@ -369,8 +372,11 @@ def run_point(task: Task) -> dict:
     try:
         try:
             with wd:
-                scenario = load_scenario(task.base, task.assignments + (
-                    f"scenario.modes={_toml_value([task.mode])}",))
+                if task.scenario is not None:  # as expand() loaded it: the same as the line below
+                    scenario = dataclasses.replace(task.scenario, modes=(task.mode,))
+                else:
+                    scenario = load_scenario(task.base, task.assignments + (
+                        f"scenario.modes={_toml_value([task.mode])}",))
                 (_, mode, ctrl, plant), = list(scenario.runs())
                 t_cosim = time.perf_counter()
                 res, ctrl = _run_one(task, scenario, ctrl, plant)

@@ -208,3 +208,19 @@ def test_auto_mode_in_a_sweep_equals_run_alone(tmp_path, client):
     sc = load_scenario("paper", json.loads(row["assignments"]) + ['scenario.modes=["auto"]'])
     alone = run_scenario(sc, tmp_path / "alone", engine="reference", progress=False)["modes"]["auto"]
     assert row["theta1_rms_error"] == alone["theta1_rms_error"]
+
+
+def test_a_task_carries_the_scenario_its_worker_would_load(tmp_path):
+    """run_point uses the scenario expand() checked instead of parsing it again: it must be the
+    one that base + assignments + that mode give."""
+    import dataclasses
+
+    from harness.scenarios import load_scenario
+    from harness.sweep import _toml_value, expand, load_spec
+
+    tasks = expand(load_spec(_spec(tmp_path, SPEC6)))
+    assert len(tasks) == 6
+    for t in tasks:
+        mine = dataclasses.replace(t.scenario, modes=(t.mode,))
+        loaded = load_scenario(t.base, t.assignments + (f"scenario.modes={_toml_value([t.mode])}",))
+        assert mine == loaded and list(mine.runs()) == list(loaded.runs())
