@@ -43,6 +43,6 @@ def register(sub) -> None:
     p.add_argument("--dist", help="folder with the FMUs for the harness engine (default: the "
                                    "spec's sweep.dist, else dist/)")
     p.add_argument("--batch", type=int, default=None,
-                   help="points per Dask task (default: about four tasks per worker, at most 16 "
-                        "points a task)")
+                   help="points per Dask task (default: tasks of a quarter of a worker's share of "
+                        "the points left, 16 at most, shrinking to 1 toward the end)")
     p.set_defaults(func=_run)

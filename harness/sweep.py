@@ -411,12 +411,25 @@ def run_points(tasks: list[Task]) -> list[dict]:
     return [run_point(t) for t in tasks]
 
 
-def batch_size(n_points: int, n_workers: int) -> int:
-    """Points per Dask task when the caller does not say: enough tasks for about four per
-    worker (load balance, progress), at most 16 points a task. A task costs the scheduler a
-    few milliseconds (measured: with one point a task, 24 points of 28 ms each took 71% more
-    wall time on one worker than alone), which a batch shares."""
-    return max(1, min(16, n_points // (4 * max(1, n_workers))))
+def batch_sizes(n_points: int, n_workers: int, most: int = 16) -> list[int]:
+    """Points per Dask task when the caller does not say (guided self-scheduling): each task
+    takes about a quarter of a worker's share of what is left, at most ``most`` points and at
+    least one, so the tasks shrink toward the end and the workers finish together.
+
+    A task costs the scheduler a few milliseconds, which a batch shares (measured: with one
+    point a task, 24 points of 28 ms each took 71% more wall time on one worker than alone); a
+    last task of many points would leave the other workers idle while it runs (with fixed
+    batches of 12, the overhead with 2 workers ranged over 7..19%).
+
+    >>> batch_sizes(96, 2)[:4], sum(batch_sizes(96, 2)), batch_sizes(96, 2)[-3:]
+    ([12, 11, 10, 8], 96, [1, 1, 1])
+    """
+    sizes, left, w = [], int(n_points), max(1, int(n_workers))
+    while left > 0:
+        size = max(1, min(most, -(-left // (4 * w))))
+        sizes.append(size)
+        left -= size
+    return sizes
 
 
 def _runner(task: Task, scenario):
@@ -582,7 +595,7 @@ def run_sweep(spec_path, out, *, scheduler: str | None = None, workers: int | No
 
     ``client``: an existing ``distributed.Client`` (tests); ``max_new_points``: stop after
     that many new rows have arrived (simulates an interrupted sweep; in-flight points are
-    cancelled). ``batch``: points per Dask task (default :func:`batch_size`); the rows of a
+    cancelled). ``batch``: points per Dask task (default :func:`batch_sizes`); the rows of a
     task are written when it completes, so an interrupted sweep loses at most the points of the
     tasks in flight.
     """
@@ -626,8 +639,14 @@ def run_sweep(spec_path, out, *, scheduler: str | None = None, workers: int | No
     interrupted = False
     try:
         run_id = uuid.uuid4().hex[:8]
-        size = batch or batch_size(len(todo), len(client.scheduler_info().get("workers", {})))
-        batches = [todo[i:i + size] for i in range(0, len(todo), size)]
+        sizes = ([batch] * -(-len(todo) // batch) if batch else
+                 batch_sizes(len(todo), len(client.scheduler_info().get("workers", {}))))
+        batches, start = [], 0
+        for size in sizes:
+            if start < len(todo):
+                batches.append(todo[start:start + size])
+            start += size
+        size = max(sizes, default=1)
         futures = [client.submit(run_points, b, key=f"sweep-{b[0].key}-{len(b)}-{run_id}",
                                  pure=False) for b in batches]
         by_future = dict(zip(futures, batches))
