@@ -1,5 +1,6 @@
 """Benchmark of the co-simulation harness: wall time and real-time factor per mode against the
-plain-Python reference loop in the same run, and the master's per-step overhead.
+pure-Python reference loop (plant and controller in Python, ``backend = "python"``) in the same
+run, and the master's per-step overhead.
 
     python -m harness.bench.bench_harness [--dist DIR] [--t-end 60] [--t-end-1ms 10] [--modes ...]
 
@@ -70,8 +71,9 @@ def main(argv=None) -> int:
                 r = s.run(c, p, t_end=t_end, x0=sc.x0, solver_step=sc.solver_step)
                 w_h = time.perf_counter() - t0
                 t0 = time.perf_counter()
-                run_reference_loop(params_from_values(c), plant_params(p), t_end=t_end,
-                                   solver_step=sc.solver_step, x0=sc.x0)
+                # the pure-Python loop: plant and controller both in Python (backend python)
+                run_reference_loop(params_from_values(dict(c, backend="python")), plant_params(p),
+                                   t_end=t_end, solver_step=sc.solver_step, x0=sc.x0)
                 w_r = time.perf_counter() - t0
                 rows.append((Ts, mode, t_end, w_h, t_end / w_h, w_r, t_end / w_r, r.error))
         ov_mode, c, p = next(((m, c, p) for m, c, p in runs if m == "attractor"), runs[0])

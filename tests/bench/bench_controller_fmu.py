@@ -5,7 +5,10 @@
 Builds, into a temp dir:
   - the controller FMU with the project's build step (harness.cmd_build.build_controller: loader with the
     error_status check),
-  - the same controller FMU without the check (build_controller_fmu(..., error_status_vr=None)),
+  - the same controller FMU without the check (build_controller_fmu(..., error_status_vr=None), with the
+    loader's exchange buffer as built),
+  - the controller FMU as built with the parameter backend = python (the per-sample path in Python instead of
+    the compiled kernel), for the ratio of the two in one run,
   - a trivial pythonfmu slave (one Real input, one Real output, do_step copies it) with a script name unique
     to this benchmark, with pythonfmu's own builder (the floor) and through the loader.
 The controller runs the attractor predictor with library_size 10000, q 3, N 16 and is fed a periodic synthetic
@@ -90,7 +93,8 @@ def main(argv=None) -> int:
         t0 = time.perf_counter()
         checked = build_controller(tmp / "checked")
         unchecked = build_controller_fmu(CONTROLLER_SCRIPT, [CORE_PACKAGE], tmp / "unchecked",
-                                         model_description_patch=patch_model_description, error_status_vr=None)
+                                         model_description_patch=patch_model_description, error_status_vr=None,
+                                         exchange_module="dobcore.exchange")
         script = tmp / "adob_bench_trivial_slave.py"
         script.write_text(TRIVIAL_SRC)
         (tmp / "trivial").mkdir(exist_ok=True)
@@ -103,6 +107,7 @@ def main(argv=None) -> int:
         inst = {}
         inst["controller (check)"] = _open(checked, tmp / "u_checked", "c1")
         inst["controller (no check)"] = _open(unchecked, tmp / "u_unchecked", "c2")
+        inst["controller (backend python)"] = _open(checked, tmp / "u_checked_py", "c3")
         inst["trivial pythonfmu (floor)"] = _open(trivial, tmp / "u_trivial", "t1")
         inst["trivial via loader"] = _open(trivial_loader, tmp / "u_trivial_loader", "t2")
         params = {"library_size": LIB, "q": Q, "N": N}
@@ -112,9 +117,11 @@ def main(argv=None) -> int:
             if label.startswith("controller"):
                 s.setString([vr["predictor"]], ["attractor"])
                 s.setInteger([vr[k] for k in params], list(params.values()))
+                if "python" in label:
+                    s.setString([vr["backend"]], ["python"])
             s.exitInitializationMode()
 
-        ctrl = [inst["controller (check)"], inst["controller (no check)"]]
+        ctrl = [inst["controller (check)"], inst["controller (no check)"], inst["controller (backend python)"]]
         vin = [ctrl[0][1][k] for k in ("theta1", "theta2", "omega1", "omega2")]
         lag = round(ControllerParams().attractor.tau / Ts)
         warm = LIB + (Q - 1) * lag + 500  # library full (capacity reached), then some
@@ -125,6 +132,7 @@ def main(argv=None) -> int:
                 s.setReal(vin, u)
                 s.doStep(currentCommunicationPoint=i * Ts, communicationStepSize=Ts)
         ready = [bool(s.getBoolean([vr["predictor_ready"]])[0]) for s, vr in ctrl]
+        assert all(ready), ready
         print(f"warm-up: {warm} samples ({warm * Ts:g} s simulated) in {time.perf_counter() - t0:.1f} s, "
               f"predictor_ready = {ready}", flush=True)
 
