@@ -11,7 +11,11 @@ observer    the discrete disturbance observer (DOB)
 embedding   delay-coordinate embedding (eq. 2) and the bounded attractor library
 predictors  none / estimate / linear (eq. 10) / attractor (eq. 4) behind one protocol
 control_law reference generator, acceleration-level PD and the torque law
-controller  one sampled controller: observer + predictor + PD per axis
+controller  one sampled controller: observer + predictor + PD per axis; make_controller picks
+            the backend
+compiled    the same controller with its per-sample path in C (_ckernel.c, built by
+            ``attractor-dob build``)
+exchange    hand-over of the FMU slave's input/output buffer to the FMU's native loader
 """
 from .errors import DobError, InputError, ParameterError
 
