@@ -143,3 +143,18 @@ def test_kernel_limits_and_backend_choice():
     assert isinstance(make_controller(ControllerParams()), CompiledController)
     with pytest.raises(ParameterError, match="backend = 'fortran' is not allowed"):
         make_controller(ControllerParams(backend="fortran"))
+
+
+def test_a_missing_kernel_is_a_parameter_error_that_names_the_way_out(monkeypatch):
+    """What the FMU reports at fmi2ExitInitializationMode when its kernel does not import (e.g.
+    another Python version than the one it was built with)."""
+    import dobcore.compiled as compiled
+
+    monkeypatch.setattr(compiled, "_ckernel", None)
+    monkeypatch.setattr(compiled, "_IMPORT_ERROR", "No module named 'dobcore._ckernel'")
+    with pytest.raises(ParameterError) as e:
+        make_controller(ControllerParams())
+    msg = str(e.value)
+    assert "backend = 'compiled'" in msg and "No module named" in msg
+    assert "attractor-dob build" in msg and "backend = python" in msg
+    assert isinstance(make_controller(ControllerParams(backend="python")), Controller)
