@@ -12,7 +12,6 @@ from pathlib import Path
 import numpy as np
 
 from . import plots
-from .metrics import METRIC_KEYS
 
 __all__ = ["write_csv", "write_outputs", "render_figures"]
 

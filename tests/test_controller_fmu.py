@@ -24,7 +24,7 @@ from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFr
                        fmi2CallbackFunctions, fmi2CallbackLoggerTYPE, fmi2Error)
 
 from dobcore.controller import make_controller  # noqa: E402
-from dobcore.fmu_variables import INPUTS, OUTPUTS, PARAMETERS, VARIABLES, value_reference  # noqa: E402
+from dobcore.fmu_variables import OUTPUTS, PARAMETERS, VARIABLES, value_reference  # noqa: E402
 from dobcore.params import ControllerParams  # noqa: E402
 
 TS = ControllerParams().Ts

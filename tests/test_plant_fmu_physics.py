@@ -9,7 +9,7 @@ import pytest
 
 from plant_model import reference as ref
 from plant_model.reference import PlantParams
-from plant_model.testing import PlantInstance, built_fmu
+from plant_model.testing import PlantInstance
 
 pytestmark = pytest.mark.fmu
 
@@ -176,7 +176,6 @@ def test_model_exchange_with_cvode_agrees_with_co_simulation_over_10_s():
     with PlantInstance("CoSimulation") as fmu:
         fmu.initialize(**start)
         cs = [fmu.get("theta1", "theta2", "omega1", "omega2")]
-        t = 0.0
         for k in range(1000):
             t_end, tau1, tau2 = segments[k // 50]
             fmu.set(tau1=tau1, tau2=tau2)

@@ -1,12 +1,10 @@
 """The plain-Python reference loop: its integrator against the plant reference, and the
 paper's ordering (attractor < estimate < linear on theta1 tracking error at Ts = 10 ms)."""
-import math
 
 import numpy as np
 import pytest
 
 from dobcore.fmu_variables import params_from_values
-from dobcore.params import AttractorParams, ControllerParams
 from harness.metrics import compute_metrics
 from harness.reference_loop import PlantIntegrator, run_reference_loop, substeps
 from plant_model.reference import PlantParams, rk4_step

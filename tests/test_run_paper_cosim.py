@@ -8,10 +8,8 @@ shows here even when the reference loop still passes.
 from __future__ import annotations
 
 import json
-import shutil
 import zipfile
 
-import numpy as np
 import pytest
 
 from harness.cli import main as cli_main
