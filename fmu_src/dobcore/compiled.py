@@ -52,12 +52,9 @@ def kernel_arguments(p: ControllerParams) -> tuple:
     a = p.attractor
     kind = _KIND[p.predictor]
     if kind == 3:
-        q, N = a.q, a.N
-        lag = a.lag_samples(p.Ts) if q > 1 else 1
-        theiler = a.theiler_samples(p.Ts)
-        reseed = a.reseed_every or max(50, a.library_size // 100)
-        att = (q, N, lag, theiler, a.library_size, reseed, a.min_library,
-               1.0 if a.shrink_to == "persistence" else 0.0, a.ridge, (a.gate ** 2) * q,
+        n = a.run_numbers(p.Ts)
+        att = (a.q, a.N, n.lag, n.theiler, a.library_size, n.reseed_every, a.min_library,
+               n.prior, a.ridge, n.gate2,
                a.expansion == "nearest", a.search == "exact", a.solver == "lstsq")
     else:
         att = (1, 2, 1, 0, 3, 1, 2, 0.0, 0.0, 0.0, False, False, False)

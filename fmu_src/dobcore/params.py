@@ -21,6 +21,7 @@ __all__ = [
     "PREDICTOR_KINDS",
     "BACKENDS",
     "AttractorParams",
+    "AttractorNumbers",
     "ControllerParams",
     "seconds_to_samples",
     "literal_attractor_params",
@@ -85,6 +86,21 @@ def seconds_to_samples(name: str, seconds: float, Ts: float, minimum: int = 0) -
 
 
 @dataclass(frozen=True)
+class AttractorNumbers:
+    """What :meth:`AttractorParams.run_numbers` derives for a sample time: the delay ``lag``
+    and the Theiler window ``theiler`` in samples (lag 1 when q = 1), the samples between
+    exact re-seeds ``reseed_every`` (0 in the parameters: max(50, library_size / 100)), the
+    value the ridge pulls the first coefficient toward ``prior`` (1 for persistence, 0 for
+    zero), and the squared gate over all q coordinates ``gate2 = gate^2 q``."""
+
+    lag: int
+    theiler: int
+    reseed_every: int
+    prior: float
+    gate2: float
+
+
+@dataclass(frozen=True)
 class AttractorParams:
     """Reconstructed-attractor predictor (eqs. 2 and 4).
 
@@ -143,6 +159,18 @@ class AttractorParams:
 
     def theiler_samples(self, Ts: float) -> int:
         return seconds_to_samples("theiler", self.theiler, Ts)
+
+    def run_numbers(self, Ts: float) -> "AttractorNumbers":
+        """The derived numbers both implementations of the predictor run on
+        (:class:`dobcore.predictors.AttractorPredictor` and the compiled kernel)."""
+        q = self.q
+        return AttractorNumbers(
+            lag=self.lag_samples(Ts) if q > 1 else 1,
+            theiler=self.theiler_samples(Ts),
+            reseed_every=self.reseed_every or max(50, self.library_size // 100),
+            prior=1.0 if self.shrink_to == "persistence" else 0.0,
+            gate2=(self.gate ** 2) * q,
+        )
 
     def validate(self, Ts: float) -> "AttractorParams":
         """Check every field against ``Ts``; return ``self`` (normalised ints) or raise."""

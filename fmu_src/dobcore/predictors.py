@@ -108,20 +108,21 @@ class AttractorPredictor:
         self.params = p
         self.Ts = float(Ts)
         self.q, self.N = q, N = p.q, p.N
-        self.lag = p.lag_samples(Ts) if q > 1 else 1
-        self.theiler = p.theiler_samples(Ts)
+        num = p.run_numbers(Ts)
+        self.lag = num.lag
+        self.theiler = num.theiler
         self.span = (q - 1) * self.lag
         #: history length: d(k) back to d(k - 1 - theiler - span)
         self._H = self.span + self.theiler + 2
         self._xoff = [r * self.lag for r in range(q)]
         self._lib = AttractorLibrary(q + 1, p.library_size, norm_cols=q)  # rows [x(j), d(j+1)]
-        self._reseed_every = p.reseed_every or max(50, p.library_size // 100)
-        self._prior = 1.0 if p.shrink_to == "persistence" else 0.0
+        self._reseed_every = num.reseed_every
+        self._prior = num.prior
         self._ridge = p.ridge
         self._nearest = p.expansion == "nearest"
         self._exact = p.search == "exact"
         self._lstsq = p.solver == "lstsq"
-        self._gate2 = (p.gate ** 2) * q
+        self._gate2 = num.gate2
         self._onesN = np.ones(N)
         self.reset()
 
