@@ -154,6 +154,17 @@ static void heap_sift_up(double *d, long *p, int i) {
     }
 }
 
+/* keep (d, pos) when it is nearer than the farthest kept row, *worst (clipped at 0 first) */
+static inline void heap_offer(double *hd, long *hp, int N, double d, long pos, double *worst) {
+    if (d < 0.0) d = 0.0;
+    if (d < *worst) {
+        hd[0] = d;
+        hp[0] = pos;
+        heap_sift_down(hd, hp, N, 0);
+        *worst = hd[0];
+    }
+}
+
 /* exact scan: the N valid rows nearest to x, as AttractorLibrary.squared_distances computes the distances */
 static void exact_select(Pred *P, const double *x) {
     const int q = P->q, W = P->W, N = P->N;
@@ -165,17 +176,36 @@ static void exact_select(Pred *P, const double *x) {
     int n = 0;
     double *hd = P->heapd;
     long *hp = P->heap;
-    for (long pos = P->s.start; pos < P->s.end; ++pos) {
+    long pos = P->s.start;
+    const long end = P->s.end;
+    /* fill the heap with the first N rows, then keep the N nearest: a row is a candidate only when
+     * it is nearer than the farthest kept one (worst), which most rows are not */
+    for (; pos < end && n < N; ++pos) {
         const double *row = P->rows + pos * W;
         double d = 0.0;
         for (int r = 0; r < q; ++r) d += row[r] * m2x[r];
         d += P->sq[pos];
         d += xx;
         if (d < 0.0) d = 0.0;
-        if (n < N) {
-            hd[n] = d; hp[n] = pos; heap_sift_up(hd, hp, n); ++n;
-        } else if (d < hd[0]) {
-            hd[0] = d; hp[0] = pos; heap_sift_down(hd, hp, N, 0);
+        hd[n] = d; hp[n] = pos; heap_sift_up(hd, hp, n); ++n;
+    }
+    double worst = hd[0];
+    if (q == 3) { /* the paper's dimension, unrolled (same sums in the same order) */
+        const double a0 = m2x[0], a1 = m2x[1], a2 = m2x[2];
+        for (; pos < end; ++pos) {
+            const double *row = P->rows + pos * W;
+            double d = 0.0;
+            d += row[0] * a0;
+            d += row[1] * a1;
+            d += row[2] * a2;
+            heap_offer(hd, hp, N, d + P->sq[pos] + xx, pos, &worst);
+        }
+    } else {
+        for (; pos < end; ++pos) {
+            const double *row = P->rows + pos * W;
+            double d = 0.0;
+            for (int r = 0; r < q; ++r) d += row[r] * m2x[r];
+            heap_offer(hd, hp, N, d + P->sq[pos] + xx, pos, &worst);
         }
     }
     for (int j = 0; j < N; ++j) P->tracked[j] = hp[j];
