@@ -10,7 +10,7 @@ with the inputs as set before the call; a step shorter than Ts that contains no 
 the outputs.
 
 Exchange buffer: the inputs and outputs live in one float64 array (``self._x``, layout of
-:mod:`dobcore.compiled`); their attributes are views of it. The controller runs all the samples
+:mod:`dobcore.exchange`); their attributes are views of it. The controller runs all the samples
 of a step in one call on that array (``run``), and the FMU's native loader answers fmi2SetReal of
 inputs and fmi2GetReal/GetBoolean of inputs and outputs from it directly (:mod:`dobcore.exchange`).
 
@@ -32,7 +32,7 @@ from pythonfmu import Boolean, DefaultExperiment, Fmi2Causality, Fmi2Slave, Fmi2
 from pythonfmu.enums import Fmi2Initial, Fmi2Status
 
 from dobcore import exchange
-from dobcore.compiled import EXCHANGE_INPUTS, EXCHANGE_OUTPUTS, EXCHANGE_SIZE
+from dobcore.exchange import EXCHANGE_INPUTS, EXCHANGE_OUTPUTS, EXCHANGE_SIZE
 from dobcore.controller import make_controller
 from dobcore.errors import DobError
 from dobcore.fmu_variables import OUTPUTS, PARAMETERS, VARIABLES, params_from_values, value_reference

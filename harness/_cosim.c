@@ -36,6 +36,24 @@ typedef int (*do_step_t)(void *, double, double, int);
 
 static int grew(PyObject *list, Py_ssize_t seen) { return PyList_GET_SIZE(list) > seen; }
 
+/* the plant gets the controller's outputs; their sum over a sample's steps gives the torque record */
+static int set_plant(set_real_t P_set, void *P, const unsigned int *Vpi, int npi, const double *cbuf,
+                     double *tsum) {
+    int st = P_set(P, Vpi, (size_t)npi, cbuf);
+    if (st <= 1)
+        for (int q = 0; q < npi; ++q) tsum[q] += cbuf[q];
+    return st;
+}
+
+/* fmi2DoStep, its wall time added to *acc when acc is not NULL */
+static int timed_step(do_step_t step, void *comp, double t, double h, double *acc) {
+    if (acc == NULL) return step(comp, t, h, 1);
+    double t0 = now();
+    int st = step(comp, t, h, 1);
+    *acc += now() - t0;
+    return st;
+}
+
 static PyObject *advance(PyObject *self, PyObject *args) {
     (void)self;
     unsigned long long f_cset, f_cstep, f_cget, f_cgetb, f_pset, f_pstep, f_pget, pc, cc;
@@ -53,7 +71,6 @@ static PyObject *advance(PyObject *self, PyObject *args) {
                           &k, &j, &phase, &k_stop, &b_time))
         return NULL;
     double *timing = b_time.buf != NULL && b_time.len >= (Py_ssize_t)(3 * sizeof(double)) ? b_time.buf : NULL;
-    double t0 = 0.0;
     set_real_t C_set = (set_real_t)(uintptr_t)f_cset, P_set = (set_real_t)(uintptr_t)f_pset;
     get_real_t C_get = (get_real_t)(uintptr_t)f_cget, P_get = (get_real_t)(uintptr_t)f_pget;
     get_bool_t C_getb = (get_bool_t)(uintptr_t)f_cgetb;
@@ -96,16 +113,13 @@ static PyObject *advance(PyObject *self, PyObject *args) {
         case 2:
             phase = 2;
             if (jacobi) {
-                st = P_set(P, Vpi, (size_t)npi, cbuf);
+                st = set_plant(P_set, P, Vpi, npi, cbuf, tsum);
                 if (st > 1) goto event;
-                for (int q = 0; q < npi; ++q) tsum[q] += cbuf[q];
             }
             /* fall through */
         case 3:
             phase = 3;
-            if (timing) t0 = now();
-            st = C_step(C, t, h, 1);
-            if (timing) timing[0] += now() - t0;
+            st = timed_step(C_step, C, t, h, timing ? &timing[0] : NULL);
             if (st != 0 || grew(cmsg, cseen)) goto event;
             /* fall through */
         case 4:
@@ -127,16 +141,13 @@ static PyObject *advance(PyObject *self, PyObject *args) {
         case 6:
             phase = 6;
             if (!jacobi) {
-                st = P_set(P, Vpi, (size_t)npi, cbuf);
+                st = set_plant(P_set, P, Vpi, npi, cbuf, tsum);
                 if (st > 1) goto event;
-                for (int q = 0; q < npi; ++q) tsum[q] += cbuf[q];
             }
             /* fall through */
         case 7:
             phase = 7;
-            if (timing) t0 = now();
-            st = P_step(P, t, h, 1);
-            if (timing) timing[1] += now() - t0;
+            st = timed_step(P_step, P, t, h, timing ? &timing[1] : NULL);
             if (st != 0 || grew(pmsg, pseen)) goto event;
             /* fall through */
         case 8:

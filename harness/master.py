@@ -288,7 +288,6 @@ class CosimSession:
             shutil.rmtree(self._tmp, ignore_errors=True)
             raise
         self.warnings: list[str] = []
-        self._loop_state = None
         #: benchmark hook: a float64 array of 3 makes the C loop accumulate the wall time of the
         #: controller's and the plant's fmi2DoStep calls into [0] and [1] (s) and put the cost of
         #: one clock pair into [2] (harness/bench/bench_harness.py)
@@ -359,7 +358,7 @@ class CosimSession:
         if loop == "compiled" and _cosim is None:
             raise ValueError("loop = 'compiled' but harness/_cosim.c is not built: run `attractor-dob build`")
         compiled = loop == "compiled" or (loop == "auto" and _cosim is not None)
-        self._loop_state = None
+        loop_state = {}  # the C loop's records and position, filled by _compiled_loop
         if master not in MASTERS:
             raise ValueError(f"master = {master!r}: allowed {', '.join(MASTERS)}")
         if isinstance(comm_divisor, bool) or not isinstance(comm_divisor, int) or comm_divisor < 1:
@@ -411,7 +410,7 @@ class CosimSession:
             c.check(C_get(cc, cvr, nco, cbuf), "fmi2GetReal", 0.0)
             t_loop = time.perf_counter()
             if compiled:
-                self._compiled_loop(n, M, h, jacobi, i_w1, i_w2)
+                self._compiled_loop(loop_state, n, M, h, jacobi, i_w1, i_w2)
                 n = 0  # the Python loop below does nothing
             for k in range(n):
                 rec_p.append(pbuf[:])
@@ -458,8 +457,8 @@ class CosimSession:
             error = str(exc)
         t_end_wall = time.perf_counter()
         t_loop = t_loop or t_end_wall
-        if compiled and self._loop_state is not None:
-            rec_p, rec_c, rec_b, rec_tau, omega_next, k, done = self._loop_arrays()
+        if loop_state:  # the C loop ran: its records, as far as they go
+            rec_p, rec_c, rec_b, rec_tau, omega_next, k, done = _loop_arrays(loop_state)
         else:
             k, done = len(rec_c), len(rec_tau)  # samples recorded; samples completed
         self.last_timing = {"init_s": t_loop - t_start, "loop_s": t_end_wall - t_loop,
@@ -468,9 +467,11 @@ class CosimSession:
                                         omega_next[:done], k, Ts, Jn), error)
 
     # -- the C inner loop ------------------------------------------------------------------
-    def _compiled_loop(self, n, M, h, jacobi, i_w1, i_w2):
+    def _compiled_loop(self, st: dict, n, M, h, jacobi, i_w1, i_w2):
         """Run the samples with ``harness._cosim.advance``; handle its events as the Python
-        loop handles a failed call (raise :class:`CosimError`, or keep a warning and go on)."""
+        loop handles a failed call (raise :class:`CosimError`, or keep a warning and go on).
+        ``st`` receives the records and the loop's position, so that the caller has them
+        after a :class:`CosimError` too."""
         p, c = self.plant, self.controller
         addr = lambda obj: ctypes.cast(obj, ctypes.c_void_p).value  # noqa: E731
         fns = tuple(addr(f) for f in (c.fn["fmi2SetReal"], c.fn["fmi2DoStep"], c.fn["fmi2GetReal"],
@@ -485,7 +486,7 @@ class CosimSession:
         bufs = (addr(self._pbuf), addr(self._cbuf), addr(self._bbuf))
         recs = (np.full((n, npo), np.nan), np.full((n, nco), np.nan), np.full((n, max(nb, 1)), np.nan),
                 np.full((n, npi), np.nan), np.full((n, 2), np.nan), np.zeros(npi))
-        st = self._loop_state = {"recs": recs, "k": 0, "j": 0, "phase": 0, "nb": nb}
+        st.update(recs=recs, k=0, j=0, phase=0, nb=nb)
         while st["k"] < n:
             stop = min(n, st["k"] + _CHUNK)
             k, j, phase, status = _cosim.advance(
@@ -504,17 +505,6 @@ class CosimSession:
                                    6: (p, "fmi2SetReal", t), 8: (p, "fmi2GetReal", t + h)}[phase]
                 fmu.check(status, call, when)
             st["phase"] = phase + 1
-        return recs
-
-    def _loop_arrays(self):
-        """The C loop's records and how far they go: (rec_p, rec_c, rec_b, rec_tau,
-        omega_next, samples recorded, samples completed)."""
-        st = self._loop_state
-        self._loop_state = None
-        rec_p, rec_c, rec_b, rec_tau, omega_next, _ = st["recs"]
-        k, j, phase = st["k"], st["j"], st["phase"]
-        recorded = k + (1 if (j > 0 or phase >= 5) else 0)  # rec_c of sample k: written in phase 5
-        return rec_p, rec_c, rec_b[:, :st["nb"]], rec_tau, omega_next, recorded, k
 
     def _columns(self, rec_p, rec_c, rec_b, rec_tau, omega_next, k, Ts, Jn):
         def table(rows, width):
@@ -539,6 +529,15 @@ class CosimSession:
             w = data[f"omega{i + 1}"]
             data[f"d_true{i + 1}"] = rec_tau[:k, i] - (a + b * cth) * (omega_next[:k, i] - w) / Ts
         return {name: data[name] for name in COLUMNS}
+
+
+def _loop_arrays(st: dict):
+    """The C loop's records and how far they go: (rec_p, rec_c, rec_b, rec_tau, omega_next,
+    samples recorded, samples completed)."""
+    rec_p, rec_c, rec_b, rec_tau, omega_next, _ = st["recs"]
+    k, j, phase = st["k"], st["j"], st["phase"]
+    recorded = k + (1 if (j > 0 or phase >= 5) else 0)  # rec_c of sample k: written in phase 5
+    return rec_p, rec_c, rec_b[:, :st["nb"]], rec_tau, omega_next, recorded, k
 
 
 _SESSIONS: dict[str, CosimSession] = {}

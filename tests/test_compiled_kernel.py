@@ -158,3 +158,15 @@ def test_a_missing_kernel_is_a_parameter_error_that_names_the_way_out(monkeypatc
     assert "backend = 'compiled'" in msg and "No module named" in msg
     assert "attractor-dob build" in msg and "backend = python" in msg
     assert isinstance(make_controller(ControllerParams(backend="python")), Controller)
+
+
+def test_one_exchange_layout_for_both_controllers_and_the_fmu():
+    from dobcore.compiled import _ckernel
+    from dobcore.controller import ControllerOutput
+    from dobcore.exchange import EXCHANGE_INPUTS, EXCHANGE_OUTPUTS
+    from dobcore.fmu_variables import INPUTS, OUTPUTS
+
+    assert [f.name for f in dataclasses.fields(ControllerOutput)] == list(EXCHANGE_OUTPUTS)
+    assert [v.name for v in INPUTS] == list(EXCHANGE_INPUTS)
+    assert [v.name for v in OUTPUTS] == list(EXCHANGE_OUTPUTS)
+    assert (_ckernel.N_INPUTS, _ckernel.N_OUTPUTS) == (len(EXCHANGE_INPUTS), len(EXCHANGE_OUTPUTS))

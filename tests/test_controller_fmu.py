@@ -381,7 +381,7 @@ def _python_view(s: Slave) -> np.ndarray:
 
 
 def test_loader_serves_inputs_and_outputs_from_the_slave_buffer(controller):
-    from dobcore.compiled import EXCHANGE_INPUTS, EXCHANGE_OUTPUTS
+    from dobcore.exchange import EXCHANGE_INPUTS, EXCHANGE_OUTPUTS
 
     assert "exchange_module=dobcore.exchange" in controller.cfg
     names = EXCHANGE_INPUTS + EXCHANGE_OUTPUTS

@@ -7,9 +7,9 @@ algorithm in C (``_ckernel.c`` beside this file, compiled by ``attractor-dob bui
 filter is designed with python-control as for the Python controller
 (:func:`dobcore.observer.discretise_lowpass`); the kernel receives plain numbers.
 
-The FMU uses :meth:`CompiledController.run` on its exchange buffer: ``EXCHANGE_INPUTS`` then
-``EXCHANGE_OUTPUTS`` as float64 (``predictor_ready`` as 0.0/1.0), so that one call runs every
-sample of a communication step without building Python objects.
+The FMU uses :meth:`CompiledController.run` on its exchange buffer (the layout of
+:mod:`dobcore.exchange`), so that one call runs every sample of a communication step without
+building Python objects.
 """
 from __future__ import annotations
 
@@ -17,17 +17,13 @@ import math
 
 from .controller import ControllerOutput
 from .errors import InputError, ParameterError
+from .exchange import EXCHANGE_INPUTS, EXCHANGE_OUTPUTS, EXCHANGE_SIZE
 from .observer import discretise_lowpass
 from .params import ControllerParams
 
 __all__ = ["CompiledController", "kernel_available", "EXCHANGE_INPUTS", "EXCHANGE_OUTPUTS",
            "EXCHANGE_SIZE"]
 
-#: Layout of the exchange buffer of :meth:`CompiledController.run` (FMU variable names).
-EXCHANGE_INPUTS = ("theta1", "theta2", "omega1", "omega2", "theta1_ref", "theta2_ref")
-EXCHANGE_OUTPUTS = ("tau1", "tau2", "d_est1", "d_est2", "d_fb1", "d_fb2", "ref1", "ref2",
-                    "predictor_ready")
-EXCHANGE_SIZE = len(EXCHANGE_INPUTS) + len(EXCHANGE_OUTPUTS)
 
 _KIND = {"none": 0, "estimate": 1, "linear": 2, "attractor": 3, "attractor_literal": 3}
 
@@ -38,6 +34,9 @@ except ImportError as exc:  # not built yet
     _IMPORT_ERROR = str(exc)
 else:
     _IMPORT_ERROR = ""
+    if (_ckernel.N_INPUTS, _ckernel.N_OUTPUTS) != (len(EXCHANGE_INPUTS), len(EXCHANGE_OUTPUTS)):
+        raise ImportError(f"dobcore._ckernel has {_ckernel.N_INPUTS} inputs and {_ckernel.N_OUTPUTS} "
+                          "outputs, not the exchange layout of dobcore.exchange: rebuild it")
 
 
 def kernel_available() -> bool:

@@ -13,6 +13,7 @@ from dataclasses import dataclass
 
 from .control_law import SineReference, pd_torque
 from .errors import InputError
+from .exchange import EXCHANGE_INPUTS, EXCHANGE_SIZE
 from .observer import DisturbanceObserver
 from .params import ControllerParams
 from .predictors import make_predictor
@@ -89,8 +90,7 @@ class Controller:
         [k*Ts, (k+1)*Ts). Non-finite inputs raise :class:`~dobcore.errors.InputError` and leave
         the controller's state unchanged."""
         meas = (theta1, theta2, omega1, omega2, ref1_in, ref2_in)
-        names = ("theta1", "theta2", "omega1", "omega2", "theta1_ref", "theta2_ref")
-        for name, value in zip(names, meas):
+        for name, value in zip(EXCHANGE_INPUTS, meas):
             if not math.isfinite(value):
                 raise InputError(f"input {name} = {value!r} is not allowed: a finite number "
                                  f"(sample {self.k}, t = {self.time:g} s)")
@@ -118,14 +118,16 @@ class Controller:
                                 self.predictor_ready)
 
     def run(self, buffer, n: int) -> int:
-        """Run ``n`` samples on an exchange buffer (float64: the 6 inputs of :meth:`sample`,
-        then the 9 outputs in :class:`ControllerOutput` order, ``predictor_ready`` as 0/1), the
+        """Run ``n`` samples on an exchange buffer (float64, the layout of
+        :mod:`dobcore.exchange`: the inputs of :meth:`sample`, then the outputs in
+        :class:`ControllerOutput` order, ``predictor_ready`` as 0/1), the
         same inputs for each; the interface of :meth:`dobcore.compiled.CompiledController.run`.
         Returns ``n``; a non-finite input raises :class:`~dobcore.errors.InputError`."""
+        n_in = len(EXCHANGE_INPUTS)
         for _ in range(n):
-            o = self.sample(*(float(v) for v in buffer[:6]))
-            buffer[6:15] = (o.tau1, o.tau2, o.d_est1, o.d_est2, o.d_fb1, o.d_fb2, o.ref1,
-                            o.ref2, 1.0 if o.predictor_ready else 0.0)
+            o = self.sample(*(float(v) for v in buffer[:n_in]))
+            buffer[n_in:EXCHANGE_SIZE] = (o.tau1, o.tau2, o.d_est1, o.d_est2, o.d_fb1, o.d_fb2,
+                                          o.ref1, o.ref2, 1.0 if o.predictor_ready else 0.0)
         return n
 
 

@@ -1,7 +1,7 @@
 """Hand-over of a controller instance's exchange buffer to the FMU's native loader.
 
-The slave keeps its inputs and outputs in one float64 buffer (layout:
-:data:`dobcore.compiled.EXCHANGE_INPUTS` then :data:`~dobcore.compiled.EXCHANGE_OUTPUTS`). While
+The slave keeps its inputs and outputs in one float64 buffer (layout: :data:`EXCHANGE_INPUTS`
+then :data:`EXCHANGE_OUTPUTS`, the one layout the controllers' ``run`` and the C kernel use). While
 its ``__init__`` runs inside fmi2Instantiate (or fmi2Reset, which makes a new slave), it
 :func:`publish`-es the buffer; right after the call returns, the loader, in the same thread, calls
 :func:`take` and from then on answers fmi2SetReal of inputs and fmi2GetReal/GetBoolean of inputs
@@ -18,7 +18,15 @@ from __future__ import annotations
 
 import threading
 
-__all__ = ["publish", "take", "describe"]
+__all__ = ["publish", "take", "describe", "EXCHANGE_INPUTS", "EXCHANGE_OUTPUTS", "EXCHANGE_SIZE"]
+
+#: Layout of the exchange buffer (FMU variable names): the inputs of a sample, then its outputs
+#: (``predictor_ready`` as 0.0/1.0). ``_ckernel.c`` has the same counts (N_INPUTS, N_OUTPUTS),
+#: checked when :mod:`dobcore.compiled` imports it.
+EXCHANGE_INPUTS = ("theta1", "theta2", "omega1", "omega2", "theta1_ref", "theta2_ref")
+EXCHANGE_OUTPUTS = ("tau1", "tau2", "d_est1", "d_est2", "d_fb1", "d_fb2", "ref1", "ref2",
+                    "predictor_ready")
+EXCHANGE_SIZE = len(EXCHANGE_INPUTS) + len(EXCHANGE_OUTPUTS)
 
 _pending: dict[int, str] = {}
 
