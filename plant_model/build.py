@@ -5,7 +5,9 @@ Steps: generate ``variables.h`` / ``variables.c`` and ``modelDescription.xml`` f
 this FMU's own ``fmi2Functions.h``) and the standard's type headers ``fmi2TypesPlatform.h`` /
 ``fmi2FunctionTypes.h`` (from fmpy) into ``sources/``, compile ``binaries/linux64/DoublePendulum.so``
 (C99, ``-Wall -Wextra -Wswitch-enum -Werror``, only the ``fmi2*`` symbols exported, linked against
-libm only), zip, and run fmpy's ``validate_fmu`` on the result.
+libm only), cross-compile ``binaries/win64/DoublePendulum.dll`` with MinGW-w64 when its compiler is
+installed (:func:`mingw_cc`; without it the FMU is linux64 only and :func:`build_fmu` says so on stderr),
+zip, and run fmpy's ``validate_fmu`` on the result.
 
 Static linking: ``fmi2Functions.h`` honours ``FMI2_FUNCTION_PREFIX`` as the standard's header does,
 and ``variables.c`` and ``model.c`` are compiled inside ``fmi2_glue.c`` (their table and functions are
@@ -18,13 +20,15 @@ from __future__ import annotations
 import os
 import shutil
 import subprocess
+import sys
 import tempfile
 import zipfile
 from pathlib import Path
 
 from . import variables
 
-__all__ = ["FmuBuildError", "fmi2_include_dir", "build_fmu", "write_sources", "C_DIR", "CFLAGS"]
+__all__ = ["FmuBuildError", "fmi2_include_dir", "build_fmu", "write_sources", "compile_binary", "mingw_cc",
+           "C_DIR", "CFLAGS", "WIN64_CFLAGS", "MINGW_CC"]
 
 C_DIR = Path(__file__).with_name("c")
 HAND_WRITTEN = ("config.h", "model.c", "fmi2_glue.c", "fmi2Functions.h")
@@ -33,6 +37,10 @@ HAND_WRITTEN = ("config.h", "model.c", "fmi2_glue.c", "fmi2Functions.h")
 FMI_HEADERS = ("fmi2FunctionTypes.h", "fmi2TypesPlatform.h")
 CFLAGS = ("-std=c99", "-O2", "-fPIC", "-shared", "-fvisibility=hidden", "-Wall", "-Wextra",
           "-Wswitch-enum", "-Werror")
+#: The win64 DLL: the same warnings; libgcc linked statically so the DLL needs only Windows' own C runtime.
+WIN64_CFLAGS = ("-std=c99", "-O2", "-shared", "-Wall", "-Wextra", "-Wswitch-enum", "-Werror", "-static-libgcc")
+#: The MinGW-w64 cross compiler (Debian package gcc-mingw-w64-x86-64); ``ATTRACTOR_DOB_MINGW_CC`` overrides it.
+MINGW_CC = "x86_64-w64-mingw32-gcc"
 
 
 class FmuBuildError(RuntimeError):
@@ -66,17 +74,52 @@ def write_sources(sources: Path) -> list[Path]:
     return [sources / f for f in variables.C_SOURCES]
 
 
-def compile_binary(sources: Path, output: Path, cc: str | None = None) -> None:
-    """Compile the C files in ``sources`` into the shared library ``output``."""
+def mingw_cc() -> str | None:
+    """The MinGW-w64 compiler for win64 binaries (``ATTRACTOR_DOB_MINGW_CC`` or :data:`MINGW_CC`), or None
+    when it is not installed."""
+    return shutil.which(os.environ.get("ATTRACTOR_DOB_MINGW_CC", MINGW_CC))
+
+
+def compile_binary(sources: Path, output: Path, cc: str | None = None, *, files=None,
+                   flags: tuple[str, ...] = CFLAGS, what: str = "the plant") -> None:
+    """Compile ``files`` (default: the plant's C sources) in ``sources`` into the shared library ``output``
+    with ``cc`` (default ``$CC`` or gcc) and ``flags`` (:data:`CFLAGS`; :data:`WIN64_CFLAGS` with MinGW)."""
     cc = cc or os.environ.get("CC", "gcc")
     if shutil.which(cc) is None:
         raise FmuBuildError(f"C compiler {cc!r} not found on PATH (set CC to another compiler)")
     output.parent.mkdir(parents=True, exist_ok=True)
-    files = [str(sources / f) for f in variables.C_SOURCES]
-    cmd = [cc, *CFLAGS, f"-I{sources}", "-o", str(output), *files, "-lm"]
+    files = [str(sources / f) for f in (files or variables.C_SOURCES)]
+    cmd = [cc, *flags, f"-I{sources}", "-o", str(output), *files, "-lm"]
     proc = subprocess.run(cmd, capture_output=True, text=True)
     if proc.returncode != 0:
-        raise FmuBuildError(f"compiling the plant failed ({' '.join(cmd)}):\n{proc.stdout}{proc.stderr}")
+        raise FmuBuildError(f"compiling {what} failed ({' '.join(cmd)}):\n{proc.stdout}{proc.stderr}")
+
+
+def compile_win64(sources: Path, binaries: Path, ident: str, *, files=None, what: str = "the plant") -> bool:
+    """Cross-compile ``binaries/win64/<ident>.dll`` when MinGW-w64 is installed; return whether it was."""
+    cc = mingw_cc()
+    if cc is None:
+        print(f"note: {MINGW_CC} not found (Debian package gcc-mingw-w64-x86-64): {ident}.fmu is built "
+              "without binaries/win64", file=sys.stderr)
+        return False
+    compile_binary(sources, binaries / "win64" / f"{ident}.dll", cc, files=files, flags=WIN64_CFLAGS, what=what)
+    return True
+
+
+def zip_and_validate(root: Path, target: Path) -> Path:
+    """Zip the FMU folder ``root`` into ``target`` (atomically), after fmpy's ``validate_fmu`` accepted it."""
+    from fmpy.validation import validate_fmu
+
+    partial = root.parent / (target.name + ".partial")
+    with zipfile.ZipFile(partial, "w", zipfile.ZIP_DEFLATED) as zf:
+        for path in sorted(root.rglob("*")):
+            if path.is_file():
+                zf.write(path, path.relative_to(root).as_posix())
+    problems = validate_fmu(str(partial))
+    if problems:
+        raise FmuBuildError(f"{target.name} does not validate:\n" + "\n".join(problems))
+    shutil.move(str(partial), target)
+    return target
 
 
 def build_fmu(dist_dir: Path, cc: str | None = None) -> Path:
@@ -84,23 +127,14 @@ def build_fmu(dist_dir: Path, cc: str | None = None) -> Path:
 
     Raises :class:`FmuBuildError` when compilation fails or fmpy's ``validate_fmu`` reports problems.
     """
-    from fmpy.validation import validate_fmu
-
     dist_dir = Path(dist_dir)
     dist_dir.mkdir(parents=True, exist_ok=True)
-    target = dist_dir / f"{variables.MODEL_IDENTIFIER}.fmu"
+    ident = variables.MODEL_IDENTIFIER
+    target = dist_dir / f"{ident}.fmu"
     with tempfile.TemporaryDirectory(prefix="plant_fmu_") as tmp:
         root = Path(tmp) / "fmu"
         write_sources(root / "sources")
         (root / "modelDescription.xml").write_text(variables.model_description_xml())
-        compile_binary(root / "sources", root / "binaries" / "linux64" / f"{variables.MODEL_IDENTIFIER}.so", cc)
-        partial = Path(tmp) / target.name
-        with zipfile.ZipFile(partial, "w", zipfile.ZIP_DEFLATED) as zf:
-            for path in sorted(root.rglob("*")):
-                if path.is_file():
-                    zf.write(path, path.relative_to(root).as_posix())
-        problems = validate_fmu(str(partial))
-        if problems:
-            raise FmuBuildError(f"{target.name} does not validate:\n" + "\n".join(problems))
-        shutil.move(str(partial), target)
-    return target
+        compile_binary(root / "sources", root / "binaries" / "linux64" / f"{ident}.so", cc)
+        compile_win64(root / "sources", root / "binaries", ident)
+        return zip_and_validate(root, target)

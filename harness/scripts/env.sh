@@ -31,13 +31,14 @@ for d in (spec.submodule_search_locations if spec else []):
 PY
   touch "$stamp"
 fi
-# Debian packages of the interop tests: libtbb12 (ecospy's ecos CLI and libecosc.so). Installed
+# Debian packages of the interop tests: libtbb12 (ecospy's ecos CLI and libecosc.so), gcc-mingw-w64-x86-64
+# (the native FMUs' binaries/win64 and the win64 C hosts) and wine64 (runs them in the tests). Installed
 # only when running as root, only when missing, never fatal: without them the tests that need
 # them skip and say why. ATTRACTOR_DOB_NO_APT=1 leaves apt alone.
 if [ "$(id -u)" = 0 ] && [ -z "${ATTRACTOR_DOB_NO_APT:-}" ] \
    && command -v apt-get >/dev/null 2>&1 && command -v dpkg >/dev/null 2>&1; then
   _adob_missing=""
-  for _adob_pkg in libtbb12; do
+  for _adob_pkg in libtbb12 gcc-mingw-w64-x86-64 wine64; do
     case "$(dpkg -s "$_adob_pkg" 2>/dev/null || true)" in
       *"Status: install ok installed"*) ;;
       *) _adob_missing="$_adob_missing $_adob_pkg" ;;

@@ -1,5 +1,6 @@
 /*
  * Minimal FMI 2.0 Co-Simulation host: dlopen the FMU binary and call the fmi2 functions. No Python anywhere.
+ * Compiles for linux64 (gcc, -ldl -lpthread) and for win64 (MinGW-w64: binaries/win64/<id>.dll, see fmu_dl.h).
  *
  * usage: host <fmu_dir> <modelIdentifier> <guid> <n_steps> <step_size>
  *             [--set VR=VALUE]... [--get VR[,VR...]] [--instances K] [--trace] [--state-check] [--logging]
@@ -13,7 +14,6 @@
  * at the end "final <instance> <v1> ..." (%.17g) and "state_check <0|1>" when asked.
  * Exit code: 0 ok, 2 fmi2Instantiate returned NULL, 3 an fmi2 call failed, 4 usage/loading error.
  */
-#include <dlfcn.h>
 #include <pthread.h>
 #include <stdarg.h>
 #include <stdio.h>
@@ -21,6 +21,7 @@
 #include <string.h>
 
 #include "fmi2Functions.h"
+#include "fmu_dl.h"
 
 #define MAXV 64
 #define MAXI 8
@@ -38,7 +39,7 @@ static void logger(fmi2ComponentEnvironment env, fmi2String name, fmi2Status sta
 }
 
 #define LOAD(name)                                                                                              \
-    fmi2##name##TYPE *name = (fmi2##name##TYPE *)dlsym(h, "fmi2" #name);                                       \
+    fmi2##name##TYPE *name = (fmi2##name##TYPE *)fmu_lib_sym(h, "fmi2" #name);                                       \
     if (!name) { fprintf(stderr, "missing fmi2" #name "\n"); return 4; }
 
 typedef struct {
@@ -91,10 +92,10 @@ int main(int argc, char **argv) {
     }
 
     char lib[4096], res[4200];
-    snprintf(lib, sizeof lib, "%s/binaries/linux64/%s.so", dir, ident);
+    snprintf(lib, sizeof lib, "%s/binaries/" FMU_PLATFORM "/%s" FMU_LIB_SUFFIX, dir, ident);
     snprintf(res, sizeof res, "file://%s/resources", dir);
-    void *h = dlopen(lib, RTLD_NOW | RTLD_LOCAL);
-    if (!h) { printf("dlopen failed: %s\n", dlerror()); return 4; }
+    fmu_lib h = fmu_lib_open(lib);
+    if (!h) { printf("dlopen failed: %s\n", fmu_lib_error()); return 4; }
     LOAD(GetTypesPlatform) LOAD(GetVersion) LOAD(Instantiate) LOAD(FreeInstance) LOAD(SetupExperiment)
     LOAD(EnterInitializationMode) LOAD(ExitInitializationMode) LOAD(Terminate) LOAD(DoStep) LOAD(GetReal)
     LOAD(SetReal) LOAD(GetFMUstate) LOAD(SetFMUstate) LOAD(FreeFMUstate) LOAD(SerializedFMUstateSize)
@@ -130,18 +131,18 @@ int main(int argc, char **argv) {
         if (!a_dir || !a_ident || !a_guid || !a_vrs) return 4;
         for (char *t2 = strtok(a_vrs, ","); t2 && a_n < MAXV; t2 = strtok(NULL, ",")) a_vr[a_n++] = (unsigned)atoi(t2);
         char alib[4096], ares[4200];
-        snprintf(alib, sizeof alib, "%s/binaries/linux64/%s.so", a_dir, a_ident);
+        snprintf(alib, sizeof alib, "%s/binaries/" FMU_PLATFORM "/%s" FMU_LIB_SUFFIX, a_dir, a_ident);
         snprintf(ares, sizeof ares, "file://%s/resources", a_dir);
-        void *ah = dlopen(alib, RTLD_NOW | RTLD_LOCAL);
-        if (!ah) { printf("also dlopen failed: %s\n", dlerror()); return 4; }
-        fmi2InstantiateTYPE *aInst = (fmi2InstantiateTYPE *)dlsym(ah, "fmi2Instantiate");
-        fmi2SetupExperimentTYPE *aSetup = (fmi2SetupExperimentTYPE *)dlsym(ah, "fmi2SetupExperiment");
-        fmi2EnterInitializationModeTYPE *aEnter = (fmi2EnterInitializationModeTYPE *)dlsym(ah, "fmi2EnterInitializationMode");
-        fmi2ExitInitializationModeTYPE *aExit = (fmi2ExitInitializationModeTYPE *)dlsym(ah, "fmi2ExitInitializationMode");
-        aDoStep = (fmi2DoStepTYPE *)dlsym(ah, "fmi2DoStep");
-        aGetReal = (fmi2GetRealTYPE *)dlsym(ah, "fmi2GetReal");
-        aTerminate = (fmi2TerminateTYPE *)dlsym(ah, "fmi2Terminate");
-        aFree = (fmi2FreeInstanceTYPE *)dlsym(ah, "fmi2FreeInstance");
+        fmu_lib ah = fmu_lib_open(alib);
+        if (!ah) { printf("also dlopen failed: %s\n", fmu_lib_error()); return 4; }
+        fmi2InstantiateTYPE *aInst = (fmi2InstantiateTYPE *)fmu_lib_sym(ah, "fmi2Instantiate");
+        fmi2SetupExperimentTYPE *aSetup = (fmi2SetupExperimentTYPE *)fmu_lib_sym(ah, "fmi2SetupExperiment");
+        fmi2EnterInitializationModeTYPE *aEnter = (fmi2EnterInitializationModeTYPE *)fmu_lib_sym(ah, "fmi2EnterInitializationMode");
+        fmi2ExitInitializationModeTYPE *aExit = (fmi2ExitInitializationModeTYPE *)fmu_lib_sym(ah, "fmi2ExitInitializationMode");
+        aDoStep = (fmi2DoStepTYPE *)fmu_lib_sym(ah, "fmi2DoStep");
+        aGetReal = (fmi2GetRealTYPE *)fmu_lib_sym(ah, "fmi2GetReal");
+        aTerminate = (fmi2TerminateTYPE *)fmu_lib_sym(ah, "fmi2Terminate");
+        aFree = (fmi2FreeInstanceTYPE *)fmu_lib_sym(ah, "fmi2FreeInstance");
         if (!aInst || !aSetup || !aEnter || !aExit || !aDoStep || !aGetReal || !aTerminate || !aFree) return 4;
         ac = aInst("also", fmi2CoSimulation, a_guid, ares, &cb, fmi2False, fmi2False);
         if (!ac) { printf("also instantiate returned NULL\n"); return 2; }
