@@ -1,6 +1,7 @@
 """Compile the project's two CPython extensions for a Python (gcc, the Python's headers).
 
-- the controller's per-sample kernel ``fmu_src/dobcore/_ckernel.c`` into
+- the controller's per-sample kernel (the binding ``fmu_src/dobcore/_ckernel.c``, which includes the
+  plain-C algorithm ``adob_kernel.c`` and its generated configuration header ``adob_config.h``) into
   ``fmu_src/dobcore/_ckernel.abi3.so``, against the stable ABI (``Py_LIMITED_API`` of Python
   3.9): one binary that every CPython 3.9 and later imports, whichever Python built it. It is
   imported by :mod:`dobcore.compiled` in the harness's process and copied into the controller
@@ -30,6 +31,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+from .kernel_header import write_header
+
 __all__ = ["KERNEL_SOURCE", "MASTER_LOOP_SOURCE", "LIMITED_API", "compile_extension", "compile_kernel",
            "compile_master_loop", "KernelBuildError"]
 
@@ -54,7 +57,9 @@ class KernelBuildError(RuntimeError):
 
 def compile_kernel(python: str | None = None, *, force: bool = False) -> Path:
     """Compile the controller kernel as ``_ckernel.abi3.so`` with the headers of ``python``
-    (default: the running interpreter, 3.9 or later); the result imports in every CPython 3.9+."""
+    (default: the running interpreter, 3.9 or later); the result imports in every CPython 3.9+.
+    The generated configuration header ``adob_config.h`` is brought up to date first."""
+    write_header()
     out = compile_extension(KERNEL_SOURCE, python, force=force, abi3=True)
     for stale in KERNEL_SOURCE.parent.glob(KERNEL_SOURCE.stem + ".cpython-*.so"):
         stale.unlink(missing_ok=True)  # a version-specific build would shadow the abi3 one in its version
@@ -85,7 +90,9 @@ def compile_extension(source: Path, python: str | None = None, *, cc: str = "gcc
         raise KernelBuildError(f"Python {exe} is {info['version']}: the stable ABI build needs 3.9 or later")
     out = source.with_name(source.stem + (ABI3_SUFFIX if abi3 else info["suffix"]))
     cmd = [cc, *FLAGS, *(LIMITED_API_FLAGS if abi3 else ()), f"-I{include}", str(source), "-o", str(out), "-lm"]
-    digest = hashlib.sha1(source.read_bytes() + " ".join(cmd).encode()).hexdigest()
+    # the source and what it includes from its folder (the kernel: adob_kernel.c/.h, adob_config.h)
+    parts = [p.read_bytes() for p in sorted(source.parent.glob("*.[ch]"))]
+    digest = hashlib.sha1(b"".join(parts) + " ".join(cmd).encode()).hexdigest()
     stamp = REPO_ROOT / "build" / (out.name + ".sha1")
     stamp.parent.mkdir(exist_ok=True)
     if not force and out.is_file() and stamp.is_file() and stamp.read_text().strip() == digest:

@@ -28,7 +28,8 @@ CORE_PACKAGE = REPO / "fmu_src" / "dobcore"
 #: the harness (:mod:`harness.embedding_selection`).
 CORE_RUNTIME = (
     "__init__.py", "clock.py", "compiled.py", "control_law.py", "errors.py", "exchange.py",
-    "fmu_variables.py", "observer.py", "output.py", "params.py", "runtime.py", "state_format.py",
+    "fmu_variables.py", "kernel_config.py", "observer.py", "output.py", "params.py", "runtime.py",
+    "state_format.py",
     "_ckernel.abi3.so",
     # backend = python (the numpy reference)
     "controller.py", "embedding.py", "predictors.py",

@@ -13,8 +13,9 @@ predictors  none / estimate / linear (eq. 10) / attractor (eq. 4) behind one pro
 control_law reference generator, acceleration-level PD and the torque law
 controller  one sampled controller: observer + predictor + PD per axis; make_controller picks
             the backend
-compiled    the same controller with its per-sample path in C (_ckernel.c, built by
-            ``attractor-dob build``)
+compiled    the same controller with its per-sample path in C (adob_kernel.c, the algorithm in
+            plain C, bound by _ckernel.c; built by ``attractor-dob build``)
+kernel_config  the kernel's configuration by name (the fields of its C struct AdobConfig)
 exchange    hand-over of the FMU slave's input/output buffer to the FMU's native loader
 """
 from .errors import DobError, InputError, ParameterError

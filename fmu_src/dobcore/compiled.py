@@ -2,11 +2,12 @@
 
 :class:`CompiledController` has the interface of :class:`dobcore.controller.Controller`
 (``sample``, ``reset``, ``k``, ``time``, ``predictor_ready``, pickling) and runs the same
-algorithm in C (``_ckernel.c`` beside this file, compiled by ``attractor-dob build`` against the
-stable ABI into ``dobcore/_ckernel.abi3.so``, one binary for CPython 3.9 and later). Parameters
-are validated here, in Python, and the observer's filter is designed in closed form as for the
-Python controller (:func:`dobcore.observer.discretise_lowpass`); the kernel receives plain
-numbers. Nothing here needs numpy.
+algorithm in C (``adob_kernel.c`` beside this file, bound to Python by ``_ckernel.c``, compiled
+by ``attractor-dob build`` against the stable ABI into ``dobcore/_ckernel.abi3.so``, one binary
+for CPython 3.9 and later). Parameters are validated here, in Python, and the observer's filter is
+designed in closed form as for the Python controller (:func:`dobcore.observer.discretise_lowpass`);
+the kernel receives them by name (:func:`dobcore.kernel_config.kernel_config`: the fields of its C
+struct ``AdobConfig``). Nothing here needs numpy.
 
 The FMU uses :meth:`CompiledController.run` on its exchange buffer (the layout of
 :mod:`dobcore.exchange`), so that one call runs every sample of a communication step without
@@ -17,14 +18,12 @@ from __future__ import annotations
 from .output import ControllerOutput
 from .errors import DobError, InputError, NumericalError, ParameterError
 from .exchange import EXCHANGE_INPUTS, EXCHANGE_OUTPUTS, EXCHANGE_SIZE
-from .observer import discretise_lowpass
+from .kernel_config import CONFIG_NAMES, kernel_config
 from .params import ControllerParams
 
 __all__ = ["CompiledController", "kernel_available", "EXCHANGE_INPUTS", "EXCHANGE_OUTPUTS",
            "EXCHANGE_SIZE"]
 
-
-_KIND = {"none": 0, "estimate": 1, "linear": 2, "attractor": 3, "attractor_literal": 3}
 
 try:
     from . import _ckernel
@@ -33,33 +32,18 @@ except ImportError as exc:  # not built yet
     _IMPORT_ERROR = str(exc)
 else:
     _IMPORT_ERROR = ""
-    if (_ckernel.N_INPUTS, _ckernel.N_OUTPUTS) != (len(EXCHANGE_INPUTS), len(EXCHANGE_OUTPUTS)):
-        raise ImportError(f"dobcore._ckernel has {_ckernel.N_INPUTS} inputs and {_ckernel.N_OUTPUTS} "
-                          "outputs, not the exchange layout of dobcore.exchange: rebuild it")
+    _BUILT_FOR = tuple(tuple(getattr(_ckernel, name, ()))
+                       for name in ("INPUT_NAMES", "OUTPUT_NAMES", "CONFIG_NAMES"))
+    if _BUILT_FOR != (EXCHANGE_INPUTS, EXCHANGE_OUTPUTS, CONFIG_NAMES):
+        raise ImportError(f"dobcore._ckernel was built for inputs, outputs and configuration "
+                          f"{_BUILT_FOR}, not dobcore.exchange's and dobcore.kernel_config's "
+                          f"{(EXCHANGE_INPUTS, EXCHANGE_OUTPUTS, CONFIG_NAMES)}: rebuild it "
+                          "(attractor-dob build)")
 
 
 def kernel_available() -> bool:
     """True when the compiled kernel imports (``attractor-dob build`` compiles it)."""
     return _ckernel is not None
-
-
-def kernel_arguments(p: ControllerParams) -> tuple:
-    """The positional arguments of ``_ckernel.Kernel`` for validated parameters ``p``
-    (the order of ``Kernel_init`` in ``_ckernel.c``)."""
-    pole, gain = discretise_lowpass(p.dob_cutoff, p.Ts)
-    a = p.attractor
-    kind = _KIND[p.predictor]
-    if kind == 3:
-        n = a.run_numbers(p.Ts)
-        att = (a.q, a.N, n.lag, n.theiler, a.library_size, n.reseed_every, a.min_library,
-               n.prior, a.ridge, n.gate2,
-               a.expansion == "nearest", a.search == "exact", a.solver == "lstsq")
-    else:
-        att = (1, 2, 1, 0, 3, 1, 2, 0.0, 0.0, 0.0, False, False, False)
-    return (p.Ts, pole, gain, p.Jn1, p.Jn1_cos, p.Jn2, p.Jn2_cos,
-            p.kp1, p.kd1, p.tau_max1, p.kp2, p.kd2, p.tau_max2,
-            p.actuated1, p.actuated2, p.ref_source == "internal",
-            p.ref_amp1, p.ref_freq1, p.ref_amp2, p.ref_freq2, p.ref_ramp, kind) + att + (p.output_delay,)
 
 
 class CompiledController:
@@ -77,12 +61,12 @@ class CompiledController:
             raise ParameterError(
                 "backend", "compiled", "a backend that is available here",
                 f"the compiled kernel is not built ({_IMPORT_ERROR}); run `attractor-dob build`, "
-                "which compiles fmu_src/dobcore/_ckernel.c, or set backend = python")
+                "which compiles fmu_src/dobcore/_ckernel.c (with adob_kernel.c), or set backend = python")
         self.params = p = (params or ControllerParams()).validate()
         if p.predictor.startswith("attractor") and p.attractor.q > _ckernel.MAX_Q:
             raise ParameterError("q", p.attractor.q, f"<= {_ckernel.MAX_Q} with backend = compiled",
                                  "or set backend = python")
-        self._kernel = _ckernel.Kernel(*kernel_arguments(p))
+        self._kernel = _ckernel.Kernel(**kernel_config(p))
 
     def reset(self) -> None:
         """Back to the state after construction (sample counter 0)."""

@@ -1,0 +1,114 @@
+/*
+ * adob_kernel.h -- the controller's per-sample algorithm in plain C (no Python): DOB + predictor + PD of two axes.
+ *
+ * One source of the algorithm for both packagings: the CPython extension dobcore._ckernel (_ckernel.c, a thin
+ * binding that includes adob_kernel.c) and the native FMU. The configuration (AdobConfig) and the exchange layout
+ * (ADOB_N_IN inputs, ADOB_N_OUT outputs and their names) come from adob_config.h, which is generated from the Python
+ * tables (dobcore/kernel_config.py, dobcore/exchange.py) by `attractor-dob build`; tests/test_kernel_config.py checks
+ * that the committed header is the generated one. Units as in dobcore: s, rad, rad/s, kg m^2, N m.
+ *
+ * Use: adob_init(&K, &config, err, sizeof err) -> 0, or -1 with a message (bad configuration), or -2 (no memory);
+ * adob_sample(&K, in, out) per sample; adob_reset; adob_state_size/adob_state_write/adob_state_read for the
+ * running state as bytes (read checks every field of an untrusted image and commits only if all pass);
+ * adob_free releases the storage (safe on a zeroed or half-initialised kernel).
+ */
+#ifndef ADOB_KERNEL_H
+#define ADOB_KERNEL_H
+
+#include <stddef.h>
+
+#include "adob_config.h"
+
+#define KMAX_Q 32
+#define KMAX_W (KMAX_Q + 1)
+#define KMAX_F (KMAX_W + 1) /* columns of a fit: delay vector, successor, two-step successor (output_delay = 1) */
+#define N_IN ADOB_N_IN
+#define N_OUT ADOB_N_OUT
+#define STATE_MAGIC 0x41444f424b320001ULL /* "ADOBK2" + format version 1 */
+
+/* predictor kinds (AdobConfig.kind): the codes dobcore.kernel_config.KIND_CODES gives */
+enum { K_NONE = ADOB_KIND_NONE, K_ESTIMATE = ADOB_KIND_ESTIMATE, K_LINEAR = ADOB_KIND_LINEAR,
+       K_ATTRACTOR = ADOB_KIND_ATTRACTOR };
+
+/* everything that changes while running and has no pointer: copied as it is into the serialised state */
+typedef struct {
+    double last;
+    int has_last;
+    long count, start, end; /* library: rows ever appended, first valid position, one past the last */
+    long i, seen;           /* history ring: newest at hist[i]; samples seen since reset */
+    int has_tracked;
+    long countdown;
+    double radius2, mean, m2;
+    int ready, gated;
+} PredRun;
+
+typedef struct {
+    int kind;
+    /* attractor configuration */
+    int q, N, lag, theiler, H, W;
+    long cap, reseed_every, min_library;
+    double prior, ridge, gate2;
+    int nearest, exact, lstsq;
+    int two; /* output_delay = 1: also fit the two-step successors d(j+2) (an extra column of D and of the fit) */
+    /* storage */
+    double *rows; /* 2 cap x W */
+    double *sq;   /* 2 cap: squared norm of the first q columns of each row */
+    double *hist; /* 2 H, mirrored */
+    long *tracked; /* N positions in rows */
+    long *tracked_undo; /* N: tracked before the current sample (kernel_sample undoes a failed sample) */
+    double *D;     /* N x (W + two) scratch */
+    long *heap;    /* N scratch (exact selection) */
+    double *heapd; /* N scratch */
+    double *Aw;    /* (N + q) x q scratch (least squares) */
+    double *yw;    /* N + q scratch */
+    PredRun s;
+} Pred;
+
+typedef struct {
+    double d_hat, omega_prev, u_prev, Jn_prev;
+    int started;
+} Obs;
+
+typedef struct {
+    long long k;
+    Obs obs[2];
+    double ref_prev[2];
+    int ref_prev_set[2];
+} CtrlRun;
+
+/* output_delay = 1 (Controller._pending): the torque in flight, u(k-1), output at the previous sample and acting
+ * over [t_k, t_k+1), and the nominal inertia Jn(k-1) it was computed with, per axis. Kept apart from CtrlRun so
+ * that the state image of output_delay = 0 is the one it always was. */
+typedef struct {
+    double u_pend[2], Jn_pend[2];
+} DelayRun;
+
+/* a kernel: the configuration it runs with (copied from AdobConfig by adob_init), its predictors and its running
+ * state. Plain data: it may live anywhere (inside a Python object, an FMU instance); zero it before adob_init. */
+typedef struct {
+    double Ts, pole, gain;
+    double Jn_a[2], Jn_b[2], kp[2], kd[2], tmax[2];
+    int actuated[2];
+    int ref_internal;
+    double ref_amp[2], ref_freq[2], ref_ramp;
+    int delay; /* output_delay: 0 or 1 */
+    Pred pred[2];
+    CtrlRun s;
+    DelayRun dl;
+} AdobKernel;
+
+int adob_init(AdobKernel *K, const AdobConfig *c, char *err, size_t err_size);
+void adob_free(AdobKernel *K);
+void adob_reset(AdobKernel *K);
+int adob_sample(AdobKernel *K, const double *in, double *out);
+void adob_sample_message(const AdobKernel *K, int rc, char *msg, size_t msg_size);
+int adob_ready(const AdobKernel *K);
+void adob_library_count(const AdobKernel *K, int ax, long *count, long *kept);
+size_t adob_state_size(const AdobKernel *K);
+void adob_state_write(const AdobKernel *K, char *buf);
+int adob_state_read(AdobKernel *K, const char *buf, size_t len, char *err, size_t err_size);
+
+extern const char *const ADOB_OUTPUT_NAMES[ADOB_N_OUT];
+extern const char *const ADOB_CONFIG_NAMES[];
+
+#endif
