@@ -28,7 +28,7 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from .scenarios import ScenarioError, load_scenario, plant_params
+from .scenarios import ScenarioError, load_scenario
 
 __all__ = ["register", "run_scenario", "ENGINES", "DEFAULT_ENGINE", "check_out_dir",
            "check_fmus", "shadowed_sets"]
@@ -43,99 +43,75 @@ class UsageError(ValueError):
     """A bad option, --out or FMU: one line, exit 2, before any work."""
 
 
-def _reference_runner(scenario):
-    from dobcore.fmu_variables import params_from_values
-    from .disturbances import loop_inputs
-    from .reference_loop import run_reference_loop
-    inputs = loop_inputs(scenario)  # measurement noise, external disturbance (None: none)
+def _runner(engine: str, scenario, dist=None):
+    """``run(controller_values, plant_values) -> LoopResult`` of runs of ``scenario`` on
+    ``engine``: the older form of ``make_engine(engine, dist).run(spec)``, kept for callers
+    written for it (``plant_values`` without x0 / solver_step get the scenario's)."""
+    from .engines import make_engine
+    from .runspec import spec_of
+    eng = make_engine(engine, dist)
 
     def run(ctrl, plant):
-        x0 = tuple(plant.get(k, v) for k, v in zip(
-            ("theta1_0", "theta2_0", "omega1_0", "omega2_0"), scenario.x0))
-        return run_reference_loop(params_from_values(ctrl), plant_params(plant),
-                                  t_end=scenario.t_end,
-                                  solver_step=plant.get("solver_step", scenario.solver_step),
-                                  x0=x0, **inputs)
+        return eng.run(spec_of(scenario, ctrl, plant))
     return run
+
+
+def _reference_runner(scenario):
+    """The reference engine as ``run(ctrl, plant)`` (see :func:`_runner`)."""
+    return _runner("reference", scenario)
 
 
 def _harness_runner(scenario, dist: Path):
-    """Runs on the FMUs of ``dist`` through this process's one session for that folder
-    (:func:`harness.master.shared_session`: extracted once, re-instantiated per run), so a
-    warm-up, the runs and later calls share it."""
-    from .disturbances import loop_inputs
-    from .master import shared_session
-    session = shared_session(dist)
-    inputs = loop_inputs(scenario)  # measurement noise, external disturbance (None: none)
+    """The harness engine on the FMUs of ``dist`` as ``run(ctrl, plant)`` (see :func:`_runner`)."""
+    return _runner("harness", scenario, dist)
 
-    def run(ctrl, plant):
-        return session.run(ctrl, plant, t_end=scenario.t_end, master=scenario.master,
-                           comm_divisor=scenario.comm_divisor, x0=scenario.x0,
-                           solver_step=scenario.solver_step, **inputs)
-    return run
+
+def _run_metrics(res, spec) -> dict:
+    """metrics.json's entry of one run (:func:`harness.metrics.compute_metrics`), from the
+    spec that ran (an ``auto`` run's chosen embedding, recorded under ``auto_embedding``)."""
+    from .metrics import compute_metrics
+    p = res.spec.params()
+    m = compute_metrics(res.data, metrics_from=spec.metrics_from, t_end=spec.t_end,
+                        ref_freq=p.ref_freq1, tau_max=p.tau_max1, error=res.error)
+    if res.auto_embedding is not None:
+        m["auto_embedding"] = res.auto_embedding
+    return m
 
 
 def run_scenario(scenario, out: Path, *, engine: str = "harness", dist: Path | None = None,
                  progress: bool = True, notes: list[str] | None = None) -> dict:
-    """Run every (variant, mode) of ``scenario`` and write the outputs; return metrics.json.
+    """Run every (variant, mode) of ``scenario`` (its :class:`harness.runspec.RunSpec`\\ s) on
+    ``make_engine(engine, dist)`` and write the outputs; return metrics.json.
 
     A run whose predictor is ``auto`` is first resolved by :mod:`harness.auto_embedding` on a
     warm-up run through the same engine; ``doc["modes"][key]["auto_embedding"]`` records the
     choice, and the run's wall time includes the warm-up and the selection. ``notes``: lines
     the command printed (a fallback engine, ...), repeated in the report."""
-    from . import auto_embedding
-    from .metrics import compute_metrics
+    from .engines import make_engine
+    from .metrics import window_metrics
     from .report import write_outputs
-    from .cmd_build import DIST
 
-    dist = Path(dist or DIST)
-
-    def make_runner(sc):
-        from .engines import ENGINES as _ENGINES
-        if engine in _ENGINES:  # an option the engine cannot honour is refused before any work
-            _ENGINES[engine].check_master(sc.master, sc.comm_divisor)
-        if engine == "reference":
-            return _reference_runner(sc)
-        if engine == "harness":
-            return _harness_runner(sc, dist)
-        if engine in ("fmpy-ssp", "libcosim"):
-            from .engines import scenario_runner
-            return scenario_runner(engine, sc, dist)
-        raise ScenarioError(f"--engine {engine!r}: allowed {', '.join(ENGINES)}")
-    runner = make_runner(scenario)
-    warmup = auto_embedding.lazy_runner(
-        lambda: make_runner(auto_embedding.warmup_scenario(scenario)))
-    auto = {}
-    runs = list(scenario.runs())
-    records, metrics, errors, timings, controls = {}, {}, {}, {}, {}
-    bar = tqdm(runs, desc=f"{scenario.name}", unit="run", disable=not progress)
-    for label, mode, ctrl, plant in bar:
-        key = f"{label}/{mode}" if label else mode
+    eng = make_engine(engine, dist)
+    eng.check_master(scenario.master, scenario.comm_divisor)  # refused before any work
+    records, metrics, errors, timings, ran = {}, {}, {}, {}, {}
+    bar = tqdm(list(scenario.runs()), desc=f"{scenario.name}", unit="run", disable=not progress)
+    for spec in bar:
+        key = spec.key
         bar.set_postfix_str(key)
         t0 = time.perf_counter()
-        if auto_embedding.is_auto(ctrl):
-            res, ctrl, auto[key] = auto_embedding.run_auto(runner, warmup, scenario, ctrl, plant)
-        else:
-            res = runner(ctrl, plant)
+        res = eng.run(spec)
         timings[key] = time.perf_counter() - t0
-        records[key] = res.data
-        controls[key] = dict(ctrl)
+        records[key], ran[key] = res.data, res.spec
         if res.error:
             errors[key] = res.error
-        from dobcore.fmu_variables import params_from_values
-        p = params_from_values(dict(ctrl, predictor="attractor") if auto_embedding.is_auto(ctrl)
-                               else ctrl)
-        metrics[key] = compute_metrics(res.data, metrics_from=scenario.metrics_from,
-                                       t_end=scenario.t_end, ref_freq=p.ref_freq1,
-                                       tau_max=p.tau_max1, error=res.error)
-        if key in auto:
-            metrics[key]["auto_embedding"] = auto[key]
+        metrics[key] = _run_metrics(res, spec)
     bar.close()
-    from .metrics import window_metrics  # the learning window, when the predictor starts to help
+    controls = {k: dict(s.controller) for k, s in ran.items()}
+    # the learning window, when the predictor starts to help
     for key, extra in window_metrics(records, controls, metrics_from=scenario.metrics_from).items():
         metrics[key].update(extra)
     return write_outputs(out, scenario, records, metrics, errors, engine=engine, timings=timings,
-                         controls=controls, notes=notes)
+                         controls=controls, specs=ran, notes=notes)
 
 
 #: communication steps per sample the SSP engines run when the scenario does not say (the SSP's own step, Ts/10)
@@ -300,8 +276,7 @@ def _run(args) -> int:
             raise UsageError(errs[0])
         notes += more
         from .engines import ENGINES as _ENGINES
-        _ENGINES[engine].check_master(scenario.master, scenario.comm_divisor)
-        _ENGINES[engine].check_inputs(scenario)  # noise / d_ext only where the engine can
+        _ENGINES[engine].check(scenario)  # its master; noise / d_ext only where the engine can
     except (ScenarioError, UsageError, EngineError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

@@ -1,5 +1,12 @@
-"""Run ``ClosedLoop.ssp`` in other engines: fmpy's SSP runner and OSP libcosim (libcosimpy).
+"""The engines of ``attractor-dob run``, behind one interface, and the two SSP tools they wrap.
 
+``make_engine(name, dist) -> Engine`` and ``Engine.run(spec: RunSpec) -> LoopResult`` for
+``harness`` (the FMUs on :mod:`harness.master`), ``reference`` (the plain-Python loop of
+:mod:`harness.reference_loop`, no FMU), ``fmpy-ssp`` and ``libcosim`` (an SSP of the FMUs
+through fmpy's SSP runner or OSP libcosim). ``run``, ``sweep`` and the ``auto`` predictor's
+warm-up run through it; nothing else picks an engine.
+
+The SSP tools: fmpy's SSP runner and OSP libcosim (libcosimpy).
 Both run the SSP as it is (its parameter bindings, its connections, by default its
 communication step) and return the same per-controller-sample record as :mod:`harness.master`
 (``time``, theta/omega at t_k, the controller's outputs of sample k, ``predictor_ready``,
@@ -42,6 +49,8 @@ libcosim (libcosimpy 0.0.6)
 """
 from __future__ import annotations
 
+import dataclasses
+import itertools
 import shutil
 import tempfile
 from contextlib import contextmanager, nullcontext
@@ -54,7 +63,7 @@ from harness.connections import CONNECTIONS, CONTROLLER, PLANT, RECORDED
 from harness.reference_loop import COLUMNS
 
 __all__ = ["run_ssp_fmpy", "run_ssp_libcosim", "scenario_runner", "EngineError", "ssp_parameters",
-           "ssp_step", "Engine", "ENGINES"]
+           "ssp_step", "Engine", "ENGINES", "make_engine"]
 
 _STATE = ("theta1", "theta2", "omega1", "omega2")
 
@@ -65,13 +74,15 @@ class EngineError(RuntimeError):
 
 @dataclass(frozen=True)
 class Engine:
-    """An engine of ``attractor-dob run``: which master it is and what it can be told.
+    """An engine of ``attractor-dob run``: what runs a :class:`harness.runspec.RunSpec`, which
+    master it is and what it can be told. Made by :func:`make_engine`; :meth:`run` runs one spec.
 
     ``masters``: the orderings it runs (the first is what it is when nothing is asked);
     ``comm_divisors``: the communication steps per controller sample it honours (``None``:
     any whole number >= 1); ``loop``: what runs the loop, for the record; ``exogenous``:
     whether it applies a scenario's measurement noise and external disturbance
-    (:mod:`harness.disturbances`).
+    (:mod:`harness.disturbances`); ``dist``: the folder with the FMUs (None in :data:`ENGINES`,
+    which only describes the engines).
     """
 
     name: str
@@ -79,11 +90,43 @@ class Engine:
     comm_divisors: tuple[int, ...] | None
     loop: str
     exogenous: bool = True
+    dist: Path | None = None
+
+    def run(self, spec) -> "LoopResult":
+        """Run ``spec`` and return its per-sample record (``LoopResult.spec`` is the spec that
+        ran). An ``auto`` predictor is first resolved on a warm-up run of ``spec.auto_warmup``
+        s on this engine (:func:`harness.auto_embedding.run_auto`); then ``LoopResult.spec``
+        holds the chosen embedding and ``LoopResult.auto_embedding`` the choice."""
+        if spec.is_auto():
+            return self._run_auto(spec)
+        res = self._run(spec)
+        res.spec = spec
+        return res
+
+    def _run_auto(self, spec):
+        from harness import auto_embedding
+
+        def run(ctrl, plant):
+            return self._run(spec.replace(controller=ctrl, plant=plant))
+
+        def warm(ctrl, plant):
+            return self._run(spec.replace(controller=ctrl, plant=plant, t_end=spec.auto_warmup))
+        res, ctrl, info = auto_embedding.run_auto(run, warm, spec, spec.controller, spec.plant)
+        res.spec, res.auto_embedding = spec.replace(controller=ctrl), info
+        return res
+
+    def _run(self, spec):
+        raise NotImplementedError(f"engine {self.name!r} has no runner")
+
+    def check(self, spec) -> None:
+        """:meth:`check_master` and :meth:`check_inputs` for ``spec`` (or a scenario)."""
+        self.check_master(spec.master, spec.comm_divisor)
+        self.check_inputs(spec)
 
     def check_inputs(self, scenario) -> None:
-        """Raise :class:`EngineError` when ``scenario`` asks for measurement noise or an
-        external disturbance and this engine cannot apply them: the message names the engine,
-        what the scenario asks for and the engines that can."""
+        """Raise :class:`EngineError` when ``scenario`` (or a RunSpec) asks for measurement
+        noise or an external disturbance and this engine cannot apply them: the message names
+        the engine, what the scenario asks for and the engines that can."""
         if self.exogenous:
             return
         from harness.disturbances import noise_of
@@ -130,19 +173,86 @@ class Engine:
         return out
 
 
-#: Every engine of ``attractor-dob run --engine``, by name.
+class _Reference(Engine):
+    """The plain-Python loop (:func:`harness.reference_loop.run_reference_loop`), no FMU."""
+
+    def _run(self, spec):
+        from harness.disturbances import loop_inputs
+        from harness.reference_loop import run_reference_loop
+        from harness.scenarios import plant_params
+        step = {"solver_step": spec.plant["solver_step"]} if "solver_step" in spec.plant else {}
+        return run_reference_loop(spec.params(), plant_params(spec.plant), t_end=spec.t_end,
+                                  x0=spec.x0, **step, **loop_inputs(spec))
+
+
+class _Harness(Engine):
+    """The FMUs of ``dist`` on :class:`harness.master.CosimSession`, this process's one
+    session for that folder (:func:`harness.master.shared_session`: extracted once,
+    re-instantiated per run), so a warm-up, the runs and later calls share it."""
+
+    def _run(self, spec):
+        from harness.master import shared_session
+        return shared_session(self.dist).run_spec(spec)
+
+
+class _Ssp(Engine):
+    """An SSP of the FMUs of ``dist`` with the run's parameter values, written into a
+    temporary folder (removed after the run) and run at the step Ts / comm_divisor by
+    fmpy's SSP runner or libcosim. Both are Jacobi masters: a spec with ``master =
+    "gauss-seidel"`` is refused (:meth:`Engine.check_master` raises :class:`EngineError`)
+    rather than run as Jacobi under its label; so is one with measurement noise or an external
+    disturbance (:meth:`Engine.check_inputs`), which neither tool can apply. A failed engine
+    run returns an empty record with the error (neither tool hands back a partial record)."""
+
+    def _run(self, spec):
+        from harness.reference_loop import LoopResult
+        from harness.ssp import write_ssp_for
+        self.check(spec)
+        step = spec.Ts / spec.comm_divisor
+        n = next(_SSP_RUNS)
+        with tempfile.TemporaryDirectory(prefix=f"adob-{self.name}-") as tmp:
+            path = write_ssp_for(Path(tmp) / f"run{n}.ssp", self.dist, spec.controller, spec.plant,
+                                 t_end=spec.t_end, step=step, set_name=f"run{n}")
+            try:
+                data = _SSP_RUNNERS[self.name](path, spec.t_end, step)
+                missing = [c for c in COLUMNS if c not in data]
+                if missing:  # an engine that cannot record a column says so (not NaN)
+                    raise EngineError(f"the record has no {', '.join(missing)}")
+                error = None
+            except Exception as exc:  # an engine or FMU failure is a result with its error
+                data = {c: np.zeros(0) for c in COLUMNS}
+                error = f"{self.name}: {type(exc).__name__}: {exc}"
+        return LoopResult({c: data[c] for c in COLUMNS}, error)
+
+
+_SSP_RUNS = itertools.count(1)
+
+#: Every engine of ``attractor-dob run --engine``, by name (descriptions: ``dist`` is None;
+#: :func:`make_engine` gives one that runs).
 ENGINES: dict[str, Engine] = {e.name: e for e in (
-    Engine("harness", ("gauss-seidel", "jacobi"), None,
-           "the fmpy master of harness/master.py"),
-    Engine("reference", ("gauss-seidel",), (1,),
-           "its own sampled loop, harness/reference_loop.py: u(k) from x(t_k) held over "
-           "[t_k, t_k + Ts), the gauss-seidel order at one communication step per sample"),
-    Engine("fmpy-ssp", ("jacobi",), None,
-           "fmpy's SSP runner fmpy.ssp.simulation.simulate_ssp, a Jacobi master", exogenous=False),
-    Engine("libcosim", ("jacobi",), None,
-           "OSP libcosim's fixed-step algorithm through libcosimpy, a Jacobi master",
-           exogenous=False),
+    _Harness("harness", ("gauss-seidel", "jacobi"), None,
+             "the fmpy master of harness/master.py"),
+    _Reference("reference", ("gauss-seidel",), (1,),
+               "its own sampled loop, harness/reference_loop.py: u(k) from x(t_k) held over "
+               "[t_k, t_k + Ts), the gauss-seidel order at one communication step per sample"),
+    _Ssp("fmpy-ssp", ("jacobi",), None,
+         "fmpy's SSP runner fmpy.ssp.simulation.simulate_ssp, a Jacobi master", exogenous=False),
+    _Ssp("libcosim", ("jacobi",), None,
+         "OSP libcosim's fixed-step algorithm through libcosimpy, a Jacobi master",
+         exogenous=False),
 )}
+
+
+def make_engine(name: str, dist=None) -> Engine:
+    """The engine ``name`` (harness | reference | fmpy-ssp | libcosim) on the FMUs of ``dist``
+    (default ``dist/`` of the checkout; the reference engine uses none); ``engine.run(spec)``
+    runs a :class:`harness.runspec.RunSpec`. EngineError for an unknown name."""
+    if name not in ENGINES:
+        raise EngineError(f"engine {name!r}: allowed {', '.join(ENGINES)}")
+    if dist is None:
+        from harness.cmd_build import DIST
+        dist = DIST
+    return dataclasses.replace(ENGINES[name], dist=Path(dist))
 
 
 def ssp_step(ssp_path) -> float:
@@ -434,51 +544,22 @@ def run_ssp_libcosim(ssp_path, t_end: float, step: float | None = None) -> dict:
 
 
 def scenario_runner(engine: str, scenario, dist):
-    """A ``run(controller_values, plant_values) -> LoopResult`` that runs each of a
-    scenario's runs through ``engine`` ("fmpy-ssp" or "libcosim"): it writes an SSP with
-    that run's parameter values and the FMUs of ``dist`` into a temporary folder (removed
-    after the run) and runs it at the step Ts / comm_divisor.
-
-    Both tools are Jacobi masters: a scenario with ``master = "gauss-seidel"`` is refused
-    here (:meth:`Engine.check_master` raises :class:`EngineError`) rather than run as Jacobi
-    under the scenario's label; so is one with measurement noise or an external disturbance
-    (:meth:`Engine.check_inputs`), which neither tool can apply.
-
-    The plant table's theta1_0..omega2_0 and solver_step win over the scenario's x0 and
-    solver_step (as in the reference and harness runners). A failed engine run returns an
-    empty record with the error (neither tool hands back a partial record).
-    """
-    from dobcore.fmu_variables import BY_NAME
-    from harness.reference_loop import LoopResult
-    from harness.ssp import write_ssp_for
-
-    runners = {"fmpy-ssp": lambda p, t, h: run_ssp_fmpy(p, t, h, allow_strings=True),
-               "libcosim": run_ssp_libcosim}
-    if engine not in runners:
-        raise ValueError(f"engine {engine!r}: allowed {', '.join(runners)}")
-    ENGINES[engine].check_master(scenario.master, scenario.comm_divisor)
-    ENGINES[engine].check_inputs(scenario)
-    dist = Path(dist)
-    counter = [0]
+    """A ``run(controller_values, plant_values) -> LoopResult`` that runs runs of ``scenario``
+    through ``engine`` ("fmpy-ssp" or "libcosim") on the FMUs of ``dist``: the older form of
+    ``make_engine(engine, dist).run(spec)``. Refuses (:class:`EngineError`) a master, a
+    comm_divisor or exogenous inputs the engine cannot honour before any run."""
+    from harness.runspec import spec_of
+    if engine not in ("fmpy-ssp", "libcosim"):
+        raise ValueError(f"engine {engine!r}: allowed fmpy-ssp, libcosim")
+    eng = make_engine(engine, dist)
+    eng.check(scenario)
 
     def run(ctrl, plant):
-        pvals = dict(zip(("theta1_0", "theta2_0", "omega1_0", "omega2_0"), map(float, scenario.x0)))
-        pvals["solver_step"] = float(scenario.solver_step)
-        pvals.update(plant)
-        Ts = float(ctrl.get("Ts", BY_NAME["Ts"].start))
-        step = Ts / scenario.comm_divisor
-        counter[0] += 1
-        with tempfile.TemporaryDirectory(prefix=f"adob-{engine}-") as tmp:
-            path = write_ssp_for(Path(tmp) / f"run{counter[0]}.ssp", dist, ctrl, pvals,
-                                 t_end=scenario.t_end, step=step, set_name=f"run{counter[0]}")
-            try:
-                data = runners[engine](path, scenario.t_end, step)
-                missing = [c for c in COLUMNS if c not in data]
-                if missing:  # an engine that cannot record a column says so (not NaN)
-                    raise EngineError(f"the record has no {', '.join(missing)}")
-                error = None
-            except Exception as exc:  # an engine or FMU failure is a result with its error
-                data = {c: np.zeros(0) for c in COLUMNS}
-                error = f"{engine}: {type(exc).__name__}: {exc}"
-        return LoopResult({c: data[c] for c in COLUMNS}, error)
+        return eng.run(spec_of(scenario, ctrl, plant))
     return run
+
+
+#: The tools behind the SSP engines: ``(ssp path, t_end s, step s) -> record``.
+_SSP_RUNNERS = {"fmpy-ssp": lambda path, t_end, step: run_ssp_fmpy(path, t_end, step,
+                                                                    allow_strings=True),
+                "libcosim": run_ssp_libcosim}

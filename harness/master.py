@@ -65,6 +65,7 @@ import numpy as np
 from harness.connections import CONNECTIONS, CONTROLLER, PLANT, RECORDED
 from harness.disturbances import communication_times
 from harness.reference_loop import COLUMNS, DISTURBANCE_COLUMNS, LoopResult
+from harness.runspec import fold_plant
 
 try:
     from harness import _cosim
@@ -347,6 +348,13 @@ class CosimSession:
             return float(values[name])
         return float(fmu.variables[name].start)
 
+    def run_spec(self, spec, *, loop: str = "auto") -> LoopResult:
+        """Run a :class:`harness.runspec.RunSpec` (its values, experiment and exogenous
+        inputs); see :meth:`run`."""
+        from harness.disturbances import loop_inputs
+        return self.run(spec.controller, spec.plant, t_end=spec.t_end, master=spec.master,
+                        comm_divisor=spec.comm_divisor, loop=loop, **loop_inputs(spec))
+
     def run(self, controller_values: dict, plant_values: dict, *, t_end: float,
             master: str = "gauss-seidel", comm_divisor: int = 1, x0=None,
             solver_step: float | None = None, loop: str = "auto", noise=None,
@@ -376,14 +384,7 @@ class CosimSession:
         if isinstance(comm_divisor, bool) or not isinstance(comm_divisor, int) or comm_divisor < 1:
             raise ValueError(f"comm_divisor = {comm_divisor!r}: a whole number >= 1")
         p, c = self.plant, self.controller
-        pvals = {}
-        if x0 is not None:
-            if len(x0) != 4:
-                raise ValueError(f"x0 = {x0!r}: four numbers (theta1, theta2, omega1, omega2)")
-            pvals.update(zip(("theta1_0", "theta2_0", "omega1_0", "omega2_0"), map(float, x0)))
-        if solver_step is not None:
-            pvals["solver_step"] = float(solver_step)
-        pvals.update(plant_values)  # the plant table's own entries win (as in the reference runner)
+        pvals = fold_plant(plant_values, x0, solver_step)  # the plant table's own entries win
         Ts = self._parameter(c, controller_values, "Ts")
         if not (math.isfinite(Ts) and Ts > 0):
             raise ValueError(f"controller Ts = {Ts!r} s: must be > 0")

@@ -8,8 +8,8 @@ caveats that apply (saturation, chatter, a diverged run with the FMU's message, 
 master). Then the metrics table, the definition of every metric in it (from the docstring of
 :mod:`harness.metrics`), the paper, the figures with their captions, and the settings.
 
-Figures are drawn per variant of the scenario with that variant's own settings (Ts, tau, q,
-the torque limit): :func:`run_settings`. A figure that cannot be drawn is named in the report
+Figures are drawn per variant of the scenario from its runs' own RunSpecs (Ts, tau, q, the
+torque limit): :func:`run_specs`; metrics.json's ``figures`` records what each was drawn with. A figure that cannot be drawn is named in the report
 with the reason; it never stops the report.
 
 ``report.md`` and ``report.html`` are rendered from one list of blocks (:class:`Document`);
@@ -38,7 +38,7 @@ import numpy as np
 from . import plots
 
 __all__ = ["write_csv", "write_outputs", "render_figures", "master_of", "summary",
-           "run_settings", "Document", "PAPER", "FIGURE_STEMS", "previous_outputs",
+           "run_settings", "run_specs", "Document", "PAPER", "FIGURE_STEMS", "previous_outputs",
            "html_image_problems"]
 
 #: The paper the scenarios reproduce.
@@ -145,19 +145,31 @@ def _auto_line(key: str, a: dict) -> str:
 # ---------------------------------------------------------------------------------------------
 # Per-run settings
 # ---------------------------------------------------------------------------------------------
-def run_settings(scenario, controls: dict | None = None) -> dict:
-    """``{run key: ControllerParams}``: each run's own controller settings (its variant's Ts,
-    tau, q, torque limit, ...). ``controls`` maps run keys to the controller values that ran
-    (an ``auto`` run's resolved ones); runs it lacks take theirs from ``scenario.runs()``."""
+def run_specs(scenario, controls: dict | None = None, specs: dict | None = None) -> dict:
+    """``{run key: RunSpec}``: each run's own spec (its variant's Ts, tau, q, torque limit,
+    ...). ``specs`` maps run keys to the specs that ran (``LoopResult.spec``: an ``auto`` run's
+    with its chosen embedding); runs it lacks take ``scenario.runs()``'s, with the controller
+    values of ``controls`` (run key -> values that ran) where it has them."""
+    out = {}
+    for spec in scenario.runs():
+        key = spec.key
+        if specs and key in specs:
+            out[key] = specs[key]
+        elif controls and key in controls:
+            out[key] = spec.replace(controller=dict(controls[key]))
+        else:
+            out[key] = spec
+    return out
+
+
+def run_settings(scenario, controls: dict | None = None, specs: dict | None = None) -> dict:
+    """``{run key: ControllerParams}`` of :func:`run_specs` (an ``auto`` predictor read as
+    ``attractor``)."""
     from dobcore.fmu_variables import params_from_values
     out = {}
-    for label, mode, ctrl, _ in scenario.runs():
-        key = f"{label}/{mode}" if label else mode
-        values = dict((controls or {}).get(key, ctrl))
-        if values.get("predictor") == "auto":
-            values["predictor"] = "attractor"
+    for key, spec in run_specs(scenario, controls, specs).items():
         try:
-            out[key] = params_from_values(values)
+            out[key] = spec.params()
         except Exception:   # a run the scenario check let through always converts; be safe
             out[key] = params_from_values({})
     return out
@@ -445,8 +457,41 @@ def render_figures(jobs: list, while_rendering=None) -> list:
         return out
 
 
-def _figure_jobs(out: Path, label: str, recs: dict, metrics: dict, params: dict, window) -> list:
-    """``(stem, job, caption)`` for the figures of one variant, with its own settings."""
+def _attractor_run(recs: dict, params: dict):
+    """The run whose attractor a variant's figure shows: an attractor predictor, the mode
+    ``attractor`` or ``auto`` first; None when the variant has none."""
+    att = [k for k in recs if k in params and params[k].predictor == "attractor"]
+    return next((k for k in att if _mode(k) in ("attractor", "auto")), None) or \
+        next(iter(att), None)
+
+
+def _attractor_job(out: Path, suffix: str, recs: dict, spec, lo: float):
+    """``(stem, job, caption, meta)`` of the reconstructed attractor of ``spec``'s run, drawn
+    at that run's own lag round(tau / Ts) (``meta`` records it: run, Ts, tau, q, lag)."""
+    lag, key = spec.lag, spec.key
+    d = recs[key]
+    t = np.asarray(d.get("time", ()), float)
+    sel = t >= lo
+    more = (f"; the predictor embeds q = {spec.q} coordinates, the first three are drawn"
+            if spec.q > 3 else f"; the predictor embeds q = {spec.q}" if spec.q < 3 else "")
+    title = (f"Reconstructed attractor of d_est1 ({key})\nTs = {spec.Ts * 1e3:g} ms, tau = "
+             f"{spec.tau:g} s = {lag} samples, q = {spec.q}")
+    job = (plots.plot_attractor, (np.asarray(d.get("d_est1", ()), float)[sel], lag,
+                                  out / f"attractor{suffix}.png"), {"title": title, "time": t[sel]})
+    caption = (f"Reconstructed attractor (Figs. 3-4) of the DOB estimate d_est1 of "
+               f"`{key}` over the metrics window: delay vectors [d(k), d(k-{lag}), "
+               f"d(k-{2 * lag})] at this run's Ts = {spec.Ts * 1e3:g} ms and tau = "
+               f"{spec.tau:g} s ({lag} samples){more}; every axis in N m, colour: "
+               f"the time of d(k) in s (colour bar).")
+    meta = {"run": key, "Ts": spec.Ts, "tau": spec.tau, "q": spec.q, "lag": lag}
+    return "attractor", job, caption, meta
+
+
+def _figure_jobs(out: Path, label: str, recs: dict, metrics: dict, specs: dict, window) -> list:
+    """``(stem, job, caption, meta)`` for the figures of one variant, each from its runs' own
+    RunSpecs (``specs``: run key -> RunSpec); ``meta`` is what metrics.json's ``figures``
+    records of the settings a figure was drawn with."""
+    params = {k: s.params() for k, s in specs.items()}
     suffix = _suffix(label)
     lo, hi = window
     first = params.get(next(iter(recs)))
@@ -454,59 +499,39 @@ def _figure_jobs(out: Path, label: str, recs: dict, metrics: dict, params: dict,
     zoom_w = (lo, min(hi, lo + 3.0))
     torque_w = (lo, min(hi, lo + 2.0))
     of = f" ({label})" if label else ""
-    jobs = []
-    jobs.append(("tracking_error", (plots.plot_tracking_error, (recs, out / f"tracking_error{suffix}.png"),
-                                    {"window": window, "period": period}),
-                 f"Tracking error of axis 1{of}, |ref1 - theta1| in mrad on a log scale shared by "
-                 f"all rows, against time in s; thin: every sample, black: its RMS over one "
-                 f"reference period ({period:.3g} s); shaded: the metrics window {lo:g}..{hi:g} s."))
-    jobs.append(("disturbance", (plots.plot_disturbance, (recs, out / f"disturbance{suffix}.png"),
-                                 {"window": zoom_w}),
-                 f"Disturbance on axis 1{of} in N m (Figs. 8-9 of the paper): the true disturbance "
-                 f"tau1 - Jn1 alpha1 averaged over the sample interval it acts on (black), the "
-                 f"DOB estimate d_est1 (blue) and the value fed back d_fb1 (dashed), for the DOB "
-                 f"alone and the predictors, over {zoom_w[0]:g}..{zoom_w[1]:g} s on one scale; "
-                 f"right, a zoom where the one-sample lag of the estimate shows."))
-    jobs.append(("torque", (plots.plot_torque, (recs, out / f"torque{suffix}.png"),
-                            {"window": torque_w, "tau_max": {k: params[k].tau_max1 for k in recs
-                                                             if k in params}}),
-                 f"Torque tau1{of} in N m over {torque_w[0]:g}..{torque_w[1]:g} s, one scale for "
-                 f"all rows, with the torque limit ±tau_max1 (red dashed; "
-                 f"{', '.join(sorted({f'{params[k].tau_max1:g}' for k in recs if k in params}))} N m)."))
-    att = next((k for k in recs if k in params and params[k].predictor == "attractor"
-                and _mode(k) in ("attractor", "auto")), None) or \
-        next((k for k in recs if k in params and params[k].predictor == "attractor"), None)
+    limits = {k: params[k].tau_max1 for k in recs if k in params}
+    jobs = [("tracking_error", (plots.plot_tracking_error, (recs, out / f"tracking_error{suffix}.png"),
+                                {"window": window, "period": period}),
+             f"Tracking error of axis 1{of}, |ref1 - theta1| in mrad on a log scale shared by "
+             f"all rows, against time in s; thin: every sample, black: its RMS over one "
+             f"reference period ({period:.3g} s); shaded: the metrics window {lo:g}..{hi:g} s.",
+             {"period": period}),
+            ("disturbance", (plots.plot_disturbance, (recs, out / f"disturbance{suffix}.png"),
+                             {"window": zoom_w}),
+             f"Disturbance on axis 1{of} in N m (Figs. 8-9 of the paper): the true disturbance "
+             f"tau1 - Jn1 alpha1 averaged over the sample interval it acts on (black), the "
+             f"DOB estimate d_est1 (blue) and the value fed back d_fb1 (dashed), for the DOB "
+             f"alone and the predictors, over {zoom_w[0]:g}..{zoom_w[1]:g} s on one scale; "
+             f"right, a zoom where the one-sample lag of the estimate shows.", {}),
+            ("torque", (plots.plot_torque, (recs, out / f"torque{suffix}.png"),
+                        {"window": torque_w, "tau_max": limits}),
+             f"Torque tau1{of} in N m over {torque_w[0]:g}..{torque_w[1]:g} s, one scale for "
+             f"all rows, with the torque limit ±tau_max1 (red dashed; "
+             f"{', '.join(sorted({f'{v:g}' for v in limits.values()}))} N m).",
+             {"tau_max": limits})]
+    att = _attractor_run(recs, params)
     if att is not None:
-        p = params[att]
-        lag = max(1, int(round(p.attractor.tau / p.Ts)))
-        d = recs[att]
-        t = np.asarray(d.get("time", ()), float)
-        sel = t >= lo
-        more = (f"; the predictor embeds q = {p.attractor.q} coordinates, the first three are drawn"
-                if p.attractor.q > 3 else
-                f"; the predictor embeds q = {p.attractor.q}" if p.attractor.q < 3 else "")
-        jobs.append(("attractor", (plots.plot_attractor,
-                                   (np.asarray(d.get("d_est1", ()), float)[sel], lag,
-                                    out / f"attractor{suffix}.png"),
-                                   {"title": f"Reconstructed attractor of d_est1 ({att})\nTs = "
-                                             f"{p.Ts * 1e3:g} ms, tau = {p.attractor.tau:g} s = "
-                                             f"{lag} samples, q = {p.attractor.q}",
-                                    "time": t[sel]}),
-                     f"Reconstructed attractor (Figs. 3-4) of the DOB estimate d_est1 of "
-                     f"`{att}` over the metrics window: delay vectors [d(k), d(k-{lag}), "
-                     f"d(k-{2 * lag})] at this run's Ts = {p.Ts * 1e3:g} ms and tau = "
-                     f"{p.attractor.tau:g} s ({lag} samples){more}; every axis in N m, colour: "
-                     f"the time of d(k) in s (colour bar)."))
+        jobs.append(_attractor_job(out, suffix, recs, specs[att], lo))
     jobs.append(("metrics", (plots.plot_metric_bars, ({k: metrics[k] for k in recs},
                                                       out / f"metrics{suffix}.png"), {}),
                  f"Metrics over {lo:g}..{hi:g} s{of}, log scales: theta1 RMS error in mrad, "
                  f"prediction NRMSE vs the true disturbance and torque chatter (no unit; see the "
-                 f"definitions)."))
+                 f"definitions).", {}))
     jobs.append(("angles", (plots.plot_angles, (recs, out / f"angles{suffix}.png"), {}),
                  f"Joint angles{of} in rad against time in s (Figs. 6-7): theta1 with its "
                  f"reference ref1 (dashed), and theta2, the passive joint relative to link 1; "
                  f"each column on one scale. At this scale the tracking errors (see the first "
-                 f"figure) do not show."))
+                 f"figure) do not show.", {}))
     return jobs
 
 
@@ -737,20 +762,24 @@ def previous_outputs(out: Path) -> list[Path]:
 # ---------------------------------------------------------------------------------------------
 def write_outputs(out: Path, scenario, records: dict, metrics: dict, errors: dict,
                   *, engine: str, timings: dict, controls: dict | None = None,
-                  notes: list[str] | None = None) -> dict:
+                  specs: dict | None = None, notes: list[str] | None = None) -> dict:
     """Write everything under ``out``; return the metrics document.
 
     ``doc["master"]`` is the master the engine actually ran (:func:`master_of`);
     ``doc["settings"]["master"]`` stays what the scenario asked for; ``doc["files"]`` lists
-    the files written (the next run into ``out`` removes them first). ``controls`` maps run
-    keys to the controller values that ran (see :func:`run_settings`); ``notes`` are lines
-    the command said while it ran (a fallback engine, ...), repeated in the report."""
+    the files written (the next run into ``out`` removes them first); ``doc["figures"]`` one
+    entry per figure drawn: its ``file``, ``variant``, ``figure`` (stem) and the settings it
+    was drawn with (the attractor's ``run``, ``Ts``, ``tau``, ``q`` and ``lag``, from that
+    run's own RunSpec). ``specs`` maps run keys to the RunSpecs that ran and ``controls`` to
+    the controller values that ran (see :func:`run_specs`); ``notes`` are lines the command
+    said while it ran (a fallback engine, ...), repeated in the report."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     for p in previous_outputs(out):
         p.unlink(missing_ok=True)
     master = master_of(engine, scenario)
-    params = run_settings(scenario, controls)
+    specs = run_specs(scenario, controls, specs)
+    params = run_settings(scenario, specs=specs)
     window = (scenario.metrics_from, scenario.t_end)
     doc = {"scenario": scenario.name, "engine": engine, "master": master,
            "settings": scenario.settings(), "modes": metrics, "errors": errors, "wall_time_s": timings}
@@ -763,11 +792,11 @@ def write_outputs(out: Path, scenario, records: dict, metrics: dict, errors: dic
     groups: dict[str, dict] = {}
     for key in records:
         groups.setdefault(_label(key), {})[key] = records[key]
-    planned = []   # (label, stem, caption)
+    planned = []   # (label, stem, caption, path, meta)
     jobs = []
     for label, recs in groups.items():
-        for stem, job, caption in _figure_jobs(out, label, recs, metrics, params, window):
-            planned.append((label, stem, caption, job[1][-1]))
+        for stem, job, caption, meta in _figure_jobs(out, label, recs, metrics, specs, window):
+            planned.append((label, stem, caption, job[1][-1], meta))
             jobs.append(job)
     results = render_figures(jobs, write_csvs)
 
@@ -811,10 +840,10 @@ def write_outputs(out: Path, scenario, records: dict, metrics: dict, errors: dic
         d.items([f"`{k}`: {_one_line(v, 1000)}" for k, v in errors.items()])
     d.heading("Figures")
     files = ["metrics.json", "report.md", "report.html"] + list(csv_names.values())
-    failed = []
+    failed, figures = [], []
     n = 0
     last_label = None
-    for (label, stem, caption, path), res in zip(planned, results):
+    for (label, stem, caption, path, meta), res in zip(planned, results):
         if label and label != last_label:
             d.heading(f"Variant `{label}`", 3)
             last_label = label
@@ -824,11 +853,13 @@ def write_outputs(out: Path, scenario, records: dict, metrics: dict, errors: dic
         n += 1
         d.figure(Path(res), caption, n)
         files.append(Path(res).name)
+        figures.append({"file": Path(res).name, "variant": label, "figure": stem, **meta})
     if failed:
         d.items(failed)
     d.heading("Settings")
     d.code(json.dumps(_jsonable(scenario.settings()), indent=2), "json")
     doc["files"] = files
+    doc["figures"] = figures
     doc["summary"] = " ".join(sentences)
     (out / "metrics.json").write_text(json.dumps(_jsonable(doc), indent=2) + "\n")
     (out / "report.md").write_text(d.markdown())

@@ -55,9 +55,10 @@ from plant_model.reference import PlantParams
 from .auto_embedding import AUTO, MIN_SAMPLES, warmup_segment
 from .disturbances import DisturbanceError, check_disturbance_table, check_noise_table, disturbance_of
 from .reference_loop import COLUMNS
+from .runspec import RunSpec, spec_of
 
 __all__ = ["Scenario", "ScenarioError", "load_scenario", "builtin_scenarios", "apply_set",
-           "SCENARIO_DIR", "MAX_RECORD_BYTES", "MODE_NAME_PATTERN", "check_mode_name"]
+           "SCENARIO_DIR", "MAX_RECORD_BYTES", "MODE_NAME_PATTERN", "check_mode_name", "RunSpec"]
 
 SCENARIO_DIR = Path(__file__).resolve().parent / "scenario_files"
 _CONTROLLER_KEYS = {p.name: p for p in PARAMETERS}
@@ -149,8 +150,12 @@ class Scenario:
 
     # -- what a run needs ---------------------------------------------------------------
     def runs(self):
-        """Yield ``(variant_label, mode, controller_values, plant_values)`` for every run;
-        the label is "" when the scenario has no variants."""
+        """Yield a :class:`harness.runspec.RunSpec` for every (variant, mode), variants outer;
+        the label is "" when the scenario has no variants. A mode's ``predictor`` is its own
+        name when that is a predictor kind; the controller values are the scenario's, then the
+        variant's, then the mode's overrides; the plant's are the scenario's, then the
+        variant's, with x0 and solver_step folded in (:func:`harness.runspec.fold_plant`).
+        A spec unpacks as ``(label, mode, controller, plant)``."""
         for var in self.variants or (Variant(""),):
             for mode in self.modes:
                 ctrl = dict(self.controller)
@@ -161,7 +166,7 @@ class Scenario:
                 ctrl.update(self.mode_overrides.get(mode, {}))
                 plant = dict(self.plant)
                 plant.update(var.plant)
-                yield var.label, mode, ctrl, plant
+                yield spec_of(self, ctrl, plant, label=var.label, mode=mode)
 
     def settings(self) -> dict:
         """Plain-data view for metrics.json and reports."""
@@ -225,22 +230,25 @@ class Scenario:
             disturbance_of(self)
         except DisturbanceError as exc:
             raise ScenarioError(str(exc)) from None
-        for label, mode, ctrl, plant in self.runs():
-            where = f" (mode {mode}{', variant ' + label if label else ''})"
-            auto = ctrl.get("predictor") == AUTO
-            values = dict(ctrl, predictor="attractor") if auto else ctrl
-            try:
-                p = params_from_values(values).validate()
-            except DobError as exc:
-                raise ScenarioError(f"controller.{exc.name}: {exc}{where}") from None
-            self._check_record(p.Ts, where)
-            if auto:
-                self._check_auto_warmup(p, where)
-            try:
-                plant_params(plant)
-            except ValueError as exc:
-                raise ScenarioError(f"plant: {exc}{where}") from None
+        for spec in self.runs():
+            self._check_run(spec)
         return self
+
+    def _check_run(self, spec) -> None:
+        """One run's controller values (an ``auto`` predictor validated as ``attractor``),
+        its record size, an ``auto`` warm-up, and its plant values."""
+        where = f" (mode {spec.mode}{', variant ' + spec.label if spec.label else ''})"
+        try:
+            p = spec.params().validate()
+        except DobError as exc:
+            raise ScenarioError(f"controller.{exc.name}: {exc}{where}") from None
+        self._check_record(p.Ts, where)
+        if spec.is_auto():
+            self._check_auto_warmup(p, where)
+        try:
+            plant_params(spec.plant)
+        except ValueError as exc:
+            raise ScenarioError(f"plant: {exc}{where}") from None
 
     def _check_record(self, Ts: float, where: str) -> None:
         """At least one controller sample, and a record (t_end / Ts samples x len(COLUMNS)

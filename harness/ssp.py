@@ -69,17 +69,11 @@ def paper_parameters(mode: str = SSP_MODE) -> tuple[dict, dict, dict]:
     from harness.scenarios import load_scenario
 
     sc = load_scenario("paper")
-    for _, m, ctrl, plant in sc.runs():
-        if m == mode:
-            break
-    else:
+    spec = next((s for s in sc.runs() if s.mode == mode), None)
+    if spec is None:
         raise ValueError(f"the paper scenario has no mode {mode!r}")
-    plant = dict(plant)
-    plant.update(zip(("theta1_0", "theta2_0", "omega1_0", "omega2_0"), map(float, sc.x0)))
-    plant["solver_step"] = float(sc.solver_step)
-    from dobcore.fmu_variables import BY_NAME
-    Ts = float(ctrl.get("Ts", BY_NAME["Ts"].start))
-    return dict(ctrl), plant, {"t_end": float(sc.t_end), "step": Ts / sc.comm_divisor}
+    return (dict(spec.controller), dict(spec.plant),
+            {"t_end": spec.t_end, "step": spec.Ts / spec.comm_divisor})
 
 
 def _types(component: str) -> dict:
