@@ -1,4 +1,4 @@
-"""Sweeps on a real Dask LocalCluster with 2 process workers (harness/sweep.py)."""
+"""Sweeps on a real Dask LocalCluster with 2 process workers (harness/sweep/)."""
 from __future__ import annotations
 
 import json
@@ -254,9 +254,9 @@ def test_cli_sweep_every_point_not_ok_prints_a_summary(tmp_path, client, capsys,
     warning line counts them and shows an error; --strict exits 1."""
     from distributed import Client
 
-    import harness.sweep
+    import harness.sweep.run
     from harness.cli import main
-    monkeypatch.setattr(harness.sweep, "make_client",
+    monkeypatch.setattr(harness.sweep.run, "make_client",
                         lambda *a, **k: Client(client.scheduler.address))
     spec = _spec(tmp_path, SPEC6.replace('"controller.q" = [2, 3, 4]',
                                          '"plant.omega1_0" = [5000.0, 6000.0]'))

@@ -1,0 +1,163 @@
+"""Running one point on a worker: its scenario, its engine, its metrics, its row.
+
+A row (one per point and mode) holds the settings, every metric of :mod:`harness.metrics`, the
+scored window (``window_from``, ``window_to``, s), the wall time, the time inside the
+co-simulation, the worker address, a status (ok | diverged | failed | timeout) and the error.
+
+A point that fails with an error a run can raise (:data:`POINT_ERRORS`: a bad value, a numerical
+or FMU failure, a file that cannot be read) is a ``failed`` row with that error; any other
+exception is a fault of the sweep's code and reaches the batch's Dask future, whose points the
+client records as failed rows with it. A point with a time limit runs in a child process
+(:mod:`harness.sweep.timeout`) that is stopped when the limit passes.
+"""
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import os
+import time
+
+from ..metrics import METRIC_KEYS
+from ..scenarios import load_scenario
+from .expand import Task
+from .spec import SweepError, toml_value
+
+__all__ = ["run_point", "run_point_here", "run_points", "base_row", "POINT_ERRORS",
+           "ROW_COLUMNS"]
+
+#: the columns of a row before its settings and metrics (metrics are always last)
+ROW_COLUMNS = ["key", "point", "mode", "status", "error", "wall_time", "cosim_time", "worker",
+               "seed", "sample", "window_from", "window_to", "assignments"]
+
+
+def _point_errors() -> tuple[type[BaseException], ...]:
+    """What running a point can raise, as a result of the point: ValueError (ScenarioError,
+    dobcore's ParameterError and InputError, DisturbanceError), ArithmeticError (dobcore's
+    NumericalError, FloatingPointError), RuntimeError (CosimError, EngineError,
+    AutoEmbeddingError, FmuBuildError), OSError (an FMU or file that cannot be read),
+    MemoryError, and fmpy's FMICallException (an FMI call that returned an error)."""
+    from fmpy.fmi1 import FMICallException
+    return (ValueError, ArithmeticError, RuntimeError, OSError, MemoryError, FMICallException)
+
+
+POINT_ERRORS = _point_errors()
+
+
+def worker_address() -> str:
+    """The Dask worker's address, or ``local-PID`` outside a worker."""
+    try:
+        from distributed import get_worker
+        return get_worker().address
+    except (ImportError, ValueError):   # ValueError: "No worker found" (not in a task)
+        return f"local-{os.getpid()}"
+
+
+def base_row(task: Task) -> dict:
+    """The row of ``task`` before it runs: status ``failed``, metrics NaN."""
+    row = {"key": task.key, "point": task.point, "mode": task.mode, "status": "failed",
+           "error": "", "wall_time": math.nan, "cosim_time": math.nan, "worker": "",
+           "seed": task.seed, "sample": task.sample, "window_from": task.window[0],
+           "window_to": task.window[1], "assignments": json.dumps(list(task.assignments))}
+    row.update(task.settings)
+    row.update({k: math.nan for k in METRIC_KEYS})
+    return row
+
+
+def _scenario(task: Task):
+    """The point's scenario with the task's mode only."""
+    if task.scenario is not None:   # as expand() loaded it: the same as the line below
+        return dataclasses.replace(task.scenario, modes=(task.mode,))
+    return load_scenario(task.base, task.assignments + (f"scenario.modes={toml_value([task.mode])}",))
+
+
+def _one_run(scenario):
+    """The only run ``(mode, controller values, plant values)`` of a point's scenario."""
+    runs = list(scenario.runs())
+    if len(runs) != 1:
+        raise SweepError(f"a sweep point must be one run, its scenario gives {len(runs)} "
+                         f"(variants: {len(scenario.variants)}, modes: {len(scenario.modes)})")
+    _, mode, ctrl, plant = runs[0]
+    return mode, ctrl, plant
+
+
+def _runner(task: Task, scenario):
+    """``run(ctrl, plant) -> LoopResult`` on the task's engine: the one place the worker
+    chooses an engine (the harness engine: one session per worker, FMUs extracted once)."""
+    if task.engine == "reference":
+        from ..cmd_run import _reference_runner
+        return _reference_runner(scenario)
+    from ..cmd_build import DIST
+    from ..disturbances import loop_inputs
+    from ..master import shared_session
+    session = shared_session(task.dist or str(DIST))
+    inputs = loop_inputs(scenario)  # measurement noise, external disturbance (None: none)
+
+    def run(ctrl, plant):
+        return session.run(ctrl, plant, t_end=scenario.t_end, master=scenario.master,
+                           comm_divisor=scenario.comm_divisor, x0=scenario.x0,
+                           solver_step=scenario.solver_step, **inputs)
+    return run
+
+
+def _simulate(task: Task, scenario, ctrl, plant):
+    """Run one point; return ``(LoopResult, controller values run)`` (an ``auto`` mode runs
+    its warm-up and selection first, on the same engine: harness.auto_embedding)."""
+    from .. import auto_embedding
+    if auto_embedding.is_auto(ctrl):
+        warm = _runner(task, auto_embedding.warmup_scenario(scenario))
+        res, ctrl, _ = auto_embedding.run_auto(_runner(task, scenario), warm, scenario, ctrl, plant)
+        return res, ctrl
+    return _runner(task, scenario)(ctrl, plant), ctrl
+
+
+def _score(task: Task, row: dict) -> None:
+    """Run ``task`` and fill ``row`` with its metrics, status and co-simulation time."""
+    from dobcore.fmu_variables import params_from_values
+
+    from ..metrics import compute_metrics
+    scenario = _scenario(task)
+    row["window_from"], row["window_to"] = float(scenario.metrics_from), float(scenario.t_end)
+    _, ctrl, plant = _one_run(scenario)
+    t_cosim = time.perf_counter()
+    res, ctrl = _simulate(task, scenario, ctrl, plant)
+    row["cosim_time"] = time.perf_counter() - t_cosim
+    p = params_from_values(ctrl)
+    m = compute_metrics(res.data, metrics_from=scenario.metrics_from, t_end=scenario.t_end,
+                        ref_freq=p.ref_freq1, tau_max=p.tau_max1, error=res.error)
+    row.update(m)
+    if res.error or m["diverged"]:
+        row["status"] = "diverged"
+        row["error"] = res.error or "diverged (short or non-finite record)"
+    else:
+        row["status"] = "ok"
+
+
+def run_point_here(task: Task) -> dict:
+    """Run one (point, mode) in this process and return its row, whatever its time; an error
+    of :data:`POINT_ERRORS` is a ``failed`` row with the error's name and message."""
+    t0 = time.perf_counter()
+    row = base_row(task)
+    row["worker"] = worker_address()
+    try:
+        _score(task, row)
+    except POINT_ERRORS as exc:
+        row["status"] = "failed"
+        row["error"] = f"{type(exc).__name__}: {exc}"
+    row["wall_time"] = time.perf_counter() - t0
+    return row
+
+
+def run_point(task: Task) -> dict:
+    """Run one (point, mode) and return its row. With ``task.timeout`` the point runs in this
+    worker's child process and a point over its time is a ``timeout`` row (the child is
+    stopped and the next point gets a new one); without, it runs here."""
+    if task.timeout:
+        from .timeout import run_with_time_limit
+        return run_with_time_limit(task)
+    return run_point_here(task)
+
+
+def run_points(tasks: list[Task]) -> list[dict]:
+    """Run a batch of points one after the other on this worker; one row each."""
+    return [run_point(t) for t in tasks]
