@@ -1,8 +1,15 @@
 """Benchmark of the co-simulation harness: wall time and real-time factor per mode against the
 pure-Python reference loop (plant and controller in Python, ``backend = "python"``) in the same
-run, and the master's per-step overhead.
+run, the master's per-step overhead, and the master's two inner loops (C and Python) against
+each other.
 
     python -m harness.bench.bench_harness [--dist DIR] [--t-end 60] [--t-end-1ms 10] [--modes ...]
+    python -m harness.bench.bench_harness --loops-only [--repeats 5]   # only the loop table
+
+The loop table runs the paper scenario's attractor mode for ``--t-end`` s with
+``loop="compiled"`` and ``loop="python"`` alternately, at comm_divisor 1 and 10 (Ts / 10),
+``--repeats`` times each, and prints the median wall time of a whole run (instantiation,
+initialisation and loop) and of the loop alone, and the ratio python / compiled.
 
 Builds the FMUs into a temporary folder unless ``--dist`` names a folder that has them.
 Real-time factor = simulated time / wall time (> 1: faster than real time). The overhead is
@@ -43,12 +50,52 @@ def overhead(session, ctrl, plant, sc, t_end):
     return per_step, per_step - c_step - p_step, c_step, p_step, tm["init_s"]
 
 
+def loop_table(session, spec, t_end: float, repeats: int) -> list:
+    """``(comm_divisor, loop, median run s, median loop s, error)`` per inner loop, the two
+    loops alternating so that a slow phase of the machine hits both."""
+    import statistics
+    rows = []
+    for div in (1, 10):
+        walls = {"compiled": [], "python": []}
+        loops = {"compiled": [], "python": []}
+        errors = {}
+        for _ in range(repeats):
+            for loop in walls:
+                t0 = time.perf_counter()
+                r = session.run(spec.controller, spec.plant, t_end=t_end, comm_divisor=div,
+                                loop=loop)
+                walls[loop].append(time.perf_counter() - t0)
+                loops[loop].append(session.last_timing["loop_s"])
+                errors[loop] = r.error
+        for loop in walls:
+            rows.append((div, loop, statistics.median(walls[loop]),
+                         statistics.median(loops[loop]), errors[loop]))
+    return rows
+
+
+def print_loop_table(rows, t_end: float, repeats: int) -> None:
+    print(f"master inner loops, paper attractor, {t_end:g} s, median of {repeats} runs each")
+    print(f"{'comm_div':>8} {'loop':<9} {'run [s]':>8} {'loop [s]':>9} {'us/step':>8} "
+          f"{'python/compiled (run, loop)':>28}  error")
+    by = {(d, lp): (w, lw) for d, lp, w, lw, _ in rows}
+    for div, loop, w, lw, err in rows:
+        steps = round(t_end / 0.01) * div
+        ratio = ""
+        if loop == "python":
+            cw, cl = by[(div, "compiled")]
+            ratio = f"{w / cw:.2f}x, {lw / cl:.2f}x"
+        print(f"{div:8d} {loop:<9} {w:8.3f} {lw:9.3f} {lw / steps * 1e6:8.2f} {ratio:>28}  "
+              f"{err or ''}")
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--dist", help="folder with the built FMUs (default: build into a temp folder)")
     ap.add_argument("--t-end", type=float, default=60.0, help="simulated time at Ts = 10 ms [s]")
     ap.add_argument("--t-end-1ms", type=float, default=10.0, help="simulated time at Ts = 1 ms [s]")
     ap.add_argument("--modes", nargs="*", help="modes (default: the paper scenario's)")
+    ap.add_argument("--repeats", type=int, default=5, help="runs per loop in the loop table")
+    ap.add_argument("--loops-only", action="store_true", help="print only the loop table")
     args = ap.parse_args(argv)
 
     tmp = None
@@ -64,6 +111,13 @@ def main(argv=None) -> int:
     t_all = time.perf_counter()
     with CosimSession(dist) as s:
         s.run(runs[0][1], runs[0][2], t_end=0.1)  # warm up: first instantiation imports
+        att = next(spec for spec in sc.runs() if spec.mode == "attractor")
+        loop_rows = loop_table(s, att, args.t_end, args.repeats)
+        if args.loops_only:
+            print_loop_table(loop_rows, args.t_end, args.repeats)
+            if tmp is not None:
+                tmp.cleanup()
+            return 0
         for Ts, t_end in ((0.01, args.t_end), (0.001, args.t_end_1ms)):
             for mode, c, p in runs:
                 c = dict(c, Ts=Ts)
@@ -98,6 +152,8 @@ def main(argv=None) -> int:
               f"{over * 1e6:14.2f} {over / step:16.1%} {init * 1e3:10.1f}")
     print("overhead = everything but the two fmi2DoStep calls (the controller's and the plant's "
           "get/set, recording, the loop)")
+    print()
+    print_loop_table(loop_rows, args.t_end, args.repeats)
     print(f"\nwhole benchmark: {total:.1f} s")
     if tmp is not None:
         tmp.cleanup()
