@@ -31,14 +31,14 @@ import subprocess
 import sys
 from pathlib import Path
 
+from . import resources
 from .kernel_header import write_header
 
 __all__ = ["KERNEL_SOURCE", "MASTER_LOOP_SOURCE", "LIMITED_API", "compile_extension", "compile_kernel",
-           "compile_master_loop", "KernelBuildError"]
+           "compile_master_loop", "installed_extension", "KernelBuildError"]
 
-REPO_ROOT = Path(__file__).resolve().parents[1]
-KERNEL_SOURCE = REPO_ROOT / "fmu_src" / "dobcore" / "_ckernel.c"
-MASTER_LOOP_SOURCE = REPO_ROOT / "harness" / "_cosim.c"
+KERNEL_SOURCE = resources.KERNEL_SOURCE
+MASTER_LOOP_SOURCE = resources.MASTER_LOOP_SOURCE
 FLAGS = ("-shared", "-fPIC", "-O2", "-ffp-contract=off", "-fno-strict-aliasing", "-Wall", "-Wextra",
          "-Wno-missing-field-initializers", "-Wno-cast-function-type")
 
@@ -58,7 +58,10 @@ class KernelBuildError(RuntimeError):
 def compile_kernel(python: str | None = None, *, force: bool = False) -> Path:
     """Compile the controller kernel as ``_ckernel.abi3.so`` with the headers of ``python``
     (default: the running interpreter, 3.9 or later); the result imports in every CPython 3.9+.
-    The generated configuration header ``adob_config.h`` is brought up to date first."""
+    The generated configuration header ``adob_config.h`` is brought up to date first. An installed
+    package returns the kernel its wheel's build compiled (:func:`installed_extension`)."""
+    if not resources.IS_CHECKOUT:
+        return installed_extension(KERNEL_SOURCE, abi3=True)
     write_header()
     out = compile_extension(KERNEL_SOURCE, python, force=force, abi3=True)
     for stale in KERNEL_SOURCE.parent.glob(KERNEL_SOURCE.stem + ".cpython-*.so"):
@@ -67,8 +70,27 @@ def compile_kernel(python: str | None = None, *, force: bool = False) -> Path:
 
 
 def compile_master_loop(python: str | None = None, *, force: bool = False) -> Path:
-    """Compile the master's inner loop for ``python`` (default: the running interpreter)."""
+    """Compile the master's inner loop for ``python`` (default: the running interpreter); an
+    installed package returns the one its wheel's build compiled (:func:`installed_extension`)."""
+    if not resources.IS_CHECKOUT:
+        return installed_extension(MASTER_LOOP_SOURCE)
     return compile_extension(MASTER_LOOP_SOURCE, python, force=force)
+
+
+def installed_extension(source: Path, *, abi3: bool = False) -> Path:
+    """The compiled extension of ``source`` in an installed package, where the wheel's build put it
+    (``setup.py`` calls the functions above); nothing is compiled, since site-packages may be
+    read-only. :class:`KernelBuildError` when the package has no such binary."""
+    import importlib.machinery
+
+    suffixes = (ABI3_SUFFIX,) if abi3 else tuple(importlib.machinery.EXTENSION_SUFFIXES)
+    for suffix in suffixes:
+        path = source.with_name(source.stem + suffix)
+        if path.is_file():
+            return path
+    raise KernelBuildError(f"{source.with_name(source.stem + suffixes[0])} is missing: this installed "
+                           "attractor-dob has no compiled extensions; reinstall it (its build needs gcc and "
+                           "the Python headers)")
 
 
 def compile_extension(source: Path, python: str | None = None, *, cc: str = "gcc",
@@ -93,7 +115,7 @@ def compile_extension(source: Path, python: str | None = None, *, cc: str = "gcc
     # the source and what it includes from its folder (the kernel: adob_kernel.c/.h, adob_config.h)
     parts = [p.read_bytes() for p in sorted(source.parent.glob("*.[ch]"))]
     digest = hashlib.sha1(b"".join(parts) + " ".join(cmd).encode()).hexdigest()
-    stamp = REPO_ROOT / "build" / (out.name + ".sha1")
+    stamp = (resources.STAMP_DIR or out.parent) / (out.name + ".sha1")
     stamp.parent.mkdir(exist_ok=True)
     if not force and out.is_file() and stamp.is_file() and stamp.read_text().strip() == digest:
         return out

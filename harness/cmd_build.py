@@ -16,10 +16,13 @@ from pathlib import Path
 
 __all__ = ["register", "build_all", "REPO", "DIST", "CORE_RUNTIME", "stage_core"]
 
-REPO = Path(__file__).resolve().parent.parent
-DIST = REPO / "dist"
-CONTROLLER_SCRIPT = REPO / "fmu_src" / "attractor_dob_fmu.py"
-CORE_PACKAGE = REPO / "fmu_src" / "dobcore"
+from . import resources
+
+#: the source checkout, or None for an installed package (paths: :mod:`harness.resources`)
+REPO = resources.CHECKOUT
+DIST = resources.DIST
+CONTROLLER_SCRIPT = resources.CONTROLLER_SCRIPT
+CORE_PACKAGE = resources.CORE_DIR
 #: What the controller FMU ships of the core, and nothing else (``resources/adob_<tag>/dobcore/``):
 #: the run-time path (standard library + the compiled kernel, ``backend = compiled``) and the readable
 #: numpy reference that ``backend = python`` imports (controller, predictors, embedding; see
@@ -107,5 +110,5 @@ def _run(args) -> int:
 def register(sub) -> None:
     p = sub.add_parser("build", help="build the FMUs and the SSP into dist/ and validate them",
                        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--dist", default=str(DIST), help="output folder (default: %(default)s)")
+    p.add_argument("--dist", default=str(DIST), help=f"output folder ({resources.DIST_HELP}: %(default)s)")
     p.set_defaults(func=_run)

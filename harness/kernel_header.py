@@ -14,7 +14,9 @@ from pathlib import Path
 from dobcore.exchange import EXCHANGE_INPUTS, EXCHANGE_OUTPUTS
 from dobcore.kernel_config import KERNEL_CONFIG, KIND_CODES
 
-HEADER = Path(__file__).resolve().parents[1] / "fmu_src" / "dobcore" / "adob_config.h"
+from .resources import CORE_DIR
+
+HEADER = CORE_DIR / "adob_config.h"
 
 _C_TYPES = {"double": "double", "int": "int", "long": "long"}
 
