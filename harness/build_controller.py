@@ -67,8 +67,8 @@ from typing import Callable, Iterable, Mapping, NamedTuple, Sequence
 # one definition of each, shared with the plant's build (harness -> plant_model, never the reverse)
 from plant_model.build import FmuBuildError, fmi2_include_dir  # noqa: F401  (re-exported)
 
-REPO_ROOT = Path(__file__).resolve().parents[1]
-LOADER_DIR = REPO_ROOT / "fmu_src" / "loader"
+from .resources import DIST, LOADER_DIR  # the checkout's or the installed package's (harness.resources)
+
 LOADER_SOURCE = LOADER_DIR / "attractor_dob_loader.c"
 CFG_NAME = "attractor_dob_python.cfg"
 REAL_SUFFIX = "_pythonfmu.so"
@@ -496,7 +496,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("script", type=Path)
     ap.add_argument("project_files", nargs="*", type=Path)
-    ap.add_argument("-d", "--dist", type=Path, default=REPO_ROOT / "dist")
+    ap.add_argument("-d", "--dist", type=Path, default=DIST)
     a = ap.parse_args(argv)
     print(build_controller_fmu(a.script, a.project_files, a.dist))
     return 0
