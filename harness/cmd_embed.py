@@ -42,7 +42,6 @@ from pathlib import Path
 import numpy as np
 
 from dobcore.errors import ParameterError
-from dobcore.params import AttractorParams
 
 __all__ = ["register", "load_series", "run_embed", "write_outputs", "min_samples",
            "scenario_toml"]
@@ -68,6 +67,10 @@ def register(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--delay", choices=("mi", "acf"), default="mi",
                    help="delay criterion: first minimum of the mutual information (default) "
                         "or first zero of the autocorrelation")
+    p.add_argument("--no-delay-fallback", action="store_true",
+                   help="keep the --delay criterion's delay (default: also try the "
+                        "autocorrelation's 1/e time and one sample, and keep a fallback that "
+                        "forecasts clearly better)")
     p.add_argument("--max-lag", type=int, default=None, metavar="SAMPLES",
                    help="largest delay examined (default n/10, at most 1000)")
     p.add_argument("--max-dim", type=int, default=8, help="largest dimension examined (8)")
@@ -211,7 +214,7 @@ class _Ticker:
 # ---------------------------------------------------------------------------------------------
 def run_embed(args: argparse.Namespace) -> int:
     """Entry point of ``attractor-dob embed``; returns the exit status (2 on a bad input)."""
-    from harness.embedding_selection import recommend
+    from harness.embedding_selection import default_base, recommend
     from .cmd_run import UsageError, check_out_dir
 
     out = Path(args.out)
@@ -222,7 +225,7 @@ def run_embed(args: argparse.Namespace) -> int:
         return 2
     try:
         x, ts = load_series(args.file, args.column, args.ts)
-        base = _base_params(ts)
+        base = default_base(ts)
         need = min_samples(args.max_dim, base.theiler_samples(ts), not args.no_validate,
                            args.max_lag)
         if x.size < need:
@@ -239,13 +242,17 @@ def run_embed(args: argparse.Namespace) -> int:
                      + ("" if args.no_validate else ", then the one-step validation over "
                         "q x N x ridge (the slow part: about 2 ms a sample)")) as tick:
             rec = recommend(x, ts, base=base, max_lag=args.max_lag, delay_method=args.delay,
+                            delay_fallback=not args.no_delay_fallback,
                             max_dim=args.max_dim, validate=not args.no_validate,
                             name=f"column {args.column}")
     except ParameterError as exc:
         print(f"attractor-dob embed: error: {exc}", file=sys.stderr)
         return 2
-    print(f"embed: chose q = {rec.q}, tau = {rec.tau:g} s ({rec.lag} samples), N = {rec.N}, "
-          f"ridge = {rec.ridge:g} in {tick.elapsed:.1f} s", file=sys.stderr)
+    print(f"embed: chose q = {rec.q}, tau = {rec.tau:g} s ({rec.lag} samples, by the "
+          f"{rec.delay_rule}), N = {rec.N}, ridge = {rec.ridge:g} in {tick.elapsed:.1f} s"
+          + ("" if math.isnan(rec.nrmse) else
+             f": one-step NRMSE {rec.nrmse:.3g} as it runs, persistence {rec.persistence:.3g}"),
+          file=sys.stderr)
     with _Ticker("drawing the figures") as tick:
         paths = write_outputs(rec, x, out, source=f"{args.file} column {args.column}")
     toml_path = out / "recommendation.toml"
@@ -298,13 +305,6 @@ def scenario_toml(rec, source: str = "", command: str | None = None) -> str:
     for f in dataclasses.fields(rec.params):
         lines.append(f"{f.name} = {_toml_value(getattr(rec.params, f.name))}")
     return "\n".join(lines) + "\n"
-
-
-def _base_params(ts: float) -> AttractorParams:
-    """Defaults with the Theiler window rounded to a whole number of samples of ``ts``."""
-    base = AttractorParams()
-    w = max(0, int(round(base.theiler / ts)))
-    return AttractorParams(theiler=float(round(w * ts, 12)))
 
 
 def write_outputs(rec, x: np.ndarray, out: Path, source: str = "") -> list[Path]:

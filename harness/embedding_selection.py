@@ -55,6 +55,10 @@ __all__ = [
     "CaoResult",
     "Validation",
     "Recommendation",
+    "DelayCandidate",
+    "MI_BANDWIDTH",
+    "DELAY_FACTOR",
+    "DELAY_MARGIN",
     "check_series",
     "average_mutual_information",
     "autocorrelation_delay",
@@ -62,6 +66,8 @@ __all__ = [
     "cao_embedding",
     "validate_predictor",
     "recommend",
+    "default_base",
+    "validation_base",
 ]
 
 
@@ -114,6 +120,11 @@ def _check_length_for(x: np.ndarray, dim: int, lag: int, points: int, extra: int
             f"at least {need} samples for dimension {dim} and delay {lag} samples",
             f"too short: the analysis embeds {dim + extra} coordinates spanning {span + 1} "
             f"samples and needs {points} delay vectors")
+
+
+#: Default blur of the mutual information's joint histogram, in standard deviations of the
+#: series (see :func:`average_mutual_information`).
+MI_BANDWIDTH = 0.08
 
 
 def _default_max_lag(n: int) -> int:
@@ -174,15 +185,20 @@ def average_mutual_information(
     series: Any,
     max_lag: int | None = None,
     bins: int = 64,
-    smoothing: float = 1.5,
+    smoothing: float | None = None,
     Ts: float = 1.0,
+    bandwidth: float = MI_BANDWIDTH,
 ) -> MutualInformation:
     """Average mutual information of the series with itself delayed, and its first minimum.
 
     The joint density of (x[t], x[t + lag]) is a ``bins`` x ``bins`` equal-width histogram over
-    the range of the series, blurred by a Gaussian of ``smoothing`` bins (a kernel estimate
-    on a grid). Without the blur, a plain histogram of a smooth deterministic signal (a sampled
-    sine) gives a jagged curve whose first minimum is an artefact of the boxes. The delay is
+    the range of the series, blurred by a Gaussian (a kernel estimate on a grid) whose standard
+    deviation is ``bandwidth`` times the series' standard deviation (``smoothing``, in boxes,
+    overrides it). Without the blur, a plain histogram of a smooth deterministic signal (a
+    sampled sine) gives a jagged curve whose first minimum is an artefact of the boxes; a blur
+    fixed in boxes instead is wider, in the series' own units, on a series with long tails
+    (Lorenz x spans 5 standard deviations, a sine 2.8) and moves its minimum later (Lorenz x
+    at dt = 0.01: lag 22 with 1.5 boxes, 18 with 0.08 std, 16 with no blur). The delay is
     the first local minimum of I(lag) (Fraser and Swinney); if there is none up to
     ``max_lag``, the first lag where I has fallen to I(0)/e, and failing that ``max_lag``.
 
@@ -193,10 +209,16 @@ def average_mutual_information(
         Largest delay examined, in samples (default ``min(n // 10, 1000)``, at least 2).
     bins : int
         Histogram boxes per axis (>= 4).
-    smoothing : float
-        Standard deviation of the blur in boxes (0 for a plain histogram).
+    smoothing : float, optional
+        Standard deviation of the blur in boxes (0 for a plain histogram); default from
+        ``bandwidth``.
     Ts : float
         Sample time in s, only to express the choice in seconds (``tau``).
+    bandwidth : float
+        Standard deviation of the blur in units of the series' standard deviation (>= 0;
+        default :data:`MI_BANDWIDTH`: the smallest round value that puts the minimum of a
+        sampled sine at its quarter period for every period and phase of the tests, 0.06
+        does not).
 
     Returns
     -------
@@ -209,6 +231,15 @@ def average_mutual_information(
         raise ParameterError("max_lag", max_lag, f"<= n - 32 = {x.size - 32} samples",
                              f"the series has {x.size} samples")
     lo, hi = float(x.min()), float(x.max())
+    if smoothing is None:
+        if not (isinstance(bandwidth, (int, float)) and math.isfinite(bandwidth)
+                and bandwidth >= 0):
+            raise ParameterError("bandwidth", bandwidth, "a finite number >= 0 (in standard "
+                                 "deviations of the series)")
+        smoothing = float(bandwidth) * float(np.std(x)) * bins / (hi - lo)
+    elif not (isinstance(smoothing, (int, float)) and math.isfinite(smoothing)
+              and smoothing >= 0):
+        raise ParameterError("smoothing", smoothing, "a finite number of boxes >= 0")
     codes = np.minimum(((x - lo) / (hi - lo) * bins).astype(np.int64), bins - 1)
     ami = np.empty(max_lag + 1)
     for lag in range(max_lag + 1):
@@ -686,6 +717,39 @@ def _scores(err: np.ndarray, scale: float, blocks) -> tuple[float, float]:
 # All together
 # ---------------------------------------------------------------------------------------------
 @dataclass(frozen=True)
+class DelayCandidate:
+    """One delay tried by :func:`recommend`: the rule that gave it, its dimension suggestions
+    and its screening validation (best one-step NRMSE over q at one N and ridge).
+
+    Attributes
+    ----------
+    rule : str
+        ``"mutual information"``, ``"autocorrelation zero"``, ``"autocorrelation 1/e"`` or
+        ``"one sample"``.
+    lag : int
+        The delay in samples.
+    fnn_dim, cao_dim : int
+        What false nearest neighbours and Cao's E1 suggest at this delay.
+    nrmse : float
+        Best screening NRMSE over q (NaN when there was no screening).
+    q : int
+        The q of that error (0 when there was no screening).
+    """
+
+    rule: str
+    lag: int
+    fnn_dim: int
+    cao_dim: int
+    nrmse: float = math.nan
+    q: int = 0
+
+    def to_dict(self) -> dict:
+        return {"rule": self.rule, "lag": self.lag, "fnn_dim": self.fnn_dim,
+                "cao_dim": self.cao_dim,
+                "nrmse": self.nrmse if math.isfinite(self.nrmse) else None, "q": self.q}
+
+
+@dataclass(frozen=True)
 class Recommendation:
     """Embedding parameters chosen from a series, with the analyses behind them.
 
@@ -696,9 +760,18 @@ class Recommendation:
     q, lag, tau, N, ridge
         The chosen values (``lag`` in samples, ``tau`` = lag x Ts in s).
     mutual_information, autocorrelation, fnn, cao, validation
-        The analyses (``validation`` is None when it was skipped).
+        The analyses (``validation`` is None when it was skipped; ``fnn`` and ``cao`` at the
+        chosen delay).
     notes : tuple of str
         Why each value was chosen, in words.
+    delay_rule : str
+        The rule whose delay was kept (see :class:`DelayCandidate`).
+    delay_candidates : tuple of DelayCandidate
+        Every delay tried, the kept one first if it is the primary rule's.
+    nrmse, persistence : float
+        One-step NRMSE of ``params`` exactly as they run (gate included) on the validation's
+        scored samples, and that of persistence d(k+1) = d(k) (what feeding back the DOB
+        estimate does) there; NaN without validation.
     """
 
     Ts: float
@@ -710,6 +783,10 @@ class Recommendation:
     cao: CaoResult
     validation: Validation | None
     notes: tuple
+    delay_rule: str = "mutual information"
+    delay_candidates: tuple = ()
+    nrmse: float = math.nan
+    persistence: float = math.nan
 
     @property
     def q(self) -> int:
@@ -732,9 +809,12 @@ class Recommendation:
         return {
             "Ts": self.Ts,
             "choice": {"q": self.q, "tau": self.tau, "lag_samples": self.lag, "N": self.N,
-                       "ridge": self.ridge},
+                       "ridge": self.ridge, "delay_rule": self.delay_rule,
+                       "nrmse": _finite_or_none(self.nrmse),
+                       "persistence_nrmse": _finite_or_none(self.persistence)},
             "predictor": dataclasses.asdict(self.params),
             "notes": list(self.notes),
+            "delay_candidates": [c.to_dict() for c in self.delay_candidates],
             "mutual_information": self.mutual_information.to_dict(),
             "autocorrelation": self.autocorrelation.to_dict(),
             "false_nearest_neighbours": self.fnn.to_dict(),
@@ -755,6 +835,10 @@ class Recommendation:
         return "\n".join(lines) + "\n"
 
 
+def _finite_or_none(v: float):
+    return float(v) if math.isfinite(v) else None
+
+
 def _toml_value(v: Any) -> str:
     if isinstance(v, bool):
         return "true" if v else "false"
@@ -768,6 +852,112 @@ def _toml_value(v: Any) -> str:
     raise TypeError(f"no TOML form for {v!r}")
 
 
+#: A delay from a fallback rule replaces the primary rule's only when its screening NRMSE is
+#: below the primary's divided by DELAY_FACTOR and below it by more than DELAY_MARGIN (in
+#: standard deviations of the series): on a smooth flow every delay forecasts one step almost
+#: perfectly (Lorenz x at dt = 0.01: 0.003 at the mutual information's 18 samples, less at one
+#: sample), and there the geometric delay is kept; on a map the mutual information's first
+#: minimum can be noise (Henon x: lag 20, NRMSE 0.28, against 0.0005 at one sample).
+DELAY_FACTOR = 2.0
+DELAY_MARGIN = 0.01
+#: The delay rules, in the order they are tried (the first is ``delay_method``'s).
+DELAY_RULES = {"mi": "mutual information", "acf": "autocorrelation zero",
+               "acf-1/e": "autocorrelation 1/e", "one": "one sample"}
+
+
+def default_base(Ts: float) -> AttractorParams:
+    """The production predictor's settings (``AttractorParams()``, read when called) with the
+    Theiler window rounded to a whole number of samples of ``Ts`` s (so that any Ts works,
+    e.g. Ts = 1 for a map)."""
+    base = AttractorParams()
+    w = max(0, int(round(base.theiler / Ts)))
+    return dataclasses.replace(base, theiler=float(round(w * Ts, 12)))
+
+
+def validation_base(base: AttractorParams) -> AttractorParams:
+    """The settings the grid is scored with: ``base`` with its distance gate off.
+
+    The gate falls back to persistence where the neighbours are far, more often the higher
+    q (the library is sparser there), so a gated score measures the fallback as much as the
+    embedding and pushes q down (Lorenz x: q = 2 with the gate 0.1, 3 without). The choice
+    keeps ``base``'s gate, and :attr:`Recommendation.nrmse` scores the choice with it.
+    """
+    return dataclasses.replace(base, gate=0.0)
+
+
+def _delay_candidates(x, mi, ac_zero, ac_e, delay_method: str, fallback: bool):
+    """(rule key, lag) to try: the primary rule's first, then the fallbacks, no repeats."""
+    keys = [delay_method] + (["acf-1/e", "one"] if fallback else [])
+    lags = {"mi": mi.lag, "acf": ac_zero.lag, "acf-1/e": ac_e.lag, "one": 1}
+    out, seen = [], set()
+    for key in keys:
+        if lags[key] not in seen:
+            seen.add(lags[key])
+            out.append((key, int(lags[key])))
+    return out
+
+
+def _geometry(x, lag: int, max_dim: int):
+    return false_nearest_neighbours(x, lag, max_dim=max_dim), cao_embedding(x, lag, max_dim=max_dim)
+
+
+def _screen(seg, Ts, lag, fnn, cao, max_dim, Ns, ridges, base, warmup):
+    """Best NRMSE over q = 1 .. the larger suggestion + 1 at the middle N and ridge."""
+    hi = max(fnn.dim, cao.dim)
+    val = validate_predictor(seg, Ts, _seconds(lag, Ts), qs=tuple(range(1, min(max_dim, hi + 1) + 1)),
+                             Ns=(sorted(Ns)[len(Ns) // 2],), ridges=(sorted(ridges)[len(ridges) // 2],),
+                             base=base, warmup=warmup)
+    per_q = val.nrmse_vs_q()
+    return float(np.nanmin(per_q)), int(val.qs[int(np.nanargmin(per_q))])
+
+
+def _choose_delay(x, seg, Ts, tried, max_dim, Ns, ridges, base, warmup, screen: bool):
+    """Geometry (and, when ``screen`` and there are several, a screening validation) of each
+    tried delay; returns (kept candidate, its fnn, its cao, every candidate).
+
+    A fallback whose delay is too long for the series is left out; the primary's error stands."""
+    cands, geo = [], {}
+    for i, (key, lag) in enumerate(tried):
+        try:
+            fnn, cao = _geometry(x, lag, max_dim)
+        except ParameterError:
+            if i == 0:
+                raise
+            continue
+        geo[lag] = (fnn, cao)
+        cands.append(DelayCandidate(DELAY_RULES[key], lag, fnn.dim, cao.dim))
+    if screen and len(cands) > 1:
+        scored = []
+        for c in cands:
+            try:
+                err, q = _screen(seg, Ts, c.lag, *geo[c.lag], max_dim, Ns, ridges, base, warmup)
+            except ParameterError:
+                err, q = math.inf, 0
+            scored.append(dataclasses.replace(c, nrmse=err, q=q))
+        cands = scored
+    kept = cands[0]
+    for c in cands[1:]:
+        if c.nrmse * DELAY_FACTOR < kept.nrmse and c.nrmse + DELAY_MARGIN < kept.nrmse:
+            kept = c
+    return kept, geo[kept.lag][0], geo[kept.lag][1], tuple(cands)
+
+
+def _delay_note(kept, cands, Ts, mi, ac) -> str:
+    head = f"tau = {_seconds(kept.lag, Ts):g} s ({kept.lag} samples) by the {kept.rule}"
+    if kept.rule == "mutual information":
+        head += f" ({mi.method})"
+    elif kept.rule == "autocorrelation zero":
+        head += f" ({ac.method})"
+    if len(cands) == 1:
+        return head + f"; the mutual information gives {mi.lag} samples, the " \
+                      f"autocorrelation's zero {ac.lag}"
+    tried = ", ".join(f"{c.rule} {c.lag} samples: {c.nrmse:.3g} (q = {c.q})" for c in cands)
+    why = ("kept: no other delay forecast better by a factor "
+           f"{DELAY_FACTOR:g} and {DELAY_MARGIN:g}") if kept is cands[0] else \
+        f"it forecast better than the {cands[0].rule} by more than a factor {DELAY_FACTOR:g}"
+    return f"{head}; screening one-step NRMSE (best over q) {tried}; {why}"
+
+
 def recommend(
     series: Any,
     Ts: float,
@@ -775,6 +965,7 @@ def recommend(
     base: AttractorParams | None = None,
     max_lag: int | None = None,
     delay_method: str = "mi",
+    delay_fallback: bool = True,
     max_dim: int = 8,
     qs: Sequence[int] | None = None,
     Ns: Sequence[int] = (8, 16, 32),
@@ -787,16 +978,24 @@ def recommend(
     """Choose q, tau, N and ridge for the attractor predictor from a recorded series.
 
     1. The delay from the first minimum of the mutual information (``delay_method="mi"``) or
-       the first zero of the autocorrelation (``"acf"``); both curves are computed.
+       the first zero of the autocorrelation (``"acf"``). With ``delay_fallback`` and
+       ``validate``, the autocorrelation's 1/e time and one sample are tried too: each delay's
+       q range (below) is screened by one-step validation at the middle N and ridge, and a
+       fallback replaces the primary delay only when it forecasts better by a factor
+       :data:`DELAY_FACTOR` and by more than :data:`DELAY_MARGIN` (a spurious first minimum
+       of the mutual information, as on a map). The notes and ``delay_rule`` say which won.
     2. False nearest neighbours and Cao's E1 at that delay suggest a dimension each.
     3. If ``validate``, rolling-origin one-step validation over ``qs`` (default 1 .. the
        larger suggestion + 1, at most ``max_dim``), ``Ns`` and ``ridges`` picks q, N and the
-       ridge. Validation decides which q are admissible (within its tolerance of the best);
-       among them the one nearest the smaller geometric suggestion wins. Below the geometric
-       dimension a one-step error can look small on a smooth series although the
-       reconstruction is not an embedding (two branches of the orbit share a delay vector),
-       which is fragile in closed loop; above it, sparse neighbours cost accuracy.
-       Without validation q is the larger suggestion, N and ridge from ``base``.
+       ridge, scored with :func:`validation_base` (``base`` with the gate off). Validation
+       decides which q are admissible (within its tolerance of the best); among them the one
+       nearest the smaller geometric suggestion wins. Below the geometric dimension a
+       one-step error can look small on a smooth series although the reconstruction is not
+       an embedding (two branches of the orbit share a delay vector), which is fragile in
+       closed loop; above it, sparse neighbours cost accuracy. The choice is then scored once
+       with ``base`` as it runs (gate included): :attr:`Recommendation.nrmse` beside
+       :attr:`Recommendation.persistence`. Without validation q is the larger suggestion, N
+       and ridge from ``base``.
 
     Parameters
     ----------
@@ -805,7 +1004,8 @@ def recommend(
     Ts : float
         Sample time in s.
     base : AttractorParams, optional
-        Settings that are not chosen here (library_size, theiler, gate, expansion, ...).
+        Settings that are not chosen here (library_size, theiler, gate, expansion, ...);
+        default :func:`default_base` (the production predictor's).
     max_validation_samples : int
         The validation runs on at most this many of the newest samples (its cost is one
         online pass of the predictor per grid point).
@@ -822,39 +1022,49 @@ def recommend(
     if delay_method not in ("mi", "acf"):
         raise ParameterError("delay_method", delay_method, "one of mi, acf")
     x = check_series(series, name=name)
-    base = base or AttractorParams()
+    base = base or default_base(Ts)
     mi = average_mutual_information(x, max_lag=max_lag, Ts=Ts)
     ac = autocorrelation_delay(x, max_lag=mi.lags[-1], Ts=Ts)
-    lag = mi.lag if delay_method == "mi" else ac.lag
-    notes = [f"tau = {_seconds(lag, Ts):g} s ({lag} samples): "
-             + (mi.method if delay_method == "mi" else ac.method)
-             + f"; the other criterion gives {(ac if delay_method == 'mi' else mi).lag} samples"]
-    fnn = false_nearest_neighbours(x, lag, max_dim=max_dim)
-    cao = cao_embedding(x, lag, max_dim=max_dim)
+    ac_e = autocorrelation_delay(x, max_lag=mi.lags[-1], criterion="1/e", Ts=Ts)
+    seg = x[-_whole("max_validation_samples", max_validation_samples, 64):]
+    vbase = validation_base(base)
+    tried = _delay_candidates(x, mi, ac, ac_e, delay_method, delay_fallback and validate)
+    kept, fnn, cao, cands = _choose_delay(x, seg, Ts, tried, max_dim, Ns, ridges, vbase,
+                                          warmup, screen=validate)
+    lag = kept.lag
+    notes = [_delay_note(kept, cands, Ts, mi, ac)]
     notes.append(f"false nearest neighbours suggest q = {fnn.dim} ({fnn.method}); "
                  f"Cao's E1 suggests q = {cao.dim} ({cao.method})"
                  + ("" if cao.deterministic else "; E2 stays near 1: the series looks random"))
     tau = _seconds(lag, Ts)
-    val = None
+    val, err, pers = None, math.nan, math.nan
     if validate:
         lo, hi = min(fnn.dim, cao.dim), max(fnn.dim, cao.dim)
         if qs is None:
             qs = tuple(range(1, min(max_dim, hi + 1) + 1))
-        seg = x[-_whole("max_validation_samples", max_validation_samples, 64):]
-        val = validate_predictor(seg, Ts, tau, qs=qs, Ns=Ns, ridges=ridges, base=base,
+        val = validate_predictor(seg, Ts, tau, qs=qs, Ns=Ns, ridges=ridges, base=vbase,
                                  warmup=warmup, prefer_q=lo)
         q, N, ridge = val.q, val.N, val.ridge
-        where = "" if seg.size == x.size else f" of the newest {seg.size} samples"
-        err_q = float(val.nrmse_vs_q()[val.qs.index(q)])
-        notes.append(
-            f"one-step validation on the last {1 - warmup:.0%}{where} over q in {list(qs)} "
-            f"picks q = {q}, N = {N}, ridge = {ridge:g}: NRMSE {err_q:.3g} (best "
-            f"{val.best_nrmse:.3g}, persistence {val.persistence:.3g}); of the q within "
-            f"{val.tolerance:.2g} of the best, the one nearest the geometric q = {lo}")
+        run = validate_predictor(seg, Ts, tau, qs=(q,), Ns=(N,), ridges=(ridge,), base=base,
+                                 warmup=warmup)
+        err, pers = float(run.nrmse[0, 0, 0]), run.persistence
+        notes.append(_validation_note(val, seg.size, x.size, warmup, qs, lo, base, err))
     else:
         q, N, ridge = max(fnn.dim, cao.dim), max(base.N, max(fnn.dim, cao.dim) + 1), base.ridge
         notes.append(f"no validation: q = the larger suggestion, N = {N}, ridge = {ridge:g}")
     params = dataclasses.replace(base, q=q, tau=tau, N=N, ridge=ridge).validate(Ts)
     return Recommendation(Ts=float(Ts), params=params, lag=int(lag), mutual_information=mi,
                           autocorrelation=ac, fnn=fnn, cao=cao, validation=val,
-                          notes=tuple(notes))
+                          notes=tuple(notes), delay_rule=kept.rule, delay_candidates=cands,
+                          nrmse=err, persistence=pers)
+
+
+def _validation_note(val, n_seg, n, warmup, qs, lo, base, err) -> str:
+    where = "" if n_seg == n else f" of the newest {n_seg} samples"
+    err_q = float(val.nrmse_vs_q()[val.qs.index(val.q)])
+    gate = f"; with the gate {base.gate:g} as it runs: {err:.3g}" if base.gate > 0 else ""
+    return (f"one-step validation (gate off) on the last {1 - warmup:.0%}{where} over q in "
+            f"{list(qs)} picks q = {val.q}, N = {val.N}, ridge = {val.ridge:g}: NRMSE "
+            f"{err_q:.3g} (best {val.best_nrmse:.3g}, persistence {val.persistence:.3g}"
+            f"{gate}); of the q within {val.tolerance:.2g} of the best, the one nearest the "
+            f"geometric q = {lo}")
