@@ -95,14 +95,17 @@ def compile_binary(sources: Path, output: Path, cc: str | None = None, *, files=
         raise FmuBuildError(f"compiling {what} failed ({' '.join(cmd)}):\n{proc.stdout}{proc.stderr}")
 
 
-def compile_win64(sources: Path, binaries: Path, ident: str, *, files=None, what: str = "the plant") -> bool:
-    """Cross-compile ``binaries/win64/<ident>.dll`` when MinGW-w64 is installed; return whether it was."""
+def compile_win64(sources: Path, binaries: Path, ident: str, *, files=None, what: str = "the plant",
+                  extra: tuple[str, ...] = ()) -> bool:
+    """Cross-compile ``binaries/win64/<ident>.dll`` when MinGW-w64 is installed (:data:`WIN64_CFLAGS` plus
+    ``extra``); return whether it was."""
     cc = mingw_cc()
     if cc is None:
         print(f"note: {MINGW_CC} not found (Debian package gcc-mingw-w64-x86-64): {ident}.fmu is built "
               "without binaries/win64", file=sys.stderr)
         return False
-    compile_binary(sources, binaries / "win64" / f"{ident}.dll", cc, files=files, flags=WIN64_CFLAGS, what=what)
+    compile_binary(sources, binaries / "win64" / f"{ident}.dll", cc, files=files, flags=(*WIN64_CFLAGS, *extra),
+                   what=what)
     return True
 
 
