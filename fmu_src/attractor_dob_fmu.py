@@ -7,11 +7,12 @@ file name break each other in one process).
 Sampling: :mod:`dobcore.clock` (samples at k*Ts from the start time, for any sequence of
 communication points; the count is computed from the times, with a tolerance of min(Ts, h)/4).
 
-Exchange buffer: the inputs and outputs live in one float64 ``array.array`` (``self._x``,
-layout of :mod:`dobcore.exchange`, never resized, so its address is fixed); their attributes
-are properties on it. The controller runs all the samples
-of a step in one call on that array (``run``), and the FMU's native loader answers fmi2SetReal of
-inputs and fmi2GetReal/GetBoolean of inputs and outputs from it directly.
+Exchange buffer: the inputs and outputs live in one float64 ``array.array`` (``self._x``, the
+block of :mod:`dobcore.exchange`: the values, then a header describing them; never resized, so
+its address is fixed); their attributes are properties on it. The controller runs all the
+samples of a step in one call on that array (``run``), and the FMU's native loader, once it has
+checked the header, answers fmi2SetReal of inputs and fmi2GetReal/GetBoolean of inputs and
+outputs from it directly. That is the one fast path around pythonfmu.
 
 Errors: nothing raises out of this class (pythonfmu would turn an exception into fmi2Fatal and
 destroy its instance). Every entry point pythonfmu calls is guarded: a failure logs its message
@@ -31,7 +32,6 @@ from __future__ import annotations
 
 import functools
 import math
-from array import array
 
 from pythonfmu import Boolean, DefaultExperiment, Fmi2Causality, Fmi2Slave, Fmi2Variability, Integer, Real, String
 from pythonfmu.enums import Fmi2Initial, Fmi2Status
@@ -57,6 +57,11 @@ REFUSED, DAMAGED = 1, 2
 INSTANTIATED, INITIALISING, RUNNING, TERMINATED = 1, 2, 3, 4
 
 _N_IN = len(EXCHANGE_INPUTS)
+#: what the exchange block's header tells the loader: (value reference, slot, kind, writable)
+_EXCHANGE_ENTRIES = tuple(
+    (value_reference(name), slot,
+     exchange.KIND_BOOLEAN if name == "predictor_ready" else exchange.KIND_REAL, int(slot < _N_IN))
+    for slot, name in enumerate(EXCHANGE_INPUTS + EXCHANGE_OUTPUTS))
 
 
 def _guarded(kind: str | None = None):
@@ -94,7 +99,8 @@ class AttractorDOB(Fmi2Slave):
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
         self.modelName = "AttractorDOB"
-        self._x = array("d", bytes(8 * EXCHANGE_SIZE))  # inputs then outputs; the attributes live here
+        # inputs then outputs, then the header the loader checks; the attributes live here
+        self._x = exchange.new_block(_EXCHANGE_ENTRIES)
         for v in VARIABLES:
             setattr(self, v.name, v.start)
         self.error_status = 0
@@ -108,15 +114,7 @@ class AttractorDOB(Fmi2Slave):
         # value reference -> table entry, per type
         self._by_type = {t: {vr: VARIABLES[vr] for vr, var in self.vars.items() if isinstance(var, cls)}
                          for t, cls in _TYPES.items()}
-        exchange.publish(self._exchange_line())
-
-    def _exchange_line(self) -> str:
-        """The buffer's description for the native loader (see :mod:`dobcore.exchange`)."""
-        real = {value_reference(name): (i, i < _N_IN)
-                for i, name in enumerate(EXCHANGE_INPUTS + EXCHANGE_OUTPUTS)
-                if name != "predictor_ready"}
-        boolean = {value_reference("predictor_ready"): EXCHANGE_SIZE - 1}
-        return exchange.describe(self._x.buffer_info()[0], EXCHANGE_SIZE, real, boolean)
+        exchange.publish(self._x)
 
     def _fail(self, message: str, code: int = REFUSED) -> None:
         self.error_status = max(self.error_status, code)
@@ -239,7 +237,7 @@ class AttractorDOB(Fmi2Slave):
             # samples of this step ran, the step is half done: the state is damaged
             self._fail(str(exc), REFUSED if ctrl.k == k else DAMAGED)
             return False
-        if n and self._check_outputs and not all(math.isfinite(x) for x in self._x[_N_IN:]):
+        if n and self._check_outputs and not all(math.isfinite(x) for x in self._x[_N_IN:EXCHANGE_SIZE]):
             self._fail(f"a sample produced a non-finite output at t = {current_time!r} s; the instance "
                        "needs fmi2Reset or fmi2SetFMUstate", DAMAGED)
             return False
@@ -256,7 +254,7 @@ class AttractorDOB(Fmi2Slave):
                 raise DobError("the FMU state needs backend = compiled (backend = python has no state format)")
             kernel = ctrl.kernel_state()
         return state_format.encode(state_format.FmuState(
-            self._phase, self._start, self._time, tuple(float(x) for x in self._x),
+            self._phase, self._start, self._time, tuple(float(x) for x in self._x[:EXCHANGE_SIZE]),
             {v.name: getattr(self, v.name) for v in PARAMETERS}, kernel))
 
     @_guarded()

@@ -1,26 +1,38 @@
-"""Hand-over of a controller instance's exchange buffer to the FMU's native loader.
+"""The controller instance's exchange buffer and its hand-over to the FMU's native loader.
 
-The slave keeps its inputs and outputs in one float64 buffer (layout: :data:`EXCHANGE_INPUTS`
-then :data:`EXCHANGE_OUTPUTS`, the one layout the controllers' ``run`` and the C kernel use). While
-its ``__init__`` runs inside fmi2Instantiate (or fmi2Reset, which makes a new slave), it
-:func:`publish`-es the buffer; right after the call returns, the loader, in the same thread, calls
-:func:`take` and from then on answers fmi2SetReal of inputs and fmi2GetReal/GetBoolean of inputs
-and outputs from that memory without entering Python. The buffer belongs to the slave and lives as
-long as it does; the loader forgets it at fmi2FreeInstance and fmi2Reset.
+The slave keeps its inputs and outputs in one float64 ``array.array`` made by :func:`new_block`:
+the values first (layout :data:`EXCHANGE_INPUTS` then :data:`EXCHANGE_OUTPUTS`, the one layout the
+controllers' ``run`` and the C kernel use), then a header that describes them, so that the loader
+never has to trust a description it cannot check. While the slave's ``__init__`` runs inside
+fmi2Instantiate (or fmi2Reset, which makes a new slave), it :func:`publish`-es the block; right
+after the call returns, the loader, in the same thread, calls :func:`take`, which gives two
+integers, the block's address and its length in float64. The loader reads the header in that
+memory, checks it against its own variable table (``fmu_src/loader/attractor_dob_loader.c``,
+``adob_check_exchange``) and from then on answers fmi2SetReal of inputs and fmi2GetReal /
+fmi2GetBoolean of the described variables from the values without entering Python. A block it
+refuses leaves every call to pythonfmu. The block belongs to the slave and lives as long as it
+does (never resized, so its address is fixed); the loader forgets it at fmi2FreeInstance and
+fmi2Reset.
 
-The description is one line the loader parses (``fmu_src/loader/attractor_dob_loader.c``)::
+Block layout (native byte order; all offsets in bytes, multiples of 8)::
 
-    addr=<hex address>;n=<doubles>;real=<vr>:<slot>[:w],...;bool=<vr>:<slot>,...
-
-``:w`` marks the value references whose fmi2SetReal the loader may serve (the inputs).
+    0                 values: n_values float64 (EXCHANGE_SIZE)
+    8 n_values        header: u32 version (EXCHANGE_VERSION), u32 n_values, u32 n_entries,
+                      u32 entry size (16); then n_entries entries of
+                      u32 value reference, u32 slot (< n_values), u32 kind (1 Real, 2 Boolean),
+                      u32 writable (1: an input, whose fmi2SetReal the loader may serve)
+    end - 16          trailer: u64 offset of the header, 8 bytes magic EXCHANGE_MAGIC
 """
 from __future__ import annotations
 
+import struct
 import threading
+from array import array
 
-__all__ = ["publish", "take", "describe", "EXCHANGE_INPUTS", "EXCHANGE_OUTPUTS", "EXCHANGE_SIZE"]
+__all__ = ["publish", "take", "new_block", "block_entries", "EXCHANGE_INPUTS", "EXCHANGE_OUTPUTS",
+           "EXCHANGE_SIZE", "EXCHANGE_MAGIC", "EXCHANGE_VERSION", "KIND_REAL", "KIND_BOOLEAN"]
 
-#: Layout of the exchange buffer (FMU variable names): the inputs of a sample, then its outputs
+#: Layout of the exchange values (FMU variable names): the inputs of a sample, then its outputs
 #: (``predictor_ready`` as 0.0/1.0). The C kernel takes counts and names from ``adob_config.h``,
 #: generated from these tuples (``harness/kernel_header.py``); :mod:`dobcore.compiled` checks the
 #: compiled names against them when it imports the kernel.
@@ -29,22 +41,53 @@ EXCHANGE_OUTPUTS = ("tau1", "tau2", "d_est1", "d_est2", "d_fb1", "d_fb2", "ref1"
                     "predictor_ready")
 EXCHANGE_SIZE = len(EXCHANGE_INPUTS) + len(EXCHANGE_OUTPUTS)
 
-_pending: dict[int, str] = {}
+EXCHANGE_MAGIC = b"ADOBXCH1"
+EXCHANGE_VERSION = 1
+KIND_REAL, KIND_BOOLEAN = 1, 2
+_HEAD = struct.Struct("=4I")
+_ENTRY = struct.Struct("=4I")
+_TRAILER = struct.Struct("=Q8s")
+
+_pending: dict[int, tuple[int, int]] = {}
 
 
-def describe(address: int, size: int, real: dict[int, tuple[int, bool]], boolean: dict[int, int]) -> str:
-    """The loader's line for a buffer at ``address`` of ``size`` doubles; ``real`` maps a value
-    reference to (slot, writable), ``boolean`` a value reference to its slot."""
-    reals = ",".join(f"{vr}:{slot}" + (":w" if w else "") for vr, (slot, w) in sorted(real.items()))
-    bools = ",".join(f"{vr}:{slot}" for vr, slot in sorted(boolean.items()))
-    return f"addr={address:x};n={size};real={reals};bool={bools}"
+def new_block(entries) -> array:
+    """A zeroed exchange block: :data:`EXCHANGE_SIZE` values, then the header describing
+    ``entries``, an iterable of (value reference, slot, kind, writable) with kind
+    :data:`KIND_REAL` or :data:`KIND_BOOLEAN`."""
+    entries = [tuple(int(x) for x in e) for e in entries]
+    header = _HEAD.pack(EXCHANGE_VERSION, EXCHANGE_SIZE, len(entries), _ENTRY.size)
+    header += b"".join(_ENTRY.pack(*e) for e in entries)
+    offset = 8 * EXCHANGE_SIZE
+    tail = header + _TRAILER.pack(offset, EXCHANGE_MAGIC)
+    assert len(tail) % 8 == 0
+    block = array("d", bytes(8 * EXCHANGE_SIZE))
+    block.frombytes(tail)
+    return block
 
 
-def publish(line: str) -> None:
-    """Offer ``line`` (see :func:`describe`) to the loader of the current thread."""
-    _pending[threading.get_ident()] = line
+def block_entries(block: array) -> list[tuple[int, int, int, int]]:
+    """The entries a block's header describes (the reading the loader does, in Python, for
+    tests): checks the trailer's magic and the header's version and sizes."""
+    raw = block.tobytes()
+    offset, magic = _TRAILER.unpack_from(raw, len(raw) - _TRAILER.size)
+    if magic != EXCHANGE_MAGIC:
+        raise ValueError(f"exchange block magic {magic!r} is not {EXCHANGE_MAGIC!r}")
+    version, n_values, n_entries, entry_size = _HEAD.unpack_from(raw, offset)
+    if (version, entry_size) != (EXCHANGE_VERSION, _ENTRY.size) or offset != 8 * n_values:
+        raise ValueError(f"exchange header version {version}, entry size {entry_size}, values "
+                         f"{n_values} at offset {offset} is not this layout")
+    start = offset + _HEAD.size
+    return [_ENTRY.unpack_from(raw, start + i * _ENTRY.size) for i in range(n_entries)]
 
 
-def take() -> str:
-    """The line published in this thread since the last call, or ``""``."""
-    return _pending.pop(threading.get_ident(), "")
+def publish(block: array) -> None:
+    """Offer ``block`` (made by :func:`new_block`) to the loader of the current thread."""
+    address, length = block.buffer_info()
+    _pending[threading.get_ident()] = (address, length)
+
+
+def take() -> tuple[int, int]:
+    """(address, length in float64) of the block published in this thread since the last
+    call, or (0, 0)."""
+    return _pending.pop(threading.get_ident(), (0, 0))

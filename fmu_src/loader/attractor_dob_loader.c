@@ -50,10 +50,12 @@
  * host holds the loader's own small handle around it (adob_state).
  *
  * Exchange buffer: when the cfg has exchange_module=<module> (the controller: dobcore.exchange), right after
- * fmi2Instantiate and fmi2Reset the loader calls <module>.take() in the same thread and parses the line the new
- * slave published there (its inputs' and outputs' float64 buffer: address, size, value reference -> slot; see
- * dobcore/exchange.py). fmi2SetReal of inputs only and fmi2GetReal/GetBoolean of exchange variables only are then
- * answered from that memory without entering Python; any other call is forwarded as before. The component the
+ * fmi2Instantiate and fmi2Reset the loader calls <module>.take() in the same thread, which gives the address and
+ * length of the float64 block the new slave published there (its inputs and outputs, then a versioned header with
+ * the value reference -> slot table; see dobcore/exchange.py). The loader checks the header against its own
+ * variable table (adob_check_exchange); fmi2SetReal of inputs only and fmi2GetReal/GetBoolean of the described
+ * variables only are then answered from that memory without entering Python; any other call is forwarded as
+ * before. The component the
  * host sees is the loader's own small struct around pythonfmu's.
  *
  * fmi2GetTypesPlatform and fmi2GetVersion answer without Python. When Python cannot be found or started,
@@ -116,6 +118,7 @@ static struct {
     PyObj (*Bytes_FromStringAndSize)(const char *, long);
     int (*Bytes_AsStringAndSize)(PyObj, char **, long *);
     void (*Err_Clear)(void);
+    unsigned long long (*Long_AsUnsignedLongLong)(PyObj);
 } py;
 
 #define ADOB_PY_FILE_INPUT 257 /* Py_file_input, stable since Python 2 */
@@ -173,7 +176,7 @@ typedef struct {
     int n_require;
     int found;
     long error_status_vr; /* value reference of the slave's Integer error flag, -1: none (no check) */
-    char exchange_module[128]; /* module whose take() returns the slave's exchange line; "" = none */
+    char exchange_module[128]; /* module whose take() gives the slave's exchange block; "" = none */
     char state_module[128];    /* module whose check(blob) validates a serialized state; "" = pythonfmu's path */
     char slave_module[128];    /* the slave's module (slavemodule.txt), for the log; "" = not named */
     char guid[128];            /* the modelDescription's guid; "" = not checked */
@@ -382,6 +385,7 @@ static int adob_resolve_python(void *h, char *err, size_t n) {
     R(Bytes_FromStringAndSize, "PyBytes_FromStringAndSize")
     R(Bytes_AsStringAndSize, "PyBytes_AsStringAndSize")
     R(Err_Clear, "PyErr_Clear")
+    R(Long_AsUnsignedLongLong, "PyLong_AsUnsignedLongLong")
 #undef R
     adob_resolve(h, 0, "Py_SetProgramName", (void **)&py.SetProgramName, err, n);
     return 0;
@@ -731,6 +735,7 @@ typedef struct adob_real_s {
     short real_slot[ADOB_EX_VRS]; /* -1: not in the buffer */
     unsigned char real_writable[ADOB_EX_VRS];
     short bool_slot[ADOB_EX_VRS];
+    char exchange_refused[ADOB_MSG + 96]; /* why the slave's block was refused ("": taken, or none offered) */
 } adob_real;
 
 /* What the host holds. */
@@ -797,41 +802,92 @@ static void adob_trampoline(fmi2ComponentEnvironment env, fmi2String name, fmi2S
 
 /* ---------------------------------------------------------------- exchange buffer (dobcore/exchange.py) */
 
-/* "vr:slot[:w],..." into the table; returns -1 on a malformed list or a slot outside the buffer */
-static int adob_parse_slots(const char *p, const char *stop, size_t nx, short *slot, unsigned char *writable) {
-    while (p < stop && *p != '\0' && *p != ';') {
-        char *end = NULL;
-        unsigned long vr = strtoul(p, &end, 10);
-        if (end == p || *end != ':' || vr >= ADOB_EX_VRS) return -1;
-        p = end + 1;
-        unsigned long sl = strtoul(p, &end, 10);
-        if (end == p || sl >= nx) return -1;
-        p = end;
-        int wr = 0;
-        if (p[0] == ':' && p[1] == 'w') { wr = 1; p += 2; }
-        slot[vr] = (short)sl;
-        if (writable != NULL) writable[vr] = (unsigned char)wr;
-        if (*p == ',') ++p;
+/* The exchange block (dobcore/exchange.py, "Block layout"): n_doubles float64 at base: the values, a header
+ * describing them, a trailer (u64 header offset, magic). Checked against the loader's own variable table before
+ * any of it is used: magic, version, sizes, and each entry's value reference (a variable of the table, of the
+ * entry's type; writable only for an input), slot (inside the values) and uniqueness. 0, and r set up; or -1 with
+ * the reason in why (r unchanged). */
+#define ADOB_EX_MAGIC "ADOBXCH1"
+#define ADOB_EX_VERSION 1u
+typedef struct {
+    uint32_t version, n_values, n_entries, entry_size;
+} adob_ex_head;
+typedef struct {
+    uint32_t vr, slot, kind, writable;
+} adob_ex_entry;
+
+static int adob_check_entry(const adob_ex_entry *e, uint32_t n_values, const short *real_slot,
+                            const short *bool_slot, char *why, size_t n) {
+    if (e->vr >= ADOB_EX_VRS || (g_cfg.n_vars > 0 && (int)e->vr >= g_cfg.n_vars)) {
+        snprintf(why, n, "value reference %u is not in the variable table", e->vr);
+        return -1;
+    }
+    if (e->slot >= n_values || (e->kind != 1 && e->kind != 2) || e->writable > 1) {
+        snprintf(why, n, "entry of value reference %u: slot %u (of %u values), kind %u, writable %u is not allowed",
+                 e->vr, e->slot, n_values, e->kind, e->writable);
+        return -1;
+    }
+    if (real_slot[e->vr] >= 0 || bool_slot[e->vr] >= 0) {
+        snprintf(why, n, "value reference %u is described twice", e->vr);
+        return -1;
+    }
+    const adob_var *v = &g_cfg.vars[e->vr];
+    const char want = e->kind == 1 ? 'R' : 'B';
+    if (g_cfg.n_vars > 0 && (v->type != want || (e->writable && v->causality != 'i') ||
+                             (v->causality != 'i' && v->causality != 'o' && v->causality != 'l'))) {
+        snprintf(why, n, "value reference %u (%s, type %c, causality %c) does not match the entry (kind %u, "
+                 "writable %u)", e->vr, v->name, v->type ? v->type : '-', v->causality ? v->causality : '-', e->kind,
+                 e->writable);
+        return -1;
     }
     return 0;
 }
 
-/* Parse "addr=<hex>;n=<doubles>;real=...;bool=..." into r; 0 on success. */
-static int adob_parse_exchange(adob_real *r, const char *line) {
-    const char *a = strstr(line, "addr="), *n = strstr(line, ";n="), *re = strstr(line, ";real="),
-               *b = strstr(line, ";bool=");
-    if (a == NULL || n == NULL || re == NULL || b == NULL) return -1;
-    char *end = NULL;
-    unsigned long long addr = strtoull(a + 5, &end, 16);
-    if (end == a + 5 || addr == 0) return -1;
-    unsigned long nx = strtoul(n + 3, &end, 10);
-    if (end == n + 3 || nx == 0 || nx > 4096) return -1;
-    for (int i = 0; i < ADOB_EX_VRS; ++i) r->real_slot[i] = r->bool_slot[i] = -1;
-    memset(r->real_writable, 0, sizeof r->real_writable);
-    if (adob_parse_slots(re + 6, b, nx, r->real_slot, r->real_writable) != 0) return -1;
-    if (adob_parse_slots(b + 6, b + strlen(b), nx, r->bool_slot, NULL) != 0) return -1;
-    r->nx = nx;
-    r->x = (double *)(uintptr_t)addr;
+static int adob_check_exchange(adob_real *r, uintptr_t base, uint64_t n_doubles, char *why, size_t n) {
+    const size_t trailer = 16;
+    if (base == 0 || base % sizeof(double) != 0 || n_doubles < 4 || n_doubles > 65536) {
+        snprintf(why, n, "block at %#lx of %llu float64 is not a block", (unsigned long)base,
+                 (unsigned long long)n_doubles);
+        return -1;
+    }
+    const unsigned char *p = (const unsigned char *)base;
+    const size_t size = (size_t)n_doubles * sizeof(double);
+    uint64_t off;
+    memcpy(&off, p + size - trailer, sizeof off);
+    if (memcmp(p + size - 8, ADOB_EX_MAGIC, 8) != 0) {
+        snprintf(why, n, "no %s trailer (another version of dobcore.exchange)", ADOB_EX_MAGIC);
+        return -1;
+    }
+    adob_ex_head h;
+    if (off % sizeof(double) != 0 || off + sizeof h > size - trailer) {
+        snprintf(why, n, "header offset %llu is outside the block of %zu bytes", (unsigned long long)off, size);
+        return -1;
+    }
+    memcpy(&h, p + off, sizeof h);
+    if (h.version != ADOB_EX_VERSION || h.entry_size != sizeof(adob_ex_entry) || off != h.n_values * 8ull ||
+        h.n_entries > ADOB_EX_VRS || off + sizeof h + (uint64_t)h.n_entries * sizeof(adob_ex_entry) != size - trailer) {
+        snprintf(why, n, "header version %u, %u values, %u entries of %u bytes at offset %llu is not layout version "
+                 "%u filling the block", h.version, h.n_values, h.n_entries, h.entry_size, (unsigned long long)off,
+                 ADOB_EX_VERSION);
+        return -1;
+    }
+    short real_slot[ADOB_EX_VRS], bool_slot[ADOB_EX_VRS];
+    unsigned char writable[ADOB_EX_VRS];
+    for (int i = 0; i < ADOB_EX_VRS; ++i) real_slot[i] = bool_slot[i] = -1;
+    memset(writable, 0, sizeof writable);
+    for (uint32_t i = 0; i < h.n_entries; ++i) {
+        adob_ex_entry e;
+        memcpy(&e, p + off + sizeof h + i * sizeof e, sizeof e);
+        if (adob_check_entry(&e, h.n_values, real_slot, bool_slot, why, n) != 0) return -1;
+        if (e.kind == 1) real_slot[e.vr] = (short)e.slot;
+        else bool_slot[e.vr] = (short)e.slot;
+        writable[e.vr] = (unsigned char)e.writable;
+    }
+    memcpy(r->real_slot, real_slot, sizeof real_slot);
+    memcpy(r->bool_slot, bool_slot, sizeof bool_slot);
+    memcpy(r->real_writable, writable, sizeof writable);
+    r->nx = h.n_values;
+    r->x = (double *)base;
     return 0;
 }
 
@@ -858,23 +914,48 @@ static int adob_run_for_str(const char *src, const char *name, PyObj extra, char
     return rc;
 }
 
-/* After pythonfmu made a new slave (fmi2Instantiate, fmi2Reset; g_lock held, same thread): take the line it
- * published. Any failure leaves r->x NULL, i.e. every call is forwarded to pythonfmu. With logging on, the owner is
- * told which files the slave's code was imported from (the FMU's private modules, see harness/build_controller.py
- * private_layout), e.g. "Python code: adob_<tag>.dobcore.exchange from <resources>/adob_<tag>/dobcore/exchange.py". */
-static void adob_take_exchange(adob_real *r) {
-    r->x = NULL;
-    if (g_cfg.exchange_module[0] == '\0') return;
-    char src[1024], line[ADOB_MSG], where[ADOB_MSG] = "";
+/* (address, length) of the block <exchange_module>.take() returns, as two Python ints; 0 on success */
+static int adob_take_block(uint64_t *addr, uint64_t *len) {
+    char src[512];
     snprintf(src, sizeof src,
              "try:\n"
              "    import importlib\n"
-             "    adob_line = importlib.import_module('%s').take()\n"
+             "    adob_addr, adob_len = importlib.import_module('%s').take()\n"
              "except Exception as e:\n"
-             "    adob_line = ''\n",
+             "    adob_addr, adob_len = 0, 0\n",
              g_cfg.exchange_module);
+    int rc = -1;
+    PyObj d = py.Dict_New();
+    if (d != NULL && py.Dict_SetItemString(d, "__builtins__", py.Eval_GetBuiltins()) == 0) {
+        PyObj res = py.Run_StringFlags(src, ADOB_PY_FILE_INPUT, d, d, NULL);
+        if (res != NULL) {
+            py.DecRef(res);
+            PyObj a = py.Dict_GetItemString(d, "adob_addr"), l = py.Dict_GetItemString(d, "adob_len");
+            if (a != NULL && l != NULL) {
+                *addr = py.Long_AsUnsignedLongLong(a);
+                *len = py.Long_AsUnsignedLongLong(l);
+                rc = 0;
+            }
+        }
+    }
+    py.Err_Clear(); /* an int out of range gives (unsigned long long)-1 and an exception: refused below */
+    if (d != NULL) py.DecRef(d);
+    return rc;
+}
+
+/* After pythonfmu made a new slave (fmi2Instantiate, fmi2Reset; g_lock held, same thread): take the exchange block
+ * it published and check it. Any failure leaves r->x NULL, i.e. every call is forwarded to pythonfmu; a block that
+ * was offered but refused is reported to the owner as a warning (the FMU works, slower). With logging on, the owner
+ * is told which files the slave's code was imported from (the FMU's private modules, see
+ * harness/build_controller.py private_layout), e.g. "Python code: adob_<tag>.dobcore.exchange from
+ * <resources>/adob_<tag>/dobcore/exchange.py". */
+static void adob_take_exchange(adob_real *r) {
+    r->x = NULL;
+    if (g_cfg.exchange_module[0] == '\0') return;
+    char src[1024], where[ADOB_MSG] = "", why[ADOB_MSG] = "";
+    uint64_t addr = 0, len = 0;
     int gil = py.GILState_Ensure();
-    int rc = adob_run_for_str(src, "adob_line", NULL, line, sizeof line);
+    int rc = adob_take_block(&addr, &len);
     if (r->owner != NULL && r->owner->logging_on) {
         snprintf(src, sizeof src,
                  "import sys\n"
@@ -887,7 +968,12 @@ static void adob_take_exchange(adob_real *r) {
     }
     py.GILState_Release(gil);
     if (where[0] != '\0') adob_emit(r->owner, fmi2OK, "logAll", where);
-    if (rc == 0 && line[0] != '\0' && adob_parse_exchange(r, line) != 0) r->x = NULL;
+    r->exchange_refused[0] = '\0';
+    if (rc == 0 && addr != 0 && adob_check_exchange(r, (uintptr_t)addr, len, why, sizeof why) != 0) {
+        snprintf(r->exchange_refused, sizeof r->exchange_refused,
+                 "exchange block refused (%s); every call goes through Python", why);
+        adob_emit(r->owner, fmi2Warning, "logStatusWarning", r->exchange_refused);
+    }
 }
 
 /* ---------------------------------------------------------------- argument and variable checks */
@@ -1142,6 +1228,8 @@ static adob_real *adob_acquire(adob_inst *w, const char *path, fmi2String guid, 
             *pp = r->next;
             r->next = NULL;
             r->owner = w;
+            /* made by the reset at the last fmi2FreeInstance, when no host instance could be told */
+            if (r->exchange_refused[0] != '\0') adob_emit(w, fmi2Warning, "logStatusWarning", r->exchange_refused);
             return r;
         }
     }
