@@ -1,31 +1,32 @@
 /*
- * _cosim.c -- the master's inner loop in C (harness._cosim.advance), called by harness.master.CosimSession.run.
+ * _cosim.c -- the master's inner loop in C (harness._cosim.advance), the compiled runner of harness.master.
  *
- * It makes exactly the fmi2 calls of the Python loop in master.py (same order, same arguments, same records)
+ * It makes exactly the fmi2 calls of the Python runner in master.py (same order, same arguments, same records)
  * through the FMUs' own function pointers as fmpy loaded them, without a Python statement per call. It runs
  * with the GIL held: the FMUs' callbacks (the logger, pythonfmu's slave) take it again in this thread.
  *
- * One communication step (k, j), t = (k M + j) h, is the phase sequence
- *   0 record the plant's outputs at t_k (j == 0)     5 record the controller's outputs (+ Booleans) (j == 0)
- *   1 controller fmi2SetReal(plant outputs)          6 Gauss-Seidel: plant fmi2SetReal(controller outputs)
- *   2 Jacobi: plant fmi2SetReal(controller outputs)  7 plant fmi2DoStep(t, h)
- *   3 controller fmi2DoStep(t, h)                    8 plant fmi2GetReal(outputs)
- *   4 controller fmi2GetReal(outputs)                9 end of step (end of sample when j == M - 1)
- * A call that returns more than fmi2Warning (set/get) or anything but fmi2OK or logs a message (doStep) is an
- * event: advance returns (k, j, phase, status) and the caller decides (stop with the FMU's message, or keep a
- * warning and resume at phase + 1). Returns (k_stop, 0, 0, -1) when the samples up to k_stop are done.
+ * advance(plan, k_stop) reads what it needs from the loop plan (harness.master._LoopPlan) BY ATTRIBUTE NAME
+ * (table PLAN_* below): the function pointers and instances as integers, the value references, exchange buffers
+ * and records as buffers (their lengths give the counts and are checked against the run's samples), and its
+ * position plan.k, plan.j, plan.phase. A missing or mistyped attribute is a TypeError naming it.
  *
- * Optional arguments, each may be None:
+ * One communication step (k, j), t = (k M + j) h, is the phase sequence of the enum below (exported to Python as
+ * the PHASE_* constants, and as PHASES: per phase (component, fmi2 call, 1 if the call's time is t + h), None for
+ * the phases that make no call). A call that returns more than fmi2Warning (set/get) or anything but fmi2OK or
+ * logs a message (doStep) is an event: advance returns (k, j, phase, status) and the caller decides (stop with
+ * the FMU's message, or keep a warning and resume at phase + 1). Returns (k_stop, 0, 0, -1) when the samples up
+ * to k_stop are done.
+ *
+ * Optional plan attributes, each may be None:
  *   timing  a float64 buffer of 3 that accumulates the wall time of the controller's and the plant's fmi2DoStep
  *           calls (s) and holds the cost of one clock pair (s), for the benchmark of the master's overhead
  *           (harness/bench/bench_harness.py);
- *   extra   the exogenous inputs (harness/disturbances.py), a tuple (noise, meas, mbuf, dvr, dext, drec, dsum):
- *           noise (n x npo float64, the draw of sample k) or None: in phase 1 the controller gets
- *             mbuf = plant outputs + noise[k] instead of the outputs, and meas[k] = mbuf at j == 0;
- *           dvr (address of the plant's two d_ext value references, 0 for none), dext (n M x 2 float64, the
- *             value at each communication point) or None: in phase 6, after the Gauss-Seidel torques, a second
- *             plant fmi2SetReal(d_ext = dext[k M + j]); drec[k] = its mean over the sample (dsum: running sum).
- *   These are the Python loop's operations in its order, so the two loops stay bit-identical.
+ *   noise   (n x npo float64, the draw of sample k): in PHASE_C_SET the controller gets mbuf = plant outputs +
+ *           noise[k] instead of the outputs, and meas[k] = mbuf at j == 0;
+ *   dext    (n M x 2 float64, the external disturbance at each communication point) with dvr (the plant's two
+ *           d_ext value references): in PHASE_P_SET_GS, after the Gauss-Seidel torques, a second plant
+ *           fmi2SetReal(d_ext = dext[k M + j]); drec[k] = its mean over the sample (dsum: running sum).
+ *   These are the Python runner's operations in its order, so the two runners stay bit-identical.
  */
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
@@ -42,14 +43,190 @@ typedef int (*get_real_t)(void *, const unsigned int *, size_t, double *);
 typedef int (*get_bool_t)(void *, const unsigned int *, size_t, int *);
 typedef int (*do_step_t)(void *, double, double, int);
 
+enum phase {
+    PHASE_RECORD_PLANT = 0, /* record the plant's outputs at t_k (j == 0) */
+    PHASE_C_SET = 1,        /* controller fmi2SetReal(plant outputs) */
+    PHASE_P_SET_JACOBI = 2, /* Jacobi: plant fmi2SetReal(controller outputs) */
+    PHASE_C_STEP = 3,       /* controller fmi2DoStep(t, h) */
+    PHASE_C_GET = 4,        /* controller fmi2GetReal(outputs) */
+    PHASE_RECORD_C = 5,     /* record the controller's outputs, fmi2GetBoolean (j == 0) */
+    PHASE_P_SET_GS = 6,     /* Gauss-Seidel: plant fmi2SetReal(controller outputs); d_ext */
+    PHASE_P_STEP = 7,       /* plant fmi2DoStep(t, h) */
+    PHASE_P_GET = 8,        /* plant fmi2GetReal(outputs) */
+    PHASE_END = 9           /* end of step (end of sample when j == M - 1) */
+};
+
+/* The plan: what advance reads from harness.master._LoopPlan, by name. */
+typedef struct {
+    set_real_t C_set, P_set;
+    get_real_t C_get, P_get;
+    get_bool_t C_getb;
+    do_step_t C_step, P_step;
+    void *P, *C;
+    const unsigned int *Vpo, *Vpi, *Vci, *Vco, *Vb, *Vd;
+    double *pbuf, *cbuf, *rec_p, *rec_c, *rec_b, *rec_tau, *wn, *tsum;
+    int *bbuf;
+    double *noise, *meas, *mbuf, *dext, *drec, *dsum, *timing; /* optional: NULL */
+    int npo, npi, nco, nb, nbw, M, jacobi, iw1, iw2;
+    double h;
+    PyObject *cmsg, *pmsg;
+    Py_ssize_t cseen, pseen;
+    Py_buffer views[24];
+    int nviews;
+} plan_t;
+
 static int grew(PyObject *list, Py_ssize_t seen) { return PyList_GET_SIZE(list) > seen; }
 
+static PyObject *attr(PyObject *plan, const char *name) {
+    PyObject *o = PyObject_GetAttrString(plan, name);
+    if (o == NULL) PyErr_Format(PyExc_TypeError, "advance: the plan has no attribute %s", name);
+    return o;
+}
+
+/* an integer attribute (an address, a count, a flag) */
+static int get_ull(PyObject *plan, const char *name, unsigned long long *out) {
+    PyObject *o = attr(plan, name);
+    if (o == NULL) return 0;
+    *out = PyLong_AsUnsignedLongLong(o);
+    Py_DECREF(o);
+    if (PyErr_Occurred()) {
+        PyErr_Format(PyExc_TypeError, "advance: plan.%s is not a non-negative integer", name);
+        return 0;
+    }
+    return 1;
+}
+
+static int get_int(PyObject *plan, const char *name, int *out) {
+    unsigned long long v;
+    if (!get_ull(plan, name, &v)) return 0;
+    *out = (int)v;
+    return 1;
+}
+
+/* a writable C-contiguous buffer attribute of items of `itemsize` bytes, at least `need` items (None: NULL when
+   optional); *count receives its number of items when count is not NULL */
+static int get_buf(plan_t *pl, PyObject *plan, const char *name, void **out, Py_ssize_t itemsize, Py_ssize_t need,
+                   int optional, int *count) {
+    PyObject *o = attr(plan, name);
+    *out = NULL;
+    if (o == NULL) return 0;
+    if (o == Py_None && optional) {
+        Py_DECREF(o);
+        return 1;
+    }
+    Py_buffer *v = &pl->views[pl->nviews];
+    int ok = PyObject_GetBuffer(o, v, PyBUF_WRITABLE | PyBUF_C_CONTIGUOUS) == 0;
+    Py_DECREF(o);
+    if (!ok) {
+        PyErr_Format(PyExc_TypeError, "advance: plan.%s is not a writable contiguous buffer", name);
+        return 0;
+    }
+    pl->nviews++;
+    if (v->itemsize != itemsize || v->len / itemsize < need) {
+        PyErr_Format(PyExc_ValueError, "advance: plan.%s has %zd items of %zd bytes; %zd items of %zd bytes needed",
+                     name, v->len / (v->itemsize ? v->itemsize : 1), v->itemsize, need, itemsize);
+        return 0;
+    }
+    if (count != NULL) *count = (int)(v->len / itemsize);
+    *out = v->buf;
+    return 1;
+}
+
+static void release(plan_t *pl) {
+    for (int i = 0; i < pl->nviews; ++i) PyBuffer_Release(&pl->views[i]);
+    pl->nviews = 0;
+}
+
+#define U sizeof(unsigned int)
+#define D sizeof(double)
+
+/* the functions, instances, value references and exchange buffers */
+static int read_calls(plan_t *pl, PyObject *plan) {
+    unsigned long long a[9];
+    const char *names[] = {"c_set", "c_step", "c_get", "c_getb", "p_set", "p_step", "p_get", "pc", "cc"};
+    for (int i = 0; i < 9; ++i)
+        if (!get_ull(plan, names[i], &a[i])) return 0;
+    pl->C_set = (set_real_t)(uintptr_t)a[0];
+    pl->C_step = (do_step_t)(uintptr_t)a[1];
+    pl->C_get = (get_real_t)(uintptr_t)a[2];
+    pl->C_getb = (get_bool_t)(uintptr_t)a[3];
+    pl->P_set = (set_real_t)(uintptr_t)a[4];
+    pl->P_step = (do_step_t)(uintptr_t)a[5];
+    pl->P_get = (get_real_t)(uintptr_t)a[6];
+    pl->P = (void *)(uintptr_t)a[7];
+    pl->C = (void *)(uintptr_t)a[8];
+    void *vpo, *vpi, *vci, *vco, *vb;
+    if (!get_buf(pl, plan, "p_out_vr", &vpo, U, 1, 0, &pl->npo) || !get_buf(pl, plan, "p_in_vr", &vpi, U, 1, 0, &pl->npi) ||
+        !get_buf(pl, plan, "c_out_vr", &vco, U, 1, 0, &pl->nco) || !get_buf(pl, plan, "c_in_vr", &vci, U, pl->npo, 0, NULL) ||
+        !get_buf(pl, plan, "c_bool_vr", &vb, U, 0, 0, &pl->nb))
+        return 0;
+    pl->Vpo = vpo, pl->Vpi = vpi, pl->Vci = vci, pl->Vco = vco, pl->Vb = vb;
+    pl->nbw = pl->nb > 0 ? pl->nb : 1;
+    void *bb;
+    if (!get_buf(pl, plan, "pbuf", (void **)&pl->pbuf, D, pl->npo, 0, NULL) ||
+        !get_buf(pl, plan, "cbuf", (void **)&pl->cbuf, D, pl->nco, 0, NULL) ||
+        !get_buf(pl, plan, "bbuf", &bb, sizeof(int), pl->nbw, 0, NULL))
+        return 0;
+    pl->bbuf = bb;
+    return pl->npi <= pl->nco ? 1 : (PyErr_SetString(PyExc_ValueError, "advance: more plant inputs than outputs"), 0);
+}
+
+/* the records, up to k_stop samples, and the optional exogenous inputs and timing */
+static int read_records(plan_t *pl, PyObject *plan, Py_ssize_t k_stop) {
+    if (!get_buf(pl, plan, "rec_p", (void **)&pl->rec_p, D, k_stop * pl->npo, 0, NULL) ||
+        !get_buf(pl, plan, "rec_c", (void **)&pl->rec_c, D, k_stop * pl->nco, 0, NULL) ||
+        !get_buf(pl, plan, "rec_b", (void **)&pl->rec_b, D, k_stop * pl->nbw, 0, NULL) ||
+        !get_buf(pl, plan, "rec_tau", (void **)&pl->rec_tau, D, k_stop * pl->npi, 0, NULL) ||
+        !get_buf(pl, plan, "omega_next", (void **)&pl->wn, D, k_stop * 2, 0, NULL) ||
+        !get_buf(pl, plan, "tsum", (void **)&pl->tsum, D, pl->npi, 0, NULL))
+        return 0;
+    void *vd;
+    if (!get_buf(pl, plan, "noise", (void **)&pl->noise, D, k_stop * pl->npo, 1, NULL) ||
+        !get_buf(pl, plan, "dext", (void **)&pl->dext, D, k_stop * pl->M * 2, 1, NULL) ||
+        !get_buf(pl, plan, "timing", (void **)&pl->timing, D, 3, 1, NULL))
+        return 0;
+    if (pl->noise && (!get_buf(pl, plan, "meas", (void **)&pl->meas, D, k_stop * pl->npo, 0, NULL) ||
+                      !get_buf(pl, plan, "mbuf", (void **)&pl->mbuf, D, pl->npo, 0, NULL)))
+        return 0;
+    if (pl->dext && (!get_buf(pl, plan, "dvr", &vd, U, 2, 0, NULL) ||
+                     !get_buf(pl, plan, "drec", (void **)&pl->drec, D, k_stop * 2, 0, NULL) ||
+                     !get_buf(pl, plan, "dsum", (void **)&pl->dsum, D, 2, 0, NULL)))
+        return 0;
+    pl->Vd = pl->dext ? vd : NULL;
+    return 1;
+}
+
+static int read_plan(plan_t *pl, PyObject *plan, Py_ssize_t k_stop) {
+    unsigned long long cseen, pseen;
+    if (!get_int(plan, "M", &pl->M) || !get_int(plan, "jacobi", &pl->jacobi) || !get_int(plan, "iw1", &pl->iw1) ||
+        !get_int(plan, "iw2", &pl->iw2) || !get_ull(plan, "c_seen", &cseen) || !get_ull(plan, "p_seen", &pseen))
+        return 0;
+    pl->cseen = (Py_ssize_t)cseen, pl->pseen = (Py_ssize_t)pseen;
+    PyObject *h = attr(plan, "h");
+    if (h == NULL) return 0;
+    pl->h = PyFloat_AsDouble(h);
+    Py_DECREF(h);
+    if (PyErr_Occurred()) return 0;
+    pl->cmsg = attr(plan, "c_messages");
+    pl->pmsg = attr(plan, "p_messages");
+    if (pl->cmsg == NULL || pl->pmsg == NULL) return 0;
+    if (!PyList_Check(pl->cmsg) || !PyList_Check(pl->pmsg)) {
+        PyErr_SetString(PyExc_TypeError, "advance: plan.c_messages and plan.p_messages must be lists");
+        return 0;
+    }
+    if (!read_calls(pl, plan) || !read_records(pl, plan, k_stop)) return 0;
+    if (pl->iw1 >= pl->npo || pl->iw2 >= pl->npo || pl->M < 1) {
+        PyErr_SetString(PyExc_ValueError, "advance: iw1 / iw2 outside the plant outputs, or M < 1");
+        return 0;
+    }
+    return 1;
+}
+
 /* the plant gets the controller's outputs; their sum over a sample's steps gives the torque record */
-static int set_plant(set_real_t P_set, void *P, const unsigned int *Vpi, int npi, const double *cbuf,
-                     double *tsum) {
-    int st = P_set(P, Vpi, (size_t)npi, cbuf);
+static int set_plant(const plan_t *pl) {
+    int st = pl->P_set(pl->P, pl->Vpi, (size_t)pl->npi, pl->cbuf);
     if (st <= 1)
-        for (int q = 0; q < npi; ++q) tsum[q] += cbuf[q];
+        for (int q = 0; q < pl->npi; ++q) pl->tsum[q] += pl->cbuf[q];
     return st;
 }
 
@@ -62,209 +239,128 @@ static int timed_step(do_step_t step, void *comp, double t, double h, double *ac
     return st;
 }
 
-/* an optional float64 buffer argument: None (buf stays NULL) or a writable buffer of at least `need` bytes */
-static int opt_buffer(PyObject *obj, Py_buffer *view, Py_ssize_t need, const char *what) {
-    if (obj == NULL || obj == Py_None) return 1;
-    if (PyObject_GetBuffer(obj, view, PyBUF_WRITABLE | PyBUF_C_CONTIGUOUS) < 0) {
-        view->buf = NULL;
-        return 0;
+static void start_sample(const plan_t *pl, Py_ssize_t k) {
+    for (int q = 0; q < pl->npo; ++q) pl->rec_p[k * pl->npo + q] = pl->pbuf[q];
+    for (int q = 0; q < pl->npi; ++q) pl->tsum[q] = 0.0;
+    if (pl->dext) pl->dsum[0] = pl->dsum[1] = 0.0;
+}
+
+static int set_controller(const plan_t *pl, Py_ssize_t k, Py_ssize_t j) {
+    if (!pl->noise) return pl->C_set(pl->C, pl->Vci, (size_t)pl->npo, pl->pbuf);
+    /* the controller reads the outputs plus the draw of sample k */
+    for (int q = 0; q < pl->npo; ++q) pl->mbuf[q] = pl->pbuf[q] + pl->noise[k * pl->npo + q];
+    if (j == 0)
+        for (int q = 0; q < pl->npo; ++q) pl->meas[k * pl->npo + q] = pl->mbuf[q];
+    return pl->C_set(pl->C, pl->Vci, (size_t)pl->npo, pl->mbuf);
+}
+
+static int record_controller(const plan_t *pl, Py_ssize_t k) {
+    for (int q = 0; q < pl->nco; ++q) pl->rec_c[k * pl->nco + q] = pl->cbuf[q];
+    if (!pl->nb) return 0;
+    int st = pl->C_getb(pl->C, pl->Vb, (size_t)pl->nb, pl->bbuf);
+    if (st > 1) return st;
+    for (int q = 0; q < pl->nb; ++q) pl->rec_b[k * pl->nbw + q] = (double)pl->bbuf[q];
+    return 0;
+}
+
+/* the external disturbance at t, held over [t, t + h) */
+static int set_disturbance(const plan_t *pl, Py_ssize_t k, Py_ssize_t j) {
+    const double *dv = &pl->dext[2 * (k * pl->M + j)];
+    int st = pl->P_set(pl->P, pl->Vd, 2, dv);
+    if (st > 1) return st;
+    pl->dsum[0] += dv[0];
+    pl->dsum[1] += dv[1];
+    return 0;
+}
+
+static void end_sample(const plan_t *pl, Py_ssize_t k) {
+    for (int q = 0; q < pl->npi; ++q) pl->rec_tau[k * pl->npi + q] = pl->tsum[q] / pl->M;
+    if (pl->dext) {
+        pl->drec[2 * k] = pl->dsum[0] / pl->M;
+        pl->drec[2 * k + 1] = pl->dsum[1] / pl->M;
     }
-    if (view->len < need) {
-        PyErr_Format(PyExc_ValueError, "advance: %s has %zd bytes, %zd needed", what, view->len, need);
-        PyBuffer_Release(view);
-        view->buf = NULL;
-        return 0;
+    pl->wn[2 * k] = pl->pbuf[pl->iw1];
+    pl->wn[2 * k + 1] = pl->pbuf[pl->iw2];
+}
+
+/* one phase of step (k, j); returns the call's status, or 0 for the phases without a call. */
+static int run_phase(const plan_t *pl, int phase, Py_ssize_t k, Py_ssize_t j, double t) {
+    double *tm = pl->timing;
+    switch (phase) {
+    case PHASE_RECORD_PLANT: if (j == 0) start_sample(pl, k); return 0;
+    case PHASE_C_SET: return set_controller(pl, k, j);
+    case PHASE_P_SET_JACOBI: return pl->jacobi ? set_plant(pl) : 0;
+    case PHASE_C_STEP: return timed_step(pl->C_step, pl->C, t, pl->h, tm ? &tm[0] : NULL);
+    case PHASE_C_GET: return pl->C_get(pl->C, pl->Vco, (size_t)(j == 0 ? pl->nco : pl->npi), pl->cbuf);
+    case PHASE_RECORD_C: return j == 0 ? record_controller(pl, k) : 0;
+    case PHASE_P_SET_GS: {
+        int st = pl->jacobi ? 0 : set_plant(pl);
+        return st > 1 || !pl->dext ? st : set_disturbance(pl, k, j);
     }
-    return 1;
+    case PHASE_P_STEP: return timed_step(pl->P_step, pl->P, t, pl->h, tm ? &tm[1] : NULL);
+    case PHASE_P_GET: return pl->P_get(pl->P, pl->Vpo, (size_t)pl->npo, pl->pbuf);
+    default: return 0;
+    }
+}
+
+/* an event: a set/get above fmi2Warning, or a doStep that did not return fmi2OK or logged a message */
+static int is_event(const plan_t *pl, int phase, int st) {
+    if (phase == PHASE_C_STEP) return st != 0 || grew(pl->cmsg, pl->cseen);
+    if (phase == PHASE_P_STEP) return st != 0 || grew(pl->pmsg, pl->pseen);
+    return st > 1;
+}
+
+static void clock_cost(double *timing) {
+    volatile double sink = 0.0;
+    double a = now();
+    for (int i = 0; i < 1000; ++i) sink += now() - now();
+    timing[2] = (now() - a) / 1000.0; /* one clock pair, as around each doStep */
 }
 
 static PyObject *advance(PyObject *self, PyObject *args) {
     (void)self;
-    unsigned long long f_cset, f_cstep, f_cget, f_cgetb, f_pset, f_pstep, f_pget, pc, cc;
-    unsigned long long pvr, pin, cin, cvr, bvr, pbuf_a, cbuf_a, bbuf_a;
-    int npo, npi, nco, nb, M, jacobi, iw1, iw2;
-    double h;
-    Py_ssize_t k, j, phase, k_stop, cseen, pseen;
-    PyObject *cmsg, *pmsg;
-    Py_buffer b_recp, b_recc, b_recb, b_tau, b_wn, b_tsum;
-    Py_buffer b_time = {0}, b_noise = {0}, b_meas = {0}, b_mbuf = {0}, b_dext = {0}, b_drec = {0}, b_dsum = {0};
-    PyObject *o_time = NULL, *o_extra = NULL;
-    if (!PyArg_ParseTuple(args, "(KKKKKKK)(KK)(KKKKK)(iiii)(KKK)w*w*w*w*w*w*" "idiii" "O!nO!n" "nnnn|OO:advance",
-                          &f_cset, &f_cstep, &f_cget, &f_cgetb, &f_pset, &f_pstep, &f_pget, &pc, &cc,
-                          &pvr, &pin, &cin, &cvr, &bvr, &npo, &npi, &nco, &nb, &pbuf_a, &cbuf_a, &bbuf_a,
-                          &b_recp, &b_recc, &b_recb, &b_tau, &b_wn, &b_tsum,
-                          &M, &h, &jacobi, &iw1, &iw2, &PyList_Type, &cmsg, &cseen, &PyList_Type, &pmsg, &pseen,
-                          &k, &j, &phase, &k_stop, &o_time, &o_extra))
-        return NULL;
+    PyObject *plan_obj;
+    Py_ssize_t k_stop;
+    if (!PyArg_ParseTuple(args, "On:advance", &plan_obj, &k_stop)) return NULL;
+    plan_t pl;
+    memset(&pl, 0, sizeof pl);
     PyObject *result = NULL;
-    double *timing = NULL; /* declared before the first goto fail: the exit reads it */
-    PyObject *o_noise = Py_None, *o_meas = Py_None, *o_mbuf = Py_None, *o_dext = Py_None, *o_drec = Py_None,
-             *o_dsum = Py_None;
-    unsigned long long dvr = 0;
-    if (o_extra != NULL && o_extra != Py_None &&
-        !PyArg_ParseTuple(o_extra, "OOOKOOO:advance extra", &o_noise, &o_meas, &o_mbuf, &dvr, &o_dext, &o_drec,
-                          &o_dsum))
-        goto fail;
-    if (o_time != NULL && o_time != Py_None) {
-        if (PyObject_GetBuffer(o_time, &b_time, PyBUF_WRITABLE) < 0) {
-            b_time.buf = NULL;
-            goto fail;
-        }
-    }
-    const Py_ssize_t D = (Py_ssize_t)sizeof(double);
-    int noisy = o_noise != Py_None, dist = o_dext != Py_None;
-    if ((noisy && (o_meas == Py_None || o_mbuf == Py_None)) ||
-        (dist && (dvr == 0 || o_drec == Py_None || o_dsum == Py_None))) {
-        PyErr_SetString(PyExc_ValueError, "advance: noise needs meas and mbuf; dext needs dvr, drec and dsum");
-        goto fail;
-    }
-    if (!opt_buffer(o_noise, &b_noise, k_stop * npo * D, "noise") ||
-        !opt_buffer(noisy ? o_meas : NULL, &b_meas, k_stop * npo * D, "meas") ||
-        !opt_buffer(noisy ? o_mbuf : NULL, &b_mbuf, npo * D, "mbuf") ||
-        !opt_buffer(o_dext, &b_dext, k_stop * M * 2 * D, "dext") ||
-        !opt_buffer(dist ? o_drec : NULL, &b_drec, k_stop * 2 * D, "drec") ||
-        !opt_buffer(dist ? o_dsum : NULL, &b_dsum, 2 * D, "dsum"))
-        goto fail;
-    const double *noise = b_noise.buf, *dext = b_dext.buf;
-    double *meas = b_meas.buf, *mbuf = b_mbuf.buf, *drec = b_drec.buf, *dsum = b_dsum.buf;
-    const unsigned int *Vd = (const unsigned int *)(uintptr_t)dvr;
-    timing = b_time.buf != NULL && b_time.len >= (Py_ssize_t)(3 * sizeof(double)) ? b_time.buf : NULL;
-    set_real_t C_set = (set_real_t)(uintptr_t)f_cset, P_set = (set_real_t)(uintptr_t)f_pset;
-    get_real_t C_get = (get_real_t)(uintptr_t)f_cget, P_get = (get_real_t)(uintptr_t)f_pget;
-    get_bool_t C_getb = (get_bool_t)(uintptr_t)f_cgetb;
-    do_step_t C_step = (do_step_t)(uintptr_t)f_cstep, P_step = (do_step_t)(uintptr_t)f_pstep;
-    void *P = (void *)(uintptr_t)pc, *C = (void *)(uintptr_t)cc;
-    const unsigned int *Vpo = (const unsigned int *)(uintptr_t)pvr, *Vpi = (const unsigned int *)(uintptr_t)pin,
-                       *Vci = (const unsigned int *)(uintptr_t)cin, *Vco = (const unsigned int *)(uintptr_t)cvr,
-                       *Vb = (const unsigned int *)(uintptr_t)bvr;
-    double *pbuf = (double *)(uintptr_t)pbuf_a, *cbuf = (double *)(uintptr_t)cbuf_a;
-    int *bbuf = (int *)(uintptr_t)bbuf_a;
-    double *rec_p = b_recp.buf, *rec_c = b_recc.buf, *rec_b = b_recb.buf, *rec_tau = b_tau.buf, *wn = b_wn.buf;
-    double *tsum = b_tsum.buf;
-    int nbw = nb > 0 ? nb : 1;
+    Py_ssize_t k, j, phase;
+    unsigned long long uk, uj, uphase;
+    if (!get_ull(plan_obj, "k", &uk) || !get_ull(plan_obj, "j", &uj) || !get_ull(plan_obj, "phase", &uphase) ||
+        !read_plan(&pl, plan_obj, k_stop))
+        goto done;
+    k = (Py_ssize_t)uk, j = (Py_ssize_t)uj, phase = (Py_ssize_t)uphase;
     int st = 0;
-    Py_ssize_t ok = (b_recp.len >= (Py_ssize_t)(k_stop * npo * sizeof(double)) &&
-                     b_recc.len >= (Py_ssize_t)(k_stop * nco * sizeof(double)) &&
-                     b_recb.len >= (Py_ssize_t)(k_stop * nbw * sizeof(double)) &&
-                     b_tau.len >= (Py_ssize_t)(k_stop * npi * sizeof(double)) &&
-                     b_wn.len >= (Py_ssize_t)(k_stop * 2 * sizeof(double)) &&
-                     b_tsum.len >= (Py_ssize_t)(npi * sizeof(double)));
-    if (!ok) {
-        PyErr_SetString(PyExc_ValueError, "advance: a record buffer is smaller than k_stop rows");
-        goto fail;
-    }
     while (k < k_stop) {
-        double t = (double)(k * M + j) * h;
-        switch (phase) {
-        case 0:
-            if (j == 0) {
-                for (int q = 0; q < npo; ++q) rec_p[k * npo + q] = pbuf[q];
-                for (int q = 0; q < npi; ++q) tsum[q] = 0.0;
-                if (dist) dsum[0] = dsum[1] = 0.0;
-            }
-            /* fall through */
-        case 1:
-            phase = 1;
-            if (noisy) { /* the controller reads the outputs plus the draw of sample k */
-                for (int q = 0; q < npo; ++q) mbuf[q] = pbuf[q] + noise[k * npo + q];
-                if (j == 0)
-                    for (int q = 0; q < npo; ++q) meas[k * npo + q] = mbuf[q];
-                st = C_set(C, Vci, (size_t)npo, mbuf);
-            } else {
-                st = C_set(C, Vci, (size_t)npo, pbuf);
-            }
-            if (st > 1) goto event;
-            /* fall through */
-        case 2:
-            phase = 2;
-            if (jacobi) {
-                st = set_plant(P_set, P, Vpi, npi, cbuf, tsum);
-                if (st > 1) goto event;
-            }
-            /* fall through */
-        case 3:
-            phase = 3;
-            st = timed_step(C_step, C, t, h, timing ? &timing[0] : NULL);
-            if (st != 0 || grew(cmsg, cseen)) goto event;
-            /* fall through */
-        case 4:
-            phase = 4;
-            st = C_get(C, Vco, (size_t)(j == 0 ? nco : npi), cbuf);
-            if (st > 1) goto event;
-            /* fall through */
-        case 5:
-            phase = 5;
-            if (j == 0) {
-                for (int q = 0; q < nco; ++q) rec_c[k * nco + q] = cbuf[q];
-                if (nb) {
-                    st = C_getb(C, Vb, (size_t)nb, bbuf);
-                    if (st > 1) goto event;
-                    for (int q = 0; q < nb; ++q) rec_b[k * nbw + q] = (double)bbuf[q];
-                }
-            }
-            /* fall through */
-        case 6:
-            phase = 6;
-            if (!jacobi) {
-                st = set_plant(P_set, P, Vpi, npi, cbuf, tsum);
-                if (st > 1) goto event;
-            }
-            if (dist) { /* the external disturbance at t, held over [t, t + h) */
-                const double *dv = &dext[2 * (k * M + j)];
-                st = P_set(P, Vd, 2, dv);
-                if (st > 1) goto event;
-                dsum[0] += dv[0];
-                dsum[1] += dv[1];
-            }
-            /* fall through */
-        case 7:
-            phase = 7;
-            st = timed_step(P_step, P, t, h, timing ? &timing[1] : NULL);
-            if (st != 0 || grew(pmsg, pseen)) goto event;
-            /* fall through */
-        case 8:
-            phase = 8;
-            st = P_get(P, Vpo, (size_t)npo, pbuf);
-            if (st > 1) goto event;
-            /* fall through */
-        default:
-            phase = 0;
-            if (++j == M) {
-                for (int q = 0; q < npi; ++q) rec_tau[k * npi + q] = tsum[q] / M;
-                if (dist) {
-                    drec[2 * k] = dsum[0] / M;
-                    drec[2 * k + 1] = dsum[1] / M;
-                }
-                wn[2 * k] = pbuf[iw1];
-                wn[2 * k + 1] = pbuf[iw2];
-                j = 0;
-                ++k;
+        double t = (double)(k * pl.M + j) * pl.h;
+        for (; phase < PHASE_END; ++phase) {
+            st = run_phase(&pl, (int)phase, k, j, t);
+            if (is_event(&pl, (int)phase, st)) {
+                result = Py_BuildValue("(nnni)", k, j, phase, st);
+                goto done;
             }
         }
-        if (PyErr_Occurred()) goto fail; /* an exception left behind by a callback */
+        phase = PHASE_RECORD_PLANT;
+        if (++j == pl.M) {
+            end_sample(&pl, k);
+            j = 0;
+            ++k;
+        }
+        if (PyErr_Occurred()) goto done; /* an exception left behind by a callback */
     }
     result = Py_BuildValue("(nnni)", k, j, (Py_ssize_t)0, -1);
-    goto fail;
-event:
-    result = Py_BuildValue("(nnni)", k, j, phase, st);
-fail: /* also the normal exit: release the buffers, return the result (NULL on an error) */
-    if (timing) {
-        volatile double sink = 0.0;
-        double a = now();
-        for (int i = 0; i < 1000; ++i) sink += now() - now();
-        timing[2] = (now() - a) / 1000.0; /* one clock pair, as around each doStep */
-    }
-    if (b_time.buf != NULL) PyBuffer_Release(&b_time);
-    Py_buffer *opt[] = {&b_noise, &b_meas, &b_mbuf, &b_dext, &b_drec, &b_dsum};
-    for (size_t i = 0; i < sizeof opt / sizeof opt[0]; ++i)
-        if (opt[i]->buf != NULL) PyBuffer_Release(opt[i]);
-    PyBuffer_Release(&b_recp); PyBuffer_Release(&b_recc); PyBuffer_Release(&b_recb);
-    PyBuffer_Release(&b_tau); PyBuffer_Release(&b_wn); PyBuffer_Release(&b_tsum);
+done: /* release the buffers, return the result (NULL on an error) */
+    if (pl.timing) clock_cost(pl.timing);
+    release(&pl);
+    Py_XDECREF(pl.cmsg);
+    Py_XDECREF(pl.pmsg);
     return result;
 }
 
 static PyMethodDef methods[] = {
-    {"advance", advance, METH_VARARGS, "run the master's calls up to sample k_stop or the next event"},
+    {"advance", advance, METH_VARARGS,
+     "advance(plan, k_stop) -> (k, j, phase, status): run the master's calls up to sample k_stop or the next event"},
     {NULL, NULL, 0, NULL},
 };
 
@@ -273,4 +369,46 @@ static struct PyModuleDef cosim_module = {
     NULL, NULL, NULL, NULL,
 };
 
-PyMODINIT_FUNC PyInit__cosim(void) { return PyModule_Create(&cosim_module); }
+/* PHASES[phase] = (component, fmi2 call, 1 if the call is at t + h) or None for a phase without a call */
+static PyObject *phase_table(void) {
+    struct { const char *comp, *call; int after; } rows[PHASE_END] = {
+        {NULL, NULL, 0},                        {"controller", "fmi2SetReal", 0}, {"plant", "fmi2SetReal", 0},
+        {"controller", "fmi2DoStep", 0},        {"controller", "fmi2GetReal", 1}, {"controller", "fmi2GetBoolean", 1},
+        {"plant", "fmi2SetReal", 0},            {"plant", "fmi2DoStep", 0},       {"plant", "fmi2GetReal", 1},
+    };
+    PyObject *t = PyTuple_New(PHASE_END);
+    if (t == NULL) return NULL;
+    for (int i = 0; i < PHASE_END; ++i) {
+        PyObject *row = rows[i].comp ? Py_BuildValue("(ssi)", rows[i].comp, rows[i].call, rows[i].after)
+                                     : (Py_INCREF(Py_None), Py_None);
+        if (row == NULL) {
+            Py_DECREF(t);
+            return NULL;
+        }
+        PyTuple_SET_ITEM(t, i, row);
+    }
+    return t;
+}
+
+PyMODINIT_FUNC PyInit__cosim(void) {
+    PyObject *m = PyModule_Create(&cosim_module);
+    if (m == NULL) return NULL;
+    struct { const char *name; int value; } names[] = {
+        {"PHASE_RECORD_PLANT", PHASE_RECORD_PLANT}, {"PHASE_C_SET", PHASE_C_SET},
+        {"PHASE_P_SET_JACOBI", PHASE_P_SET_JACOBI}, {"PHASE_C_STEP", PHASE_C_STEP},
+        {"PHASE_C_GET", PHASE_C_GET},               {"PHASE_RECORD_C", PHASE_RECORD_C},
+        {"PHASE_P_SET_GS", PHASE_P_SET_GS},         {"PHASE_P_STEP", PHASE_P_STEP},
+        {"PHASE_P_GET", PHASE_P_GET},               {"PHASE_END", PHASE_END},
+    };
+    for (size_t i = 0; i < sizeof names / sizeof names[0]; ++i)
+        if (PyModule_AddIntConstant(m, names[i].name, names[i].value) < 0) goto fail;
+    PyObject *phases = phase_table();
+    if (phases == NULL || PyModule_AddObject(m, "PHASES", phases) < 0) {
+        Py_XDECREF(phases);
+        goto fail;
+    }
+    return m;
+fail:
+    Py_DECREF(m);
+    return NULL;
+}

@@ -41,10 +41,15 @@ communication step of sample k (the record keeps the true outputs and adds the c
 inputs at t_k as ``theta1_meas`` ...). Without them the loop makes exactly the calls it made
 before they existed.
 
-Inner loop: ``loop="compiled"`` (the default when ``harness/_cosim.c`` is built, as
-``attractor-dob build`` does) makes the calls from C through the function pointers fmpy loaded;
-``loop="python"`` makes the same calls from Python with ctypes. The two give identical records
-(``tests/test_master.py``); the C one removes the Python statements between the calls.
+Inner loop: one :class:`_LoopPlan` per run (the wiring's value references and buffers, the
+exogenous inputs, the records), run by one of two runners that make the same fmi2 calls in the
+same order and fill the same records: ``loop="compiled"`` (the default when
+``harness/_cosim.c`` is built, as ``attractor-dob build`` does; :func:`_run_compiled`) makes
+them from C through the function pointers fmpy loaded, ``loop="python"`` (:func:`_run_python`)
+from Python with ctypes. The two give identical records (``tests/test_master.py``); the C one
+is 2-4x faster per run (``harness/bench/bench_harness.py --loops-only``,
+docs/master-orderings.md). A failed call in the C runner is named from the module's own
+``PHASES`` table.
 
 Messages: both FMUs log through one router that files each message under its instance
 (fmpy's native logger proxy keeps a single, process-wide Python logger; each run re-takes
@@ -304,6 +309,10 @@ class CosimSession:
         self.step_timing = None
         #: wall time of the last run: {"init_s", "loop_s", "comm_steps"}
         self.last_timing: dict = {}
+        self._wire()
+
+    def _wire(self) -> None:
+        """The value references and exchange buffers of the wiring of harness.connections."""
         p, c = self.plant, self.controller
         # wiring, from harness.connections: plant -> controller and controller -> plant,
         # each through one shared buffer (the connected outputs first, in connection order)
@@ -373,141 +382,57 @@ class CosimSession:
         and ``disturbance`` (:class:`harness.disturbances.DisturbanceSeries`, covering the
         run): see the module docstring; both loops apply them identically.
         """
-        if loop not in LOOPS:
-            raise ValueError(f"loop = {loop!r}: allowed {', '.join(LOOPS)}")
-        if loop == "compiled" and _cosim is None:
-            raise ValueError("loop = 'compiled' but harness/_cosim.c is not built: run `attractor-dob build`")
-        compiled = loop == "compiled" or (loop == "auto" and _cosim is not None)
-        loop_state = {}  # the C loop's records and position, filled by _compiled_loop
-        if master not in MASTERS:
-            raise ValueError(f"master = {master!r}: allowed {', '.join(MASTERS)}")
-        if isinstance(comm_divisor, bool) or not isinstance(comm_divisor, int) or comm_divisor < 1:
-            raise ValueError(f"comm_divisor = {comm_divisor!r}: a whole number >= 1")
-        p, c = self.plant, self.controller
+        compiled = self._check_options(loop, master, comm_divisor)
+        c = self.controller
         pvals = fold_plant(plant_values, x0, solver_step)  # the plant table's own entries win
         Ts = self._parameter(c, controller_values, "Ts")
         if not (math.isfinite(Ts) and Ts > 0):
             raise ValueError(f"controller Ts = {Ts!r} s: must be > 0")
-        M = comm_divisor
-        h = Ts / M
         n = int(round(t_end / Ts))
         Jn = [(self._parameter(c, controller_values, f"Jn{i}"),
                self._parameter(c, controller_values, f"Jn{i}_cos")) for i in (1, 2)]
-        exo = self._exogenous(noise, disturbance, n, M, Ts)
-
-        # rows as Python lists of ctypes slices (cheaper per step than numpy row writes)
-        rec_p, rec_c, rec_b, rec_tau, omega_next, rec_m, rec_d = [], [], [], [], [], [], []
-        i_w1 = self._p_out_names.index("omega1")
-        i_w2 = self._p_out_names.index("omega2")
-
+        exo = self._exogenous(noise, disturbance, n, comm_divisor, Ts)
+        plan = _LoopPlan(self, n, comm_divisor, Ts / comm_divisor, master == "jacobi", exo)
         error = None
-        t = 0.0
         _LOG_ROUTER.activate()
-        t_start, t_loop = time.perf_counter(), None
+        t_start = t_loop = time.perf_counter()
         try:
-            for f in (p, c):
-                f.fresh_instance()
-            p.initialise(pvals, 0.0, n * Ts)
-            c.initialise(controller_values, 0.0, n * Ts)
-            pc, cc = p.component, c.component
-            P_get, P_set, P_step = p.fn["fmi2GetReal"], p.fn["fmi2SetReal"], p.fn["fmi2DoStep"]
-            C_get, C_set, C_step = c.fn["fmi2GetReal"], c.fn["fmi2SetReal"], c.fn["fmi2DoStep"]
-            C_getb = c.fn["fmi2GetBoolean"]
-            pvr, pin, cin, cvr, bvr = (self._p_out_vr, self._p_in_vr, self._c_in_vr,
-                                       self._c_out_vr, self._c_bool_vr)
-            pbuf, cbuf, bbuf = self._pbuf, self._cbuf, self._bbuf
-            npo, npi, nco, nb = len(pvr), len(pin), len(cvr), len(bvr)
-            jacobi = master == "jacobi"
-            pmsg, cmsg = p.messages, c.messages
-            warnings = self.warnings
-            p.check(P_get(pc, pvr, npo, pbuf), "fmi2GetReal", 0.0)
-            c.check(C_get(cc, cvr, nco, cbuf), "fmi2GetReal", 0.0)
+            self._initialise(pvals, controller_values, n * Ts)
+            plan.bind()
             t_loop = time.perf_counter()
-            noisy, dext = exo["noise"] is not None, exo["dext"] is not None
-            if noisy:
-                draws, mbuf = exo["noise"].tolist(), (ctypes.c_double * npo)()
-            if dext:
-                dl, dbuf, dvr = exo["dext"].tolist(), (ctypes.c_double * 2)(), exo["dvr"]
-            if compiled:
-                self._compiled_loop(loop_state, n, M, h, jacobi, i_w1, i_w2, exo)
-                n = 0  # the Python loop below does nothing
-            for k in range(n):
-                rec_p.append(pbuf[:])
-                tsum = [0.0] * npi
-                dsum = [0.0, 0.0]
-                for j in range(M):
-                    t = (k * M + j) * h
-                    if noisy:  # the controller reads the outputs plus the draw of sample k
-                        z = draws[k]
-                        for q in range(npo):
-                            mbuf[q] = pbuf[q] + z[q]
-                        if j == 0:
-                            rec_m.append(mbuf[:])
-                        st = C_set(cc, cin, npo, mbuf)
-                    else:
-                        st = C_set(cc, cin, npo, pbuf)
-                    if st > 1:
-                        c.check(st, "fmi2SetReal", t)
-                    if jacobi:  # the plant gets the controller's outputs exchanged at t
-                        st = P_set(pc, pin, npi, cbuf)
-                        if st > 1:
-                            p.check(st, "fmi2SetReal", t)
-                        for q in range(npi):
-                            tsum[q] += cbuf[q]
-                    st = C_step(cc, t, h, 1)
-                    if st or len(cmsg) > c.seen:
-                        c.step_failed(st, t, h, warnings)
-                    st = C_get(cc, cvr, nco if j == 0 else npi, cbuf)
-                    if st > 1:
-                        c.check(st, "fmi2GetReal", t + h)
-                    if j == 0:
-                        rec_c.append(cbuf[:])
-                        if nb:
-                            st = C_getb(cc, bvr, nb, bbuf)
-                            if st > 1:
-                                c.check(st, "fmi2GetBoolean", t + h)
-                            rec_b.append(bbuf[:nb])
-                    if not jacobi:  # Gauss-Seidel: the plant gets the new outputs
-                        st = P_set(pc, pin, npi, cbuf)
-                        if st > 1:
-                            p.check(st, "fmi2SetReal", t)
-                        for q in range(npi):
-                            tsum[q] += cbuf[q]
-                    if dext:  # the external disturbance at t, held over [t, t + h)
-                        dbuf[0], dbuf[1] = dl[k * M + j]
-                        st = P_set(pc, dvr, 2, dbuf)
-                        if st > 1:
-                            p.check(st, "fmi2SetReal", t)
-                        dsum[0] += dbuf[0]
-                        dsum[1] += dbuf[1]
-                    st = P_step(pc, t, h, 1)
-                    if st or len(pmsg) > p.seen:
-                        p.step_failed(st, t, h, warnings)
-                    st = P_get(pc, pvr, npo, pbuf)
-                    if st > 1:
-                        p.check(st, "fmi2GetReal", t + h)
-                rec_tau.append([v / M for v in tsum])
-                omega_next.append((pbuf[i_w1], pbuf[i_w2]))
-                if dext:
-                    rec_d.append([v / M for v in dsum])
+            (_run_compiled if compiled else _run_python)(plan, self.warnings)
         except CosimError as exc:
             error = str(exc)
         t_end_wall = time.perf_counter()
-        t_loop = t_loop or t_end_wall
-        if loop_state:  # the C loop ran: its records, as far as they go
-            rec_p, rec_c, rec_b, rec_tau, omega_next, k, done = _loop_arrays(loop_state)
-            rec_m, rec_d = loop_state["meas"], loop_state["drec"]
-        else:
-            k, done = len(rec_c), len(rec_tau)  # samples recorded; samples completed
         self.last_timing = {"init_s": t_loop - t_start, "loop_s": t_end_wall - t_loop,
-                            "comm_steps": done * M, "loop": "compiled" if compiled else "python"}
-        data = self._columns(rec_p[:k], rec_c[:k], rec_b[:k], rec_tau[:done], omega_next[:done],
-                             k, Ts, Jn)
-        if exo["dext"] is not None:
-            data.update(self._extra(rec_d[:done], k, DISTURBANCE_COLUMNS))
-        if exo["noise"] is not None:
-            data.update(self._extra(rec_m[:k], k, [f"{n}_meas" for n in self._p_out_names]))
-        return LoopResult(data, error)
+                            "comm_steps": plan.done * comm_divisor,
+                            "loop": "compiled" if compiled else "python"}
+        return LoopResult(self._record(plan, Ts, Jn), error)
+
+    @staticmethod
+    def _check_options(loop, master, comm_divisor) -> bool:
+        """ValueError for a bad option; whether the C loop runs."""
+        if loop not in LOOPS:
+            raise ValueError(f"loop = {loop!r}: allowed {', '.join(LOOPS)}")
+        if loop == "compiled" and _cosim is None:
+            raise ValueError("loop = 'compiled' but harness/_cosim.c is not built: run `attractor-dob build`")
+        if master not in MASTERS:
+            raise ValueError(f"master = {master!r}: allowed {', '.join(MASTERS)}")
+        if isinstance(comm_divisor, bool) or not isinstance(comm_divisor, int) or comm_divisor < 1:
+            raise ValueError(f"comm_divisor = {comm_divisor!r}: a whole number >= 1")
+        return loop == "compiled" or (loop == "auto" and _cosim is not None)
+
+    def _initialise(self, plant_values: dict, controller_values: dict, stop: float) -> None:
+        """Fresh instances of both FMUs, set up, initialised and their outputs at t = 0 read."""
+        p, c = self.plant, self.controller
+        for f in (p, c):
+            f.fresh_instance()
+        p.initialise(plant_values, 0.0, stop)
+        c.initialise(controller_values, 0.0, stop)
+        p.check(p.fn["fmi2GetReal"](p.component, self._p_out_vr, len(self._p_out_vr), self._pbuf),
+                "fmi2GetReal", 0.0)
+        c.check(c.fn["fmi2GetReal"](c.component, self._c_out_vr, len(self._c_out_vr), self._cbuf),
+                "fmi2GetReal", 0.0)
 
     def _exogenous(self, noise, disturbance, n, M, Ts) -> dict:
         """The arrays the loops apply: ``noise`` (n, outputs) per sample or None (no noise, or
@@ -516,7 +441,8 @@ class CosimSession:
         run or the plant has no d_ext inputs."""
         out = {"noise": None, "dext": None, "dvr": None}
         if noise is not None and noise.active:
-            out["noise"] = noise.for_outputs(n, self._p_out_names)
+            out["noise"] = np.ascontiguousarray(noise.for_outputs(n, self._p_out_names),
+                                                dtype=np.float64)
         if disturbance is not None:
             try:
                 out["dvr"] = self.plant.vr_array(DISTURBANCE_COLUMNS)
@@ -527,94 +453,184 @@ class CosimSession:
                                                dtype=np.float64)
         return out
 
-    @staticmethod
-    def _extra(rows, k, names) -> dict:
-        out = np.full((k, len(names)), np.nan)
-        if len(rows):
-            out[:len(rows)] = np.asarray(rows, dtype=float)[:k]
-        return {name: out[:, j].copy() for j, name in enumerate(names)}
-
-    # -- the C inner loop ------------------------------------------------------------------
-    def _compiled_loop(self, st: dict, n, M, h, jacobi, i_w1, i_w2, exo):
-        """Run the samples with ``harness._cosim.advance``; handle its events as the Python
-        loop handles a failed call (raise :class:`CosimError`, or keep a warning and go on).
-        ``st`` receives the records and the loop's position, so that the caller has them
-        after a :class:`CosimError` too. ``exo``: the noise and disturbance arrays
-        (:meth:`_exogenous`), passed to the C loop, which applies them as the Python loop does."""
-        p, c = self.plant, self.controller
-        addr = lambda obj: ctypes.cast(obj, ctypes.c_void_p).value  # noqa: E731
-        fns = tuple(addr(f) for f in (c.fn["fmi2SetReal"], c.fn["fmi2DoStep"], c.fn["fmi2GetReal"],
-                                      c.fn["fmi2GetBoolean"], p.fn["fmi2SetReal"], p.fn["fmi2DoStep"],
-                                      p.fn["fmi2GetReal"]))
-        comps = tuple(v if isinstance(v, int) else v.value for v in (p.component, c.component))
-        vrs = tuple(addr(v) for v in (self._p_out_vr, self._p_in_vr, self._c_in_vr, self._c_out_vr,
-                                      self._c_bool_vr))
-        npo, npi, nco, nb = (len(self._p_out_vr), len(self._p_in_vr), len(self._c_out_vr),
-                             len(self._c_bool_names))
-        counts = (npo, npi, nco, nb)
-        bufs = (addr(self._pbuf), addr(self._cbuf), addr(self._bbuf))
-        recs = (np.full((n, npo), np.nan), np.full((n, nco), np.nan), np.full((n, max(nb, 1)), np.nan),
-                np.full((n, npi), np.nan), np.full((n, 2), np.nan), np.zeros(npi))
-        meas = np.full((n, npo), np.nan) if exo["noise"] is not None else None
-        drec = np.full((n, 2), np.nan) if exo["dext"] is not None else None
-        st.update(recs=recs, k=0, j=0, phase=0, nb=nb, meas=meas, drec=drec)
-        extra = None
-        if meas is not None or drec is not None:
-            # (noise, its record, the controller's input buffer, d_ext value references,
-            #  d_ext per communication point, its record, its running sum over a sample)
-            extra = (exo["noise"], meas, np.zeros(npo) if meas is not None else None,
-                     addr(exo["dvr"]) if drec is not None else 0, exo["dext"], drec, np.zeros(2))
-        while st["k"] < n:
-            stop = min(n, st["k"] + _CHUNK)
-            k, j, phase, status = _cosim.advance(
-                fns, comps, vrs, counts, bufs, *recs, M, h, int(jacobi), i_w1, i_w2,
-                c.messages, c.seen, p.messages, p.seen, st["k"], st["j"], st["phase"], stop,
-                self.step_timing, extra)
-            st.update(k=k, j=j, phase=phase)
-            if status < 0:
-                continue
-            t = (k * M + j) * h
-            if phase in (3, 7):  # a doStep: warning kept and the loop goes on, else raise
-                (c if phase == 3 else p).step_failed(status, t, h, self.warnings)
-            else:
-                fmu, call, when = {1: (c, "fmi2SetReal", t), 2: (p, "fmi2SetReal", t),
-                                   4: (c, "fmi2GetReal", t + h), 5: (c, "fmi2GetBoolean", t + h),
-                                   6: (p, "fmi2SetReal", t), 8: (p, "fmi2GetReal", t + h)}[phase]
-                fmu.check(status, call, when)
-            st["phase"] = phase + 1
-
-    def _columns(self, rec_p, rec_c, rec_b, rec_tau, omega_next, k, Ts, Jn):
-        def table(rows, width):
-            out = np.full((k, width), np.nan)
-            if len(rows):
-                out[:len(rows)] = np.asarray(rows, dtype=float)
-            return out
-        rec_p = table(rec_p, len(self._p_out_names))
-        rec_c = table(rec_c, len(self._c_out_names))
-        rec_b = table(rec_b, len(self._c_bool_names))
-        rec_tau = table(rec_tau, len(self._p_in_names))
-        omega_next = table(omega_next, 2)
+    def _record(self, plan: "_LoopPlan", Ts: float, Jn) -> dict:
+        """The per-sample columns of :data:`COLUMNS` (then the d_ext / *_meas ones) from the
+        plan's records, as far as they go."""
+        k, done = plan.recorded, plan.done
         data = {"time": np.arange(k) * Ts}
-        for j, name in enumerate(self._p_out_names):
-            data[name] = rec_p[:k, j].copy()
-        for j, name in enumerate(self._c_out_names):
-            data[name] = rec_c[:k, j].copy()
-        for j, name in enumerate(self._c_bool_names):
-            data[name] = rec_b[:k, j].copy()
+        for rows, names in ((plan.rec_p, self._p_out_names), (plan.rec_c, self._c_out_names),
+                            (plan.rec_b, self._c_bool_names)):
+            for j, name in enumerate(names):
+                data[name] = rows[:k, j].copy()
         cth = np.cos(data["theta2"])
         for i, (a, b) in enumerate(Jn):
             w = data[f"omega{i + 1}"]
-            data[f"d_true{i + 1}"] = rec_tau[:k, i] - (a + b * cth) * (omega_next[:k, i] - w) / Ts
-        return {name: data[name] for name in COLUMNS}
+            tau, w_next = np.full(k, np.nan), np.full(k, np.nan)
+            tau[:done], w_next[:done] = plan.rec_tau[:done, i], plan.omega_next[:done, i]
+            data[f"d_true{i + 1}"] = tau - (a + b * cth) * (w_next - w) / Ts
+        data = {name: data[name] for name in COLUMNS}
+        if plan.dext is not None:
+            d = np.full((k, 2), np.nan)
+            d[:done] = plan.drec[:done]
+            data.update({name: d[:, j].copy() for j, name in enumerate(DISTURBANCE_COLUMNS)})
+        if plan.noise is not None:
+            data.update({f"{name}_meas": plan.meas[:k, j].copy()
+                         for j, name in enumerate(self._p_out_names)})
+        return data
 
 
-def _loop_arrays(st: dict):
-    """The C loop's records and how far they go: (rec_p, rec_c, rec_b, rec_tau, omega_next,
-    samples recorded, samples completed)."""
-    rec_p, rec_c, rec_b, rec_tau, omega_next, _ = st["recs"]
-    k, j, phase = st["k"], st["j"], st["phase"]
-    recorded = k + (1 if (j > 0 or phase >= 5) else 0)  # rec_c of sample k: written in phase 5
-    return rec_p, rec_c, rec_b[:, :st["nb"]], rec_tau, omega_next, recorded, k
+class _LoopPlan:
+    """One run's inner loop, built once and run by either runner (:func:`_run_python`,
+    :func:`_run_compiled`), which make the same fmi2 calls in the same order and fill the
+    same records: ``rec_p`` (plant outputs at t_k), ``rec_c`` (controller outputs of sample
+    k), ``rec_b`` (its Booleans), ``rec_tau`` (the torque the plant received, averaged over
+    the sample), ``omega_next`` (omega at t_k+1), ``meas`` / ``drec`` (what the controller
+    read; d_ext averaged over the sample), one row per sample, NaN where not reached.
+    ``recorded``: samples with the controller's outputs recorded; ``done``: samples completed.
+
+    ``harness._cosim.advance`` reads the attributes by name (see ``harness/_cosim.c``).
+    """
+
+    def __init__(self, session: CosimSession, n: int, M: int, h: float, jacobi: bool, exo: dict):
+        s = session
+        self.p, self.c = s.plant, s.controller
+        self.n, self.M, self.h, self.jacobi = n, M, h, int(jacobi)
+        self.p_out_vr, self.p_in_vr, self.c_in_vr = s._p_out_vr, s._p_in_vr, s._c_in_vr
+        self.c_out_vr, self.c_bool_vr = s._c_out_vr, s._c_bool_vr
+        self.pbuf, self.cbuf, self.bbuf = s._pbuf, s._cbuf, s._bbuf
+        self.iw1, self.iw2 = s._p_out_names.index("omega1"), s._p_out_names.index("omega2")
+        npo, npi, nco, nb = len(self.p_out_vr), len(self.p_in_vr), len(self.c_out_vr), len(self.c_bool_vr)
+        self.rec_p, self.rec_c = np.full((n, npo), np.nan), np.full((n, nco), np.nan)
+        self.rec_b, self.rec_tau = np.full((n, max(nb, 1)), np.nan), np.full((n, npi), np.nan)
+        self.omega_next, self.tsum = np.full((n, 2), np.nan), np.zeros(npi)
+        self.noise, self.dext, self.dvr = exo["noise"], exo["dext"], exo["dvr"]
+        self.meas = np.full((n, npo), np.nan) if self.noise is not None else None
+        self.mbuf = np.zeros(npo)
+        self.mbuf_ptr = self.mbuf.ctypes.data_as(ctypes.POINTER(ctypes.c_double))
+        self.dbuf = (ctypes.c_double * 2)()
+        self.drec = np.full((n, 2), np.nan) if self.dext is not None else None
+        self.dsum = np.zeros(2)
+        self.timing = s.step_timing
+        self.k = self.j = self.phase = 0
+        self.recorded = self.done = 0
+
+    def bind(self) -> None:
+        """The instances and the raw fmi2 functions of this run (after instantiation)."""
+        p, c = self.p, self.c
+        self.pc, self.cc = (v if isinstance(v, int) else v.value for v in (p.component, c.component))
+        self.p_messages, self.c_messages = p.messages, c.messages
+        self.fn = {"c_set": c.fn["fmi2SetReal"], "c_step": c.fn["fmi2DoStep"],
+                   "c_get": c.fn["fmi2GetReal"], "c_getb": c.fn["fmi2GetBoolean"],
+                   "p_set": p.fn["fmi2SetReal"], "p_step": p.fn["fmi2DoStep"],
+                   "p_get": p.fn["fmi2GetReal"]}
+        for name, f in self.fn.items():  # the C runner's function pointers, by name
+            setattr(self, name, ctypes.cast(f, ctypes.c_void_p).value)
+
+    @property
+    def c_seen(self) -> int:
+        return self.c.seen
+
+    @property
+    def p_seen(self) -> int:
+        return self.p.seen
+
+
+def _run_compiled(plan: _LoopPlan, warnings: list) -> None:
+    """The C runner: ``harness._cosim.advance`` in chunks of :data:`_CHUNK` samples; an event
+    it returns is handled as the Python runner handles a failed call (raise
+    :class:`CosimError`, or keep a warning and go on)."""
+    try:
+        while plan.k < plan.n:
+            k, j, phase, status = _cosim.advance(plan, min(plan.n, plan.k + _CHUNK))
+            plan.k, plan.j, plan.phase = k, j, phase
+            if status >= 0:
+                _event(plan, phase, status, warnings)
+                plan.phase = phase + 1
+    finally:
+        # the controller's outputs of sample k are recorded from PHASE_RECORD_C of its step 0 on
+        started = plan.j > 0 or plan.phase >= _cosim.PHASE_RECORD_C
+        plan.recorded, plan.done = min(plan.n, plan.k + started), plan.k
+
+
+def _event(plan: _LoopPlan, phase: int, status: int, warnings: list) -> None:
+    """A failed call of the C runner at ``phase`` (its PHASES table says which call)."""
+    who, call, after = _cosim.PHASES[phase]
+    fmu = plan.c if who == "controller" else plan.p
+    t = (plan.k * plan.M + plan.j) * plan.h
+    if call == "fmi2DoStep":  # a warning is kept and the loop goes on, else raise
+        fmu.step_failed(status, t, plan.h, warnings)
+    else:
+        fmu.check(status, call, t + plan.h if after else t)
+
+
+def _run_python(plan: _LoopPlan, warnings: list) -> None:
+    """The Python runner: the same calls as ``harness/_cosim.c`` through ctypes."""
+    try:
+        for k in range(plan.n):
+            plan.k = k
+            plan.rec_p[k] = plan.pbuf
+            plan.tsum[:] = 0.0
+            plan.dsum[:] = 0.0
+            for j in range(plan.M):
+                _python_step(plan, k, j, (k * plan.M + j) * plan.h, warnings)
+            plan.rec_tau[k] = plan.tsum / plan.M
+            plan.omega_next[k] = plan.pbuf[plan.iw1], plan.pbuf[plan.iw2]
+            if plan.dext is not None:
+                plan.drec[k] = plan.dsum / plan.M
+            plan.done = k + 1
+    finally:
+        plan.recorded = max(plan.recorded, plan.done)
+
+
+def _python_step(plan: _LoopPlan, k: int, j: int, t: float, warnings: list) -> None:
+    """Communication step j of sample k at t (the phases of ``harness/_cosim.c`` in order)."""
+    p, c, h, fn = plan.p, plan.c, plan.h, plan.fn
+    pc, cc, cbuf, npi = plan.pc, plan.cc, plan.cbuf, len(plan.p_in_vr)
+    inputs = plan.pbuf
+    if plan.noise is not None:  # the controller reads the outputs plus the draw of sample k
+        plan.mbuf[:] = np.frombuffer(plan.pbuf) + plan.noise[k]
+        inputs = plan.mbuf_ptr
+        if j == 0:
+            plan.meas[k] = plan.mbuf
+    _ok(c, fn["c_set"](cc, plan.c_in_vr, len(plan.c_in_vr), inputs), "fmi2SetReal", t)
+    if plan.jacobi:  # the plant gets the controller's outputs exchanged at t
+        _set_plant(plan, t)
+    st = fn["c_step"](cc, t, h, 1)
+    if st or len(c.messages) > c.seen:
+        c.step_failed(st, t, h, warnings)
+    _ok(c, fn["c_get"](cc, plan.c_out_vr, len(plan.c_out_vr) if j == 0 else npi, cbuf),
+        "fmi2GetReal", t + h)
+    if j == 0:
+        plan.rec_c[k] = cbuf
+        plan.recorded = k + 1
+        nb = len(plan.c_bool_vr)
+        if nb:
+            _ok(c, fn["c_getb"](cc, plan.c_bool_vr, nb, plan.bbuf), "fmi2GetBoolean", t + h)
+            plan.rec_b[k, :nb] = plan.bbuf[:nb]
+    if not plan.jacobi:  # Gauss-Seidel: the plant gets the new outputs
+        _set_plant(plan, t)
+    if plan.dext is not None:  # the external disturbance at t, held over [t, t + h)
+        dv = plan.dext[k * plan.M + j]
+        plan.dbuf[0], plan.dbuf[1] = dv
+        _ok(p, fn["p_set"](pc, plan.dvr, 2, plan.dbuf), "fmi2SetReal", t)
+        plan.dsum += dv
+    st = fn["p_step"](pc, t, h, 1)
+    if st or len(p.messages) > p.seen:
+        p.step_failed(st, t, h, warnings)
+    _ok(p, fn["p_get"](pc, plan.p_out_vr, len(plan.p_out_vr), plan.pbuf), "fmi2GetReal", t + h)
+
+
+def _set_plant(plan: _LoopPlan, t: float) -> None:
+    npi = len(plan.p_in_vr)
+    _ok(plan.p, plan.fn["p_set"](plan.pc, plan.p_in_vr, npi, plan.cbuf), "fmi2SetReal", t)
+    plan.tsum += np.frombuffer(plan.cbuf, count=npi)
+
+
+def _ok(fmu: "_Fmu", status: int, call: str, t: float) -> None:
+    """Raise for a set/get that returned more than fmi2Warning (a warning is ignored, as the
+    C runner does)."""
+    if status > 1:
+        fmu.check(status, call, t)
 
 
 _SESSIONS: dict[str, CosimSession] = {}
