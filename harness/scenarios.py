@@ -52,6 +52,7 @@ from dobcore.fmu_variables import PARAMETERS, params_from_values
 from dobcore.params import PREDICTOR_KINDS
 from plant_model.reference import PlantParams
 
+from . import resources
 from .auto_embedding import AUTO, MIN_SAMPLES, warmup_segment
 from .disturbances import DisturbanceError, check_disturbance_table, check_noise_table, disturbance_of
 from .reference_loop import COLUMNS
@@ -60,7 +61,7 @@ from .runspec import RunSpec, spec_of
 __all__ = ["Scenario", "ScenarioError", "load_scenario", "builtin_scenarios", "apply_set",
            "SCENARIO_DIR", "MAX_RECORD_BYTES", "MODE_NAME_PATTERN", "check_mode_name", "RunSpec"]
 
-SCENARIO_DIR = Path(__file__).resolve().parent / "scenario_files"
+SCENARIO_DIR = resources.SCENARIO_DIR  # the built-in scenarios (checkout or installed package)
 _CONTROLLER_KEYS = {p.name: p for p in PARAMETERS}
 _PLANT_KEYS = {f.name for f in fields(PlantParams)} | {
     "theta1_0", "theta2_0", "omega1_0", "omega2_0", "solver_step"}
