@@ -5,17 +5,12 @@ the C sources of the plant, of the controller's kernel and of the master's inner
 files and the sweep specs. This module is the one place that says where each of them is; nothing
 depends on the current directory.
 
-========================  ==========================  ===========================================
-what                      checkout (editable install)  installed wheel (``<site>`` = site-packages)
-========================  ==========================  ===========================================
-slave script, loader      ``fmu_src/``                 ``<site>/harness/fmu_src/``
-native controller glue    ``fmu_src/native/``          ``<site>/harness/fmu_src/native/``
-core (kernel C sources)   ``fmu_src/dobcore/``         ``<site>/dobcore/``
-plant C sources           ``plant_model/c/``           ``<site>/plant_model/c/``
-scenarios, sweep specs    ``harness/scenario_files/``, ``<site>/harness/scenario_files/``, ``.../sweeps/``
-                          ``harness/sweeps/``
-master loop source        ``harness/_cosim.c``         ``<site>/harness/_cosim.c``
-========================  ==========================  ===========================================
+- the slave script and ``loader/`` (and ``native/`` when present): ``fmu_src/`` in a checkout,
+  ``<site>/harness/fmu_src/`` installed (``<site>``: site-packages);
+- the core ``dobcore`` with its kernel's C sources: ``fmu_src/dobcore/``, ``<site>/dobcore/``;
+- the plant's C sources: ``plant_model/c/``, ``<site>/plant_model/c/``;
+- the scenario files, the sweep specs and the master loop's C source: ``harness/scenario_files/``,
+  ``harness/sweeps/``, ``harness/_cosim.c``, the same under ``<site>/harness/``.
 
 What a build writes, and where (see docs/layout.md):
 
@@ -33,14 +28,14 @@ from pathlib import Path
 
 __all__ = ["CHECKOUT", "IS_CHECKOUT", "HARNESS_DIR", "FMU_SRC", "CONTROLLER_SCRIPT", "LOADER_DIR",
            "NATIVE_DIR", "CORE_DIR", "KERNEL_SOURCE", "PLANT_C_DIR", "SCENARIO_DIR", "SWEEP_DIR",
-           "MASTER_LOOP_SOURCE", "DIST", "DIST_HELP", "STAMP_DIR", "NotACheckoutError",
+           "MASTER_LOOP_SOURCE", "DIST", "DIST_HELP", "STAMP_DIR", "NotACheckoutError", "find_checkout",
            "checkout_file", "missing"]
 
 #: the harness package's folder (the repo's ``harness/`` or ``<site>/harness``)
 HARNESS_DIR = Path(__file__).resolve().parent
 
 
-def _checkout_root(harness_dir: Path) -> Path | None:
+def find_checkout(harness_dir: Path) -> Path | None:
     """The repo root when ``harness_dir`` is the ``harness/`` of a source checkout, else None."""
     root = harness_dir.parent
     if (root / "pyproject.toml").is_file() and (root / "fmu_src" / "dobcore" / "__init__.py").is_file():
@@ -57,7 +52,7 @@ def _package_dir(name: str) -> Path:
 
 
 #: the source checkout the harness runs from, or None for an installed (non-editable) package
-CHECKOUT: Path | None = _checkout_root(HARNESS_DIR)
+CHECKOUT: Path | None = find_checkout(HARNESS_DIR)
 IS_CHECKOUT = CHECKOUT is not None
 
 #: the controller's FMU sources: the slave script, ``loader/``, and ``native/`` when present

@@ -23,7 +23,7 @@ from pathlib import Path
 import pytest
 
 from harness import resources
-from harness.resources import _checkout_root
+from harness.resources import find_checkout
 
 ROOT = Path(__file__).resolve().parents[1]
 #: what a wheel is built from: the packaging files and the three source trees
@@ -41,12 +41,12 @@ def test_checkout_has_every_resource():
 def test_installed_layout_is_not_a_checkout(tmp_path):
     """A harness folder in site-packages (no pyproject.toml beside it) is an installed package."""
     (tmp_path / "harness").mkdir()
-    assert _checkout_root(tmp_path / "harness") is None
+    assert find_checkout(tmp_path / "harness") is None
     (tmp_path / "pyproject.toml").write_text("")
-    assert _checkout_root(tmp_path / "harness") is None  # a pyproject alone does not make a checkout
+    assert find_checkout(tmp_path / "harness") is None  # a pyproject alone does not make a checkout
     (tmp_path / "fmu_src" / "dobcore").mkdir(parents=True)
     (tmp_path / "fmu_src" / "dobcore" / "__init__.py").write_text("")
-    assert _checkout_root(tmp_path / "harness") == tmp_path
+    assert find_checkout(tmp_path / "harness") == tmp_path
 
 
 def _run(cmd, *, what: str, **kw) -> subprocess.CompletedProcess:
