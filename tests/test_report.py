@@ -145,6 +145,35 @@ def test_attractor_of_each_variant_uses_its_own_sample_time(tmp_path):
     assert "### Variant `Ts=1ms`" in text
 
 
+def test_each_variant_attractor_figure_records_and_uses_its_own_lag(tmp_path):
+    """metrics.json's ``figures`` says which lag each variant's attractor was drawn with; it is
+    that variant's own round(tau / Ts) from the scenario file's tables (80 at Ts = 1 ms, 8 at
+    10 ms), and it is the lag the plot job embeds with."""
+    sc = load_scenario("ts-sweep", ["scenario.t_end=4.0", "scenario.metrics_from=2.0"])
+    tau = sc.controller["tau"]
+    want = {v.label: round(tau / v.controller["Ts"]) for v in sc.variants}
+    assert want["Ts=1ms"] == 80 and want["Ts=10ms"] == 8
+    recs = {s.key: record(s.Ts, 4.0, 1e-3) for s in sc.runs()}
+    ms = {k: metrics_of(v, sc) for k, v in recs.items()}
+    doc = report.write_outputs(tmp_path, sc, recs, ms, {}, engine="reference", timings={})
+    drawn = {f["variant"]: f for f in doc["figures"] if f["figure"] == "attractor"}
+    assert set(drawn) == set(want)
+    for label, lag in want.items():
+        f = drawn[label]
+        assert f["lag"] == lag and f["run"] == f"{label}/attractor", f
+        assert f["Ts"] == next(v.controller["Ts"] for v in sc.variants if v.label == label)
+        assert (tmp_path / f["file"]).is_file()
+    on_disk = json.loads((tmp_path / "metrics.json").read_text())["figures"]
+    assert [f["lag"] for f in on_disk if f["figure"] == "attractor"] == \
+        [drawn[v.label]["lag"] for v in sc.variants]
+    specs = report.run_specs(sc)
+    for v in sc.variants:
+        group = {k: r for k, r in recs.items() if k.startswith(v.label + "/")}
+        jobs = report._figure_jobs(tmp_path, v.label, group, ms, specs, (2.0, 4.0))
+        (fn, args, _), = [job for stem, job, _, _ in jobs if stem == "attractor"]
+        assert fn is plots.plot_attractor and args[1] == want[v.label]
+
+
 def _capture(monkeypatch):
     figs = []
 
