@@ -1,7 +1,9 @@
 """``attractor-dob sweep SPEC.toml --out DIR``: a grid / Monte Carlo study on Dask.
 
 The spec format: docs/sweeps.md (and :mod:`harness.sweep`). Results: DIR/results.parquet and
-results.csv (one row per point and mode, written as they arrive), figures and report.md.
+results.csv (one row per point and mode, written as they arrive), figures and report.md; the
+window the metrics score (``sweep.window`` = [metrics_from, t_end]) is in every row
+(window_from, window_to), in the figures' titles and in the command's last line.
 
 ``--max-points N`` runs at most N runs (points x modes): a larger spec runs its first
 N // modes points, says so, and a later ``--resume`` with a larger N adds the rest. Without
@@ -61,7 +63,9 @@ def _run(args) -> int:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     print(f"{s['rows']} rows in {s['out']}/results.parquet ({s['new']} new, {s['skipped']} "
-          f"skipped, {s['failed_new']} not ok); {s['rate']:.2f} rows/s")
+          f"skipped, {s['failed_new']} not ok); {s['rate']:.2f} rows/s; {_window_words(s)}")
+    for note in s.get("notes", ()):
+        print(f"note: {note}", file=sys.stderr)
     for which, label in (("not_ok_new", "new rows"), ("not_ok_all", "rows")):
         line = _not_ok_line(s.get(which), label)
         if line:   # the new rows when some failed; else the kept ones, on --resume
@@ -70,6 +74,15 @@ def _run(args) -> int:
     if args.strict and s.get("not_ok_all", {}).get("count"):
         return 1
     return 0
+
+
+def _window_words(s: dict) -> str:
+    """The window the metrics score (metrics_from..t_end of the runs), in words."""
+    windows = s.get("window") or []
+    if len(windows) == 1:
+        (a, b), = windows
+        return f"metrics over {a:g}..{b:g} s of each run"
+    return f"metrics over metrics_from..t_end of each run ({len(windows)} windows)"
 
 
 def _not_ok_line(n: dict | None, label: str) -> str | None:

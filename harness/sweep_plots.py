@@ -2,7 +2,8 @@
 
 Two swept settings: a heat map of theta1_rms_error per mode, and of the ratio attractor /
 estimate (< 1: the attractor predictor wins). One: lines per mode. Monte Carlo: histograms per
-mode.
+mode. Every figure and report.md state the window the metrics score (metrics_from..t_end of the
+runs: the rows' ``window_from`` and ``window_to``, s).
 """
 from __future__ import annotations
 
@@ -30,9 +31,28 @@ def _axis_label(key: str) -> str:
         elif section == "plant":
             from plant_model.variables import VARIABLES
             unit = next((v.unit for v in VARIABLES if v.name == name), None)
-    except Exception:  # noqa: BLE001 - a label without its unit is still a label
+    except ImportError:   # the variable tables are not importable: a label without its unit
         unit = None
     return f"{key} ({unit})" if unit else key
+
+
+def window_text(spec, df) -> str:
+    """The scored window in words, e.g. ``"scored over 15..30 s"``: from the rows'
+    ``window_from`` / ``window_to`` (s), else from the spec, else the base scenario's."""
+    pairs = set()
+    if "window_from" in df and "window_to" in df:
+        pairs = {(a, b) for a, b in zip(df["window_from"], df["window_to"])
+                 if isinstance(a, (int, float)) and math.isfinite(a)
+                 and isinstance(b, (int, float)) and math.isfinite(b)}
+    if not pairs and spec.metrics_from is not None and spec.t_end is not None:
+        pairs = {(spec.metrics_from, spec.t_end)}
+    if len(pairs) == 1:
+        (a, b), = pairs
+        return f"scored over {a:g}..{b:g} s"
+    if pairs:
+        return (f"scored over metrics_from..t_end of each run ({len(pairs)} windows: see "
+                f"window_from, window_to)")
+    return "scored over the base scenario's metrics window"
 
 
 def _ok(df):
@@ -88,6 +108,7 @@ def write_plots_and_report(spec, df, out: Path, summary: dict) -> list[str]:
     modes = list(spec.modes)
     figs = []
     grid_keys = [keys[0] for keys, _ in spec.grid.values()]
+    window = window_text(spec, df)
     if spec.random:
         keys = list(spec.random)
         fig, ax = plt.subplots(figsize=(6, 4))
@@ -97,8 +118,8 @@ def write_plots_and_report(spec, df, out: Path, summary: dict) -> list[str]:
                 ax.hist(v, bins=min(30, max(5, len(v) // 3)), alpha=0.5, label=mode)
         ax.set_xlabel(f"{METRIC} (mrad)")
         ax.set_ylabel("points")
-        ax.set_title(f"Monte Carlo over {', '.join(keys)}", fontsize=9)
-        ax.legend()
+        ax.set_title(f"Monte Carlo over {', '.join(keys)}; {window}", fontsize=9)
+        ax.legend(title=window, title_fontsize=7)
         figs.append(_save(fig, out / "hist_theta1_rms_error.png"))
     elif len(grid_keys) == 2:
         x, y = grid_keys
@@ -114,8 +135,8 @@ def write_plots_and_report(spec, df, out: Path, summary: dict) -> list[str]:
         bar = fig.colorbar(im, ax=list(axes[0]), shrink=0.95)
         bar.set_label("theta1 RMS error (mrad, log scale)")
         _ratio_ticks(bar, [m * 10.0 ** e for e in range(-3, 4) for m in (1, 2, 5)])
-        fig.suptitle("theta1 RMS error per mode (mrad); one colour scale for all panels",
-                     fontsize=10)
+        fig.suptitle(f"theta1 RMS error per mode (mrad), {window}; one colour scale for all "
+                     f"panels", fontsize=10)
         figs.append(_save(fig, out / "heatmap_theta1_rms_error.png", tight=False))
         if "attractor" in modes and "estimate" in modes:
             xs, ys, za = pivots["attractor"]
@@ -123,7 +144,7 @@ def write_plots_and_report(spec, df, out: Path, summary: dict) -> list[str]:
             with np.errstate(invalid="ignore", divide="ignore"):
                 ratio = za / ze
             fig, ax = plt.subplots(figsize=(6.2, 4.2), layout="constrained")
-            im = _heat(ax, xs, ys, ratio, "theta1 RMS error, attractor / estimate "
+            im = _heat(ax, xs, ys, ratio, f"theta1 RMS error, attractor / estimate, {window}\n"
                        "(< 1: the attractor predictor wins)", x, y,
                        norm=_log_norm(ratio, center=1.0), cmap="RdBu_r", fmt="{:.2f}")
             bar = fig.colorbar(im, ax=ax)
@@ -138,10 +159,11 @@ def write_plots_and_report(spec, df, out: Path, summary: dict) -> list[str]:
             ax.plot(d[x], d[METRIC] * 1e3, "o-", label=mode)
         ax.set_xlabel(_axis_label(x))
         ax.set_ylabel("theta1 RMS error (mrad)")
+        ax.set_title(f"theta1 RMS error per mode, {window}", fontsize=9)
         if ax.get_lines() and any(np.any(np.isfinite(ln.get_ydata()) & (ln.get_ydata() > 0))
                                   for ln in ax.get_lines()):
             ax.set_yscale("log")
-            ax.legend()
+            ax.legend(title=window, title_fontsize=7)
         else:
             ax.text(0.5, 0.5, "no point finished", ha="center", transform=ax.transAxes)
         figs.append(_save(fig, out / "lines_theta1_rms_error.png"))
@@ -172,8 +194,9 @@ def _report(spec, df, out: Path, summary: dict, figs):
     counts = df.groupby(["mode", "status"]).size().unstack(fill_value=0)
     lines = [f"# Sweep {Path(spec.path).name}", "",
              f"Base scenario `{Path(spec.base).name}`, engine `{spec.engine}`, modes "
-             f"{', '.join(spec.modes)}; t_end = {spec.t_end}, metrics_from = "
-             f"{spec.metrics_from}; seed {spec.seed}.", "",
+             f"{', '.join(spec.modes)}; seed {spec.seed}.", "",
+             f"**Window:** every metric is {window_text(spec, df)} of each run "
+             f"(metrics_from..t_end; the columns window_from, window_to).", "",
              f"{summary['rows']} rows ({summary['new']} new, {summary['skipped']} from an "
              f"earlier run); this run took {summary['elapsed']:.1f} s "
              f"({summary['rate']:.2f} rows/s).", ""]

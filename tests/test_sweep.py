@@ -76,6 +76,10 @@ def test_six_points_match_runs_alone(tmp_path, client):
     csv = pd.read_csv(out / "results.csv")
     assert len(csv) == 6
     assert (out / "report.md").is_file() and (out / "lines_theta1_rms_error.png").is_file()
+    # the window the metrics scored: in every row, in the summary and in the report
+    assert set(df["window_from"]) == {3.0} and set(df["window_to"]) == {6.0}
+    assert s["window"] == [(3.0, 6.0)]
+    assert "scored over 3..6 s" in (out / "report.md").read_text()
 
 
 def test_failing_point_is_an_error_row(tmp_path, client):
@@ -103,7 +107,73 @@ def test_timeout_row(tmp_path, client):
     assert time.perf_counter() - t0 < 10
     df = pd.read_parquet(tmp_path / "out" / "results.parquet")
     assert list(df["status"]) == ["timeout", "timeout"]
-    assert "0.5 s" in df["error"].iloc[0]
+    assert df["error"].iloc[0].startswith("timeout after 0.5 s")
+
+
+def test_a_sweep_goes_on_after_a_timeout(tmp_path, client):
+    """A point over sweep.timeout is stopped (its process killed) and the worker goes on with
+    the next points, whose rows equal the same points run alone."""
+    spec = SPEC6.replace('engine = "reference"', 'engine = "reference"\ntimeout = 5.0').replace(
+        '"controller.q" = [2, 3, 4]', '"scenario.t_end" = [400.0, 4.0, 5.0]')
+    t0 = time.perf_counter()
+    s = run_sweep(_spec(tmp_path, spec), tmp_path / "out", client=client, progress=False,
+                  plots=False)
+    assert time.perf_counter() - t0 < 30
+    df = pd.read_parquet(tmp_path / "out" / "results.parquet")
+    assert s["new"] == 6 and s["failed_new"] == 2, df[["point", "mode", "status", "error",
+                                                        "wall_time"]].to_string()
+    long = df[df["scenario.t_end"] == 400.0]
+    assert set(long["status"]) == {"timeout"} and all(
+        e.startswith("timeout after 5 s") for e in long["error"])
+    rest = df[df["scenario.t_end"] != 400.0]
+    assert set(rest["status"]) == {"ok"} and len(rest) == 4
+    assert set(zip(rest["window_from"], rest["window_to"])) == {(3.0, 4.0), (3.0, 5.0)}
+    for _, row in rest.iterrows():
+        assert row["theta1_rms_error"] == _alone(row)["theta1_rms_error"]
+
+
+def test_point_process_is_killed_at_its_limit_and_replaced(tmp_path):
+    """The child process behind sweep.timeout, without Dask: a point over its limit gives
+    "timeout" and the child is gone (killed, its temporary folder removed); a new child runs
+    the next point to the same row as this process does."""
+    from pathlib import Path
+
+    from harness.sweep.timeout import PointProcess
+    from harness.sweep.worker import run_point_here
+    spec = SPEC6.replace('"controller.q" = [2, 3, 4]', '"scenario.t_end" = [400.0, 4.0]')
+    long, _, short, _ = expand(load_spec(_spec(tmp_path, spec)))
+    p = PointProcess()
+    assert p.started
+    t0 = time.perf_counter()
+    assert p.run(long, 0.5) == ("timeout", None)
+    assert time.perf_counter() - t0 < 5
+    assert p.proc.returncode == -9 and not Path(p.tmp).exists()
+    q = PointProcess()
+    kind, row = q.run(short, 60.0)
+    assert kind == "row" and row["status"] == "ok"
+    here = run_point_here(short)
+    for k in METRIC_KEYS:
+        a, b = row[k], here[k]
+        assert math.isnan(a) if isinstance(b, float) and math.isnan(b) else a == b, k
+    q.stop()
+    assert q.proc.returncode == -9
+
+
+def test_a_failed_dask_task_gives_failed_rows_with_its_error(tmp_path, client):
+    """A batch whose task raised something that is not a point's error (a fault of the sweep's
+    code) or was lost: each of its points is a failed row naming the exception."""
+    import operator
+
+    from distributed import wait
+
+    from harness.sweep.run import _rows_of
+    tasks = expand(load_spec(_spec(tmp_path, SPEC6)))[:2]
+    fut = client.submit(operator.getitem, {}, "no-such-key", pure=False)
+    wait([fut])
+    rows = _rows_of(fut, tasks)
+    assert [r["key"] for r in rows] == [t.key for t in tasks]
+    assert {r["status"] for r in rows} == {"failed"}
+    assert {r["error"] for r in rows} == {"KeyError: 'no-such-key'"}
 
 
 def test_interrupt_then_resume_runs_every_point_once(tmp_path, client):

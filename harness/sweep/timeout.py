@@ -106,8 +106,8 @@ def _child() -> PointProcess | None:
 def run_with_time_limit(task: Task) -> dict:
     """The row of ``task`` run in this worker's child process within ``task.timeout`` s."""
     from .worker import base_row, worker_address
-    t0 = time.perf_counter()
     child = _child()
+    t0 = time.perf_counter()   # a new child's start is not the point's time
     if child is None:
         kind, value = "died", None
     else:
@@ -132,6 +132,11 @@ def run_with_time_limit(task: Task) -> dict:
     return row
 
 
+#: what a point imports on its first run (the loops, the metrics, the FMU master)
+_WARM = ("dobcore.fmu_variables", "harness.metrics", "harness.reference_loop", "harness.master",
+         "harness.auto_embedding")
+
+
 def _watch_parent(parent: int) -> None:
     """End this child when the worker that started it is gone."""
     while os.getppid() == parent:
@@ -140,7 +145,11 @@ def _watch_parent(parent: int) -> None:
 
 
 def _serve(task_fd: int, row_fd: int) -> None:
+    import importlib
+
     from .worker import run_point_here
+    for name in _WARM:   # imported before "ready": not counted in a point's time
+        importlib.import_module(name)
     tasks, rows = Connection(task_fd, writable=False), Connection(row_fd, readable=False)
     threading.Thread(target=_watch_parent, args=(os.getppid(),), daemon=True).start()
     rows.send("ready")
@@ -149,7 +158,7 @@ def _serve(task_fd: int, row_fd: int) -> None:
             task = tasks.recv()
         except EOFError:
             return
-        rows.send(run_point_here(task))
+        rows.send(run_point_here(task, worker=""))   # the worker writes its own address
 
 
 if __name__ == "__main__":

@@ -133,12 +133,13 @@ def _score(task: Task, row: dict) -> None:
         row["status"] = "ok"
 
 
-def run_point_here(task: Task) -> dict:
+def run_point_here(task: Task, worker: str | None = None) -> dict:
     """Run one (point, mode) in this process and return its row, whatever its time; an error
-    of :data:`POINT_ERRORS` is a ``failed`` row with the error's name and message."""
+    of :data:`POINT_ERRORS` is a ``failed`` row with the error's name and message.
+    ``worker``: the row's worker column (default :func:`worker_address`)."""
     t0 = time.perf_counter()
     row = base_row(task)
-    row["worker"] = worker_address()
+    row["worker"] = worker_address() if worker is None else worker
     try:
         _score(task, row)
     except POINT_ERRORS as exc:
