@@ -5,8 +5,9 @@
 3.9+) and the master's inner loop (``harness/_cosim.c``), builds the controller FMU with pythonfmu plus
 the native loader (its Python code under names unique to the build, see
 :func:`harness.build_controller.private_layout`), completes its modelDescription from the variable
-table, writes the SSP when its writer is present, and runs fmpy's validator on each FMU (a problem is
-an error).
+table, builds ``AttractorDOB-native.fmu`` (the same controller in C, no Python: :mod:`harness.build_native`),
+writes the SSP when its writer is present, and runs fmpy's validator on each FMU (a problem is an error).
+``build --native`` builds the native controller alone.
 """
 from __future__ import annotations
 
@@ -14,7 +15,7 @@ import argparse
 import importlib.util
 from pathlib import Path
 
-__all__ = ["register", "build_all", "REPO", "DIST", "CORE_RUNTIME", "stage_core"]
+__all__ = ["register", "build_all", "build_native", "REPO", "DIST", "CORE_RUNTIME", "stage_core"]
 
 from . import resources
 
@@ -75,17 +76,27 @@ def build_plant(dist: Path) -> Path:
     return build_plant_fmu(dist)
 
 
-def build_all(dist: Path = DIST, *, quiet: bool = False) -> list[Path]:
-    """Build the FMUs (and the SSP when available) into ``dist``; return the paths written."""
+def build_native(dist: Path) -> Path:
+    from harness.build_native import build_native_fmu
+    return build_native_fmu(dist)
+
+
+def build_all(dist: Path = DIST, *, quiet: bool = False, native_only: bool = False) -> list[Path]:
+    """Build the FMUs (and the SSP when available) into ``dist``; return the paths written. With
+    ``native_only``, the native controller FMU alone."""
     from fmpy.validation import validate_fmu
 
     from harness.build_extensions import compile_master_loop
 
     dist = Path(dist)
     dist.mkdir(parents=True, exist_ok=True)
-    compile_master_loop()  # the co-simulation master's inner loop (harness/_cosim.c)
+    steps = [("plant", build_plant), ("controller", build_controller), ("native controller", build_native)]
+    if native_only:
+        steps = steps[2:]
+    else:
+        compile_master_loop()  # the co-simulation master's inner loop (harness/_cosim.c)
     written = []
-    for label, fn in (("plant", build_plant), ("controller", build_controller)):
+    for label, fn in steps:
         path = fn(dist)
         problems = validate_fmu(str(path))
         if problems:
@@ -93,7 +104,7 @@ def build_all(dist: Path = DIST, *, quiet: bool = False) -> list[Path]:
         if not quiet:
             print(f"built {label}: {path} (validated)")
         written.append(path)
-    if importlib.util.find_spec("harness.ssp") is not None:
+    if not native_only and importlib.util.find_spec("harness.ssp") is not None:
         from harness.ssp import write_ssp
         path = write_ssp(dist)
         if not quiet:
@@ -103,7 +114,7 @@ def build_all(dist: Path = DIST, *, quiet: bool = False) -> list[Path]:
 
 
 def _run(args) -> int:
-    build_all(Path(args.dist))
+    build_all(Path(args.dist), native_only=args.native)
     return 0
 
 
@@ -111,4 +122,6 @@ def register(sub) -> None:
     p = sub.add_parser("build", help="build the FMUs and the SSP into dist/ and validate them",
                        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--dist", default=str(DIST), help=f"output folder ({resources.DIST_HELP}: %(default)s)")
+    p.add_argument("--native", action="store_true",
+                   help="build only the native (Python-free) controller, AttractorDOB-native.fmu")
     p.set_defaults(func=_run)

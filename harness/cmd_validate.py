@@ -2,7 +2,8 @@
 
 For each ``*.fmu``: fmpy's validator (a problem is a failure), then a load-and-step smoke run
 with fmpy at the FMU's default parameters (every interface it offers: Co-Simulation, and
-Model Exchange with fmpy's CVode), which must finish with every output finite. For each
+Model Exchange with fmpy's CVode), which must finish with every output finite, and
+``fmutool -check`` (PyPI ``fmu-manipulation-toolbox``) when it is installed. For each
 ``*.ssp``: its SystemStructure.ssd parses with fmpy's SSD reader and every component's FMU
 is inside the archive. Prints one line per check; exits 1 when any check failed.
 """
@@ -10,6 +11,8 @@ from __future__ import annotations
 
 import argparse
 import math
+import shutil
+import subprocess
 import sys
 import zipfile
 from dataclasses import dataclass
@@ -95,7 +98,19 @@ def validate_fmu_file(path: Path) -> list[Check]:
     md = read_model_description(str(path))
     kinds = [k for k, present in (("CoSimulation", md.coSimulation),
                                   ("ModelExchange", md.modelExchange)) if present is not None]
-    return checks + [_smoke(path, k) for k in kinds]
+    return checks + [_smoke(path, k) for k in kinds] + _fmutool(path)
+
+
+def _fmutool(path: Path) -> list[Check]:
+    """``fmutool -input X.fmu -check`` (its conformity and semantic checks) when fmutool is on PATH."""
+    exe = shutil.which("fmutool")
+    if exe is None:
+        return []
+    proc = subprocess.run([exe, "-input", str(path), "-check"], capture_output=True, text=True, timeout=300)
+    errors = [line.strip() for line in (proc.stdout + proc.stderr).splitlines() if "ERROR" in line]
+    ok = proc.returncode == 0 and not errors
+    return [Check(path, "fmutool -check", ok,
+                  "compliant" if ok else f"exit {proc.returncode}: " + "; ".join(errors[:3]))]
 
 
 def validate_ssp_file(path: Path) -> list[Check]:

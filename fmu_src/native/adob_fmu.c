@@ -655,7 +655,8 @@ fmi2Status fmi2DeSerializeFMUstate(fmi2Component comp, const fmi2Byte bytes[], s
     unsigned long long len = blob_u(p + 16, 8);
     if (version != ADOB_STATE_VERSION || len != size - ADOB_STATE_HEADER)
         return errorf(c, "fmi2DeSerializeFMUstate: state format version %u with a payload of %llu bytes in a blob of "
-                      "%zu bytes: this FMU reads version 1 with the payload filling the blob", version, len, size);
+                      "%zu bytes: this FMU reads version %d with the payload filling the blob", version, len, size,
+                      ADOB_STATE_VERSION);
     if (restore_blob(p, size, &b, &K, msg, sizeof msg)) return errorf(c, "fmi2DeSerializeFMUstate: %s", msg);
     adob_free(&K);
     StateObj *o = calloc(1, sizeof *o);

@@ -14,9 +14,15 @@ typedef struct {
 } AdobValue;
 
 /* The C below maps every parameter and every AdobConfig field by name: a parameter or a config field added to the
- * Python tables must be added here too (this stops the build until it is). */
-typedef char adob_params_known[(ADOB_N_PARAMS == 36) ? 1 : -1];
-typedef char adob_config_known[(ADOB_N_CONFIG == 36) ? 1 : -1];
+ * Python tables must be added here too (this stops the build until it is). blend_time (the evidence blend of the
+ * attractor predictor, config field blend_alpha) is known whether the tables have it yet or not. */
+#ifdef VR_blend_time
+#define ADOB_HAS_BLEND 1
+#else
+#define ADOB_HAS_BLEND 0
+#endif
+typedef char adob_params_known[(ADOB_N_PARAMS == 36 + ADOB_HAS_BLEND) ? 1 : -1];
+typedef char adob_config_known[(ADOB_N_CONFIG == 36 + ADOB_HAS_BLEND) ? 1 : -1];
 
 #define PR(name) (v[VR_##name].r)
 #define PI(name) (v[VR_##name].i)
@@ -135,7 +141,7 @@ static int validate_axis(const AdobValue *v, int i, char *err, size_t n) {
 /* the attractor settings in effect (literal_attractor_params applied for predictor = attractor_literal) */
 typedef struct {
     long long q, N, library_size, min_library, reseed_every;
-    double tau, ridge, theiler, gate;
+    double tau, ridge, theiler, gate, blend_time;
     const char *expansion, *shrink_to, *search, *solver;
     long long lag, w; /* derived: delay and Theiler window in samples */
 } Attractor;
@@ -175,6 +181,7 @@ static int validate_attractor(Attractor *a, double Ts, char *err, size_t n) {
         return err_int(err, n, "min_library", a->min_library, allowed, "");
     }
     if (p_nonneg("ridge", a->ridge, err, n) || p_nonneg("gate", a->gate, err, n)) return -1;
+    if (ADOB_HAS_BLEND && p_nonneg("blend_time", a->blend_time, err, n)) return -1;
     if (p_one_of("expansion", a->expansion, EXPANSIONS, err, n) < 0 ||
         p_one_of("shrink_to", a->shrink_to, SHRINKS, err, n) < 0 ||
         p_one_of("search", a->search, SEARCHES, err, n) < 0 || p_one_of("solver", a->solver, SOLVERS, err, n) < 0)
@@ -187,8 +194,13 @@ static void attractor_from(const AdobValue *v, int literal, Attractor *a) {
     a->reseed_every = PI(reseed_every);
     a->tau = PR(tau), a->ridge = PR(ridge), a->theiler = PR(theiler), a->gate = PR(gate);
     a->expansion = PS(expansion), a->shrink_to = PS(shrink_to), a->search = PS(search), a->solver = PS(solver);
+#if ADOB_HAS_BLEND
+    a->blend_time = PR(blend_time);
+#else
+    a->blend_time = 0.0;
+#endif
     if (literal) { /* dobcore.params.literal_attractor_params */
-        a->expansion = "nearest", a->shrink_to = "zero", a->gate = 0.0;
+        a->expansion = "nearest", a->shrink_to = "zero", a->gate = 0.0, a->blend_time = 0.0;
         a->min_library = a->N > 50 ? a->N : 50;
     }
 }
@@ -219,6 +231,11 @@ static void fill_config(const AdobValue *v, int kind, const Attractor *a, AdobCo
     c->exact = strcmp(a->search, "exact") == 0;
     c->lstsq = strcmp(a->solver, "lstsq") == 0;
     c->output_delay = (int)PI(output_delay);
+#if ADOB_HAS_BLEND
+    /* AttractorNumbers.blend_alpha = 1 - exp(-Ts / blend_time), fed to the kernel for predictor = attractor only */
+    double alpha = a->blend_time > 0 ? -expm1(-PR(Ts) / a->blend_time) : 0.0;
+    c->blend_alpha = kind == ADOB_KIND_ATTRACTOR && strcmp(PS(predictor), "attractor") == 0 ? alpha : 0.0;
+#endif
 }
 
 /* ControllerParams.validate() then kernel_config(): 0 with the kernel's configuration in c, or -1 with the message
