@@ -73,6 +73,24 @@ def _offline_pip_env() -> dict:
     return {**env, "PIP_CONFIG_FILE": os.devnull}
 
 
+def _isolation() -> list[str]:
+    """pip's build isolation fetches pyproject's build requirements from the index; when the running
+    environment already satisfies them, build without it (offline and faster)."""
+    import importlib.metadata as md
+    import tomllib
+
+    from packaging.requirements import Requirement
+
+    reqs = tomllib.loads((ROOT / "pyproject.toml").read_text())["build-system"]["requires"]
+    for req in map(Requirement, reqs):
+        try:
+            if not req.specifier.contains(md.version(req.name), prereleases=True):
+                return []
+        except md.PackageNotFoundError:
+            return []
+    return ["--no-build-isolation"]
+
+
 def _site_files(venv: Path) -> dict[str, int]:
     site = next((venv / "lib").glob("python3*/site-packages"))
     return {str(p.relative_to(site)): p.stat().st_mtime_ns for p in site.rglob("*") if p.is_file()}
@@ -87,7 +105,8 @@ def installed(tmp_path_factory):
 
     tmp = tmp_path_factory.mktemp("install")
     src = _copy_sources(tmp / "src")
-    _run([sys.executable, "-m", "pip", "wheel", "--no-deps", "-q", "-w", tmp / "wheels", src], what="pip wheel")
+    _run([sys.executable, "-m", "pip", "wheel", "--no-deps", "-q", *_isolation(), "-w", tmp / "wheels", src],
+         what="pip wheel")
     wheel = next((tmp / "wheels").glob("attractor_dob-*.whl"))
     make_wheelhouse(wheel, tmp / "house")
     venv = tmp / "venv"
