@@ -23,6 +23,7 @@ import numpy as np
 import pytest
 
 from dobcore.compiled import EXCHANGE_SIZE, CompiledController, kernel_available
+from dobcore.controller import Controller
 from dobcore.errors import NumericalError
 from dobcore.exchange import EXCHANGE_INPUTS, EXCHANGE_OUTPUTS
 from dobcore.params import AttractorParams, ControllerParams
@@ -85,7 +86,11 @@ class Image:
     PRED = {"last": (0, "d"), "has_last": (8, "i"), "count": (16, "q"), "start": (24, "q"),
             "end": (32, "q"), "head": (40, "q"), "seen": (48, "q"), "has_tracked": (56, "i"),
             "countdown": (64, "q"), "radius2": (72, "d"), "mean": (80, "d"), "m2": (88, "d"),
-            "ready": (96, "i"), "gated": (100, "i")}
+            "ready": (96, "i"), "gated": (100, "i"),
+            # BlendRun, the evidence blend: C, V, w, d_prev, s_prev, r_prev, r2_prev, started
+            "blend_C": (104, "d"), "blend_V": (112, "d"), "blend_w": (120, "d"),
+            "blend_d_prev": (128, "d"), "blend_s_prev": (136, "d"), "blend_r_prev": (144, "d"),
+            "blend_r2_prev": (152, "d"), "blend_started": (160, "i")}
 
     def __init__(self, data: bytes):
         self.data = bytearray(data)
@@ -134,7 +139,7 @@ class Image:
 def test_the_image_layout_is_the_one_these_tests_address():
     c, _ = twins(ControllerParams(attractor=SMALL))
     im = Image(c._kernel.state())
-    assert (im.ctrl_size, im.pred_size, im.q, im.N, im.cap) == (112, 104, 3, 16, 48)
+    assert (im.ctrl_size, im.pred_size, im.q, im.N, im.cap) == (112, 168, 3, 16, 48)
     assert im.ctrl("k") == im.pred("seen") == c.k == WARMUP
     count, kept = c.library_count(0)
     assert (im.pred("count"), im.pred("end") - im.pred("start")) == (count, kept)
@@ -145,6 +150,16 @@ def test_the_image_layout_is_the_one_these_tests_address():
     pos = im.pred("end") - 1
     assert im.sq(pos) == sum(im.row(pos, c) * im.row(pos, c) for c in range(im.q))
     assert im.hist(3) == im.hist(3 + im.H)
+    # the evidence blend's fields are the Python controller's after the same samples
+    ref = Controller(ControllerParams(attractor=SMALL, backend="python"))
+    for row in ROWS[:WARMUP]:
+        last = ref.sample(*row)
+    b = ref.blends[0]
+    assert im.pred("blend_started") == 1 and im.pred("blend_d_prev") == last.d_est1
+    for name in ("C", "V", "w", "s_prev", "r_prev"):
+        want = getattr(b, name) if name in "CVw" else getattr(b, "_" + name)
+        assert im.pred("blend_" + name) == pytest.approx(want, rel=1e-9, abs=1e-12), name
+    assert 0.0 <= im.pred("blend_w") <= 1.0 and im.pred("blend_r2_prev") == 0.0
 
 
 CONFIGS = {
@@ -234,6 +249,18 @@ def _craft(name: str, im: Image):
     if name == "header q":
         im.header(4, 4)
         return "header q 4 is not this kernel's 3 \\(the state was saved by a kernel of other parameters"
+    if name == "blend weight out of range":
+        im.pred("blend_w", 1.5)
+        return "axis 1 evidence blend weight 1.5 is not within 0..1"
+    if name == "NaN in the blend's last estimate":
+        im.pred("blend_d_prev", math.nan)
+        return "axis 1 evidence blend last estimate nan is not finite"
+    if name == "blend not started":
+        im.pred("blend_started", 0)
+        return "axis 1 evidence blend started 0 is not 1"
+    if name == "two-step increment without a two-step fit":
+        im.pred("blend_r2_prev", 0.5)
+        return "axis 1 evidence blend two-step increment 0.5 is not 0"
     if name == "truncated":
         del im.data[-8:]
         return f"{len(im.data)} bytes is not the {len(im.data) + 8} bytes"
@@ -246,7 +273,9 @@ CRAFTED = ["library end out of range", "history head out of range",
            "library counters inconsistent", "samples seen not k", "NaN in the history",
            "history mirror differs", "inf in a library row", "squared norm inconsistent",
            "NaN in the observer", "torque over the limit", "re-seed countdown out of range",
-           "ready flag inconsistent", "negative sample counter", "header q", "truncated"]
+           "ready flag inconsistent", "negative sample counter", "header q", "truncated",
+           "blend weight out of range", "NaN in the blend's last estimate", "blend not started",
+           "two-step increment without a two-step fit"]
 
 
 @pytest.mark.parametrize("name", CRAFTED)

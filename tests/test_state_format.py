@@ -108,9 +108,17 @@ def test_non_finite_numbers_and_bad_strings_are_refused(state):
     assert "UTF-8" in sf.check(_reseal(bytes(blob)))
 
 
+def test_a_blob_of_format_version_1_is_refused_naming_both_versions(state):
+    """Version 1 had no evidence blend in its kernel image: refused, not misread."""
+    bad = bytearray(sf.encode(state))
+    bad[8:10] = struct.pack("<H", 1)
+    assert sf.check(bytes(bad)) == ("state format version 1 is not supported: this FMU reads "
+                                    f"version {sf.FORMAT_VERSION}") and sf.FORMAT_VERSION == 2
+
+
 def test_header_fields_are_checked(state):
     blob = sf.encode(state)
-    cases = {"version": (8, b"\x02\x00"), "phase": (10, b"\x09"), "flags": (11, b"\x02"),
+    cases = {"version": (8, b"\x09\x00"), "phase": (10, b"\x09"), "flags": (11, b"\x02"),
              "layout": (24, b"\x00" * 16)}
     for what, (off, raw) in cases.items():
         bad = bytearray(blob)
@@ -133,3 +141,11 @@ def test_a_damaged_kernel_image_is_refused_by_the_kernel(state):
             assert why.startswith("state blob: kernel image refused"), why
             refused.append(off)
     assert len(refused) > 100, refused
+
+
+def test_the_native_loader_reads_the_format_version_this_module_writes():
+    """The loader checks a blob's envelope in C before Python sees it: its version is ours."""
+    import re
+    from pathlib import Path
+    src = (Path(__file__).resolve().parents[1] / "fmu_src" / "loader" / "attractor_dob_loader.c").read_text()
+    assert re.search(r"#define ADOB_BLOB_VERSION (\d+)", src).group(1) == str(sf.FORMAT_VERSION)

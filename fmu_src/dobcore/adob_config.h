@@ -52,9 +52,10 @@
     X(int, nearest) \
     X(int, exact) \
     X(int, lstsq) \
-    X(int, output_delay)
+    X(int, output_delay) \
+    X(double, blend_alpha)
 
-#define ADOB_N_CONFIG 36
+#define ADOB_N_CONFIG 37
 
 typedef struct {
     double Ts; /* sampling time, s */
@@ -93,6 +94,7 @@ typedef struct {
     int exact; /* attractor: exact neighbour search (flag) */
     int lstsq; /* attractor: least-squares solver (flag) */
     int output_delay; /* compensate a one-sample output delay (0 or 1) */
+    double blend_alpha; /* attractor: weight of the evidence blend's averages (0: no blend) */
 } AdobConfig;
 
 #endif

@@ -509,6 +509,44 @@ static double pred_update(Pred *P, double v, double *d2) {
     return predict(P, &f, x, d2);
 }
 
+/* EvidenceBlend._weigh: the averages and the weight from the estimate v = d(k) */
+static void blend_weigh(BlendRun *b, double alpha, double v) {
+    if (b->started) {
+        double e = v - b->d_prev;
+        double s = b->s_prev;
+        b->C += alpha * (e * s - b->C);
+        b->V += alpha * (s * s - b->V);
+        double w = b->V > 0.0 ? b->C / b->V : 0.0;
+        b->w = w > 1.0 ? 1.0 : (w > 0.0 ? w : 0.0);
+    }
+    b->started = 1;
+    b->d_prev = v;
+}
+
+/* EvidenceBlend.feed (d2 NULL) and feed2: the fed-back value for estimate v and prediction p1 (and p2 in *d2) */
+static double blend_feed(BlendRun *b, double alpha, double v, double p1, double *d2) {
+    blend_weigh(b, alpha, v);
+    double r = p1 - v;
+    double s = 0.5 * (r + b->r_prev);
+    b->r_prev = r;
+    b->s_prev = s;
+    double d1 = v + b->w * s;
+    if (d2 != NULL) {
+        double r2 = *d2 - v;
+        double s2 = 0.5 * (r2 + b->r2_prev);
+        b->r2_prev = r2;
+        *d2 = v + b->w * s2;
+    }
+    return d1;
+}
+
+/* the value fed back: the predictor's, through the evidence blend when the axis has one */
+static double pred_feedback(Pred *P, double v, double *d2) {
+    double p = pred_update(P, v, d2);
+    if (P->blend_alpha > 0.0) p = blend_feed(&P->s.blend, P->blend_alpha, v, p, d2);
+    return p;
+}
+
 void adob_reset(AdobKernel *K) {
     memset(&K->s, 0, sizeof K->s);
     memset(&K->dl, 0, sizeof K->dl);
@@ -554,7 +592,7 @@ static double delayed_torque(AdobKernel *K, int ax, double d_hat, const double r
     const double Ts = K->Ts;
     double u_fl = K->dl.u_pend[ax], Jn_fl = K->dl.Jn_pend[ax];
     double d2;
-    double d1 = pred_update(&K->pred[ax], d_hat, &d2);
+    double d1 = pred_feedback(&K->pred[ax], d_hat, &d2);
     double acc = (u_fl - d1) / Jn_fl;
     double dv = Ts * acc;
     double omega_p = omega + dv;
@@ -608,7 +646,7 @@ static void kernel_step(AdobKernel *K, const double *in, double *out) {
             if (delayed) {
                 u = delayed_torque(K, ax, d_hat, ref, Jn, in[ax], omega, &d_fb);
             } else {
-                d_fb = pred_update(&K->pred[ax], d_hat, NULL);
+                d_fb = pred_feedback(&K->pred[ax], d_hat, NULL);
                 u = pd_torque(Jn, ref, in[ax], omega, K->kp[ax], K->kd[ax], d_fb, K->tmax[ax]);
             }
         }
@@ -769,6 +807,8 @@ static StateHeader state_header(const AdobKernel *K) {
  *               every stored library row (all 2 cap positions, also the stale ones) finite, with sq bit-equal
  *               to row_sq of its row; every history value finite and bit-equal to its mirror; each tracked
  *               neighbour within start..end-1 once tracked, 0 before.
+ *   blend       (check_blend) all 0 without an evidence blend or before the first sample; with one started,
+ *               weight within 0..1, last estimate and increments finite, two-step increment 0 unless output_delay = 1
  * Non-finite values that an image may legitimately hold: none in the filters, references, history or library
  * (adob_sample undoes any sample with a non-finite output, so only finite estimates are ever stored, and
  * adob_init refuses a nominal inertia that can overflow). Derived statistics of huge but finite estimates
@@ -918,6 +958,32 @@ static int check_unused(const PredRun *s, int kind, int ax) {
     return 0;
 }
 
+/* the evidence blend: all 0 without one (or before the first sample); with one, started from the first sample on,
+ * the weight within 0..1, the last estimate and increments finite (outputs and inputs of successful samples), the
+ * two-step increment 0 unless output_delay = 1. The averages C, V only enter the weight, which is clipped (a NaN
+ * gives 0), so, like mean and m2, they are accepted whatever their value once the blend runs. */
+static int check_blend(const Pred *P, const PredRun *s, long long k, int ax) {
+    const BlendRun *b = &s->blend;
+    const int on = P->kind == K_ATTRACTOR && P->blend_alpha > 0.0 && k > 0;
+    if (!on) {
+        if (b->started || b->C != 0.0 || b->V != 0.0 || b->w != 0.0 || b->d_prev != 0.0 || b->s_prev != 0.0 ||
+            b->r_prev != 0.0 || b->r2_prev != 0.0)
+            return refuse(ax, "evidence blend fields are not 0 (%s)",
+                          k > 0 ? "this predictor has no blend" : BEFORE_FIRST);
+        return 0;
+    }
+    if (check_equal(ax, "evidence blend started", b->started, 1, "1 from the first sample on") ||
+        check_finite(ax, "evidence blend last estimate", b->d_prev) ||
+        check_finite(ax, "evidence blend applied increment", b->s_prev) ||
+        check_finite(ax, "evidence blend increment", b->r_prev) ||
+        check_finite(ax, "evidence blend two-step increment", b->r2_prev))
+        return -1;
+    if (!(b->w >= 0.0 && b->w <= 1.0)) return refuse(ax, "evidence blend weight %g is not within 0..1", b->w);
+    if (!P->two && b->r2_prev != 0.0)
+        return check_zero(ax, "evidence blend two-step increment", b->r2_prev, "no two-step fit (output_delay = 0)");
+    return 0;
+}
+
 static int check_linear(const PredRun *s, long long k, int ax) {
     if (check_equal(ax, "linear predictor has_last", s->has_last, k > 0, "1 from the first sample on") ||
         check_finite(ax, "linear predictor last", s->last))
@@ -1019,7 +1085,7 @@ static int check_tracked(const Pred *P, const PredRun *s, const char *tracked, i
 }
 
 static int check_pred(const Pred *P, const PredRun *s, const char *arrays, long long k, int ax) {
-    if (check_unused(s, P->kind, ax)) return -1;
+    if (check_unused(s, P->kind, ax) || check_blend(P, s, k, ax)) return -1;
     if (P->kind == K_LINEAR) return check_linear(s, k, ax);
     if (P->kind != K_ATTRACTOR) return 0;
     const char *rows = arrays;
@@ -1212,9 +1278,9 @@ static int check_config(const AdobConfig *c, char *err, size_t n) {
         if (c->q < 1 || c->q > KMAX_Q)
             return config_error(err, n, "q = %d is not allowed by the compiled kernel: 1..%d", c->q, KMAX_Q);
         if (c->N < c->q + 1 || c->lag < 1 || c->theiler < 0 || c->cap < c->N + c->theiler + 1 ||
-            c->min_library < c->N || c->reseed_every < 0)
+            c->min_library < c->N || c->reseed_every < 0 || !(c->blend_alpha >= 0.0 && c->blend_alpha <= 1.0))
             return config_error(err, n, "attractor parameters not validated (N, lag, theiler, cap, min_library, "
-                                "reseed_every)");
+                                "reseed_every, blend_alpha)");
     }
     /* Jn = Jn_a + Jn_b cos(theta2) is carried to the next sample (Jn_prev) without being an output: it must not
      * overflow, so that every value the kernel carries stays finite */
@@ -1232,6 +1298,7 @@ static int init_pred(Pred *P, const AdobConfig *c) {
     P->H = (c->q - 1) * c->lag + c->theiler + 2;
     P->cap = c->cap; P->reseed_every = c->reseed_every; P->min_library = c->min_library;
     P->prior = c->prior; P->ridge = c->ridge; P->gate2 = c->gate2;
+    P->blend_alpha = c->blend_alpha;
     P->nearest = c->nearest != 0; P->exact = c->exact != 0; P->lstsq = c->lstsq != 0;
     P->two = c->output_delay == 1;
     return pred_alloc(P);

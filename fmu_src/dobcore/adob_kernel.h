@@ -24,11 +24,18 @@
 #define KMAX_F (KMAX_W + 1) /* columns of a fit: delay vector, successor, two-step successor (output_delay = 1) */
 #define N_IN ADOB_N_IN
 #define N_OUT ADOB_N_OUT
-#define STATE_MAGIC 0x41444f424b320001ULL /* "ADOBK2" + format version 1 */
+#define STATE_MAGIC 0x41444f424b320002ULL /* "ADOBK2" + format version 2 (1: before the evidence blend) */
 
 /* predictor kinds (AdobConfig.kind): the codes dobcore.kernel_config.KIND_CODES gives */
 enum { K_NONE = ADOB_KIND_NONE, K_ESTIMATE = ADOB_KIND_ESTIMATE, K_LINEAR = ADOB_KIND_LINEAR,
        K_ATTRACTOR = ADOB_KIND_ATTRACTOR };
+
+/* the evidence blend of an attractor axis (dobcore.predictors.EvidenceBlend): the averages C, V and the weight w,
+ * the last estimate d_prev, applied increment s_prev and raw increments r_prev, r2_prev (one and two steps) */
+typedef struct {
+    double C, V, w, d_prev, s_prev, r_prev, r2_prev;
+    int started;
+} BlendRun;
 
 /* everything that changes while running and has no pointer: copied as it is into the serialised state */
 typedef struct {
@@ -40,6 +47,7 @@ typedef struct {
     long countdown;
     double radius2, mean, m2;
     int ready, gated;
+    BlendRun blend; /* all 0 without a blend (blend_alpha = 0) */
 } PredRun;
 
 typedef struct {
@@ -48,6 +56,7 @@ typedef struct {
     int q, N, lag, theiler, H, W;
     long cap, reseed_every, min_library;
     double prior, ridge, gate2;
+    double blend_alpha; /* 0: the prediction is fed back as it is */
     int nearest, exact, lstsq;
     int two; /* output_delay = 1: also fit the two-step successors d(j+2) (an extra column of D and of the fit) */
     /* storage */

@@ -38,7 +38,7 @@ from .errors import InputError
 from .exchange import EXCHANGE_INPUTS
 from .observer import DisturbanceObserver
 from .params import ControllerParams
-from .predictors import make_predictor
+from .predictors import EvidenceBlend, make_predictor
 
 __all__ = ["Controller", "ControllerOutput", "make_controller"]
 
@@ -62,6 +62,10 @@ class Controller:
         self.observers = [DisturbanceObserver(p.Ts, p.dob_cutoff) for _ in range(2)]
         self.predictors = [make_predictor(p.predictor, p.Ts, p.attractor) if act else None
                            for act in self._actuated]
+        alpha = p.attractor.run_numbers(p.Ts).blend_alpha if p.predictor == "attractor" else 0.0
+        #: per actuated axis the evidence blend of the attractor predictor (None: fed back as it is)
+        self.blends = [EvidenceBlend(alpha) if act and alpha > 0.0 else None
+                       for act in self._actuated]
         self.reset()
 
     def reset(self) -> None:
@@ -71,7 +75,7 @@ class Controller:
         self._pending = [(0.0, 0.0), (0.0, 0.0)]  # output_delay = 1: (u(k-1), Jn(k-1)) per axis
         for obs in self.observers:
             obs.reset()
-        for pred in self.predictors:
+        for pred in self.predictors + self.blends:
             if pred is not None:
                 pred.reset()
 
@@ -124,6 +128,8 @@ class Controller:
                     u, d_fb = self._delayed_torque(ax, d_hat, ref, Jn, theta[ax], omega[ax])
                 else:
                     d_fb = self.predictors[ax].update(d_hat)
+                    if self.blends[ax] is not None:
+                        d_fb = self.blends[ax].feed(d_hat, d_fb)
                     u = pd_torque(Jn, ref, theta[ax], omega[ax], kp, kd, d_fb, tmax)
             if delayed:  # the observer gets the torque that acts over [t_k, t_k+1): u(k-1)
                 obs.applied(*self._pending[ax])
@@ -142,6 +148,8 @@ class Controller:
         Ts = self.params.Ts
         u_fl, Jn_fl = self._pending[ax]  # u(k-1), acting over [t_k, t_k+1), and its Jn
         d1, d2 = self.predictors[ax].update2(d_hat)
+        if self.blends[ax] is not None:
+            d1, d2 = self.blends[ax].feed2(d_hat, d1, d2)
         acc = (u_fl - d1) / Jn_fl
         dv = Ts * acc
         omega_p = omega + dv

@@ -155,6 +155,10 @@ VARIABLES: tuple[FmuVariable, ...] = (
     # appended so that every earlier value reference stays as it was
     _par("output_delay", "Integer", "samples between the controller's output and its application at "
          "the plant: 1 for Jacobi masters at h = Ts", min=0, max=1),
+    # appended so that every earlier value reference stays as it was
+    _par("blend_time", "Real", "time constant of the evidence that moves the fed-back value between "
+         "the DOB estimate and the attractor prediction (0 = the prediction as it is)", "s",
+         field="attractor.blend_time", min=0.0, max=1e6),
 )
 
 BY_NAME = {v.name: v for v in VARIABLES}

@@ -57,6 +57,7 @@ KERNEL_CONFIG: tuple[tuple[str, str, str], ...] = (
     ("exact", "int", "attractor: exact neighbour search (flag)"),
     ("lstsq", "int", "attractor: least-squares solver (flag)"),
     ("output_delay", "int", "compensate a one-sample output delay (0 or 1)"),
+    ("blend_alpha", "double", "attractor: weight of the evidence blend's averages (0: no blend)"),
 )
 
 CONFIG_NAMES = tuple(name for name, _, _ in KERNEL_CONFIG)
@@ -85,6 +86,7 @@ def kernel_config(p: ControllerParams) -> dict:
         "nearest": int(a.expansion == "nearest"), "exact": int(a.search == "exact"),
         "lstsq": int(a.solver == "lstsq"),
         "output_delay": int(p.output_delay),
+        "blend_alpha": n.blend_alpha if p.predictor == "attractor" else 0.0,
     }
     assert tuple(config) == CONFIG_NAMES, "kernel_config and KERNEL_CONFIG disagree"
     return config

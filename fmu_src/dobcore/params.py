@@ -95,13 +95,16 @@ class AttractorNumbers:
     and the Theiler window ``theiler`` in samples (lag 1 when q = 1), the samples between
     exact re-seeds ``reseed_every`` (0 in the parameters: max(50, library_size / 100)), the
     value the ridge pulls the first coefficient toward ``prior`` (1 for persistence, 0 for
-    zero), and the squared gate over all q coordinates ``gate2 = gate^2 q``."""
+    zero), the squared gate over all q coordinates ``gate2 = gate^2 q``, and the per-sample
+    weight of the evidence blend's exponential averages ``blend_alpha = 1 - exp(-Ts /
+    blend_time)`` (0 when ``blend_time`` is 0: no blend)."""
 
     lag: int
     theiler: int
     reseed_every: int
     prior: float
     gate2: float
+    blend_alpha: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -141,6 +144,10 @@ class AttractorParams:
         Samples between exact re-seeds of the tracked neighbours; 0 picks max(50, library_size/100).
     solver : str
         ``"normal"`` (normal equations, fast) or ``"lstsq"`` (SVD least squares, accurate).
+    blend_time : float
+        Time constant in s of the evidence that moves the fed-back value between the DOB
+        estimate and the prediction (:class:`dobcore.predictors.EvidenceBlend`): exponentially
+        weighted over about this long. 0 feeds the prediction back as it is (no blend).
     """
 
     q: int = 3
@@ -156,6 +163,7 @@ class AttractorParams:
     search: str = "tracking"
     reseed_every: int = 0
     solver: str = "normal"
+    blend_time: float = 1.0
 
     def lag_samples(self, Ts: float) -> int:
         """Delay in samples, round(tau / Ts) refused unless exact (see module docstring)."""
@@ -174,6 +182,7 @@ class AttractorParams:
             reseed_every=self.reseed_every or max(50, self.library_size // 100),
             prior=1.0 if self.shrink_to == "persistence" else 0.0,
             gate2=(self.gate ** 2) * q,
+            blend_alpha=-math.expm1(-Ts / self.blend_time) if self.blend_time > 0 else 0.0,
         )
 
     def validate(self, Ts: float) -> "AttractorParams":
@@ -196,6 +205,7 @@ class AttractorParams:
             raise ParameterError("min_library", self.min_library, f"<= library_size = {lib}")
         _nonneg("ridge", self.ridge)
         _nonneg("gate", self.gate)
+        _nonneg("blend_time", self.blend_time)
         for name, allowed in (("expansion", ("centroid", "nearest")),
                               ("shrink_to", ("persistence", "zero")),
                               ("search", ("tracking", "exact")),
@@ -208,11 +218,12 @@ class AttractorParams:
 
 def literal_attractor_params(base: AttractorParams | None = None) -> AttractorParams:
     """The literal form of eq. 4: expansion about the nearest neighbour, ridge toward zero,
-    switched on after 50 points (or N, if larger), no distance gate. N is kept as given
+    switched on after 50 points (or N, if larger), no distance gate, the prediction fed back as
+    it is (no evidence blend, ``blend_time = 0``). N is kept as given
     (METHOD_NOTES measured the literal form with N = 8; the harness's mode sets that)."""
     base = base or AttractorParams()
     return replace(base, expansion="nearest", shrink_to="zero",
-                   min_library=max(50, int(base.N)), gate=0.0)
+                   min_library=max(50, int(base.N)), gate=0.0, blend_time=0.0)
 
 
 @dataclass(frozen=True)

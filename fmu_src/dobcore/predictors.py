@@ -17,6 +17,10 @@ Kinds (the FMU parameter ``predictor``):
 ``attractor``   eq. 4 on the reconstructed attractor (see :class:`AttractorPredictor`; two
                 steps ahead: a second local fit, of d(j+2), on the same neighbours).
 ``attractor_literal``  eq. 4 as printed: about the nearest neighbour, ridge toward zero.
+
+The controller does not feed the attractor prediction back as it is: :class:`EvidenceBlend`
+moves the fed-back value between the DOB estimate and the prediction by how well the
+prediction has done (``attractor``; ``attractor_literal`` is fed back as printed).
 """
 from __future__ import annotations
 
@@ -33,6 +37,7 @@ __all__ = [
     "EstimatePredictor",
     "LinearPredictor",
     "AttractorPredictor",
+    "EvidenceBlend",
     "make_predictor",
     "predict_series",
 ]
@@ -327,6 +332,73 @@ class AttractorPredictor:
             A = np.vstack([A, s * np.eye(q)])
             y = np.concatenate([y, s * prior])
         return np.linalg.lstsq(A, y, rcond=None)[0].tolist()
+
+
+class EvidenceBlend:
+    """The fed-back value between the DOB estimate d(k) and a prediction p(k), by the evidence.
+
+    The predicted increment r(k) = p(k) - d(k) is applied as its two-sample mean
+    s(k) = (r(k) + r(k-1)) / 2 (zero gain at the Nyquist frequency: the observer loop, which
+    has its least margin there when g Ts >= 1, sees the estimate's own gain 1 at that
+    frequency whatever the predictor does), times a weight w(k) in [0, 1]:
+    ``d_fb(k) = d(k) + w(k) s(k)``. The weight is the least-squares coefficient of the realised
+    increment on the applied one, over exponentially weighted past samples:
+    at sample k, with e = d(k) - d(k-1), ``C += alpha (e s(k-1) - C)``,
+    ``V += alpha (s(k-1)^2 - V)``, ``w = clip(C / V, 0, 1)`` (0 while V = 0); ``alpha =
+    1 - exp(-Ts / blend_time)``. Over the averaging time, the blend's squared one-step error
+    against the next estimate is that of the estimate less C^2 / V: never larger (in the
+    average the weight was fitted on), and the prediction's when it is exact (w = 1). A
+    prediction that does no better than persistence gets w near 0, and the estimate is fed
+    back. With :meth:`feed2` (``output_delay = 1``) the two-step prediction's increment is
+    applied the same way with the same weight.
+
+    Parameters
+    ----------
+    alpha : float
+        Per-sample weight of the averages, in (0, 1] (:attr:`AttractorNumbers.blend_alpha`).
+    """
+
+    def __init__(self, alpha: float):
+        self.alpha = float(alpha)
+        self.reset()
+
+    def reset(self) -> None:
+        """Back to no evidence: weight 0, the estimate fed back."""
+        self.C = self.V = self.w = 0.0
+        self._d_prev = self._s_prev = self._r_prev = self._r2_prev = 0.0
+        self._started = False
+
+    def _weigh(self, v: float) -> None:
+        if self._started:
+            a = self.alpha
+            e = v - self._d_prev
+            s = self._s_prev
+            self.C += a * (e * s - self.C)
+            self.V += a * (s * s - self.V)
+            w = self.C / self.V if self.V > 0.0 else 0.0
+            self.w = 1.0 if w > 1.0 else (w if w > 0.0 else 0.0)
+        self._started = True
+        self._d_prev = v
+
+    def feed(self, value: float, prediction: float) -> float:
+        """The fed-back value for estimate d(k) = ``value`` and prediction p(k)."""
+        v = float(value)
+        self._weigh(v)
+        r = prediction - v
+        s = 0.5 * (r + self._r_prev)
+        self._r_prev = r
+        self._s_prev = s
+        return v + self.w * s
+
+    def feed2(self, value: float, p1: float, p2: float) -> tuple[float, float]:
+        """:meth:`feed` for the one-step prediction ``p1`` and the same for the two-step one
+        ``p2`` (its own two-sample mean, the same weight)."""
+        d1 = self.feed(value, p1)
+        v = float(value)
+        r2 = p2 - v
+        s2 = 0.5 * (r2 + self._r2_prev)
+        self._r2_prev = r2
+        return d1, v + self.w * s2
 
 
 def _solve_shifted(S, q, lam, prior, col=None):

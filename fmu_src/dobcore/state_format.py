@@ -9,7 +9,7 @@ Layout (little-endian; offsets in bytes)::
 
     header (72 bytes)
       0   8   magic              b"ADOBSTAT"
-      8   2   format version     FORMAT_VERSION (1)
+      8   2   format version     FORMAT_VERSION (2; 1 before the evidence blend, refused)
      10   1   phase              1 instantiated, 2 initialisation mode, 3 step complete, 4 terminated
      11   1   flags              bit 0: a controller (kernel image) is present
      12   4   reserved           0
@@ -44,7 +44,9 @@ __all__ = ["MAGIC", "FORMAT_VERSION", "HEADER_SIZE", "PHASES", "StateFormatError
            "encode", "decode", "check", "LAYOUT"]
 
 MAGIC = b"ADOBSTAT"
-FORMAT_VERSION = 1
+#: 2 since the attractor's evidence blend (fmu parameter blend_time, its state in the kernel image);
+#: a version-1 blob is refused with a message naming both versions
+FORMAT_VERSION = 2
 _HEADER = struct.Struct("<8sHBBIQ16s32s")
 HEADER_SIZE = _HEADER.size  # 72
 #: phase codes of the header (the slave's life-cycle phase when the state was taken)

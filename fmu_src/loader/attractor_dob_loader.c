@@ -1601,7 +1601,8 @@ fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate s, fmi2Byte bytes
     return fmi2OK;
 }
 
-/* dobcore.state_format's header: magic "ADOBSTAT", version (u16 LE) 1, payload length (u64 LE at 16) */
+/* dobcore.state_format's header: magic "ADOBSTAT", version (u16 LE) ADOB_BLOB_VERSION, payload length (u64 LE at 16) */
+#define ADOB_BLOB_VERSION 2 /* dobcore.state_format.FORMAT_VERSION (2: the evidence blend; 1 is refused) */
 static int adob_blob_envelope(adob_inst *w, const fmi2Byte bytes[], size_t size) {
     if (size < 72 || memcmp(bytes, "ADOBSTAT", 8) != 0) {
         adob_errorf(w, "fmi2DeSerializeFMUstate: %zu bytes are not a serialized AttractorDOB state (no ADOBSTAT "
@@ -1611,9 +1612,10 @@ static int adob_blob_envelope(adob_inst *w, const fmi2Byte bytes[], size_t size)
     unsigned version = (unsigned char)bytes[8] | ((unsigned)(unsigned char)bytes[9] << 8);
     unsigned long long len = 0;
     for (int i = 7; i >= 0; --i) len = (len << 8) | (unsigned char)bytes[16 + i];
-    if (version != 1 || len != size - 72) {
+    if (version != ADOB_BLOB_VERSION || len != size - 72) {
         adob_errorf(w, "fmi2DeSerializeFMUstate: state format version %u with a payload of %llu bytes in a blob of "
-                    "%zu bytes: this FMU reads version 1 with the payload filling the blob", version, len, size);
+                    "%zu bytes: this FMU reads version %d with the payload filling the blob", version, len, size,
+                    ADOB_BLOB_VERSION);
         return -1;
     }
     return 0;
