@@ -10,7 +10,7 @@ import pytest
 
 pytest.importorskip("distributed")
 
-from harness.cmd_run import _reference_runner  # noqa: E402
+from harness.engines import make_engine  # noqa: E402
 from harness.metrics import METRIC_KEYS, compute_metrics  # noqa: E402
 from harness.scenarios import load_scenario  # noqa: E402
 from harness.sweep import SweepError, expand, load_spec, make_client, run_sweep  # noqa: E402
@@ -47,12 +47,11 @@ def _spec(tmp_path, text, name="spec.toml"):
 
 
 def _alone(row):
-    """The same point run alone: the runner + compute_metrics, in this process."""
-    from dobcore.fmu_variables import params_from_values
+    """The same point run alone: the reference engine + compute_metrics, in this process."""
     sc = load_scenario("paper", json.loads(row["assignments"]) + [f'scenario.modes=["{row["mode"]}"]'])
-    (_, _, ctrl, plant), = list(sc.runs())
-    res = _reference_runner(sc)(ctrl, plant)
-    p = params_from_values(ctrl)
+    spec, = list(sc.runs())
+    res = make_engine("reference").run(spec)
+    p = res.spec.params()
     return compute_metrics(res.data, metrics_from=sc.metrics_from, t_end=sc.t_end,
                            ref_freq=p.ref_freq1, tau_max=p.tau_max1, error=res.error)
 

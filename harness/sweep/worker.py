@@ -72,58 +72,32 @@ def _scenario(task: Task):
 
 
 def _one_run(scenario):
-    """The only run ``(mode, controller values, plant values)`` of a point's scenario."""
+    """The only run (a :class:`harness.runspec.RunSpec`) of a point's scenario."""
     runs = list(scenario.runs())
     if len(runs) != 1:
         raise SweepError(f"a sweep point must be one run, its scenario gives {len(runs)} "
                          f"(variants: {len(scenario.variants)}, modes: {len(scenario.modes)})")
-    _, mode, ctrl, plant = runs[0]
-    return mode, ctrl, plant
+    return runs[0]
 
 
-def _runner(task: Task, scenario):
-    """``run(ctrl, plant) -> LoopResult`` on the task's engine: the one place the worker
-    chooses an engine (the harness engine: one session per worker, FMUs extracted once)."""
-    if task.engine == "reference":
-        from ..cmd_run import _reference_runner
-        return _reference_runner(scenario)
-    from ..cmd_build import DIST
-    from ..disturbances import loop_inputs
-    from ..master import shared_session
-    session = shared_session(task.dist or str(DIST))
-    inputs = loop_inputs(scenario)  # measurement noise, external disturbance (None: none)
-
-    def run(ctrl, plant):
-        return session.run(ctrl, plant, t_end=scenario.t_end, master=scenario.master,
-                           comm_divisor=scenario.comm_divisor, x0=scenario.x0,
-                           solver_step=scenario.solver_step, **inputs)
-    return run
-
-
-def _simulate(task: Task, scenario, ctrl, plant):
-    """Run one point; return ``(LoopResult, controller values run)`` (an ``auto`` mode runs
-    its warm-up and selection first, on the same engine: harness.auto_embedding)."""
-    from .. import auto_embedding
-    if auto_embedding.is_auto(ctrl):
-        warm = _runner(task, auto_embedding.warmup_scenario(scenario))
-        res, ctrl, _ = auto_embedding.run_auto(_runner(task, scenario), warm, scenario, ctrl, plant)
-        return res, ctrl
-    return _runner(task, scenario)(ctrl, plant), ctrl
+def _simulate(task: Task, spec):
+    """Run one point on its engine: the one call site (an ``auto`` mode runs its warm-up and
+    selection first, on the same engine; the result's ``spec`` is what ran). The harness
+    engine keeps one session per worker process: the FMUs are extracted once."""
+    from ..engines import make_engine
+    return make_engine(task.engine, task.dist).run(spec)
 
 
 def _score(task: Task, row: dict) -> None:
     """Run ``task`` and fill ``row`` with its metrics, status and co-simulation time."""
-    from dobcore.fmu_variables import params_from_values
-
     from ..metrics import compute_metrics
-    scenario = _scenario(task)
-    row["window_from"], row["window_to"] = float(scenario.metrics_from), float(scenario.t_end)
-    _, ctrl, plant = _one_run(scenario)
+    spec = _one_run(_scenario(task))
+    row["window_from"], row["window_to"] = float(spec.metrics_from), float(spec.t_end)
     t_cosim = time.perf_counter()
-    res, ctrl = _simulate(task, scenario, ctrl, plant)
+    res = _simulate(task, spec)
     row["cosim_time"] = time.perf_counter() - t_cosim
-    p = params_from_values(ctrl)
-    m = compute_metrics(res.data, metrics_from=scenario.metrics_from, t_end=scenario.t_end,
+    p = res.spec.params()
+    m = compute_metrics(res.data, metrics_from=spec.metrics_from, t_end=spec.t_end,
                         ref_freq=p.ref_freq1, tau_max=p.tau_max1, error=res.error)
     row.update(m)
     if res.error or m["diverged"]:
