@@ -458,16 +458,11 @@ def run_ssp_libcosim(ssp_path, t_end: float, step: float | None = None) -> dict:
     record. Real variables come from a time-series observer; Boolean ones
     (``predictor_ready``) from a last-value observer read at each sample's step (the
     time-series observer has no Booleans)."""
-    from libcosimpy.CosimEnums import CosimVariableType
-    from libcosimpy.CosimExecution import CosimExecution
-    from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
     from libcosimpy.CosimObserver import CosimObserver
 
     ssp_path = Path(ssp_path)
     step = ssp_step(ssp_path) if step is None else step
-    params = ssp_parameters(ssp_path)
-    starts = _fmu_starts(ssp_path)
-    get = _sample_controller_params(params, starts)
+    get = _sample_controller_params(ssp_parameters(ssp_path), _fmu_starts(ssp_path))
     Ts = get("Ts")
     M = _divisor(Ts, step)
     n = int(round(t_end / Ts))
@@ -475,72 +470,93 @@ def run_ssp_libcosim(ssp_path, t_end: float, step: float | None = None) -> dict:
     step_ns = int(round(step * 1e9))
     if abs(step_ns * 1e-9 - step) > 1e-12 * max(1.0, step):
         raise EngineError(f"step {step!r} s is not a whole number of nanoseconds (libcosim's clock)")
-    log_output_level(CosimLogLevel.ERROR)
-    try:
-        ex = CosimExecution.from_ssp_file(str(ssp_path), step_size=step_ns)
-    except AssertionError as exc:  # libcosimpy reports a failed load by assert
-        raise EngineError(f"libcosim could not load {ssp_path}: {exc}") from None
+    ex = _libcosim_execution(ssp_path, step_ns)
     obs = CosimObserver.create_time_series(buffer_size=n_steps + 16)
     ex.add_observer(obs)
-    index = {}
-    want = {PLANT.name: [n for n, t in RECORDED[PLANT.name] if t == "Real"],
-            CONTROLLER.name: [n for n, t in RECORDED[CONTROLLER.name] if t == "Real"]}
-    booleans = {}  # (comp, name) -> (slave index, value reference)
-    bool_rows = {}  # (comp, name) -> value of each row, 0.0 / 1.0
-    for comp, names in want.items():
-        si = ex.slave_index_from_instance_name(comp)
-        refs = {v.name.decode(): v.reference for v in ex.slave_variables(si)}
-        for name in names:
-            if not obs.start_time_series(si, refs[name], CosimVariableType.REAL):
-                raise EngineError(f"libcosim: cannot observe {comp}.{name}")
-            index[(comp, name)] = (si, refs[name])
-        for name, typ in RECORDED[comp]:
-            if typ == "Boolean":
-                booleans[(comp, name)] = (si, refs[name])
-    if booleans:
-        # row k holds the controller's outputs of its step from t_kM, i.e. the values at
-        # step k*M + 1 (as the Real series below): step there, read, and go on
-        last = CosimObserver.create_last_value()
-        ex.add_observer(last)
-        bool_rows = {key: np.zeros(n) for key in booleans}
-        done = 0
-        for k in range(n):
-            if not ex.step(k * M + 1 - done):
-                raise _libcosim_error(ex, "the simulation failed")
-            done = k * M + 1
-            for key, (si, vr) in booleans.items():
-                bool_rows[key][k] = float(bool(last.last_boolean_values(si, [vr])[0]))
-        if done < n_steps and not ex.step(n_steps - done):
-            raise _libcosim_error(ex, "the simulation failed")
-    elif not ex.simulate_until(n_steps * step_ns):
-        raise _libcosim_error(ex, "the simulation failed")
+    index, booleans = _libcosim_observe(ex, obs)
+    bool_rows = _libcosim_run(ex, booleans, n, M, step_ns)
     done = ex.status().current_time // step_ns
     if done < n_steps:
         raise EngineError(f"libcosim stopped after {done} of {n_steps} steps")
-
-    def series(comp, name):
-        si, vr = index[(comp, name)]
-        _, s0, v0 = obs.time_series_real_samples(si, vr, 0, 2)  # step 0 (the reader drops one)
-        _, steps, vals = obs.time_series_real_samples(si, vr, 1, n_steps)
-        if list(s0[:1]) != [0] or len(vals) != n_steps or steps[0] != 1:
-            raise EngineError(f"libcosim: {comp}.{name}: unexpected samples "
-                              f"(step 0: {s0}, {len(vals)} of {n_steps} from step 1)")
-        return np.asarray(list(v0[:1]) + list(vals))  # index i: value at t_i, i = 0..N
-
-    state = {n: series(PLANT.name, n) for n in _STATE}
-    c_all = {n: series(CONTROLLER.name, n) for n in want[CONTROLLER.name]}
+    state = {nm: _libcosim_series(obs, index, PLANT.name, nm, n_steps) for nm in _STATE}
+    c_all = {nm: _libcosim_series(obs, index, CONTROLLER.name, nm, n_steps)
+             for (comp, nm) in index if comp == CONTROLLER.name}
     # value at t_(i+1) = controller output after its step from t_i; the plant received, over
     # [t_i, t_i+1), the controller output transferred at t_i
-    ctrl = {n: v[1:] for n, v in c_all.items()}
-    applied = {}
-    for c in CONNECTIONS:
-        if c.end_element == PLANT.name:
-            applied[c.end_connector] = c_all[c.start_connector][:-1]
+    ctrl = {nm: v[1:] for nm, v in c_all.items()}
+    applied = {c.end_connector: c_all[c.start_connector][:-1] for c in CONNECTIONS
+               if c.end_element == PLANT.name}
     Jn = [(get(f"Jn{i}"), get(f"Jn{i}_cos")) for i in (1, 2)]
     record = _record_from_grid(state, ctrl, applied, Ts=Ts, M=M, Jn=Jn)
     for (_, name), rows in bool_rows.items():
         record[name] = rows
     return {c: record[c] for c in COLUMNS if c in record}
+
+
+def _libcosim_execution(ssp_path: Path, step_ns: int):
+    """A libcosim execution of the SSP at a fixed step of ``step_ns`` ns (errors logged only)."""
+    from libcosimpy.CosimExecution import CosimExecution
+    from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
+    log_output_level(CosimLogLevel.ERROR)
+    try:
+        return CosimExecution.from_ssp_file(str(ssp_path), step_size=step_ns)
+    except AssertionError as exc:  # libcosimpy reports a failed load by assert
+        raise EngineError(f"libcosim could not load {ssp_path}: {exc}") from None
+
+
+def _libcosim_observe(ex, obs) -> tuple[dict, dict]:
+    """Start the time series of every recorded Real variable; return ``{(component, name):
+    (slave index, value reference)}`` of those and of the recorded Booleans."""
+    from libcosimpy.CosimEnums import CosimVariableType
+    index, booleans = {}, {}
+    for comp in (PLANT.name, CONTROLLER.name):
+        si = ex.slave_index_from_instance_name(comp)
+        refs = {v.name.decode(): v.reference for v in ex.slave_variables(si)}
+        for name, typ in RECORDED[comp]:
+            if typ == "Boolean":
+                booleans[(comp, name)] = (si, refs[name])
+            elif typ == "Real":
+                if not obs.start_time_series(si, refs[name], CosimVariableType.REAL):
+                    raise EngineError(f"libcosim: cannot observe {comp}.{name}")
+                index[(comp, name)] = (si, refs[name])
+    return index, booleans
+
+
+def _libcosim_run(ex, booleans: dict, n: int, M: int, step_ns: int) -> dict:
+    """Step the execution through n samples of M steps; return each Boolean's value per row
+    (0.0 / 1.0), read after the step at which the record samples it: row k holds the
+    controller's outputs of its step from t_kM, i.e. the values at step k M + 1 (as the Real
+    series)."""
+    from libcosimpy.CosimObserver import CosimObserver
+    if not booleans:
+        if not ex.simulate_until(n * M * step_ns):
+            raise _libcosim_error(ex, "the simulation failed")
+        return {}
+    last = CosimObserver.create_last_value()
+    ex.add_observer(last)
+    rows = {key: np.zeros(n) for key in booleans}
+    done = 0
+    for k in range(n):
+        if not ex.step(k * M + 1 - done):
+            raise _libcosim_error(ex, "the simulation failed")
+        done = k * M + 1
+        for key, (si, vr) in booleans.items():
+            rows[key][k] = float(bool(last.last_boolean_values(si, [vr])[0]))
+    if done < n * M and not ex.step(n * M - done):
+        raise _libcosim_error(ex, "the simulation failed")
+    return rows
+
+
+def _libcosim_series(obs, index: dict, comp: str, name: str, n_steps: int) -> np.ndarray:
+    """The value of ``comp.name`` at t_i, i = 0..n_steps (step 0 read apart: the sample reader
+    drops one sample per zero step number)."""
+    si, vr = index[(comp, name)]
+    _, s0, v0 = obs.time_series_real_samples(si, vr, 0, 2)
+    _, steps, vals = obs.time_series_real_samples(si, vr, 1, n_steps)
+    if list(s0[:1]) != [0] or len(vals) != n_steps or steps[0] != 1:
+        raise EngineError(f"libcosim: {comp}.{name}: unexpected samples "
+                          f"(step 0: {s0}, {len(vals)} of {n_steps} from step 1)")
+    return np.asarray(list(v0[:1]) + list(vals))
 
 
 def scenario_runner(engine: str, scenario, dist):

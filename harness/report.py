@@ -220,40 +220,44 @@ def _group_result(keys, metrics, params, window, short: bool = False) -> tuple[s
     else:
         text = (f"`{_mode(win)}` tracks best, with a theta1 RMS error of {v:.3g} mrad over "
                 f"{window[0]:g}..{window[1]:g} s")
-    parts = []
-    for ref, what in ((est, "the DOB estimate alone"), (none, "no compensation")):
-        if ref is None or ref == win:
-            continue
-        if ref in ok and ok[ref] < TIE * ok[win]:
-            found["tie"] = found.get("tie") or ref == est
-            parts.append(f"a tie with `{_mode(ref)}` ({ok[ref] * 1e3:.3g}, "
-                         f"{_apart(ok[win], ok[ref])})" if short else
-                         f"about the same as {what} (`{_mode(ref)}`, {ok[ref] * 1e3:.3g} mrad, "
-                         f"{_apart(ok[win], ok[ref])})")
-        elif ref in ok:
-            parts.append(f"{_x(ok[win], ok[ref])} below `{_mode(ref)}` ({ok[ref] * 1e3:.3g})"
-                         if short else
-                         f"{_x(ok[win], ok[ref])} smaller than {what} (`{_mode(ref)}`, "
-                         f"{ok[ref] * 1e3:.3g} mrad)")
-        else:
-            parts.append(f"`{_mode(ref)}` diverged" if short else
-                         f"{what} (`{_mode(ref)}`) diverged")
+    parts = [_against(ok, win, ref, what, short, found)
+             for ref, what in ((est, "the DOB estimate alone"), (none, "no compensation"))
+             if ref is not None and ref != win]
     if _kind(params, win) in ("estimate", "none"):
-        preds = {k: e for k, e in ok.items() if _kind(params, k) in _PREDICTING}
-        if preds:
-            b = min(preds, key=preds.get)
-            if preds[b] < TIE * ok[win]:
-                found["tie"] = True
-                parts.append(f"the best predictor, `{_mode(b)}`, ties with it ({preds[b] * 1e3:.3g} "
-                             f"mrad, {_apart(ok[win], preds[b])})")
-            else:
-                parts.append(f"the best predictor, `{_mode(b)}`, {preds[b] * 1e3:.3g} mrad, is "
-                             f"{_x(ok[win], preds[b])} worse")
+        parts += _best_predictor(ok, win, params, found)
     if parts:
         text += ", " + " and ".join(parts)
     elif est is None and none is None and not short:
         text += " (neither the DOB estimate alone nor no compensation was run to compare with)"
     return text, found
+
+
+def _against(ok: dict, win: str, ref: str, what: str, short: bool, found: dict) -> str:
+    """How the winner compares with ``ref`` (the DOB estimate alone or no compensation)."""
+    if ref not in ok:
+        return f"`{_mode(ref)}` diverged" if short else f"{what} (`{_mode(ref)}`) diverged"
+    e = ok[ref] * 1e3
+    if ok[ref] < TIE * ok[win]:
+        found["tie"] = found.get("tie") or ref == found["estimate"]
+        return (f"a tie with `{_mode(ref)}` ({e:.3g}, {_apart(ok[win], ok[ref])})" if short else
+                f"about the same as {what} (`{_mode(ref)}`, {e:.3g} mrad, "
+                f"{_apart(ok[win], ok[ref])})")
+    return (f"{_x(ok[win], ok[ref])} below `{_mode(ref)}` ({e:.3g})" if short else
+            f"{_x(ok[win], ok[ref])} smaller than {what} (`{_mode(ref)}`, {e:.3g} mrad)")
+
+
+def _best_predictor(ok: dict, win: str, params, found: dict) -> list[str]:
+    """When no predictor won: how the best predicting run compares (a tie or how much worse)."""
+    preds = {k: e for k, e in ok.items() if _kind(params, k) in _PREDICTING}
+    if not preds:
+        return []
+    b = min(preds, key=preds.get)
+    if preds[b] < TIE * ok[win]:
+        found["tie"] = True
+        return [f"the best predictor, `{_mode(b)}`, ties with it ({preds[b] * 1e3:.3g} "
+                f"mrad, {_apart(ok[win], preds[b])})"]
+    return [f"the best predictor, `{_mode(b)}`, {preds[b] * 1e3:.3g} mrad, is "
+            f"{_x(ok[win], preds[b])} worse"]
 
 
 def _why(win, found, metrics, params) -> str:
@@ -325,33 +329,35 @@ def _caveat_texts(items: list[dict], per_variant: bool, n_groups: int = 1) -> li
         by_mode.setdefault(it["mode"], []).append(it)
     out = []
     for mode, its in by_mode.items():
-        said = []
         sat = [i for i in its if i["sat"] is not None]
-        if sat:
-            lims = sorted({i["lim"] for i in sat if i["lim"] is not None})
-            lim = f" ±{'/'.join(f'{v:g}' for v in lims)} N m" if lims else ""
-            if per_variant:
-                where = ", ".join(f"{i['label']} {_pct(i['sat'])}" if _finite(i["sat"])
-                                  else i["label"] for i in sat)
-                said.append(f"reached the torque limit{lim} ({where} of the samples)")
-            else:
-                f = sat[0]["sat"]
-                said.append(f"reached the torque limit{lim} in {_pct(f)} of the window's "
-                            f"samples" if _finite(f) else f"reached the torque limit{lim}")
         ch = [i for i in its if i["chatter"] is not None]
-        if ch:
-            vals = [i["chatter"] for i in ch]
-            v = f"{vals[0]:.3g}" if len(vals) == 1 else f"{min(vals):.3g}..{max(vals):.3g}"
-            where = ("" if not per_variant else " in every variant" if len(ch) == n_groups
-                     else f" in {', '.join(i['label'] for i in ch)}")
-            refs = [i["ref"] for i in ch if _finite(i["ref"])]
-            ref = ""
-            if refs and not per_variant:
-                ref = f", against {refs[0]:.2g} for `{ch[0]['est']}`"
-            alt = "; 2 is a torque that changes sign every sample" if max(vals) > 1 else ""
-            said.append(f"chatters{where} (torque chatter {v}{ref}{alt})")
+        said = ([_saturation_text(sat, per_variant)] if sat else []) + \
+            ([_chatter_text(ch, per_variant, n_groups)] if ch else [])
         out.append(f"`{mode}` " + " and ".join(said))
     return out
+
+
+def _saturation_text(sat: list[dict], per_variant: bool) -> str:
+    lims = sorted({i["lim"] for i in sat if i["lim"] is not None})
+    lim = f" ±{'/'.join(f'{v:g}' for v in lims)} N m" if lims else ""
+    if per_variant:
+        where = ", ".join(f"{i['label']} {_pct(i['sat'])}" if _finite(i["sat"])
+                          else i["label"] for i in sat)
+        return f"reached the torque limit{lim} ({where} of the samples)"
+    f = sat[0]["sat"]
+    return (f"reached the torque limit{lim} in {_pct(f)} of the window's samples" if _finite(f)
+            else f"reached the torque limit{lim}")
+
+
+def _chatter_text(ch: list[dict], per_variant: bool, n_groups: int) -> str:
+    vals = [i["chatter"] for i in ch]
+    v = f"{vals[0]:.3g}" if len(vals) == 1 else f"{min(vals):.3g}..{max(vals):.3g}"
+    where = ("" if not per_variant else " in every variant" if len(ch) == n_groups
+             else f" in {', '.join(i['label'] for i in ch)}")
+    refs = [i["ref"] for i in ch if _finite(i["ref"])]
+    ref = f", against {refs[0]:.2g} for `{ch[0]['est']}`" if refs and not per_variant else ""
+    alt = "; 2 is a torque that changes sign every sample" if max(vals) > 1 else ""
+    return f"chatters{where} (torque chatter {v}{ref}{alt})"
 
 
 def _master_caveat(master: dict | None, params) -> str | None:
@@ -789,42 +795,47 @@ def write_outputs(out: Path, scenario, records: dict, metrics: dict, errors: dic
         for key, data in records.items():
             write_csv(data, out / csv_names[key])
 
-    groups: dict[str, dict] = {}
-    for key in records:
-        groups.setdefault(_label(key), {})[key] = records[key]
-    planned = []   # (label, stem, caption, path, meta)
-    jobs = []
-    for label, recs in groups.items():
-        for stem, job, caption, meta in _figure_jobs(out, label, recs, metrics, specs, window):
-            planned.append((label, stem, caption, job[1][-1], meta))
-            jobs.append(job)
-    results = render_figures(jobs, write_csvs)
-
+    planned = _plan_figures(out, records, metrics, specs, window)
+    results = render_figures([job for _, _, _, job, _ in planned], write_csvs)
     sentences = summary(scenario, metrics, errors, records, params, master)
-    title = f"Scenario `{scenario.name}`"
-    d = Document(title)
+    d = Document(f"Scenario `{scenario.name}`")
     d.para(" ".join(sentences))
     d.para(f"Engine: `{engine}`; {_master_text(master, scenario)}; {scenario.t_end:g} s per run, "
            f"metrics over {scenario.metrics_from:g}..{scenario.t_end:g} s. Paper: {PAPER}.")
     if notes:
         d.heading("Notes")
         d.items([_one_line(n, 400) for n in notes])
+    _metrics_section(d, metrics, errors, timings, window)
+    d.heading("Figures")
+    figures = _figures_section(d, planned, results)
+    d.heading("Settings")
+    d.code(json.dumps(_jsonable(scenario.settings()), indent=2), "json")
+    doc["files"] = ["metrics.json", "report.md", "report.html"] + list(csv_names.values()) + \
+        [f["file"] for f in figures]
+    doc["figures"] = figures
+    doc["summary"] = " ".join(sentences)
+    (out / "metrics.json").write_text(json.dumps(_jsonable(doc), indent=2) + "\n")
+    (out / "report.md").write_text(d.markdown())
+    (out / "report.html").write_text(d.html())
+    return doc
+
+
+def _plan_figures(out: Path, records: dict, metrics: dict, specs: dict, window) -> list:
+    """``(label, stem, caption, job, meta)`` of every figure, variant by variant."""
+    groups: dict[str, dict] = {}
+    for key in records:
+        groups.setdefault(_label(key), {})[key] = records[key]
+    return [(label, stem, caption, job, meta) for label, recs in groups.items()
+            for stem, job, caption, meta in _figure_jobs(out, label, recs, metrics, specs, window)]
+
+
+def _metrics_section(d: Document, metrics: dict, errors: dict, timings: dict, window) -> None:
+    """The metrics table, their definitions, the ``auto`` choices and the errors."""
     d.heading("Metrics")
     header = ["run", "theta1 RMS err (mrad)", "theta1 max err (mrad)", "NRMSE vs true d",
               "NRMSE vs next estimate", "theta2 irregularity (rad)", "theta2 revolutions",
               "torque chatter", "saturated", "diverged", "wall time (s)"]
-    rows = []
-    for key, m in metrics.items():
-        sat = _fmt(m.get("saturated"))
-        if m.get("saturated") and _finite(m.get("saturation_fraction")):
-            sat = f"yes ({_pct(m['saturation_fraction'])})"
-        wt = timings.get(key)
-        rows.append([key, _fmt(m.get("theta1_rms_error"), 1e3), _fmt(m.get("theta1_max_error"), 1e3),
-                     _fmt(m.get("prediction_nrmse_true")), _fmt(m.get("prediction_nrmse_estimate")),
-                     _fmt(m.get("theta2_irregularity")), _fmt(m.get("theta2_revolutions")),
-                     _fmt(m.get("torque_chatter")), sat, _fmt(bool(m.get("diverged"))),
-                     f"{wt:.2f}" if _finite(wt) else "-"])
-    d.table(header, rows)
+    d.table(header, [_metrics_row(key, m, timings.get(key)) for key, m in metrics.items()])
     d.heading("Definitions")
     d.para(f"Every metric is computed over the metrics window {window[0]:g} <= t <= {window[1]:g} s "
            f"(`harness/metrics.py`); d_fb1 is the value fed back, d_est1 the DOB estimate, "
@@ -838,30 +849,33 @@ def write_outputs(out: Path, scenario, records: dict, metrics: dict, errors: dic
     if errors:
         d.heading("Errors")
         d.items([f"`{k}`: {_one_line(v, 1000)}" for k, v in errors.items()])
-    d.heading("Figures")
-    files = ["metrics.json", "report.md", "report.html"] + list(csv_names.values())
+
+
+def _metrics_row(key: str, m: dict, wall) -> list:
+    sat = _fmt(m.get("saturated"))
+    if m.get("saturated") and _finite(m.get("saturation_fraction")):
+        sat = f"yes ({_pct(m['saturation_fraction'])})"
+    return [key, _fmt(m.get("theta1_rms_error"), 1e3), _fmt(m.get("theta1_max_error"), 1e3),
+            _fmt(m.get("prediction_nrmse_true")), _fmt(m.get("prediction_nrmse_estimate")),
+            _fmt(m.get("theta2_irregularity")), _fmt(m.get("theta2_revolutions")),
+            _fmt(m.get("torque_chatter")), sat, _fmt(bool(m.get("diverged"))),
+            f"{wall:.2f}" if _finite(wall) else "-"]
+
+
+def _figures_section(d: Document, planned: list, results: list) -> list:
+    """The figures that were drawn, numbered, under a heading per variant, and a list of
+    those that could not be; return metrics.json's ``figures`` entries."""
     failed, figures = [], []
-    n = 0
     last_label = None
-    for (label, stem, caption, path, meta), res in zip(planned, results):
+    for (label, stem, caption, job, meta), res in zip(planned, results):
         if label and label != last_label:
             d.heading(f"Variant `{label}`", 3)
             last_label = label
         if isinstance(res, (str, type(None))) or not Path(res).is_file():
-            failed.append(f"`{Path(path).name}` could not be drawn: {res}")
+            failed.append(f"`{Path(job[1][-1]).name}` could not be drawn: {res}")
             continue
-        n += 1
-        d.figure(Path(res), caption, n)
-        files.append(Path(res).name)
+        d.figure(Path(res), caption, len(figures) + 1)
         figures.append({"file": Path(res).name, "variant": label, "figure": stem, **meta})
     if failed:
         d.items(failed)
-    d.heading("Settings")
-    d.code(json.dumps(_jsonable(scenario.settings()), indent=2), "json")
-    doc["files"] = files
-    doc["figures"] = figures
-    doc["summary"] = " ".join(sentences)
-    (out / "metrics.json").write_text(json.dumps(_jsonable(doc), indent=2) + "\n")
-    (out / "report.md").write_text(d.markdown())
-    (out / "report.html").write_text(d.html())
-    return doc
+    return figures
