@@ -30,8 +30,27 @@ def _whole(option: str, value, low: int = 1) -> str | None:
     return None
 
 
+def _check_size(spec, limit: bool, max_points: int) -> None:
+    """Say when --max-points limits the sweep; refuse a spec over the default limit."""
+    from .sweep import SweepError, count_runs
+    n_points, n_runs = count_runs(spec)
+    if n_runs <= max_points:
+        return
+    if not limit:
+        raise SweepError(f"the spec gives {n_points} points x {len(spec.modes)} modes = "
+                         f"{n_runs} runs, more than the {max_points} a sweep runs unless "
+                         f"told: give --max-points {n_runs} to run them all, or a smaller "
+                         f"--max-points to run the first ones")
+    keep = max_points // len(spec.modes)
+    if keep >= 1:
+        print(f"note: the spec gives {n_points} points x {len(spec.modes)} modes = "
+              f"{n_runs} runs; --max-points {max_points} limits this sweep to the first "
+              f"{keep} points ({keep * len(spec.modes)} runs). Run it again with "
+              f"--resume and a larger --max-points for the rest.", file=sys.stderr)
+
+
 def _run(args) -> int:
-    from .sweep import DEFAULT_MAX_POINTS, SweepError, count_runs, load_spec, run_sweep
+    from .sweep import DEFAULT_MAX_POINTS, SweepError, load_spec, run_sweep
     from .cmd_run import UsageError, check_out_dir
     for problem in (_whole("--workers", args.workers), _whole("--max-points", args.max_points),
                     _whole("--batch", args.batch)):
@@ -42,26 +61,21 @@ def _run(args) -> int:
     max_points = args.max_points if limit else DEFAULT_MAX_POINTS
     try:
         check_out_dir(args.out)
-        spec = load_spec(args.spec)
-        n_points, n_runs = count_runs(spec)
-        if limit and n_runs > max_points:
-            keep = max_points // len(spec.modes)
-            if keep >= 1:
-                print(f"note: the spec gives {n_points} points x {len(spec.modes)} modes = "
-                      f"{n_runs} runs; --max-points {max_points} limits this sweep to the first "
-                      f"{keep} points ({keep * len(spec.modes)} runs). Run it again with "
-                      f"--resume and a larger --max-points for the rest.", file=sys.stderr)
-        elif not limit and n_runs > max_points:
-            raise SweepError(f"the spec gives {n_points} points x {len(spec.modes)} modes = "
-                             f"{n_runs} runs, more than the {max_points} a sweep runs unless "
-                             f"told: give --max-points {n_runs} to run them all, or a smaller "
-                             f"--max-points to run the first ones")
+        _check_size(load_spec(args.spec), limit, max_points)
         s = run_sweep(args.spec, args.out, scheduler=args.scheduler, workers=args.workers,
                       resume=args.resume, max_points=max_points, limit=limit,
                       dist=args.dist, batch=args.batch)
     except (SweepError, ScenarioError, UsageError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
+    _print_summary(s)
+    if args.strict and s.get("not_ok_all", {}).get("count"):
+        return 1
+    return 0
+
+
+def _print_summary(s: dict) -> None:
+    """The rows line (with the scored window) on stdout; notes and the not-ok line on stderr."""
     print(f"{s['rows']} rows in {s['out']}/results.parquet ({s['new']} new, {s['skipped']} "
           f"skipped, {s['failed_new']} not ok); {s['rate']:.2f} rows/s; {_window_words(s)}")
     for note in s.get("notes", ()):
@@ -71,9 +85,6 @@ def _run(args) -> int:
         if line:   # the new rows when some failed; else the kept ones, on --resume
             print(line, file=sys.stderr)
             break
-    if args.strict and s.get("not_ok_all", {}).get("count"):
-        return 1
-    return 0
 
 
 def _window_words(s: dict) -> str:

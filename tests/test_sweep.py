@@ -331,7 +331,9 @@ def test_cli_sweep_every_point_not_ok_prints_a_summary(tmp_path, client, capsys,
                                          '"plant.omega1_0" = [5000.0, 6000.0]'))
     out = tmp_path / "out"
     assert main(["sweep", str(spec), "--out", str(out)]) == 0
-    err = capsys.readouterr().err
+    cap = capsys.readouterr()
+    assert "metrics over 3..6 s of each run" in cap.out     # the window it scored
+    err = cap.err
     line, = [ln for ln in err.splitlines() if ln.startswith("warning:")]
     assert "4 of 4 new rows not ok" in line and "diverged 4" in line and "bounds" in line
     assert main(["sweep", str(spec), "--out", str(out), "--resume", "--strict"]) == 1
