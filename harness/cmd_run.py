@@ -254,6 +254,22 @@ def shadowed_sets(scenario, sets) -> tuple[list[str], list[str]]:
     return errors, notes
 
 
+def _choose_controller(args, notes: list[str]) -> None:
+    """``--controller native``: the engines get a dist folder whose controller is AttractorDOB-native.fmu
+    (:func:`harness.build_native.native_dist`); the reference engine has no FMU to swap."""
+    if args.controller == "python":
+        return
+    if args.engine == "reference":
+        raise UsageError("--controller native needs an FMU engine (harness, fmpy-ssp or libcosim); the reference "
+                         "engine runs no FMU")
+    from .build_native import FMU_NAME, native_dist
+    try:
+        args.dist = str(native_dist(Path(args.dist)))
+    except FileNotFoundError as exc:
+        raise UsageError(str(exc)) from None
+    notes.append(f"controller: {FMU_NAME} (native C, no Python)")
+
+
 def _say(line: str) -> None:
     print(f"note: {line}", file=sys.stderr)
 
@@ -263,6 +279,7 @@ def _run(args) -> int:
     notes: list[str] = []
     try:
         check_out_dir(Path(args.out))
+        _choose_controller(args, notes)
         engine = _resolve_engine(args, notes)
         sets = list(args.set or [])
         if args.master:
@@ -313,5 +330,8 @@ def register(sub) -> None:
                    help=f"default: {DEFAULT_ENGINE}, or reference (with a note) when --dist holds "
                         f"no FMUs; an engine given explicitly never falls back")
     p.add_argument("--dist", default=str(DIST), help="folder with the FMUs (default: %(default)s)")
+    p.add_argument("--controller", choices=("python", "native"), default="python",
+                   help="the controller FMU: AttractorDOB.fmu (python, default) or AttractorDOB-native.fmu "
+                        "(native: C, no Python; the same results bit for bit)")
     p.add_argument("--strict", action="store_true", help="exit 1 when a run failed or diverged")
     p.set_defaults(func=_run)
