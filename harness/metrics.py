@@ -24,6 +24,14 @@ torque_rms, torque_peak
 torque_chatter
     RMS of the first difference of tau1 over RMS of tau1 (no unit): about 0.1 for the smooth
     torque of the paper's settings, 2 for a torque that changes sign every sample.
+torque_step_rms
+    Chatter in N m: RMS of the sample-to-sample change of the torque, tau1(k+1) - tau1(k), over
+    the window. A sampled sine of amplitude A and frequency f gives sqrt(2) A sin(pi f Ts); a
+    torque that alternates +-A every sample, 2 A.
+torque_variation_rate
+    Chatter in N m/s: total variation of tau1 per second, sum |tau1(k+1) - tau1(k)| / (number
+    of differences x Ts). A sampled sine of amplitude A and frequency f gives (over many periods
+    at an incommensurate phase) 4 A sin(pi f Ts) / (pi Ts), which tends to 4 A f as Ts -> 0.
 saturation_fraction, saturated
     Fraction of samples with |tau1| at the torque limit (within 1e-9); saturated = > 0.
 diverged
@@ -42,6 +50,8 @@ learning_from, steady_from
 theta1_rms_error_learning, theta1_max_error_learning, torque_chatter_learning
     theta1_rms_error, theta1_max_error (rad) and torque_chatter (no unit) over the learning
     window: the predictor's library is still filling there.
+torque_step_rms_learning, torque_variation_rate_learning
+    torque_step_rms (N m) and torque_variation_rate (N m/s) over the learning window.
 predictor_ready_from
     First sample time (s) with predictor_ready = 1 (NaN: never).
 predictor_helps_from, predictor_baseline
@@ -58,13 +68,14 @@ import re
 
 import numpy as np
 
-__all__ = ["compute_metrics", "METRIC_KEYS", "metric_definitions", "window_metrics", "WINDOW_KEYS",
+__all__ = ["compute_metrics", "chatter", "METRIC_KEYS", "metric_definitions", "window_metrics", "WINDOW_KEYS",
            "running_rms", "helps_from"]
 
 METRIC_KEYS = ("theta1_rms_error", "theta1_max_error", "prediction_nrmse_true",
                "prediction_nrmse_estimate", "theta2_rms", "theta2_max", "theta2_revolutions",
                "theta2_irregularity", "torque_rms", "torque_peak", "torque_chatter",
-               "saturation_fraction", "saturated", "diverged", "samples")
+               "saturation_fraction", "saturated", "diverged", "samples", "torque_step_rms",
+               "torque_variation_rate")
 
 
 def metric_definitions() -> dict[str, str]:
@@ -95,6 +106,17 @@ def metric_definitions() -> dict[str, str]:
 
 def _rms(x) -> float:
     return float(np.sqrt(np.mean(np.square(x)))) if len(x) else math.nan
+
+
+def chatter(u, Ts: float) -> tuple[float, float]:
+    """The chatter figures of a sampled torque ``u`` (N m, every ``Ts`` s): (RMS of its first
+    difference in N m, its total variation per second in N m/s); NaN for fewer than 2 samples
+    or a Ts that is not a positive number."""
+    u = np.asarray(u, dtype=float)
+    if u.size < 2 or not (Ts > 0):
+        return math.nan, math.nan
+    du = np.diff(u)
+    return _rms(du), float(np.mean(np.abs(du)) / Ts)
 
 
 def compute_metrics(data: dict, *, metrics_from: float, t_end: float, ref_freq: float,
@@ -135,6 +157,7 @@ def compute_metrics(data: dict, *, metrics_from: float, t_end: float, ref_freq: 
     out["torque_rms"] = _rms(u)
     out["torque_peak"] = float(np.max(np.abs(u)))
     out["torque_chatter"] = _rms(np.diff(u)) / out["torque_rms"] if out["torque_rms"] > 0 else math.nan
+    out["torque_step_rms"], out["torque_variation_rate"] = chatter(u, Ts)
     sat = np.abs(u) >= tau_max * (1 - 1e-9)
     out["saturation_fraction"] = float(np.mean(sat))
     out["saturated"] = bool(sat.any())
@@ -145,7 +168,8 @@ def compute_metrics(data: dict, *, metrics_from: float, t_end: float, ref_freq: 
 #: keys :func:`window_metrics` adds (see the module docstring)
 WINDOW_KEYS = ("learning_from", "steady_from", "theta1_rms_error_learning",
                "theta1_max_error_learning", "torque_chatter_learning", "predictor_ready_from",
-               "predictor_helps_from", "predictor_baseline")
+               "predictor_helps_from", "predictor_baseline", "torque_step_rms_learning",
+               "torque_variation_rate_learning")
 #: the baseline a predictor is compared with: the DOB's own estimate, one sample late
 BASELINE_MODE = "estimate"
 
@@ -208,6 +232,8 @@ def window_metrics(records: dict, controls: dict, *, metrics_from: float) -> dic
             row["theta1_max_error_learning"] = float(np.max(np.abs(e[m])))
             ur = _rms(u[m])
             row["torque_chatter_learning"] = _rms(np.diff(u[m])) / ur if ur > 0 else math.nan
+            row["torque_step_rms_learning"], row["torque_variation_rate_learning"] = \
+                chatter(u[m], p.Ts)
         ready = np.flatnonzero(np.asarray(data["predictor_ready"], dtype=float) == 1.0)
         if ready.size:
             row["predictor_ready_from"] = float(t[ready[0]])
