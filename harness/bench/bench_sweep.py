@@ -2,6 +2,7 @@
 efficiency, and the per-point overhead beyond the co-simulation itself.
 
     python -m harness.bench.bench_sweep [--dist DIR] [--points 24] [--repeats 3] [--t-end 20]
+                                        [--timeout S]
 
 Each point is the paper scenario's attractor mode at ``--t-end`` s simulated (a different DOB
 cutoff per point, so no two are the same task), co-simulated from the FMUs (harness engine).
@@ -21,6 +22,10 @@ so its imports and FMU extraction are not counted).
   the marginal cost of a point, (wall(P) - wall(P/scale)) / (P - P/scale), separates from the
   fixed cost of a sweep (tables opened and written, tasks submitted and collected); the
   per-point overhead is that marginal cost x workers / (alone time per point) - 1;
+- ``--timeout S`` gives every point a wall-clock limit (``sweep.timeout``): each worker then runs
+  its points in a child process (:mod:`harness.sweep.timeout`), and the overheads include
+  handing each point and its row through a pipe (the CPU column then misses the children's
+  CPU time: read the wall and the same-run columns);
 - in the same run: wall time x workers / (the sum of the rows' ``cosim_time``, the time each
   point spent inside the co-simulation on its worker) - 1. It compares the sweep with its own
   co-simulations, so the machine's drift between separate runs (identical co-simulations took
@@ -41,10 +46,11 @@ from harness.scenarios import load_scenario
 from harness.sweep import make_client, run_sweep
 
 
-def _spec_text(points: int, t_end: float, first: float = 60.0) -> str:
+def _spec_text(points: int, t_end: float, first: float = 60.0, timeout: float | None = None) -> str:
     cutoffs = ", ".join(f"{first + 2.0 * i:.1f}" for i in range(points))
+    limit = f"timeout = {timeout}\n" if timeout else ""
     return (f'[sweep]\nbase = "paper"\nmodes = ["attractor"]\nengine = "harness"\n'
-            f"t_end = {t_end}\nmetrics_from = {t_end / 2}\n"
+            f"window = [{t_end / 2}, {t_end}]\n{limit}"
             f'[grid]\n"controller.dob_cutoff" = [{cutoffs}]\n')
 
 
@@ -92,6 +98,8 @@ def main(argv=None) -> int:
                     help="also sweep points / scale points, for the marginal cost of a point")
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--t-end", type=float, default=20.0)
+    ap.add_argument("--timeout", type=float, default=None,
+                    help="a per-point limit in s (sweep.timeout): points run in a child process")
     ap.add_argument("--alone", action="store_true",
                     help="only time the points in this process and print the seconds (used by the "
                          "benchmark itself, in a process of its own)")
@@ -109,17 +117,17 @@ def main(argv=None) -> int:
         from harness.cmd_build import build_all
         build_all(dist, quiet=True)
     spec = root / "spec.toml"
-    spec.write_text(_spec_text(args.points, args.t_end))
+    spec.write_text(_spec_text(args.points, args.t_end, timeout=args.timeout))
     small_n = max(1, args.points // args.scale)
     small = root / "small.toml"
-    small.write_text(_spec_text(small_n, args.t_end))
+    small.write_text(_spec_text(small_n, args.t_end, timeout=args.timeout))
     clients, warm = {}, {}
     try:
         for workers in (1, 2):
             clients[workers] = make_client(workers=workers)
             t0 = time.perf_counter()
             w = root / f"warm{workers}.toml"
-            w.write_text(_spec_text(2 * workers, 1.0, first=20.0))
+            w.write_text(_spec_text(2 * workers, 1.0, first=20.0, timeout=args.timeout))
             run_sweep(w, root / f"warm{workers}", client=clients[workers], progress=False,
                       plots=False, dist=dist)
             warm[workers] = time.perf_counter() - t0
@@ -155,8 +163,9 @@ def main(argv=None) -> int:
             cluster.close()
 
     med = statistics.median
+    limit = f"; sweep.timeout = {args.timeout:g} s (points in a child process)" if args.timeout else ""
     print(f"paper scenario, mode attractor, {args.t_end:g} s simulated per point, {args.points} "
-          f"points, {args.repeats} repeats (machine: 2 cores); medians over the repeats")
+          f"points, {args.repeats} repeats (machine: 2 cores); medians over the repeats{limit}")
     walls = [a[0] for a in alone]
     print(f"points alone (a process of their own, no Dask): {med(walls):.2f} s "
           f"({med(walls) / args.points * 1e3:.0f} ms a point; repeats "
