@@ -74,6 +74,7 @@
 #include <math.h>
 #include <pthread.h>
 #include <stdarg.h>
+#include <stddef.h>
 #include <stdint.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -247,6 +248,40 @@ static void adob_parse_var(adob_cfg *cfg, const char *val) {
     if ((int)vr + 1 > cfg->n_vars) cfg->n_vars = (int)vr + 1;
 }
 
+/* the cfg's single-valued text keys and where they go */
+static const struct {
+    const char *key;
+    size_t offset, size;
+} adob_cfg_texts[] = {
+    {"python_executable", offsetof(adob_cfg, python_executable), sizeof(((adob_cfg *)0)->python_executable)},
+    {"libpython", offsetof(adob_cfg, libpython), sizeof(((adob_cfg *)0)->libpython)},
+    {"python_version", offsetof(adob_cfg, python_version), sizeof(((adob_cfg *)0)->python_version)},
+    {"exchange_module", offsetof(adob_cfg, exchange_module), sizeof(((adob_cfg *)0)->exchange_module)},
+    {"state_module", offsetof(adob_cfg, state_module), sizeof(((adob_cfg *)0)->state_module)},
+    {"slave_module", offsetof(adob_cfg, slave_module), sizeof(((adob_cfg *)0)->slave_module)},
+    {"guid", offsetof(adob_cfg, guid), sizeof(((adob_cfg *)0)->guid)},
+};
+
+/* one "key=value" line of the cfg; unknown keys are ignored */
+static void adob_cfg_line(adob_cfg *cfg, const char *key, const char *val) {
+    for (size_t i = 0; i < sizeof adob_cfg_texts / sizeof adob_cfg_texts[0]; ++i)
+        if (strcmp(key, adob_cfg_texts[i].key) == 0) {
+            adob_strlcpy((char *)cfg + adob_cfg_texts[i].offset, val, adob_cfg_texts[i].size);
+            return;
+        }
+    if (strcmp(key, "site") == 0 && cfg->n_site < ADOB_MAX_LIST) {
+        adob_strlcpy(cfg->site[cfg->n_site++], val, PATH_MAX);
+    } else if (strcmp(key, "require") == 0 && cfg->n_require < ADOB_MAX_LIST) {
+        adob_strlcpy(cfg->require[cfg->n_require++], val, 128);
+    } else if (strcmp(key, "var") == 0) {
+        adob_parse_var(cfg, val);
+    } else if (strcmp(key, "error_status_vr") == 0) {
+        char *end = NULL;
+        long v = strtol(val, &end, 10);
+        cfg->error_status_vr = (end != val && *end == '\0' && v >= 0 && v <= 0xFFFFFFFFL) ? v : -1;
+    }
+}
+
 /* resources/attractor_dob_python.cfg: key=value lines, '#' comments; site and require may repeat. */
 static void adob_read_cfg(const char *self, adob_cfg *cfg) {
     memset(cfg, 0, sizeof *cfg);
@@ -263,26 +298,10 @@ static void adob_read_cfg(const char *self, adob_cfg *cfg) {
     char line[PATH_MAX + 64];
     while (fgets(line, sizeof line, f) != NULL) {
         adob_trim(line);
-        if (line[0] == '#' || line[0] == '\0') continue;
         char *eq = strchr(line, '=');
-        if (eq == NULL) continue;
+        if (line[0] == '#' || eq == NULL) continue;
         *eq = '\0';
-        const char *key = line, *val = eq + 1;
-        if (strcmp(key, "python_executable") == 0) adob_strlcpy(cfg->python_executable, val, PATH_MAX);
-        else if (strcmp(key, "libpython") == 0) adob_strlcpy(cfg->libpython, val, PATH_MAX);
-        else if (strcmp(key, "python_version") == 0) adob_strlcpy(cfg->python_version, val, 32);
-        else if (strcmp(key, "site") == 0 && cfg->n_site < ADOB_MAX_LIST) adob_strlcpy(cfg->site[cfg->n_site++], val, PATH_MAX);
-        else if (strcmp(key, "require") == 0 && cfg->n_require < ADOB_MAX_LIST) adob_strlcpy(cfg->require[cfg->n_require++], val, 128);
-        else if (strcmp(key, "exchange_module") == 0) adob_strlcpy(cfg->exchange_module, val, sizeof cfg->exchange_module);
-        else if (strcmp(key, "state_module") == 0) adob_strlcpy(cfg->state_module, val, sizeof cfg->state_module);
-        else if (strcmp(key, "slave_module") == 0) adob_strlcpy(cfg->slave_module, val, sizeof cfg->slave_module);
-        else if (strcmp(key, "guid") == 0) adob_strlcpy(cfg->guid, val, sizeof cfg->guid);
-        else if (strcmp(key, "var") == 0) adob_parse_var(cfg, val);
-        else if (strcmp(key, "error_status_vr") == 0) {
-            char *end = NULL;
-            long v = strtol(val, &end, 10);
-            cfg->error_status_vr = (end != val && *end == '\0' && v >= 0 && v <= 0xFFFFFFFFL) ? v : -1;
-        }
+        adob_cfg_line(cfg, line, eq + 1);
     }
     fclose(f);
 }
@@ -543,6 +562,153 @@ static int adob_load_real(const char *self, char *err, size_t n) {
     return 0;
 }
 
+/* 1. Python already runs in the host process: bootstrap in it. 0 on success, else fills err. */
+static int adob_use_host_python(char *err, size_t n) {
+    char e[ADOB_MSG] = "";
+    if (adob_resolve_python(RTLD_DEFAULT, e, sizeof e) != 0) {
+        snprintf(err, n, "attractor-dob loader: the host runs Python but %s.", e);
+        g_failure_is_final = 1;
+        return -1;
+    }
+    int gil = py.GILState_Ensure();
+    int rc = adob_bootstrap(e, sizeof e);
+    py.GILState_Release(gil);
+    if (rc != 0) {
+        snprintf(err, n, "attractor-dob loader: using the Python of the host process: %s.", e);
+        g_failure_is_final = 1;
+        return -1;
+    }
+    char info[ADOB_MSG];
+    snprintf(info, sizeof info, "using the host process's Python (%s)", g_info);
+    const char *env_exe = getenv(ADOB_ENV_PYTHON);
+    if (env_exe != NULL && env_exe[0] != '\0')
+        adob_appendf(info, sizeof info,
+                     "; " ADOB_ENV_PYTHON "=%s is ignored: this process already runs Python, and a process has one "
+                     "interpreter, which every Python FMU in it shares",
+                     env_exe);
+    adob_strlcpy(g_info, info, sizeof g_info);
+    return 0;
+}
+
+/* where the Python to start is, and how it was found (for the messages) */
+typedef struct {
+    char exe[PATH_MAX], lib[PATH_MAX], exe_src[PATH_MAX + 64], lib_src[PATH_MAX + 64];
+} adob_python_choice;
+
+/* the interpreter: from ADOB_ENV_PYTHON (an interpreter or an environment folder), else the recorded one;
+ * returns 1 when it came from the environment variable */
+static int adob_choose_exe(adob_python_choice *c) {
+    const char *env_exe = getenv(ADOB_ENV_PYTHON);
+    if (env_exe == NULL || env_exe[0] == '\0') {
+        adob_strlcpy(c->exe, g_cfg.python_executable, sizeof c->exe);
+        snprintf(c->exe_src, sizeof c->exe_src, "recorded at build time in %s%s", g_cfg.path,
+                 g_cfg.found ? "" : ", which is missing");
+        return 0;
+    }
+    adob_strlcpy(c->exe, env_exe, sizeof c->exe);
+    snprintf(c->exe_src, sizeof c->exe_src, "from " ADOB_ENV_PYTHON);
+    if (adob_is_dir(c->exe)) {
+        static const char *names[] = {"bin/python3", "bin/python", NULL};
+        for (int i = 0; names[i]; ++i) {
+            char cand[PATH_MAX + 16];
+            snprintf(cand, sizeof cand, "%s/%s", env_exe, names[i]);
+            if (adob_is_file(cand)) { adob_strlcpy(c->exe, cand, sizeof c->exe); break; }
+        }
+    }
+    return 1;
+}
+
+/* libpython: from ADOB_ENV_LIBPYTHON, else the recorded one (recorded interpreter), else derived from the
+ * interpreter's installation */
+static void adob_choose_lib(adob_python_choice *c, int exe_from_env) {
+    const char *env_lib = getenv(ADOB_ENV_LIBPYTHON);
+    if (env_lib != NULL && env_lib[0] != '\0') {
+        adob_strlcpy(c->lib, env_lib, sizeof c->lib);
+        snprintf(c->lib_src, sizeof c->lib_src, "from " ADOB_ENV_LIBPYTHON);
+    } else if (!exe_from_env) {
+        adob_strlcpy(c->lib, g_cfg.libpython, sizeof c->lib);
+        snprintf(c->lib_src, sizeof c->lib_src, "recorded at build time");
+    } else if (adob_derive_libpython(c->exe, c->lib, sizeof c->lib) == 0) {
+        snprintf(c->lib_src, sizeof c->lib_src, "found from the interpreter's installation");
+    } else {
+        snprintf(c->lib_src, sizeof c->lib_src, "searched as libpython3*.so* in the interpreter's <prefix>/lib");
+    }
+}
+
+/* load the chosen libpython and resolve the functions the loader calls; 0 on success, else fills err */
+static int adob_load_python(const adob_python_choice *c, char *err, size_t n) {
+    if (!adob_is_file(c->exe) || !adob_is_file(c->lib)) {
+        snprintf(err, n,
+                 "attractor-dob loader: no usable Python found. Looked for the interpreter '%s' (%s): %s; "
+                 "and libpython '%s' (%s): %s.",
+                 c->exe[0] ? c->exe : "<none>", c->exe_src, adob_is_file(c->exe) ? "found" : "NOT FOUND",
+                 c->lib[0] ? c->lib : "<none>", c->lib_src, adob_is_file(c->lib) ? "found" : "NOT FOUND");
+        adob_hint(err, n);
+        return -1;
+    }
+    g_libpython = dlopen(c->lib, RTLD_NOW | RTLD_GLOBAL);
+    if (g_libpython == NULL) {
+        snprintf(err, n, "attractor-dob loader: cannot load libpython '%s' (%s): %s.", c->lib, c->lib_src, dlerror());
+        adob_hint(err, n);
+        return -1;
+    }
+    char e[ADOB_MSG] = "";
+    if (adob_resolve_python(g_libpython, e, sizeof e) != 0) {
+        snprintf(err, n, "attractor-dob loader: '%s' is not a usable libpython: %s.", c->lib, e);
+        adob_hint(err, n);
+        return -1;
+    }
+    return 0;
+}
+
+/* start the loaded libpython (or use it, when the host had loaded it privately and started it) and bootstrap */
+static int adob_start_loaded_python(const adob_python_choice *c, char *err, size_t n) {
+    char e[ADOB_MSG] = "";
+    if (py.IsInitialized()) {
+        int gil = py.GILState_Ensure();
+        int rc = adob_bootstrap(e, sizeof e);
+        py.GILState_Release(gil);
+        if (rc != 0) {
+            snprintf(err, n, "attractor-dob loader: using the Python already started in this process: %s.", e);
+            g_failure_is_final = 1;
+            return -1;
+        }
+        return 0;
+    }
+    if (adob_start_python(c->exe, e, sizeof e) != 0) {
+        snprintf(err, n, "attractor-dob loader: interpreter '%s' (%s), libpython '%s' (%s): %s.", c->exe,
+                 c->exe_src, c->lib, c->lib_src, e);
+        adob_hint(err, n);
+        g_failure_is_final = 1; /* a failed initialisation cannot be retried safely */
+        return -1;
+    }
+    /* we hold the GIL as the interpreter's main thread */
+    int rc = adob_bootstrap(e, sizeof e);
+    py.Eval_SaveThread(); /* release the GIL for good: pythonfmu uses PyGILState_Ensure/Release */
+    if (rc != 0) {
+        snprintf(err, n, "attractor-dob loader: Python started from '%s' (%s) but %s.", c->exe, c->exe_src, e);
+        adob_hint(err, n);
+        g_failure_is_final = 1;
+        return -1;
+    }
+    return 0;
+}
+
+/* 2. find the recorded or the configured Python, load it, start it. 0 on success, else fills err. */
+static int adob_use_own_python(char *err, size_t n) {
+    static adob_python_choice c; /* static: called under g_lock; keep host stacks small */
+    memset(&c, 0, sizeof c);
+    adob_choose_lib(&c, adob_choose_exe(&c));
+    if (adob_load_python(&c, err, n) != 0 || adob_start_loaded_python(&c, err, n) != 0) return -1;
+    char info[ADOB_MSG];
+    snprintf(info, sizeof info, "started %s (interpreter %s, %s; libpython %s, %s)", g_info, c.exe, c.exe_src, c.lib,
+             c.lib_src);
+    if (g_init_note[0] != '\0')
+        adob_appendf(info, sizeof info, "; not exported by this Python, so not set: %s", g_init_note);
+    adob_strlcpy(g_info, info, sizeof g_info);
+    return 0;
+}
+
 /* Make Python and pythonfmu's library ready. Called with g_lock held. */
 static int adob_prepare(char *err, size_t n) {
     char self[PATH_MAX];
@@ -552,122 +718,9 @@ static int adob_prepare(char *err, size_t n) {
         return -1;
     }
     adob_read_cfg(self, &g_cfg);
-
-    /* 1. Python already running in the host process? */
     void *isinit = dlsym(RTLD_DEFAULT, "Py_IsInitialized");
-    if (isinit != NULL && ((int (*)(void))isinit)()) {
-        char e[ADOB_MSG] = "";
-        if (adob_resolve_python(RTLD_DEFAULT, e, sizeof e) != 0) {
-            snprintf(err, n, "attractor-dob loader: the host runs Python but %s.", e);
-            g_failure_is_final = 1;
-            return -1;
-        }
-        int gil = py.GILState_Ensure();
-        int rc = adob_bootstrap(e, sizeof e);
-        py.GILState_Release(gil);
-        if (rc != 0) {
-            snprintf(err, n, "attractor-dob loader: using the Python of the host process: %s.", e);
-            g_failure_is_final = 1;
-            return -1;
-        }
-        char info[ADOB_MSG];
-        snprintf(info, sizeof info, "using the host process's Python (%s)", g_info);
-        const char *env_exe = getenv(ADOB_ENV_PYTHON);
-        if (env_exe != NULL && env_exe[0] != '\0')
-            adob_appendf(info, sizeof info,
-                         "; " ADOB_ENV_PYTHON "=%s is ignored: this process already runs Python, and a process has one "
-                         "interpreter, which every Python FMU in it shares",
-                         env_exe);
-        adob_strlcpy(g_info, info, sizeof g_info);
-    } else {
-        /* 2. find the recorded or the configured Python */
-        char exe[PATH_MAX] = "", lib[PATH_MAX] = "", exe_src[PATH_MAX + 64], lib_src[PATH_MAX + 64];
-        const char *env_exe = getenv(ADOB_ENV_PYTHON), *env_lib = getenv(ADOB_ENV_LIBPYTHON);
-        int exe_from_env = env_exe != NULL && env_exe[0] != '\0';
-        if (exe_from_env) {
-            adob_strlcpy(exe, env_exe, sizeof exe);
-            snprintf(exe_src, sizeof exe_src, "from " ADOB_ENV_PYTHON);
-            if (adob_is_dir(exe)) {
-                static const char *names[] = {"bin/python3", "bin/python", NULL};
-                for (int i = 0; names[i]; ++i) {
-                    char c[PATH_MAX + 16];
-                    snprintf(c, sizeof c, "%s/%s", env_exe, names[i]);
-                    if (adob_is_file(c)) { adob_strlcpy(exe, c, sizeof exe); break; }
-                }
-            }
-        } else {
-            adob_strlcpy(exe, g_cfg.python_executable, sizeof exe);
-            snprintf(exe_src, sizeof exe_src, "recorded at build time in %s%s", g_cfg.path,
-                     g_cfg.found ? "" : ", which is missing");
-        }
-        if (env_lib != NULL && env_lib[0] != '\0') {
-            adob_strlcpy(lib, env_lib, sizeof lib);
-            snprintf(lib_src, sizeof lib_src, "from " ADOB_ENV_LIBPYTHON);
-        } else if (!exe_from_env) {
-            adob_strlcpy(lib, g_cfg.libpython, sizeof lib);
-            snprintf(lib_src, sizeof lib_src, "recorded at build time");
-        } else if (adob_derive_libpython(exe, lib, sizeof lib) == 0) {
-            snprintf(lib_src, sizeof lib_src, "found from the interpreter's installation");
-        } else {
-            snprintf(lib_src, sizeof lib_src, "searched as libpython3*.so* in the interpreter's <prefix>/lib");
-        }
-        if (!adob_is_file(exe) || !adob_is_file(lib)) {
-            snprintf(err, n,
-                     "attractor-dob loader: no usable Python found. Looked for the interpreter '%s' (%s): %s; "
-                     "and libpython '%s' (%s): %s.",
-                     exe[0] ? exe : "<none>", exe_src, adob_is_file(exe) ? "found" : "NOT FOUND",
-                     lib[0] ? lib : "<none>", lib_src, adob_is_file(lib) ? "found" : "NOT FOUND");
-            adob_hint(err, n);
-            return -1;
-        }
-        g_libpython = dlopen(lib, RTLD_NOW | RTLD_GLOBAL);
-        if (g_libpython == NULL) {
-            snprintf(err, n, "attractor-dob loader: cannot load libpython '%s' (%s): %s.", lib, lib_src, dlerror());
-            adob_hint(err, n);
-            return -1;
-        }
-        char e[ADOB_MSG] = "";
-        if (adob_resolve_python(g_libpython, e, sizeof e) != 0) {
-            snprintf(err, n, "attractor-dob loader: '%s' is not a usable libpython: %s.", lib, e);
-            adob_hint(err, n);
-            return -1;
-        }
-        if (py.IsInitialized()) {
-            /* the host had loaded this libpython privately and started it: use it */
-            int gil = py.GILState_Ensure();
-            int rc = adob_bootstrap(e, sizeof e);
-            py.GILState_Release(gil);
-            if (rc != 0) {
-                snprintf(err, n, "attractor-dob loader: using the Python already started in this process: %s.", e);
-                g_failure_is_final = 1;
-                return -1;
-            }
-        } else {
-            if (adob_start_python(exe, e, sizeof e) != 0) {
-                snprintf(err, n, "attractor-dob loader: interpreter '%s' (%s), libpython '%s' (%s): %s.", exe,
-                         exe_src, lib, lib_src, e);
-                adob_hint(err, n);
-                g_failure_is_final = 1; /* a failed initialisation cannot be retried safely */
-                return -1;
-            }
-            /* we hold the GIL as the interpreter's main thread */
-            int rc = adob_bootstrap(e, sizeof e);
-            py.Eval_SaveThread(); /* release the GIL for good: pythonfmu uses PyGILState_Ensure/Release */
-            if (rc != 0) {
-                snprintf(err, n, "attractor-dob loader: Python started from '%s' (%s) but %s.", exe, exe_src, e);
-                adob_hint(err, n);
-                g_failure_is_final = 1;
-                return -1;
-            }
-        }
-        char info[ADOB_MSG];
-        snprintf(info, sizeof info, "started %s (interpreter %s, %s; libpython %s, %s)", g_info, exe, exe_src, lib,
-                 lib_src);
-        if (g_init_note[0] != '\0')
-            adob_appendf(info, sizeof info, "; not exported by this Python, so not set: %s", g_init_note);
-        adob_strlcpy(g_info, info, sizeof g_info);
-    }
-
+    int host_runs_python = isinit != NULL && ((int (*)(void))isinit)();
+    if ((host_runs_python ? adob_use_host_python(err, n) : adob_use_own_python(err, n)) != 0) return -1;
     /* 3. pythonfmu's implementation */
     char e[ADOB_MSG] = "";
     if (adob_load_real(self, e, sizeof e) != 0) {
@@ -816,6 +869,7 @@ typedef struct {
     uint32_t vr, slot, kind, writable;
 } adob_ex_entry;
 
+/* shape: a flat list of independent checks of one entry, each with its own message */
 static int adob_check_entry(const adob_ex_entry *e, uint32_t n_values, const short *real_slot,
                             const short *bool_slot, char *why, size_t n) {
     if (e->vr >= ADOB_EX_VRS || (g_cfg.n_vars > 0 && (int)e->vr >= g_cfg.n_vars)) {
@@ -843,7 +897,9 @@ static int adob_check_entry(const adob_ex_entry *e, uint32_t n_values, const sho
     return 0;
 }
 
-static int adob_check_exchange(adob_real *r, uintptr_t base, uint64_t n_doubles, char *why, size_t n) {
+/* the block's trailer and header: where the header is and that it describes this layout; 0 with *off, *h set */
+static int adob_check_block_head(uintptr_t base, uint64_t n_doubles, uint64_t *off_out, adob_ex_head *h_out,
+                                 char *why, size_t n) {
     const size_t trailer = 16;
     if (base == 0 || base % sizeof(double) != 0 || n_doubles < 4 || n_doubles > 65536) {
         snprintf(why, n, "block at %#lx of %llu float64 is not a block", (unsigned long)base,
@@ -871,6 +927,16 @@ static int adob_check_exchange(adob_real *r, uintptr_t base, uint64_t n_doubles,
                  ADOB_EX_VERSION);
         return -1;
     }
+    *off_out = off;
+    *h_out = h;
+    return 0;
+}
+
+static int adob_check_exchange(adob_real *r, uintptr_t base, uint64_t n_doubles, char *why, size_t n) {
+    uint64_t off;
+    adob_ex_head h;
+    if (adob_check_block_head(base, n_doubles, &off, &h, why, n) != 0) return -1;
+    const unsigned char *p = (const unsigned char *)base;
     short real_slot[ADOB_EX_VRS], bool_slot[ADOB_EX_VRS];
     unsigned char writable[ADOB_EX_VRS];
     for (int i = 0; i < ADOB_EX_VRS; ++i) real_slot[i] = bool_slot[i] = -1;
@@ -1181,6 +1247,7 @@ static void adob_stderr(const char *name, const char *msg) {
 }
 
 /* fmi2Instantiate's arguments; 0 when usable, else logs (tmp: a handle with the host's logger) */
+/* shape: a flat list of independent argument checks, each with its own message */
 static int adob_check_instantiate(adob_inst *tmp, fmi2String name, fmi2Type type, fmi2String guid,
                                   fmi2String location, const fmi2CallbackFunctions *functions, char *path,
                                   size_t n) {
@@ -1261,6 +1328,32 @@ static adob_real *adob_acquire(adob_inst *w, const char *path, fmi2String guid, 
     return r;
 }
 
+/* the host's instance around a (new or pooled) pythonfmu component; NULL after logging why */
+static adob_inst *adob_new_inst(const adob_inst *tmp, fmi2String instanceName, const char *path, fmi2String guid,
+                                fmi2Boolean visible) {
+    adob_inst *w = calloc(1, sizeof *w);
+    char *name = w ? strdup(instanceName) : NULL;
+    if (w == NULL || name == NULL) {
+        free(w);
+        adob_errorf((adob_inst *)tmp, "fmi2Instantiate: out of memory");
+        return NULL;
+    }
+    *w = *tmp;
+    w->name = name;
+    w->magic = ADOB_INST_MAGIC;
+    w->mode = S_INSTANTIATED;
+    pthread_mutex_lock(&g_lock);
+    w->r = adob_acquire(w, path, guid, visible);
+    pthread_mutex_unlock(&g_lock);
+    if (w->r == NULL) {
+        w->magic = 0;
+        free(w->name);
+        free(w);
+        return NULL;
+    }
+    return w;
+}
+
 fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2String fmuGUID,
                               fmi2String fmuResourceLocation, const fmi2CallbackFunctions *functions,
                               fmi2Boolean visible, fmi2Boolean loggingOn) {
@@ -1287,27 +1380,7 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
         return NULL;
     }
     if (loggingOn) adob_emit(&tmp, fmi2OK, "logAll", g_info);
-    adob_inst *w = calloc(1, sizeof *w);
-    char *name = w ? strdup(instanceName) : NULL;
-    if (w == NULL || name == NULL) {
-        free(w);
-        adob_errorf(&tmp, "fmi2Instantiate: out of memory");
-        return NULL;
-    }
-    *w = tmp;
-    w->name = name;
-    w->magic = ADOB_INST_MAGIC;
-    w->mode = S_INSTANTIATED;
-    pthread_mutex_lock(&g_lock);
-    w->r = adob_acquire(w, path, fmuGUID, visible);
-    pthread_mutex_unlock(&g_lock);
-    if (w->r == NULL) {
-        w->magic = 0;
-        free(w->name);
-        free(w);
-        return NULL;
-    }
-    return w;
+    return adob_new_inst(&tmp, instanceName, path, fmuGUID, visible);
 }
 
 /* A freed component is reset (a new, empty slave) and pooled; one whose Python side failed is dropped without
