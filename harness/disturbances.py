@@ -142,33 +142,50 @@ def read_csv(path) -> DisturbanceSeries:
     except OSError as exc:
         raise DisturbanceError(f"disturbance file {path}: cannot be read ({exc.strerror or exc})") \
             from None
+    rows = _csv_rows(text, path)
+    if not rows:
+        raise DisturbanceError(f"disturbance file {path}: no samples")
+    a = np.array(rows)
+    return from_arrays(a[:, 0], a[:, 1], a[:, 2] if a.shape[1] == 3 else None,
+                       source=f"file {path}")
+
+
+def _csv_rows(text: str, path: Path) -> list[list[float]]:
+    """The numeric rows of a disturbance file's ``text`` (comments, blank lines and the optional
+    header skipped), each of the width the header or the first row sets (2 or 3)."""
     rows, width = [], None
     for lineno, fields in enumerate(csv.reader(text.splitlines()), start=1):
         if not fields or not "".join(fields).strip() or fields[0].lstrip().startswith("#"):
             continue
         fields = [f.strip() for f in fields]
         if width is None and not rows and not _is_number(fields[0]):
-            names = [f.lower() for f in fields]
-            if names not in (["t", "d1"], ["t", "d1", "d2"]):
-                raise DisturbanceError(f"disturbance file {path}, line {lineno}: header "
-                                       f"{fields!r}: expected t, d1 or t, d1, d2")
-            width = len(names)
+            width = _header_width(fields, path, lineno)
             continue
         if width is None:
             width = len(fields)
-        if len(fields) != width or width not in (2, 3):
-            raise DisturbanceError(f"disturbance file {path}, line {lineno}: {len(fields)} fields; "
-                                   f"expected {width if width in (2, 3) else '2 or 3'} (t, d1[, d2])")
-        try:
-            rows.append([float(f) for f in fields])
-        except ValueError:
-            raise DisturbanceError(f"disturbance file {path}, line {lineno}: {fields!r} is not "
-                                   f"all numbers") from None
-    if not rows:
-        raise DisturbanceError(f"disturbance file {path}: no samples")
-    a = np.array(rows)
-    return from_arrays(a[:, 0], a[:, 1], a[:, 2] if a.shape[1] == 3 else None,
-                       source=f"file {path}")
+        rows.append(_csv_row(fields, width, path, lineno))
+    return rows
+
+
+def _header_width(fields: list[str], path: Path, lineno: int) -> int:
+    """The number of columns a header row names (2 or 3); any other header is an error."""
+    names = [f.lower() for f in fields]
+    if names not in (["t", "d1"], ["t", "d1", "d2"]):
+        raise DisturbanceError(f"disturbance file {path}, line {lineno}: header "
+                               f"{fields!r}: expected t, d1 or t, d1, d2")
+    return len(names)
+
+
+def _csv_row(fields: list[str], width: int, path: Path, lineno: int) -> list[float]:
+    """One data row as numbers, checked: ``width`` fields (2 or 3), each a number."""
+    if len(fields) != width or width not in (2, 3):
+        raise DisturbanceError(f"disturbance file {path}, line {lineno}: {len(fields)} fields; "
+                               f"expected {width if width in (2, 3) else '2 or 3'} (t, d1[, d2])")
+    try:
+        return [float(f) for f in fields]
+    except ValueError:
+        raise DisturbanceError(f"disturbance file {path}, line {lineno}: {fields!r} is not "
+                               f"all numbers") from None
 
 
 def _is_number(text: str) -> bool:
@@ -423,6 +440,14 @@ def check_disturbance_table(table: dict, where: str = "disturbance") -> dict:
             raise DisturbanceError(f"{where}.{k}: unknown key (known: "
                                    f"{', '.join(DISTURBANCE_KEYS)})")
         out[k] = _typed(where, k, v, DISTURBANCE_KEYS[k])
+    _check_source_keys(out, where)
+    _check_generator_ranges(out, where)
+    return out
+
+
+def _check_source_keys(out: dict, where: str) -> None:
+    """The source is known and the table has exactly the keys it uses: ``file`` for a file, the
+    generator keys (rms, time_scale, joint, seed) only for a generated source."""
     source = out.get("source", "file" if "file" in out else "none")
     if source not in SOURCES:
         raise DisturbanceError(f"{where}.source = {source!r}: allowed {', '.join(SOURCES)}")
@@ -436,6 +461,10 @@ def check_disturbance_table(table: dict, where: str = "disturbance") -> dict:
                                    f"({', '.join(GENERATORS)}), not to source = {source!r}")
     if source != "file" and "file" in out:
         raise DisturbanceError(f"{where}.file applies to source = \"file\", not {source!r}")
+
+
+def _check_generator_ranges(out: dict, where: str) -> None:
+    """The generator keys in range: rms >= 0 [N m], time_scale > 0 [s], joint 1 or 2, seed >= 0."""
     if out.get("rms", 1.0) < 0:
         raise DisturbanceError(f"{where}.rms = {out['rms']!r}: an RMS (N m) is >= 0")
     if out.get("time_scale", 1.0) <= 0:
@@ -444,7 +473,6 @@ def check_disturbance_table(table: dict, where: str = "disturbance") -> dict:
         raise DisturbanceError(f"{where}.joint = {out['joint']!r}: 1 or 2")
     if out.get("seed", 1) < 0:
         raise DisturbanceError(f"{where}.seed = {out['seed']!r}: a seed is >= 0")
-    return out
 
 
 def noise_of(scenario) -> MeasurementNoise | None:
