@@ -28,7 +28,7 @@ inertia ``I_i`` about its centre of mass, and reflected motor inertia ``Jm_i`` (
     g1 = (m1 lc1 + m2 l1) g sin theta1 + m2 lc2 g sin(theta1 + theta2),  g2 = m2 lc2 g sin(theta1 + theta2)
     f_i = b_i omega_i + fc_i tanh(omega_i / coulomb_width)
 
-With the defaults (the paper plant of METHOD_NOTES) ``J11 = 1.25 + 0.5 cos theta2``,
+With the defaults (the paper plant of the design setting) ``J11 = 1.25 + 0.5 cos theta2``,
 ``J12 = 0.25 + 0.25 cos theta2``, ``J22 = 0.25``.
 
 Examples
@@ -107,7 +107,7 @@ class PlantParams:
         reaches 76 % of ``fc`` at 0.01 rad/s and 99.9 % at 0.04 rad/s, sharp on the scale of the
         paper's motions (~1 rad/s) yet smooth enough for RK4 at 0.25 ms with ``fc`` ~ 1 N m.
 
-    Defaults are the paper plant of METHOD_NOTES: point masses of 1 kg at the tips of 0.5 m links,
+    Defaults are the paper plant of the design setting: point masses of 1 kg at the tips of 0.5 m links,
     a 0.5 kg m^2 geared motor on axis 1, viscous friction 0.01 / 0.1 N m s/rad, no Coulomb friction.
     """
 
