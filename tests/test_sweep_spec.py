@@ -120,3 +120,29 @@ def test_the_stability_band_spec_states_its_window():
     assert spec.window == (15.0, 30.0)
     tasks = expand(spec)
     assert len(tasks) == 54 and {t.window for t in tasks} == {(15.0, 30.0)}
+
+
+def test_a_point_that_raises_is_a_failed_row(tmp_path):
+    """A worker that cannot load its point's scenario (here: the base file is gone) records a
+    failed row with the error's name and message; the metrics stay NaN."""
+    import dataclasses
+    import math
+
+    from harness.metrics import METRIC_KEYS
+    from harness.sweep.worker import run_point_here
+    task = expand(load_spec(_spec(tmp_path, GOOD)))[0]
+    gone = dataclasses.replace(task, scenario=None, base=str(tmp_path / "gone.toml"))
+    row = run_point_here(gone, worker="here")
+    assert row["status"] == "failed" and row["worker"] == "here"
+    assert row["error"].startswith("ScenarioError: scenario ") and "gone.toml" in row["error"]
+    assert all(math.isnan(row[k]) for k in METRIC_KEYS)
+    assert row["key"] == task.key and row["window_from"] == 3.0 and row["window_to"] == 6.0
+
+
+def test_an_unreadable_parquet_file_is_said_and_the_csv_kept(tmp_path):
+    """--resume over a results.parquet that is not Parquet: a note says so; no rows invented."""
+    from harness.sweep import load_existing
+    (tmp_path / "results.parquet").write_bytes(b"not parquet")
+    notes = []
+    assert load_existing(tmp_path, notes) == []
+    assert len(notes) == 1 and "results.parquet cannot be read" in notes[0]

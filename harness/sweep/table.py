@@ -101,17 +101,20 @@ def _record(piece: str, header: list[str]) -> dict | None:
     return rec if valid_csv_row(rec) else None
 
 
-def read_results_csv(path: Path) -> list[dict]:
+def read_results_csv(path: Path, notes: list | None = None) -> list[dict]:
     """The complete rows of a results.csv, as text (header -> value), in file order.
 
     The text is split where a line starts with a 16-hex key and a comma (the first column);
     each piece must be exactly one complete record (:func:`_record`). Anything else -- a row
     cut inside a quoted field or inside the metrics, the unterminated tail of a killed
     writer, undecodable bytes -- is dropped, and the rows after it are still read. A damaged
-    header gives no rows."""
+    header gives no rows; a file that cannot be read gives none and a line in ``notes``."""
     try:
         text = Path(path).read_bytes().decode("utf-8", errors="surrogateescape")
-    except OSError:
+    except OSError as exc:
+        if notes is not None:
+            notes.append(f"{path} cannot be read ({type(exc).__name__}: {exc}); none of its "
+                         f"rows are kept")
         return []
     head, sep, body = text.partition("\n")
     header = _header(head + sep) if sep else None
@@ -159,7 +162,7 @@ def load_existing(out: Path, notes: list | None = None) -> list[dict]:
         frame = _read_parquet(pq, notes)
         if frame is not None:
             frames.append(frame)
-    recs = read_results_csv(path) if path.is_file() else []
+    recs = read_results_csv(path, notes) if path.is_file() else []
     if recs:
         frames.append(_csv_frame(recs))
     if not frames:
