@@ -95,29 +95,49 @@ def check_against_tables() -> list[str]:
     """Problems (empty when none) between this wiring and the two FMU variable tables: every
     start is an output of its component, every end an input, types agree, each input has
     one driver."""
+    causality = _causality_tables()
+    problems = []
+    seen = set()
+    for c in CONNECTIONS:
+        problems += _connection_problems(c, causality)
+        if c.end in seen:
+            problems.append(f"{c.end} has more than one driver")
+        seen.add(c.end)
+    return problems + _recorded_problems(causality)
+
+
+def _causality_tables() -> dict[str, dict[str, tuple[str, str]]]:
+    """Per component, variable name -> (causality, FMU type), from the two variable tables (the
+    plant's states count as outputs; all its variables are Real)."""
     from dobcore import fmu_variables as cv
     from plant_model import variables as pv
 
-    causality = {
+    return {
         PLANT.name: {v.name: ("input" if v.kind == "input" else
                               "output" if v.kind in ("state", "output") else v.kind, "Real")
                      for v in pv.VARIABLES},
         CONTROLLER.name: {v.name: (v.causality, v.type) for v in cv.VARIABLES},
     }
+
+
+def _connection_problems(c: Connection, causality: dict) -> list[str]:
+    """What is wrong with one connection: its start not an output, its end not an input, or the
+    two types differ."""
     problems = []
-    seen = set()
-    for c in CONNECTIONS:
-        s = causality[c.start_element].get(c.start_connector)
-        e = causality[c.end_element].get(c.end_connector)
-        if s is None or s[0] != "output":
-            problems.append(f"{c.start} is not an output of {c.start_element}")
-        if e is None or e[0] != "input":
-            problems.append(f"{c.end} is not an input of {c.end_element}")
-        if s and e and s[1] != e[1]:
-            problems.append(f"{c.start} ({s[1]}) -> {c.end} ({e[1]}): types differ")
-        if c.end in seen:
-            problems.append(f"{c.end} has more than one driver")
-        seen.add(c.end)
+    s = causality[c.start_element].get(c.start_connector)
+    e = causality[c.end_element].get(c.end_connector)
+    if s is None or s[0] != "output":
+        problems.append(f"{c.start} is not an output of {c.start_element}")
+    if e is None or e[0] != "input":
+        problems.append(f"{c.end} is not an input of {c.end_element}")
+    if s and e and s[1] != e[1]:
+        problems.append(f"{c.start} ({s[1]}) -> {c.end} ({e[1]}): types differ")
+    return problems
+
+
+def _recorded_problems(causality: dict) -> list[str]:
+    """The :data:`RECORDED` variables that are not outputs of their component, of the stated type."""
+    problems = []
     for comp, outs in RECORDED.items():
         for name, typ in outs:
             v = causality[comp].get(name)
