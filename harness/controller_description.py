@@ -42,7 +42,21 @@ _INITIAL_DEPENDS = {"ref1": "theta1_ref", "ref2": "theta2_ref"}
 
 
 def patch_model_description(xml_text: str) -> str:
+    """``xml_text`` (pythonfmu's modelDescription.xml of the controller) completed from the
+    variable table: capabilities, UnitDefinitions, units and bounds, outputs ``initial="calculated"``
+    and a new ModelStructure (see the module's text). A variable order or value reference that is
+    not the table's raises RuntimeError."""
     root = ET.fromstring(xml_text)
+    _set_capabilities(root)
+    _replace_unit_definitions(root)
+    _complete_variables(root)
+    _replace_model_structure(root)
+    ET.indent(root)
+    return '<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(root, encoding="unicode")
+
+
+def _set_capabilities(root: ET.Element) -> None:
+    """The CoSimulation flags (no execution tool, variable step, FMU states) and a description."""
     cs = root.find("CoSimulation")
     cs.set("needsExecutionTool", "false")
     cs.set("canHandleVariableCommunicationStepSize", "true")
@@ -50,6 +64,9 @@ def patch_model_description(xml_text: str) -> str:
     cs.set("canSerializeFMUstate", "true")
     root.set("description", root.get("description", "AttractorDOB controller"))
 
+
+def _replace_unit_definitions(root: ET.Element) -> None:
+    """A UnitDefinitions block of the units the table uses (:data:`UNITS`), in place of any old one."""
     # UnitDefinitions must come before ModelVariables (and after LogCategories? no: the
     # schema order is UnitDefinitions, TypeDefinitions, LogCategories, DefaultExperiment, ...)
     for old in root.findall("UnitDefinitions"):
@@ -63,23 +80,36 @@ def patch_model_description(xml_text: str) -> str:
     first = next(i for i, c in enumerate(children) if c.tag not in ("CoSimulation", "ModelExchange"))
     root.insert(first, units)
 
+
+def _complete_variables(root: ET.Element) -> None:
+    """Each ScalarVariable checked against its table entry (same order, value reference = table
+    position) and given its unit, min/max and, for an output, ``initial="calculated"``."""
     svs = root.find("ModelVariables").findall("ScalarVariable")
     if [sv.get("name") for sv in svs] != [v.name for v in VARIABLES]:
         raise RuntimeError("pythonfmu registered the variables in another order than the table")
-    for i, (sv, v) in enumerate(zip(svs, VARIABLES)):
+    for sv, v in zip(svs, VARIABLES):
         if int(sv.get("valueReference")) != value_reference(v.name):
             raise RuntimeError(f"value reference of {v.name} is not its table position")
-        typed = sv[0]
-        if v.unit and v.type == "Real":
-            typed.set("unit", v.unit)
-        if v.min is not None and v.type in ("Real", "Integer"):
-            typed.set("min", repr(v.min) if v.type == "Real" else str(int(v.min)))
-        if v.max is not None and v.type in ("Real", "Integer"):
-            typed.set("max", repr(v.max) if v.type == "Real" else str(int(v.max)))
-        if v.causality == "output":
-            sv.set("initial", "calculated")
-            typed.attrib.pop("start", None)
+        _complete_variable(sv, v)
 
+
+def _complete_variable(sv: ET.Element, v) -> None:
+    """Unit (Real), min/max (Real, Integer) and the output's ``initial`` on one ScalarVariable."""
+    typed = sv[0]
+    if v.unit and v.type == "Real":
+        typed.set("unit", v.unit)
+    if v.min is not None and v.type in ("Real", "Integer"):
+        typed.set("min", repr(v.min) if v.type == "Real" else str(int(v.min)))
+    if v.max is not None and v.type in ("Real", "Integer"):
+        typed.set("max", repr(v.max) if v.type == "Real" else str(int(v.max)))
+    if v.causality == "output":
+        sv.set("initial", "calculated")
+        typed.attrib.pop("start", None)
+
+
+def _replace_model_structure(root: ET.Element) -> None:
+    """A new ModelStructure: every output in Outputs (no dependencies) and in InitialUnknowns
+    (``ref1``/``ref2`` depending on their reference inputs, :data:`_INITIAL_DEPENDS`)."""
     index = {v.name: i + 1 for i, v in enumerate(VARIABLES)}
     old = root.find("ModelStructure")
     root.remove(old)
@@ -92,5 +122,3 @@ def patch_model_description(xml_text: str) -> str:
             dep = _INITIAL_DEPENDS.get(v.name)
             ET.SubElement(inits, "Unknown", index=str(index[v.name]),
                           dependencies=str(index[dep]) if dep else "")
-    ET.indent(root)
-    return '<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(root, encoding="unicode")
