@@ -233,3 +233,67 @@ def test_sha256_equals_hashlib(tmp_path):
         out = ctypes.create_string_buffer(32)
         sha(data, ctypes.c_size_t(n), out)
         assert out.raw == hashlib.sha256(data).digest(), n
+
+
+# ------------------------------------------------------------------------------------------- crafted blobs
+
+def _seal(payload: bytes, header: bytes) -> bytes:
+    """A blob with this payload under header's fields, its length and checksum made right."""
+    import hashlib
+    import struct
+
+    return header[:16] + struct.pack("<Q", len(payload)) + header[24:40] + hashlib.sha256(payload).digest() + payload
+
+
+def _crafted(blob: bytes) -> dict:
+    """Blobs with a valid envelope and checksum whose contents are wrong, each in another way."""
+    import struct
+    from dataclasses import replace
+
+    from dobcore import state_format as sf
+    from dobcore.fmu_variables import PARAMETERS
+
+    s = sf.decode(blob)
+    head, payload = blob[:sf.HEADER_SIZE], blob[sf.HEADER_SIZE:]
+    x = list(s.exchange)
+    x[0] = 2e6
+    y = list(s.exchange)
+    y[9] = float("nan")
+    off = 16 + 8 * len(s.exchange)
+    for v in PARAMETERS:  # the offset of actuated1 in the payload
+        if v.name == "actuated1":
+            break
+        off += {"Real": 8, "Integer": 8, "Boolean": 1}.get(v.type, 0) or 2 + len(str(s.parameters[v.name]).encode())
+    phase1 = bytearray(head)
+    phase1[10] = 1
+    return {
+        "input out of range": sf.encode(replace(s, exchange=tuple(x))),
+        "non-finite output": sf.encode(replace(s, exchange=tuple(y))),
+        "non-finite time": sf.encode(replace(s, time=float("inf"))),
+        "parameter out of range": sf.encode(replace(s, parameters={**s.parameters, "q": 40})),
+        "string too long": sf.encode(replace(s, parameters={**s.parameters, "predictor": "x" * 70})),
+        "invalid parameter set": sf.encode(replace(s, parameters={**s.parameters, "N": 3})),
+        "kernel image truncated": sf.encode(replace(s, kernel=s.kernel[:-8])),
+        "kernel image of other parameters": sf.encode(replace(s, parameters={**s.parameters, "library_size": 4000})),
+        "phase without kernel": _seal(payload, bytes(phase1)),
+        "trailing bytes": _seal(payload + b"\0\0", head),
+        "boolean byte 2": _seal(payload[:off] + b"\x02" + payload[off + 1:], head),
+        "payload cut": _seal(payload[:100], head),
+    }
+
+
+def test_same_refusals_of_crafted_state_blobs(unzipped):
+    """Sealed blobs (right length and checksum) with wrong contents: both FMUs refuse each with the same message,
+    and accept the untouched blob."""
+    def script(p):
+        p.call("setupExperiment", None, 0.0)
+        p.call("enterInitializationMode")
+        p.call("exitInitializationMode")
+        for k in range(300):
+            p.s.doStep(k * 0.01, 0.01)
+        blob = bytes(p.s.serializeFMUstate(p.s.getFMUstate()))
+        return {name: p.call("deSerializeFMUstate", b) for name, b in {"valid": blob, **_crafted(blob)}.items()}
+    got = _both(unzipped, script)
+    assert got["native"] == got["python"]
+    for name, (status, msgs) in got["native"].items():
+        assert (status == 0) == (name == "valid"), (name, msgs)
