@@ -38,7 +38,7 @@ MODEL_IDENTIFIER = "AttractorDOB_native"
 FMU_NAME = "AttractorDOB-native.fmu"
 #: the glue (adob_fmu.c includes the other .c files: one translation unit, only fmi2* exported)
 GLUE = ("adob_fmu.c", "adob_params.c", "adob_clock.c", "adob_state.c", "adob_sha256.c", "adob_pyfmt.c")
-KERNEL = ("adob_kernel.c", "adob_kernel.h", "adob_config.h")
+KERNEL = ("adob_kernel.c", "adob_kernel.h")  # + adob_config.h, generated (harness.kernel_header)
 ENTRY = ("adob_fmu.c",)
 #: C99 and the plant's warnings; the kernel's code needs M_PI & co. from math.h
 NATIVE_CFLAGS = (*CFLAGS, "-D_DEFAULT_SOURCE")
@@ -161,16 +161,21 @@ def model_description_xml(guid: str) -> str:
 def _guid() -> str:
     """A UUID5 of every source that goes into the binary and of the variable table (a new GUID for a new FMU)."""
     from dobcore.fmu_variables import VARIABLES
+    from harness.kernel_header import header_text
 
-    h = hashlib.sha256(repr(VARIABLES).encode())
+    h = hashlib.sha256(repr(VARIABLES).encode() + header_text().encode())
     for path in [NATIVE_DIR / f for f in GLUE] + [KERNEL_DIR / f for f in KERNEL]:
         h.update(path.read_bytes())
     return "{" + str(uuid.uuid5(uuid.NAMESPACE_URL, "attractor-dob-native:" + h.hexdigest())) + "}"
 
 
 def write_sources(sources: Path, guid: str) -> None:
-    """Everything ``sources/`` of the FMU holds: the glue, the kernel, the generated header, the FMI headers."""
+    """Everything ``sources/`` of the FMU holds: the glue, the kernel, the generated headers (``adob_vars.h``, and
+    ``adob_config.h`` as :mod:`harness.kernel_header` generates it for the tables as they are), the FMI headers."""
+    from harness.kernel_header import header_text
+
     sources.mkdir(parents=True, exist_ok=True)
+    (sources / "adob_config.h").write_text(header_text(), encoding="utf-8")
     for name in GLUE:
         shutil.copyfile(NATIVE_DIR / name, sources / name)
     for name in KERNEL:
@@ -183,9 +188,6 @@ def write_sources(sources: Path, guid: str) -> None:
 
 def build_native_fmu(dist_dir: Path, cc: str | None = None) -> Path:
     """Build, validate (fmpy) and return ``dist_dir/AttractorDOB-native.fmu``; raises FmuBuildError."""
-    from harness.kernel_header import write_header
-
-    write_header()  # adob_config.h from dobcore.kernel_config, as for the Python extension
     dist_dir = Path(dist_dir)
     dist_dir.mkdir(parents=True, exist_ok=True)
     guid = _guid()
