@@ -1107,7 +1107,8 @@ static int adob_check_reals(adob_inst *w, const fmi2ValueReference vr[], size_t 
     return 0;
 }
 
-/* length of the well-formed UTF-8 sequence at s (RFC 3629: no overlong forms, no surrogates, <= U+10FFFF), or 0 */
+/* length of the well-formed UTF-8 sequence at s (RFC 3629: no overlong forms, no surrogates, <= U+10FFFF), or 0
+ * shape: the well-formed byte sequences of RFC 3629 (table 3-7 of Unicode), one condition a row */
 static size_t adob_utf8_seq(const unsigned char *s) {
     unsigned c = s[0];
     if (c < 0x80) return 1;
