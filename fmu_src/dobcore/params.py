@@ -122,7 +122,9 @@ class AttractorParams:
     library_size : int
         Cap of the sliding library, in embedded points (>= N + Theiler window + 1).
     ridge : float
-        Tikhonov regularisation, relative to the trace of the neighbours' scatter matrix.
+        Tikhonov regularisation, relative to the trace of the neighbours' scatter matrix
+        (default 2e-3: 1e-2 cost 1.5..3.3x in one-step NRMSE on smooth chaotic series, 1e-3
+        lost the gain under rate noise of 10 mrad/s; harness/bench/bench_forecast.py).
     expansion : str
         ``"centroid"`` (affine fit about the neighbours' centroid) or ``"nearest"`` (eq. 4 as
         printed: about the nearest neighbour).
@@ -133,7 +135,9 @@ class AttractorParams:
     gate : float
         Distance gate, as a fraction of the global standard deviation of the series; when the
         farthest neighbour is farther than ``gate * std`` per coordinate, the predictor falls
-        back to the last value. 0 disables the gate.
+        back to the last value. 0 disables the gate. Default 0.2: at 0.1 it fell back on 5..10 %
+        of the samples of smooth chaotic series (21..42x pyEDM's NRMSE); the evidence blend of
+        the controller now does the rest of its old job.
     min_library : int
         Points in the library before the predictor switches on (``ready``); until then it
         returns the last value (the DOB estimate).
@@ -154,11 +158,11 @@ class AttractorParams:
     tau: float = 0.08
     N: int = 16
     library_size: int = 3000
-    ridge: float = 1e-2
+    ridge: float = 2e-3
     expansion: str = "centroid"
     shrink_to: str = "persistence"
     theiler: float = 0.1
-    gate: float = 0.1
+    gate: float = 0.2
     min_library: int = 200
     search: str = "tracking"
     reseed_every: int = 0
