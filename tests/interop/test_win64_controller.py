@@ -84,3 +84,22 @@ def test_closed_loop_under_wine_equals_linux64(fmus, hosts, wine, mode):
     tol = TOL.get(mode, 1e-9)
     assert worst <= tol, f"{mode}: win64 under Wine differs from linux64 by {worst:.3g} rad (allowed {tol})"
     assert max(abs(r[0]) for r in a) > 0.2  # the loop tracked the 0.3 rad reference
+
+
+def test_win64_controller_state_and_instances_under_wine(fmus, tmp_path, wine):
+    """The win64 DLL through host.c under Wine: two instances agree, the FMU state (get, set, serialize,
+    deserialize) replays the second half exactly, and the trace equals the linux64 build's within 1e-9."""
+    from ._pythons import CONTROLLER_OUT, CONTROLLER_START, host_args
+    from ._support import parse_host_output
+
+    _, ctrl = fmus
+    linux = compile_c(C_HOST_DIR / "host.c", tmp_path / "host", "-ldl", "-lpthread")
+    win = compile_win64(C_HOST_DIR / "host.c", tmp_path / "host.exe", "-lpthread")
+    args = host_args(ctrl, 600, 0.01, CONTROLLER_START, CONTROLLER_OUT, "--trace", "--instances", "2",
+                     "--state-check")
+    ref = parse_host_output(run_clean([linux, *args]).stdout)
+    got = parse_host_output(wine.run(win, wine.path(ctrl.unzipped), *args[1:]).stdout)
+    assert got["done"] and got["state_check"] == 1 and ref["state_check"] == 1
+    assert got["trace"]["inst0"] == got["trace"]["inst1"]
+    worst = max(abs(x - y) for ra, rb in zip(ref["trace"]["inst0"], got["trace"]["inst0"]) for x, y in zip(ra, rb))
+    assert len(got["trace"]["inst0"]) == 600 and worst <= 1e-9, worst
