@@ -274,34 +274,29 @@ def _say(line: str) -> None:
     print(f"note: {line}", file=sys.stderr)
 
 
-def _run(args) -> int:
-    from .engines import EngineError
-    notes: list[str] = []
-    try:
-        check_out_dir(Path(args.out))
-        _choose_controller(args, notes)
-        engine = _resolve_engine(args, notes)
-        sets = list(args.set or [])
-        if args.master:
-            sets.append(f"scenario.master={args.master}")
-        sets = _engine_defaults(engine, args, sets, notes)
-        if args.modes:
-            sets.append("scenario.modes=[" + ", ".join(f'"{m}"' for m in args.modes) + "]")
-        scenario = load_scenario(args.scenario, sets)
-        errs, more = shadowed_sets(scenario, args.set)
-        if errs:
-            raise UsageError(errs[0])
-        notes += more
-        from .engines import ENGINES as _ENGINES
-        _ENGINES[engine].check(scenario)  # its master; noise / d_ext only where the engine can
-    except (ScenarioError, UsageError, EngineError) as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
-    for n in notes:
-        _say(n)
-    out = Path(args.out)
-    doc = run_scenario(scenario, out, engine=engine, dist=Path(args.dist), notes=notes)
-    print(f"wrote {out / 'report.md'} and {out / 'report.html'}")
+def _prepare(args, notes: list[str]) -> tuple[str, object]:
+    """The engine and the scenario to run, every check before any work done (ScenarioError,
+    UsageError or EngineError otherwise)."""
+    check_out_dir(Path(args.out))
+    engine = _resolve_engine(args, notes)
+    sets = list(args.set or [])
+    if args.master:
+        sets.append(f"scenario.master={args.master}")
+    sets = _engine_defaults(engine, args, sets, notes)
+    if args.modes:
+        sets.append("scenario.modes=[" + ", ".join(f'"{m}"' for m in args.modes) + "]")
+    scenario = load_scenario(args.scenario, sets)
+    errs, more = shadowed_sets(scenario, args.set)
+    if errs:
+        raise UsageError(errs[0])
+    notes += more
+    from .engines import ENGINES as _ENGINES
+    _ENGINES[engine].check(scenario)  # its master; noise / d_ext only where the engine can
+    return engine, scenario
+
+
+def _print_results(doc: dict) -> bool:
+    """One line per run (theta1 RMS error, DIVERGED with why); whether a run failed."""
     for key, m in doc["modes"].items():
         e = m["theta1_rms_error"]
         shown = f"{e * 1e3:8.3f} mrad" if isinstance(e, float) and e == e else "       - mrad"
@@ -310,7 +305,23 @@ def _run(args) -> int:
             why = doc["errors"].get(key) or "a non-finite value or a record that stopped early"
             line += f"  DIVERGED: {' '.join(str(why).split())[:200]}"
         print(line)
-    failed = bool(doc["errors"]) or any(m["diverged"] for m in doc["modes"].values())
+    return bool(doc["errors"]) or any(m["diverged"] for m in doc["modes"].values())
+
+
+def _run(args) -> int:
+    from .engines import EngineError
+    notes: list[str] = []
+    try:
+        engine, scenario = _prepare(args, notes)
+    except (ScenarioError, UsageError, EngineError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    for n in notes:
+        _say(n)
+    out = Path(args.out)
+    doc = run_scenario(scenario, out, engine=engine, dist=Path(args.dist), notes=notes)
+    print(f"wrote {out / 'report.md'} and {out / 'report.html'}")
+    failed = _print_results(doc)
     if failed and not args.strict:
         print("  (a run failed or diverged: see the report; --strict makes that exit 1)")
     return 1 if failed and args.strict else 0

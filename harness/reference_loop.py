@@ -150,44 +150,15 @@ def run_reference_loop(ctrl: ControllerParams, plant: PlantParams | None = None,
     Ts = c.params.Ts
     integ = PlantIntegrator(plant)
     n = int(round(t_end / Ts))
-    noisy = noise is not None and noise.active
-    extra = (DISTURBANCE_COLUMNS if disturbance is not None else ()) + \
-        (NOISE_COLUMNS if noisy else ())
+    draws, dext, extra = _exogenous(noise, disturbance, n, Ts)
     cols = {k: np.full(n, np.nan) for k in COLUMNS + extra}
-    a1, b1, a2, b2 = c.params.Jn1, c.params.Jn1_cos, c.params.Jn2, c.params.Jn2_cos
-    if noisy:
-        from harness.disturbances import MEASURED
-        draws = noise.for_outputs(n, MEASURED).tolist()
-    if disturbance is not None:
-        from harness.disturbances import communication_times
-        dext = disturbance.at(communication_times(n, 1, Ts)).tolist()
+    jn = (c.params.Jn1, c.params.Jn1_cos, c.params.Jn2, c.params.Jn2_cos)
     x = tuple(float(v) for v in x0)
     error = None
     k = 0
     for k in range(n):
-        if noisy:
-            z = draws[k]
-            m = (x[0] + z[0], x[1] + z[1], x[2] + z[2], x[3] + z[3])
-            for name, v in zip(NOISE_COLUMNS, m):
-                cols[name][k] = v
-            o = c.sample(*m)
-        else:
-            o = c.sample(*x)
-        row = (k * Ts, x[0], x[1], x[2], x[3], o.tau1, o.tau2, o.d_est1, o.d_est2, o.d_fb1,
-               o.d_fb2, o.ref1, o.ref2, float(o.predictor_ready))
-        for name, v in zip(COLUMNS, row):
-            cols[name][k] = v
-        if disturbance is not None:
-            d1, d2 = dext[k]
-            cols["d_ext1"][k], cols["d_ext2"][k] = d1, d2
-            # the plant feels tau + d_ext: the C model's (tau_i + d_ext_i) - (...)
-            x_next = integ.advance(x, o.tau1 + d1, o.tau2 + d2, Ts, solver_step)
-        else:
-            x_next = integ.advance(x, o.tau1, o.tau2, Ts, solver_step)
-        cth = math.cos(x[1])
-        cols["d_true1"][k] = o.tau1 - (a1 + b1 * cth) * (x_next[2] - x[2]) / Ts
-        cols["d_true2"][k] = o.tau2 - (a2 + b2 * cth) * (x_next[3] - x[3]) / Ts
-        x = x_next
+        x = _sample(c, integ, x, k, Ts, solver_step, cols, jn,
+                    None if draws is None else draws[k], None if dext is None else dext[k])
         if not all(math.isfinite(v) for v in x) or max(abs(x[2]), abs(x[3])) > omega_limit:
             error = f"state left the bounds at t = {(k + 1) * Ts:g} s: {x}"
             k += 1
@@ -195,3 +166,47 @@ def run_reference_loop(ctrl: ControllerParams, plant: PlantParams | None = None,
     else:
         k = n
     return LoopResult({name: v[:k] for name, v in cols.items()}, error)
+
+
+def _exogenous(noise, disturbance, n: int, Ts: float):
+    """``(noise draws per sample or None, d_ext per sample or None, the extra columns)``."""
+    noisy = noise is not None and noise.active
+    draws = dext = None
+    if noisy:
+        from harness.disturbances import MEASURED
+        draws = noise.for_outputs(n, MEASURED).tolist()
+    if disturbance is not None:
+        from harness.disturbances import communication_times
+        dext = disturbance.at(communication_times(n, 1, Ts)).tolist()
+    extra = (DISTURBANCE_COLUMNS if disturbance is not None else ()) + \
+        (NOISE_COLUMNS if noisy else ())
+    return draws, dext, extra
+
+
+def _sample(c, integ, x, k, Ts, solver_step, cols, jn, z, d):
+    """Sample k: the controller reads x (plus the draw ``z``), its torques (plus ``d_ext =
+    d``) act over [t_k, t_k+1); the row of sample k is written into ``cols``; returns the
+    state at t_k+1."""
+    if z is not None:
+        m = (x[0] + z[0], x[1] + z[1], x[2] + z[2], x[3] + z[3])
+        for name, v in zip(NOISE_COLUMNS, m):
+            cols[name][k] = v
+        o = c.sample(*m)
+    else:
+        o = c.sample(*x)
+    row = (k * Ts, x[0], x[1], x[2], x[3], o.tau1, o.tau2, o.d_est1, o.d_est2, o.d_fb1,
+           o.d_fb2, o.ref1, o.ref2, float(o.predictor_ready))
+    for name, v in zip(COLUMNS, row):
+        cols[name][k] = v
+    if d is not None:
+        d1, d2 = d
+        cols["d_ext1"][k], cols["d_ext2"][k] = d1, d2
+        # the plant feels tau + d_ext: the C model's (tau_i + d_ext_i) - (...)
+        x_next = integ.advance(x, o.tau1 + d1, o.tau2 + d2, Ts, solver_step)
+    else:
+        x_next = integ.advance(x, o.tau1, o.tau2, Ts, solver_step)
+    a1, b1, a2, b2 = jn
+    cth = math.cos(x[1])
+    cols["d_true1"][k] = o.tau1 - (a1 + b1 * cth) * (x_next[2] - x[2]) / Ts
+    cols["d_true2"][k] = o.tau2 - (a2 + b2 * cth) * (x_next[3] - x[3]) / Ts
+    return x_next

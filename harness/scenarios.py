@@ -186,6 +186,25 @@ class Scenario:
     def validate(self) -> "Scenario":
         """Check every value (types, ranges, and that each run's controller and plant
         parameters are valid); raise :class:`ScenarioError` naming the key."""
+        self._check_experiment()
+        self._check_modes()
+        _num("scenario.auto_warmup", self.auto_warmup, positive=True)
+        if len(self.x0) != 4:
+            raise ScenarioError(f"scenario.x0 = {list(self.x0)!r}: four numbers")
+        for i, v in enumerate(self.x0):
+            _num(f"scenario.x0[{i}]", v)
+        try:  # the tables' values, and a disturbance file read and checked to cover the run
+            check_noise_table(self.noise)
+            check_disturbance_table(self.disturbance)
+            disturbance_of(self)
+        except DisturbanceError as exc:
+            raise ScenarioError(str(exc)) from None
+        for spec in self.runs():
+            self._check_run(spec)
+        return self
+
+    def _check_experiment(self) -> None:
+        """t_end, metrics_from, solver_step, master and comm_divisor."""
         _num("scenario.t_end", self.t_end, positive=True)
         _num("scenario.metrics_from", self.metrics_from)
         if not 0 <= self.metrics_from < self.t_end:
@@ -199,6 +218,9 @@ class Scenario:
         if not isinstance(self.comm_divisor, int) or isinstance(self.comm_divisor, bool) \
                 or self.comm_divisor < 1:
             raise ScenarioError(f"scenario.comm_divisor = {self.comm_divisor!r}: a whole number >= 1")
+
+    def _check_modes(self) -> None:
+        """Mode names, variant labels, and every table's predictor."""
         if not self.modes:
             raise ScenarioError("scenario.modes is empty: give at least one mode")
         for i, m in enumerate(self.modes):
@@ -220,20 +242,6 @@ class Scenario:
             if "predictor" in table and table["predictor"] not in _MODE_KINDS:
                 raise ScenarioError(f"{where}.predictor = {table['predictor']!r}: allowed "
                                     f"{', '.join(_MODE_KINDS)}")
-        _num("scenario.auto_warmup", self.auto_warmup, positive=True)
-        if len(self.x0) != 4:
-            raise ScenarioError(f"scenario.x0 = {list(self.x0)!r}: four numbers")
-        for i, v in enumerate(self.x0):
-            _num(f"scenario.x0[{i}]", v)
-        try:  # the tables' values, and a disturbance file read and checked to cover the run
-            check_noise_table(self.noise)
-            check_disturbance_table(self.disturbance)
-            disturbance_of(self)
-        except DisturbanceError as exc:
-            raise ScenarioError(str(exc)) from None
-        for spec in self.runs():
-            self._check_run(spec)
-        return self
 
     def _check_run(self, spec) -> None:
         """One run's controller values (an ``auto`` predictor validated as ``attractor``),
@@ -341,7 +349,25 @@ def from_dict(data: dict) -> Scenario:
     if unknown:
         raise ScenarioError(f"unknown table(s) {sorted(unknown)}: allowed scenario, controller, "
                             f"plant, modes, variants, noise, disturbance")
-    sc = data.get("scenario", {})
+    kw = _scenario_table(data.get("scenario", {}))
+    kw["controller"] = _controller_table(data.get("controller", {}), "controller")
+    kw["plant"] = _plant_table(data.get("plant", {}), "plant")
+    kw["mode_overrides"] = {m: _controller_table(t, f"modes.{m}")
+                            for m, t in data.get("modes", {}).items()}
+    kw["variants"] = tuple(_variant(i, v) for i, v in enumerate(data.get("variants", [])))
+    for name, check in (("noise", check_noise_table), ("disturbance", check_disturbance_table)):
+        table = data.get(name, {})
+        if not isinstance(table, dict):
+            raise ScenarioError(f"{name} = {table!r}: expected a table [{name}]")
+        try:
+            kw[name] = check(table, name)
+        except DisturbanceError as exc:
+            raise ScenarioError(str(exc)) from None
+    return Scenario(**kw).validate()
+
+
+def _scenario_table(sc: dict) -> dict:
+    """The [scenario] table's keys, checked and typed, as Scenario keywords (no description)."""
     kw = {}
     for k, v in sc.items():
         if k not in _SCENARIO_KEYS:
@@ -354,33 +380,21 @@ def from_dict(data: dict) -> Scenario:
             raise ScenarioError(f"scenario.{k} = {v!r}: expected a whole number")
         elif want in (str, list) and not isinstance(v, want):
             raise ScenarioError(f"scenario.{k} = {v!r}: expected {want.__name__}")
-        if k == "description":
-            continue
-        kw[k] = tuple(v) if want is list else v
+        if k != "description":
+            kw[k] = tuple(v) if want is list else v
     if "name" not in kw:
         raise ScenarioError("scenario.name is missing")
-    kw["controller"] = _controller_table(data.get("controller", {}), "controller")
-    kw["plant"] = _plant_table(data.get("plant", {}), "plant")
-    kw["mode_overrides"] = {m: _controller_table(t, f"modes.{m}")
-                            for m, t in data.get("modes", {}).items()}
-    variants = []
-    for i, v in enumerate(data.get("variants", [])):
-        extra = set(v) - {"label", "controller", "plant"}
-        if extra:
-            raise ScenarioError(f"variants[{i}]: unknown key(s) {sorted(extra)}")
-        variants.append(Variant(str(v.get("label", f"variant{i}")),
-                                _controller_table(v.get("controller", {}), f"variants[{i}].controller"),
-                                _plant_table(v.get("plant", {}), f"variants[{i}].plant")))
-    kw["variants"] = tuple(variants)
-    for name, check in (("noise", check_noise_table), ("disturbance", check_disturbance_table)):
-        table = data.get(name, {})
-        if not isinstance(table, dict):
-            raise ScenarioError(f"{name} = {table!r}: expected a table [{name}]")
-        try:
-            kw[name] = check(table, name)
-        except DisturbanceError as exc:
-            raise ScenarioError(str(exc)) from None
-    return Scenario(**kw).validate()
+    return kw
+
+
+def _variant(i: int, v: dict) -> Variant:
+    """Entry ``i`` of [[variants]], checked."""
+    extra = set(v) - {"label", "controller", "plant"}
+    if extra:
+        raise ScenarioError(f"variants[{i}]: unknown key(s) {sorted(extra)}")
+    return Variant(str(v.get("label", f"variant{i}")),
+                   _controller_table(v.get("controller", {}), f"variants[{i}].controller"),
+                   _plant_table(v.get("plant", {}), f"variants[{i}].plant"))
 
 
 def _parse_value(text: str):
