@@ -1435,28 +1435,26 @@ fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean toleranceDefined, fm
                                               stopTime));
 }
 
-fmi2Status fmi2EnterInitializationMode(fmi2Component c) {
-    adob_inst *w = adob_enter(c, "fmi2EnterInitializationMode", S_INSTANTIATED);
+/* a call that takes only the component, allowed in the states `allowed`, that moves to `next` on success */
+static fmi2Status adob_transition(fmi2Component c, const char *f, int allowed, fmi2Status (*call)(fmi2Component),
+                                  int next) {
+    adob_inst *w = adob_enter(c, f, allowed);
     if (w == NULL) return fmi2Error;
-    fmi2Status st = adob_leave(w, real.EnterInitializationMode(w->r->c));
-    if (st <= fmi2Warning) w->mode = S_INIT;
+    fmi2Status st = adob_leave(w, call(w->r->c));
+    if (st <= fmi2Warning) w->mode = next;
     return st;
+}
+
+fmi2Status fmi2EnterInitializationMode(fmi2Component c) {
+    return adob_transition(c, "fmi2EnterInitializationMode", S_INSTANTIATED, real.EnterInitializationMode, S_INIT);
 }
 
 fmi2Status fmi2ExitInitializationMode(fmi2Component c) {
-    adob_inst *w = adob_enter(c, "fmi2ExitInitializationMode", S_INIT);
-    if (w == NULL) return fmi2Error;
-    fmi2Status st = adob_leave(w, real.ExitInitializationMode(w->r->c));
-    if (st <= fmi2Warning) w->mode = S_STEP_COMPLETE;
-    return st;
+    return adob_transition(c, "fmi2ExitInitializationMode", S_INIT, real.ExitInitializationMode, S_STEP_COMPLETE);
 }
 
 fmi2Status fmi2Terminate(fmi2Component c) {
-    adob_inst *w = adob_enter(c, "fmi2Terminate", S_STEP_COMPLETE | S_STEP_FAILED);
-    if (w == NULL) return fmi2Error;
-    fmi2Status st = adob_leave(w, real.Terminate(w->r->c));
-    if (st <= fmi2Warning) w->mode = S_TERMINATED;
-    return st;
+    return adob_transition(c, "fmi2Terminate", S_STEP_COMPLETE | S_STEP_FAILED, real.Terminate, S_TERMINATED);
 }
 
 /* pythonfmu's reset makes a new Python slave, which publishes a new buffer */
