@@ -59,6 +59,7 @@ __all__ = [
     "MI_BANDWIDTH",
     "DELAY_FACTOR",
     "DELAY_MARGIN",
+    "MAP_LIKE_SAMPLES",
     "check_series",
     "average_mutual_information",
     "autocorrelation_delay",
@@ -612,7 +613,7 @@ def validate_predictor(
     warmup: float = 0.5,
     n_blocks: int = 5,
     rel_tol: float = 0.05,
-    abs_tol: float = 1e-3,
+    abs_tol: float = 1e-4,
     prefer_q: int | None = None,
 ) -> Validation:
     """Rolling-origin one-step validation of the attractor predictor over (q, N, ridge).
@@ -624,7 +625,9 @@ def validate_predictor(
 
     The q are ranked by their best error over (N, ridge); every q within
     ``max(stderr, rel_tol * best, abs_tol)`` of the overall best is admissible (``abs_tol`` is
-    in units of the series' standard deviation: differences below it do not matter to a DOB).
+    in units of the series' standard deviation, a floor for near-exact predictions such as a
+    sine's, 1e-5; at 1e-3 it also admitted q that forecast a smooth chaotic series 30..50 %
+    worse, several block standard errors: Lorenz x q = 2, Mackey-Glass q = 3).
     Among the admissible q the one nearest ``prefer_q`` is chosen (smaller on a tie; the
     smallest admissible q when ``prefer_q`` is None), then the (N, ridge) of least error at
     that q.
@@ -724,8 +727,7 @@ class DelayCandidate:
     Attributes
     ----------
     rule : str
-        ``"mutual information"``, ``"autocorrelation zero"``, ``"autocorrelation 1/e"`` or
-        ``"one sample"``.
+        One of the values of :data:`DELAY_RULES`.
     lag : int
         The delay in samples.
     fnn_dim, cao_dim : int
@@ -767,7 +769,7 @@ class Recommendation:
     delay_rule : str
         The rule whose delay was kept (see :class:`DelayCandidate`).
     delay_candidates : tuple of DelayCandidate
-        Every delay tried, the kept one first if it is the primary rule's.
+        Every delay tried, the primary rule's first.
     nrmse, persistence : float
         One-step NRMSE of ``params`` exactly as they run (gate included) on the validation's
         scored samples, and that of persistence d(k+1) = d(k) (what feeding back the DOB
@@ -854,14 +856,19 @@ def _toml_value(v: Any) -> str:
 
 #: A delay from a fallback rule replaces the primary rule's only when its screening NRMSE is
 #: below the primary's divided by DELAY_FACTOR and below it by more than DELAY_MARGIN (in
-#: standard deviations of the series): on a smooth flow every delay forecasts one step almost
-#: perfectly (Lorenz x at dt = 0.01: 0.003 at the mutual information's 18 samples, less at one
-#: sample), and there the geometric delay is kept; on a map the mutual information's first
-#: minimum can be noise (Henon x: lag 20, NRMSE 0.28, against 0.0005 at one sample).
+#: standard deviations of the series): on a smooth flow most delays forecast one step well
+#: (Lorenz x at dt = 0.01: 0.0023 at the mutual information's 17 samples, 0.009 at the
+#: autocorrelation's 1/e time, 31), and there the geometric delay is kept; on a map the mutual
+#: information's first minimum can be noise (Henon x: lag 20, NRMSE 0.28, against 0.005 at
+#: one sample).
 DELAY_FACTOR = 2.0
-DELAY_MARGIN = 0.01
+DELAY_MARGIN = 0.002
+#: One sample is tried as a delay when the autocorrelation falls to 1/e within this many
+#: samples (a map, or a flow sampled about as slowly as it decorrelates).
+MAP_LIKE_SAMPLES = 2
 #: The delay rules, in the order they are tried (the first is ``delay_method``'s).
 DELAY_RULES = {"mi": "mutual information", "acf": "autocorrelation zero",
+               "mi-plain": "mutual information, plain histogram",
                "acf-1/e": "autocorrelation 1/e", "one": "one sample"}
 
 
@@ -886,9 +893,17 @@ def validation_base(base: AttractorParams) -> AttractorParams:
 
 
 def _delay_candidates(x, mi, ac_zero, ac_e, delay_method: str, fallback: bool):
-    """(rule key, lag) to try: the primary rule's first, then the fallbacks, no repeats."""
-    keys = [delay_method] + (["acf-1/e", "one"] if fallback else [])
+    """(rule key, lag) to try: the primary rule's first, then the fallbacks (the mutual
+    information without the blur, whose first minimum the blur can wash out on a short series:
+    Lorenz x over 30 time units, 17 samples plain and 28 blurred for some starts; the
+    autocorrelation's 1/e time; one sample for a map-like series), no repeats."""
+    keys = [delay_method]
+    if fallback:
+        keys += ["mi-plain", "acf-1/e"] + (["one"] if ac_e.lag <= MAP_LIKE_SAMPLES else [])
     lags = {"mi": mi.lag, "acf": ac_zero.lag, "acf-1/e": ac_e.lag, "one": 1}
+    if "mi-plain" in keys:
+        lags["mi-plain"] = average_mutual_information(x, max_lag=int(mi.lags[-1]),
+                                                      bandwidth=0.0).lag
     out, seen = [], set()
     for key in keys:
         if lags[key] not in seen:
@@ -979,7 +994,9 @@ def recommend(
 
     1. The delay from the first minimum of the mutual information (``delay_method="mi"``) or
        the first zero of the autocorrelation (``"acf"``). With ``delay_fallback`` and
-       ``validate``, the autocorrelation's 1/e time and one sample are tried too: each delay's
+       ``validate``, the plain-histogram mutual information's first minimum, the
+       autocorrelation's 1/e time and, on a map-like series (1/e within
+       :data:`MAP_LIKE_SAMPLES` samples), one sample are tried too: each delay's
        q range (below) is screened by one-step validation at the middle N and ridge, and a
        fallback replaces the primary delay only when it forecasts better by a factor
        :data:`DELAY_FACTOR` and by more than :data:`DELAY_MARGIN` (a spurious first minimum
@@ -989,7 +1006,9 @@ def recommend(
        larger suggestion + 1, at most ``max_dim``), ``Ns`` and ``ridges`` picks q, N and the
        ridge, scored with :func:`validation_base` (``base`` with the gate off). Validation
        decides which q are admissible (within its tolerance of the best); among them the one
-       nearest the smaller geometric suggestion wins. Below the geometric dimension a
+       nearest the smaller geometric suggestion wins, and a q below that suggestion is
+       raised to it unless it forecasts better by a factor :data:`DELAY_FACTOR`
+       (:func:`_geometric_floor`). Below the geometric dimension a
        one-step error can look small on a smooth series although the reconstruction is not
        an embedding (two branches of the orbit share a delay vector), which is fragile in
        closed loop; above it, sparse neighbours cost accuracy. The choice is then scored once
@@ -1044,11 +1063,12 @@ def recommend(
             qs = tuple(range(1, min(max_dim, hi + 1) + 1))
         val = validate_predictor(seg, Ts, tau, qs=qs, Ns=Ns, ridges=ridges, base=vbase,
                                  warmup=warmup, prefer_q=lo)
-        q, N, ridge = val.q, val.N, val.ridge
+        q, N, ridge = _geometric_floor(val, lo)
         run = validate_predictor(seg, Ts, tau, qs=(q,), Ns=(N,), ridges=(ridge,), base=base,
                                  warmup=warmup)
         err, pers = float(run.nrmse[0, 0, 0]), run.persistence
-        notes.append(_validation_note(val, seg.size, x.size, warmup, qs, lo, base, err))
+        notes.append(_validation_note(val, seg.size, x.size, warmup, qs, lo, base, err,
+                                      (q, N, ridge)))
     else:
         q, N, ridge = max(fnn.dim, cao.dim), max(base.N, max(fnn.dim, cao.dim) + 1), base.ridge
         notes.append(f"no validation: q = the larger suggestion, N = {N}, ridge = {ridge:g}")
@@ -1059,12 +1079,33 @@ def recommend(
                           nrmse=err, persistence=pers)
 
 
-def _validation_note(val, n_seg, n, warmup, qs, lo, base, err) -> str:
+def _geometric_floor(val: Validation, lo: int) -> tuple:
+    """(q, N, ridge): the validation's choice, or the smaller geometric dimension ``lo`` (with
+    its best N and ridge) when the choice is below it and forecasts better by less than a
+    factor :data:`DELAY_FACTOR`. One step ahead on a smooth flow, a delay vector too short to
+    embed the attractor can forecast well (Lorenz x at dt = 0.01 over 30 time units: q = 2 by
+    1.8x over q = 3 for some starts, where false nearest neighbours and Cao both say 3); as with
+    the delay, the geometry stands unless validation shows a clear gain."""
+    if val.q >= lo or lo not in val.qs:
+        return val.q, val.N, val.ridge
+    per_q = val.nrmse_vs_q()
+    i = val.qs.index(lo)
+    if not per_q[i] <= DELAY_FACTOR * per_q[val.qs.index(val.q)]:
+        return val.q, val.N, val.ridge
+    iN, ir = np.unravel_index(np.nanargmin(val.nrmse[i]), val.nrmse[i].shape)
+    return lo, val.Ns[int(iN)], val.ridges[int(ir)]
+
+
+def _validation_note(val, n_seg, n, warmup, qs, lo, base, err, choice) -> str:
+    q, N, ridge = choice
     where = "" if n_seg == n else f" of the newest {n_seg} samples"
-    err_q = float(val.nrmse_vs_q()[val.qs.index(val.q)])
+    per_q = val.nrmse_vs_q()
+    err_q = float(per_q[val.qs.index(q)])
     gate = f"; with the gate {base.gate:g} as it runs: {err:.3g}" if base.gate > 0 else ""
+    floor = "" if q == val.q else (
+        f"; raised from q = {val.q} (NRMSE {per_q[val.qs.index(val.q)]:.3g}) to the geometric "
+        f"q = {lo}: less than a factor {DELAY_FACTOR:g} worse")
     return (f"one-step validation (gate off) on the last {1 - warmup:.0%}{where} over q in "
-            f"{list(qs)} picks q = {val.q}, N = {val.N}, ridge = {val.ridge:g}: NRMSE "
-            f"{err_q:.3g} (best {val.best_nrmse:.3g}, persistence {val.persistence:.3g}"
-            f"{gate}); of the q within {val.tolerance:.2g} of the best, the one nearest the "
-            f"geometric q = {lo}")
+            f"{list(qs)} gives q = {q}, N = {N}, ridge = {ridge:g}: NRMSE {err_q:.3g} (best {val.best_nrmse:.3g}, "
+            f"persistence {val.persistence:.3g}{gate}); of the q within {val.tolerance:.2g} of "
+            f"the best, the one nearest the geometric q = {lo}{floor}")

@@ -140,3 +140,72 @@ def test_validation_tie_break_toward_the_preferred_q():
     assert validate_predictor(x, **grid).q == 2                 # smallest admissible
     assert validate_predictor(x, prefer_q=3, **grid).q == 3     # 2, 3, 4 all exact: tie
     assert validate_predictor(x, prefer_q=1, **grid).q == 2     # q = 1 is not admissible
+
+
+# --- goals on chaotic series generated here (issue 14: embedding selection that holds) --------
+def lorenz_x(n: int, dt: float = 0.01) -> np.ndarray:
+    from harness.disturbances import lorenz
+    return lorenz(n + 2000, dt=dt)[2000:, 0]          # 20 time units of transient dropped
+
+
+def mackey_glass_x(n: int, step: float = 1.0) -> np.ndarray:
+    from harness.disturbances import mackey_glass
+    k = int(round(step / 0.1))
+    return mackey_glass((n + 500) * k, dt=0.1)[::k][500:500 + n]
+
+
+def test_blur_in_standard_deviations_keeps_the_lorenz_minimum():
+    """Lorenz x (dt = 0.01): the plain histogram's first minimum is at 0.16 s; the blur fixed
+    in boxes (1.5 of 64) moved it to 0.22 s, the blur in standard deviations keeps it within
+    two samples, and a sine's quarter period is still exact (the tests above)."""
+    x = lorenz_x(6000)
+    plain = average_mutual_information(x, bandwidth=0.0).lag
+    assert 15 <= plain <= 18
+    assert abs(average_mutual_information(x).lag - plain) <= 2
+    assert average_mutual_information(x, smoothing=1.5).lag >= plain + 4
+
+
+@pytest.mark.slow
+def test_lorenz_x_gives_q_3_and_tau_within_0_10_to_0_20_s():
+    rec = recommend(lorenz_x(3000), Ts=0.01)
+    assert rec.q == 3, rec.notes
+    assert 0.10 <= rec.tau <= 0.20, rec.notes
+    assert rec.fnn.lag == rec.lag == round(rec.tau / 0.01)
+    # the validation scores with the gate off; the choice as it runs is scored with the gate
+    assert rec.validation.base.gate == 0.0 and rec.params.gate == AttractorParams().gate
+
+
+def test_henon_falls_back_from_a_spurious_mutual_information_minimum():
+    """The Henon map's mutual information has no true minimum (its first dip is noise, far from
+    lag 1); the fallback keeps a delay that forecasts, and says which rule won."""
+    x = henon_x(1500)
+    rec = recommend(x, Ts=1.0)
+    assert rec.mutual_information.lag > 5
+    assert rec.lag == 1 and rec.delay_rule != "mutual information"
+    assert rec.delay_rule in rec.notes[0]
+    assert rec.q == 2
+    err = rec.validation.nrmse_vs_q()[rec.validation.qs.index(rec.q)]
+    assert err <= 0.02 < 0.1 * rec.delay_candidates[0].nrmse
+    # without the fallback the mutual information's delay stands, and forecasts far worse
+    fixed = recommend(x, Ts=1.0, delay_fallback=False, Ns=(16,), ridges=(1e-2,))
+    assert fixed.lag == rec.mutual_information.lag
+    assert fixed.validation.best_nrmse > 10 * err
+
+
+def test_mackey_glass_gives_q_4_or_5_and_agrees_with_pyedm():
+    pyEDM = pytest.importorskip("pyEDM")
+    import pandas as pd
+    x = mackey_glass_x(1500)
+    rec = recommend(x, Ts=1.0)
+    assert rec.delay_rule == "mutual information"
+    assert rec.q in (4, 5), rec.notes
+    # pyEDM's EmbedDimension (simplex, the same delay): its skill at our q is within 0.001 of
+    # its best over E = 1..8, and E = 1..2 are clearly worse
+    n = x.size
+    df = pd.DataFrame({"time": np.arange(n), "x": x})
+    ed = pyEDM.EmbedDimension(dataFrame=df, columns="x", target="x", maxE=8, lib=f"1 {n // 2}",
+                              pred=f"{n // 2 + 1} {n - 10}", tau=-rec.lag, showPlot=False,
+                              numProcess=1)
+    rho = dict(zip(ed["E"].astype(int), ed["rho"]))
+    assert rho[rec.q] >= max(rho.values()) - 1e-3
+    assert rho[1] < rho[rec.q] - 0.01 and rho[2] < rho[rec.q]
