@@ -297,3 +297,69 @@ def test_same_refusals_of_crafted_state_blobs(unzipped):
     assert got["native"] == got["python"]
     for name, (status, msgs) in got["native"].items():
         assert (status == 0) == (name == "valid"), (name, msgs)
+
+
+# ------------------------------------------------------------------------------------------- random parameter sets
+
+def _random_sets(n: int, seed: int = 16) -> list[dict]:
+    """Parameter sets drawn near the validation's edges: sample times with delays that are (or are not) whole
+    multiples, q and N around N = q + 1, libraries around N + Theiler + 1, words right and wrong."""
+    import random
+
+    from dobcore.fmu_variables import BY_NAME
+
+    rng = random.Random(seed)
+    out = []
+    for _ in range(n):
+        Ts = rng.choice([0.001, 0.003, 0.005, 0.01, 0.02])
+        q = rng.randint(1, 5)
+        N = rng.randint(2, 24)
+        bad = rng.random() < 0.4  # then one of the draws below may be out of bounds
+        v = {"Ts": Ts, "q": q, "N": max(N, q + 1) if not bad else N,
+             "tau": rng.choice([Ts, 2 * Ts, 8 * Ts] + ([0.0, 0.07, 8.5 * Ts] if bad else [])),
+             "theiler": rng.choice([Ts, 10 * Ts] + ([0.0, 0.1, 0.013] if bad else [])),
+             "library_size": rng.choice([200, 3000] + ([N + 1, N + 12] if bad else [])),
+             "min_library": rng.choice([50, 200] + ([1, N, 3000] if bad else [])),
+             "predictor": rng.choice(["none", "estimate", "linear", "attractor", "attractor_literal"]),
+             "output_delay": rng.randint(0, 1), "Jn1_cos": rng.choice([0.5] + ([1.25, -1.3] if bad else [])),
+             "dob_cutoff": rng.choice([50.0, 100.0, 1000.0]), "gate": rng.choice([0.0, 0.1, 2.0]),
+             "expansion": rng.choice(["centroid", "nearest"] + (["neither"] if bad else [])),
+             "search": rng.choice(["tracking", "exact"]), "solver": rng.choice(["normal", "lstsq"]),
+             "reseed_every": rng.choice([0, 1, 37]), "ref_source": rng.choice(["internal", "input"])}
+        if "blend_time" in BY_NAME:
+            v["blend_time"] = rng.choice([0.0, 0.5, 1.0, 7.0])
+        out.append(v)
+    return out
+
+
+def test_random_parameter_sets_same_verdict_and_outputs(unzipped):
+    """60 random parameter sets: both FMUs accept or refuse each with the same message; when accepted, 120
+    samples of a synthetic swing give the same outputs bit for bit (the configuration reached the kernel the same
+    way: filter design, delays in samples, re-seed interval, prior, gate, blend)."""
+    import math
+
+    accepted = 0
+    for values in _random_sets(60):
+        def script(p):
+            p.call("setupExperiment", None, 0.0)
+            p.call("enterInitializationMode")
+            for k, v in values.items():
+                assert p.set(k, v) == (0, []), (k, v)
+            verdict = p.call("exitInitializationMode")
+            if verdict[0]:
+                return verdict, None
+            names = ["theta1", "theta2", "omega1", "omega2", "theta1_ref"]
+            outs = []
+            Ts = values["Ts"]
+            for k in range(120):
+                t = k * Ts
+                p.s.setReal([p.vr[n].valueReference for n in names],
+                            [0.3 * math.sin(4 * t), 0.1 * math.cos(3 * t), 1.2 * math.cos(4 * t), -0.3 * math.sin(3 * t),
+                             0.2])
+                p.s.doStep(t, Ts)
+                outs.append(p.s.getReal([p.vr[n].valueReference for n in ("tau1", "d_est1", "d_fb1", "ref1")]))
+            return verdict, outs
+        got = _both(unzipped, script)
+        assert got["native"] == got["python"], values
+        accepted += got["native"][0][0] == 0
+    assert 10 <= accepted <= 50, accepted  # both verdicts are exercised
