@@ -270,34 +270,52 @@ def rewrite_imports(source: str, bundled: Iterable[str], package: str, filename:
     """
     bundled = set(bundled)
     tree = ast.parse(source, filename)
+    edits = [e for e in (_import_edit(node, bundled, package) for node in ast.walk(tree)) if e is not None]
+    return _apply_edits(source, edits)
+
+
+def _moved(name: str | None, bundled: set) -> bool:
+    """Whether the module ``name`` (dotted) lies in one of the ``bundled`` top-level names."""
+    return bool(name) and name.split(".")[0] in bundled
+
+
+def _import_edit(node: ast.AST, bundled: set, package: str) -> tuple[ast.AST, str] | None:
+    """(the node to replace, its new text) when ``node`` imports a bundled name, else None: a
+    ``from ... import``, an ``import`` or the string argument of an import call."""
+    if isinstance(node, ast.ImportFrom) and node.level == 0 and _moved(node.module, bundled):
+        return node, ast.unparse(ast.ImportFrom(module=f"{package}.{node.module}", names=node.names, level=0))
+    if isinstance(node, ast.Import) and any(_moved(a.name, bundled) for a in node.names):
+        return node, "; ".join(_import_alias_text(a, bundled, package) for a in node.names)
+    if _is_import_call(node) and _moved(node.args[0].value, bundled):
+        return node.args[0], repr(f"{package}.{node.args[0].value}")
+    return None
+
+
+def _import_alias_text(alias: ast.alias, bundled: set, package: str) -> str:
+    """One name of an ``import`` statement as a statement of its own, under ``package`` when bundled."""
+    root = alias.name.split(".")[0]
+    if not _moved(alias.name, bundled):
+        return ast.unparse(ast.Import(names=[alias]))
+    if alias.asname:
+        return f"import {package}.{alias.name} as {alias.asname}"
+    if "." in alias.name:
+        return f"import {package}.{alias.name}; from {package} import {root}"
+    return f"from {package} import {root}"
+
+
+def _is_import_call(node: ast.AST) -> bool:
+    """``importlib.import_module("...")``, ``import_module("...")`` or ``__import__("...")`` with a
+    string literal first argument."""
+    return (isinstance(node, ast.Call) and bool(node.args) and isinstance(node.args[0], ast.Constant)
+            and isinstance(node.args[0].value, str)
+            and (getattr(node.func, "attr", None) == "import_module"
+                 or getattr(node.func, "id", None) in ("import_module", "__import__")))
+
+
+def _apply_edits(source: str, edits: list[tuple[ast.AST, str]]) -> str:
+    """``source`` with each (node, text) edit applied, last first; a replaced span of several lines
+    becomes its text on the first line and blank lines after it (ast columns are UTF-8 byte offsets)."""
     lines = source.encode("utf-8").splitlines(keepends=True)
-    edits = []  # (node, replacement); ast columns are UTF-8 byte offsets
-
-    def moved(name: str | None) -> bool:
-        return bool(name) and name.split(".")[0] in bundled
-
-    for node in ast.walk(tree):
-        if isinstance(node, ast.ImportFrom) and node.level == 0 and moved(node.module):
-            edits.append((node, ast.unparse(ast.ImportFrom(module=f"{package}.{node.module}", names=node.names,
-                                                           level=0))))
-        elif isinstance(node, ast.Import) and any(moved(a.name) for a in node.names):
-            parts = []
-            for a in node.names:
-                root = a.name.split(".")[0]
-                if not moved(a.name):
-                    parts.append(ast.unparse(ast.Import(names=[a])))
-                elif a.asname:
-                    parts.append(f"import {package}.{a.name} as {a.asname}")
-                elif "." in a.name:
-                    parts.append(f"import {package}.{a.name}; from {package} import {root}")
-                else:
-                    parts.append(f"from {package} import {root}")
-            edits.append((node, "; ".join(parts)))
-        elif (isinstance(node, ast.Call) and node.args and isinstance(node.args[0], ast.Constant)
-              and isinstance(node.args[0].value, str) and moved(node.args[0].value)
-              and (getattr(node.func, "attr", None) == "import_module"
-                   or getattr(node.func, "id", None) in ("import_module", "__import__"))):
-            edits.append((node.args[0], repr(f"{package}.{node.args[0].value}")))
     for node, new in sorted(edits, key=lambda e: (e[0].lineno, e[0].col_offset), reverse=True):
         first, last = node.lineno - 1, node.end_lineno - 1
         head = lines[first][:node.col_offset]
@@ -321,53 +339,78 @@ def private_layout(entries: Mapping[str, bytes], script_stem: str, guid: str,
     Byte-code caches are dropped; an extension module built for one Python version is refused (the FMU must run
     on any CPython 3.9+: build it against the stable ABI, as ``_ckernel.abi3.so`` is).
     """
-    res = {n[len("resources/"):]: d for n, d in entries.items() if n.startswith("resources/")}
     script = f"{script_stem}.py"
+    res = _python_resources(entries, script)
+    packages, modules = _top_level_code(res, script)
+    bundled = tuple(sorted(packages | modules))
+    tag = _layout_tag(guid, res)
+    layout = PrivateLayout(tag, f"{prefix}_{tag}", f"{script_stem}_{tag}", bundled,
+                           {n: d for n, d in entries.items() if not n.startswith("resources/")})
+    layout.entries[f"resources/{layout.package}/__init__.py"] = _package_init(guid, layout)
+    for rel, data in res.items():
+        if "__pycache__" in rel.split("/") or rel.endswith(".pyc"):
+            continue
+        if rel == script:
+            layout.entries[f"resources/{layout.slave_module}.py"] = _rewritten_code(rel, data, layout)
+        elif rel == "slavemodule.txt":
+            layout.entries["resources/slavemodule.txt"] = layout.slave_module.encode("utf-8")
+        elif rel.split("/")[0] in packages or ("/" not in rel and rel[:-3] in modules):
+            layout.entries[f"resources/{layout.package}/{rel}"] = _rewritten_code(rel, data, layout)
+        else:
+            layout.entries[f"resources/{rel}"] = data
+    if "resources/slavemodule.txt" not in layout.entries:
+        raise FmuBuildError("resources/slavemodule.txt is missing from pythonfmu's FMU")
+    return layout
+
+
+def _python_resources(entries: Mapping[str, bytes], script: str) -> dict[str, bytes]:
+    """The files under ``resources/`` (paths relative to it), checked: the slave ``script`` is there and
+    no extension module is built for one Python version."""
+    res = {n[len("resources/"):]: d for n, d in entries.items() if n.startswith("resources/")}
     if script not in res:
         raise FmuBuildError(f"the slave script resources/{script} is missing from pythonfmu's FMU")
     for rel in res:
         if _VERSIONED_EXTENSION.search(rel):
             raise FmuBuildError(f"resources/{rel} is built for one Python version; the FMU runs on any CPython "
                                 "3.9+: build the extension against the stable ABI (<name>.abi3.so)")
+    return res
+
+
+def _top_level_code(res: Mapping[str, bytes], script: str) -> tuple[set, set]:
+    """(packages, modules) at the top of ``resources/``: folders with ``__init__.py``, and ``.py`` files
+    other than the slave script (by module name)."""
     packages = {rel.split("/")[0] for rel in res if rel.count("/") == 1 and rel.endswith("/__init__.py")}
     modules = {rel[:-3] for rel in res if "/" not in rel and rel.endswith(".py") and rel != script}
-    bundled = tuple(sorted(packages | modules))
+    return packages, modules
+
+
+def _layout_tag(guid: str, res: Mapping[str, bytes]) -> str:
+    """:data:`TAG_LENGTH` hex digits of a SHA-256 of the GUID and of every resource's path and content."""
     h = hashlib.sha256(guid.encode("utf-8") + b"\0")
     for rel in sorted(res):
         h.update(rel.encode("utf-8") + b"\0" + hashlib.sha256(res[rel]).digest())
-    tag = h.hexdigest()[:TAG_LENGTH]
-    package, slave_module = f"{prefix}_{tag}", f"{script_stem}_{tag}"
+    return h.hexdigest()[:TAG_LENGTH]
 
-    def code(rel: str, data: bytes) -> bytes:
-        if not rel.endswith(".py"):
-            return data
-        try:
-            text = data.decode("utf-8")
-            return rewrite_imports(text, bundled, package, rel).encode("utf-8")
-        except (UnicodeDecodeError, SyntaxError) as exc:
-            raise FmuBuildError(f"resources/{rel}: cannot rewrite its imports: {exc}") from None
 
-    out = {n: d for n, d in entries.items() if not n.startswith("resources/")}
-    out[f"resources/{package}/__init__.py"] = (
-        f'"""The Python code of the FMU with GUID {guid}, under names unique to its build: the bundled '
-        f'packages {", ".join(bundled) or "(none)"} and the slave module {slave_module} '
-        '(harness/build_controller.py, private_layout)."""\n'
-        f"GUID = {guid!r}\nBUNDLED = {bundled!r}\nSLAVE_MODULE = {slave_module!r}\n").encode("utf-8")
-    for rel, data in res.items():
-        top = rel.split("/")[0]
-        if "__pycache__" in rel.split("/") or rel.endswith(".pyc"):
-            continue
-        if rel == script:
-            out[f"resources/{slave_module}.py"] = code(rel, data)
-        elif rel == "slavemodule.txt":
-            out["resources/slavemodule.txt"] = slave_module.encode("utf-8")
-        elif top in packages or ("/" not in rel and rel[:-3] in modules):
-            out[f"resources/{package}/{rel}"] = code(rel, data)
-        else:
-            out[f"resources/{rel}"] = data
-    if "resources/slavemodule.txt" not in out:
-        raise FmuBuildError("resources/slavemodule.txt is missing from pythonfmu's FMU")
-    return PrivateLayout(tag, package, slave_module, bundled, out)
+def _package_init(guid: str, layout: PrivateLayout) -> bytes:
+    """The private package's ``__init__.py``: what it holds (GUID, BUNDLED, SLAVE_MODULE)."""
+    bundled, slave_module = layout.bundled, layout.slave_module
+    return (f'"""The Python code of the FMU with GUID {guid}, under names unique to its build: the bundled '
+            f'packages {", ".join(bundled) or "(none)"} and the slave module {slave_module} '
+            '(harness/build_controller.py, private_layout)."""\n'
+            f"GUID = {guid!r}\nBUNDLED = {bundled!r}\nSLAVE_MODULE = {slave_module!r}\n").encode("utf-8")
+
+
+def _rewritten_code(rel: str, data: bytes, layout: PrivateLayout) -> bytes:
+    """A ``.py`` file's bytes with its imports of the bundled names under the private package
+    (:func:`rewrite_imports`); other files as they are."""
+    if not rel.endswith(".py"):
+        return data
+    try:
+        text = data.decode("utf-8")
+        return rewrite_imports(text, layout.bundled, layout.package, rel).encode("utf-8")
+    except (UnicodeDecodeError, SyntaxError) as exc:
+        raise FmuBuildError(f"resources/{rel}: cannot rewrite its imports: {exc}") from None
 
 
 def _model_identifier(xml: str) -> str:
@@ -420,60 +463,75 @@ def build_controller_fmu(
     dist_dir = Path(dist_dir)
     dist_dir.mkdir(parents=True, exist_ok=True)
     info = python_info(python)
-    exe = info["executable"]
 
     with tempfile.TemporaryDirectory(prefix="adob_build_") as tmp:
         tmp = Path(tmp)
-        args = {
-            "script": str(slave_script),
-            "dest": str(tmp / "pythonfmu"),
-            "project_files": [str(Path(p).resolve()) for p in project_files],
-            "options": dict(builder_options or {}),
-        }
-        # a separate process: pythonfmu's builder imports the script and edits sys.path
-        res = subprocess.run([exe, "-c", _BUILD_SRC, json.dumps(args)], capture_output=True, text=True,
-                             cwd=str(tmp), check=False)
-        fmu_line = [ln for ln in res.stdout.splitlines() if ln.startswith("FMU=")]
-        if res.returncode != 0 or not fmu_line:
-            raise FmuBuildError(f"pythonfmu build of {slave_script} failed:\n{res.stdout}\n{res.stderr}")
-        built = Path(fmu_line[-1][4:])
-
+        built = _run_pythonfmu(info["executable"], slave_script, project_files, builder_options, tmp)
         with zipfile.ZipFile(built) as zin:
             entries = {i.filename: zin.read(i) for i in zin.infolist() if not i.is_dir()}
-        xml = entries["modelDescription.xml"].decode("utf-8")
-        if model_description_patch is not None:
-            xml = model_description_patch(xml)
-            if not isinstance(xml, str):
-                raise TypeError("model_description_patch must return the XML text")
+        xml = _patched_xml(entries["modelDescription.xml"].decode("utf-8"), model_description_patch)
         ident = _model_identifier(xml)
         status_vr = resolve_error_status_vr(xml, error_status_vr)
         import xml.etree.ElementTree as ET
 
         layout = private_layout(entries, slave_script.stem, ET.fromstring(xml).get("guid") or "")
-        entries = layout.entries
-        pyfmu_bin = f"binaries/linux64/{ident}.so"
-        if pyfmu_bin not in entries:
-            raise FmuBuildError(f"{pyfmu_bin} missing from pythonfmu's FMU")
-
+        if f"binaries/linux64/{ident}.so" not in layout.entries:
+            raise FmuBuildError(f"binaries/linux64/{ident}.so missing from pythonfmu's FMU")
         loader = compile_loader(tmp / f"{ident}.so")
+        cfg = loader_cfg_text(info, require, status_vr, exchange_module=layout.module(exchange_module), xml=xml,
+                              state_module=layout.module(state_module), layout=layout)
+        return _write_fmu(dist_dir, ident, xml, layout.entries, loader.read_bytes(), cfg)
 
-        out = dist_dir / f"{ident}.fmu"
-        partial = dist_dir / f".{ident}.fmu.partial"
-        with zipfile.ZipFile(partial, "w", zipfile.ZIP_DEFLATED) as zout:
-            zout.writestr("modelDescription.xml", xml.encode("utf-8"))
-            for name, data in entries.items():
-                if name == "modelDescription.xml" or _unsupported_binary(name):
-                    continue
-                if name == pyfmu_bin:
-                    name = f"binaries/linux64/{ident}{REAL_SUFFIX}"
-                zout.writestr(_zinfo(name, executable=name.endswith(".so")), data)
-            zout.writestr(_zinfo(pyfmu_bin, executable=True), loader.read_bytes())
-            zout.writestr(_zinfo(f"resources/{CFG_NAME}"), loader_cfg_text(
-                info, require, status_vr, exchange_module=layout.module(exchange_module), xml=xml,
-                state_module=layout.module(state_module), layout=layout))
-            for src in sorted(LOADER_DIR.glob("*.[ch]")):
-                zout.writestr(_zinfo(f"resources/loader/{src.name}"), src.read_bytes())
-        os.replace(partial, out)
+
+def _run_pythonfmu(exe: str, slave_script: Path, project_files: Sequence[Path],
+                   builder_options: Mapping[str, object] | None, tmp: Path) -> Path:
+    """pythonfmu's FMU of ``slave_script``, built by the Python ``exe`` in a separate process (pythonfmu's
+    builder imports the script and edits sys.path) under ``tmp``."""
+    args = {
+        "script": str(slave_script),
+        "dest": str(tmp / "pythonfmu"),
+        "project_files": [str(Path(p).resolve()) for p in project_files],
+        "options": dict(builder_options or {}),
+    }
+    res = subprocess.run([exe, "-c", _BUILD_SRC, json.dumps(args)], capture_output=True, text=True,
+                         cwd=str(tmp), check=False)
+    fmu_line = [ln for ln in res.stdout.splitlines() if ln.startswith("FMU=")]
+    if res.returncode != 0 or not fmu_line:
+        raise FmuBuildError(f"pythonfmu build of {slave_script} failed:\n{res.stdout}\n{res.stderr}")
+    return Path(fmu_line[-1][4:])
+
+
+def _patched_xml(xml: str, patch: Callable[[str], str] | None) -> str:
+    """The modelDescription text after ``patch`` (None: as it is); a patch must return text."""
+    if patch is None:
+        return xml
+    xml = patch(xml)
+    if not isinstance(xml, str):
+        raise TypeError("model_description_patch must return the XML text")
+    return xml
+
+
+def _write_fmu(dist_dir: Path, ident: str, xml: str, entries: Mapping[str, bytes], loader: bytes,
+               cfg: str) -> Path:
+    """Write ``dist_dir/<ident>.fmu`` (through a partial file, replaced at once): the modelDescription,
+    the entries (pythonfmu's binary renamed ``<ident>_pythonfmu.so``, other platforms' binaries dropped),
+    the ``loader`` in its place, the loader's cfg and its C source."""
+    pyfmu_bin = f"binaries/linux64/{ident}.so"
+    out = dist_dir / f"{ident}.fmu"
+    partial = dist_dir / f".{ident}.fmu.partial"
+    with zipfile.ZipFile(partial, "w", zipfile.ZIP_DEFLATED) as zout:
+        zout.writestr("modelDescription.xml", xml.encode("utf-8"))
+        for name, data in entries.items():
+            if name == "modelDescription.xml" or _unsupported_binary(name):
+                continue
+            if name == pyfmu_bin:
+                name = f"binaries/linux64/{ident}{REAL_SUFFIX}"
+            zout.writestr(_zinfo(name, executable=name.endswith(".so")), data)
+        zout.writestr(_zinfo(pyfmu_bin, executable=True), loader)
+        zout.writestr(_zinfo(f"resources/{CFG_NAME}"), cfg)
+        for src in sorted(LOADER_DIR.glob("*.[ch]")):
+            zout.writestr(_zinfo(f"resources/loader/{src.name}"), src.read_bytes())
+    os.replace(partial, out)
     return out
 
 
