@@ -2,7 +2,9 @@
 
 One call of :meth:`Controller.sample` is one controller sample k (time k*Ts): it reads the
 measured angles and rates, updates both observers, forms each actuated axis's fed-back
-disturbance with the chosen predictor, and returns the torques to hold until the next sample.
+disturbance with the chosen predictor (``attractor``: through the evidence blend,
+:class:`~dobcore.predictors.EvidenceBlend`, between its prediction and the estimate), and
+returns the torques to hold until the next sample.
 Passive axes get zero torque and zero feedback, but their observer still runs so that d_est2
 is available as an output.
 
