@@ -140,6 +140,23 @@ static void release(plan_t *pl) {
 #define U sizeof(unsigned int)
 #define D sizeof(double)
 
+/* one buffer attribute of the plan: get_buf's arguments */
+typedef struct {
+    const char *name;
+    void **out;
+    Py_ssize_t itemsize, need;
+    int optional;
+    int *count;
+} want_t;
+
+static int get_bufs(plan_t *pl, PyObject *plan, const want_t *w, size_t n) {
+    for (size_t i = 0; i < n; ++i)
+        if (!get_buf(pl, plan, w[i].name, w[i].out, w[i].itemsize, w[i].need, w[i].optional, w[i].count)) return 0;
+    return 1;
+}
+
+#define N_OF(a) (sizeof(a) / sizeof((a)[0]))
+
 /* the functions, instances, value references and exchange buffers */
 static int read_calls(plan_t *pl, PyObject *plan) {
     unsigned long long a[9];
@@ -155,58 +172,51 @@ static int read_calls(plan_t *pl, PyObject *plan) {
     pl->P_get = (get_real_t)(uintptr_t)a[6];
     pl->P = (void *)(uintptr_t)a[7];
     pl->C = (void *)(uintptr_t)a[8];
-    void *vpo, *vpi, *vci, *vco, *vb;
-    if (!get_buf(pl, plan, "p_out_vr", &vpo, U, 1, 0, &pl->npo) || !get_buf(pl, plan, "p_in_vr", &vpi, U, 1, 0, &pl->npi) ||
-        !get_buf(pl, plan, "c_out_vr", &vco, U, 1, 0, &pl->nco) || !get_buf(pl, plan, "c_in_vr", &vci, U, pl->npo, 0, NULL) ||
-        !get_buf(pl, plan, "c_bool_vr", &vb, U, 0, 0, &pl->nb))
-        return 0;
-    pl->Vpo = vpo, pl->Vpi = vpi, pl->Vci = vci, pl->Vco = vco, pl->Vb = vb;
+    const want_t vrs[] = {  /* the counts come from these lengths */
+        {"p_out_vr", (void **)&pl->Vpo, U, 1, 0, &pl->npo}, {"p_in_vr", (void **)&pl->Vpi, U, 1, 0, &pl->npi},
+        {"c_out_vr", (void **)&pl->Vco, U, 1, 0, &pl->nco}, {"c_bool_vr", (void **)&pl->Vb, U, 0, 0, &pl->nb},
+    };
+    if (!get_bufs(pl, plan, vrs, N_OF(vrs))) return 0;
     pl->nbw = pl->nb > 0 ? pl->nb : 1;
-    void *bb;
-    if (!get_buf(pl, plan, "pbuf", (void **)&pl->pbuf, D, pl->npo, 0, NULL) ||
-        !get_buf(pl, plan, "cbuf", (void **)&pl->cbuf, D, pl->nco, 0, NULL) ||
-        !get_buf(pl, plan, "bbuf", &bb, sizeof(int), pl->nbw, 0, NULL))
+    const want_t bufs[] = {
+        {"c_in_vr", (void **)&pl->Vci, U, pl->npo, 0, NULL}, {"pbuf", (void **)&pl->pbuf, D, pl->npo, 0, NULL},
+        {"cbuf", (void **)&pl->cbuf, D, pl->nco, 0, NULL},   {"bbuf", (void **)&pl->bbuf, sizeof(int), pl->nbw, 0, NULL},
+    };
+    if (!get_bufs(pl, plan, bufs, N_OF(bufs))) return 0;
+    if (pl->npi > pl->nco) {
+        PyErr_SetString(PyExc_ValueError, "advance: more plant inputs than controller outputs");
         return 0;
-    pl->bbuf = bb;
-    return pl->npi <= pl->nco ? 1 : (PyErr_SetString(PyExc_ValueError, "advance: more plant inputs than outputs"), 0);
+    }
+    return 1;
 }
 
 /* the records, up to k_stop samples, and the optional exogenous inputs and timing */
 static int read_records(plan_t *pl, PyObject *plan, Py_ssize_t k_stop) {
-    if (!get_buf(pl, plan, "rec_p", (void **)&pl->rec_p, D, k_stop * pl->npo, 0, NULL) ||
-        !get_buf(pl, plan, "rec_c", (void **)&pl->rec_c, D, k_stop * pl->nco, 0, NULL) ||
-        !get_buf(pl, plan, "rec_b", (void **)&pl->rec_b, D, k_stop * pl->nbw, 0, NULL) ||
-        !get_buf(pl, plan, "rec_tau", (void **)&pl->rec_tau, D, k_stop * pl->npi, 0, NULL) ||
-        !get_buf(pl, plan, "omega_next", (void **)&pl->wn, D, k_stop * 2, 0, NULL) ||
-        !get_buf(pl, plan, "tsum", (void **)&pl->tsum, D, pl->npi, 0, NULL))
-        return 0;
-    void *vd;
-    if (!get_buf(pl, plan, "noise", (void **)&pl->noise, D, k_stop * pl->npo, 1, NULL) ||
-        !get_buf(pl, plan, "dext", (void **)&pl->dext, D, k_stop * pl->M * 2, 1, NULL) ||
-        !get_buf(pl, plan, "timing", (void **)&pl->timing, D, 3, 1, NULL))
-        return 0;
-    if (pl->noise && (!get_buf(pl, plan, "meas", (void **)&pl->meas, D, k_stop * pl->npo, 0, NULL) ||
-                      !get_buf(pl, plan, "mbuf", (void **)&pl->mbuf, D, pl->npo, 0, NULL)))
-        return 0;
-    if (pl->dext && (!get_buf(pl, plan, "dvr", &vd, U, 2, 0, NULL) ||
-                     !get_buf(pl, plan, "drec", (void **)&pl->drec, D, k_stop * 2, 0, NULL) ||
-                     !get_buf(pl, plan, "dsum", (void **)&pl->dsum, D, 2, 0, NULL)))
-        return 0;
-    pl->Vd = pl->dext ? vd : NULL;
-    return 1;
+    const want_t recs[] = {
+        {"rec_p", (void **)&pl->rec_p, D, k_stop * pl->npo, 0, NULL},
+        {"rec_c", (void **)&pl->rec_c, D, k_stop * pl->nco, 0, NULL},
+        {"rec_b", (void **)&pl->rec_b, D, k_stop * pl->nbw, 0, NULL},
+        {"rec_tau", (void **)&pl->rec_tau, D, k_stop * pl->npi, 0, NULL},
+        {"omega_next", (void **)&pl->wn, D, k_stop * 2, 0, NULL},
+        {"tsum", (void **)&pl->tsum, D, pl->npi, 0, NULL},
+        {"noise", (void **)&pl->noise, D, k_stop * pl->npo, 1, NULL},
+        {"dext", (void **)&pl->dext, D, k_stop * pl->M * 2, 1, NULL},
+        {"timing", (void **)&pl->timing, D, 3, 1, NULL},
+    };
+    if (!get_bufs(pl, plan, recs, N_OF(recs))) return 0;
+    const want_t noisy[] = {  /* what the noise needs */
+        {"meas", (void **)&pl->meas, D, k_stop * pl->npo, 0, NULL}, {"mbuf", (void **)&pl->mbuf, D, pl->npo, 0, NULL},
+    };
+    const want_t dist[] = {  /* what the external disturbance needs */
+        {"dvr", (void **)&pl->Vd, U, 2, 0, NULL}, {"drec", (void **)&pl->drec, D, k_stop * 2, 0, NULL},
+        {"dsum", (void **)&pl->dsum, D, 2, 0, NULL},
+    };
+    if (pl->noise && !get_bufs(pl, plan, noisy, N_OF(noisy))) return 0;
+    return !pl->dext || get_bufs(pl, plan, dist, N_OF(dist));
 }
 
-static int read_plan(plan_t *pl, PyObject *plan, Py_ssize_t k_stop) {
-    unsigned long long cseen, pseen;
-    if (!get_int(plan, "M", &pl->M) || !get_int(plan, "jacobi", &pl->jacobi) || !get_int(plan, "iw1", &pl->iw1) ||
-        !get_int(plan, "iw2", &pl->iw2) || !get_ull(plan, "c_seen", &cseen) || !get_ull(plan, "p_seen", &pseen))
-        return 0;
-    pl->cseen = (Py_ssize_t)cseen, pl->pseen = (Py_ssize_t)pseen;
-    PyObject *h = attr(plan, "h");
-    if (h == NULL) return 0;
-    pl->h = PyFloat_AsDouble(h);
-    Py_DECREF(h);
-    if (PyErr_Occurred()) return 0;
+/* the lists the FMUs' messages are appended to (a doStep that logs one is an event) */
+static int read_messages(plan_t *pl, PyObject *plan) {
     pl->cmsg = attr(plan, "c_messages");
     pl->pmsg = attr(plan, "p_messages");
     if (pl->cmsg == NULL || pl->pmsg == NULL) return 0;
@@ -214,7 +224,23 @@ static int read_plan(plan_t *pl, PyObject *plan, Py_ssize_t k_stop) {
         PyErr_SetString(PyExc_TypeError, "advance: plan.c_messages and plan.p_messages must be lists");
         return 0;
     }
-    if (!read_calls(pl, plan) || !read_records(pl, plan, k_stop)) return 0;
+    return 1;
+}
+
+static int read_plan(plan_t *pl, PyObject *plan, Py_ssize_t k_stop) {
+    struct { const char *name; int *out; } ints[] = {
+        {"M", &pl->M}, {"jacobi", &pl->jacobi}, {"iw1", &pl->iw1}, {"iw2", &pl->iw2}};
+    for (size_t i = 0; i < N_OF(ints); ++i)
+        if (!get_int(plan, ints[i].name, ints[i].out)) return 0;
+    unsigned long long cseen, pseen;
+    if (!get_ull(plan, "c_seen", &cseen) || !get_ull(plan, "p_seen", &pseen)) return 0;
+    pl->cseen = (Py_ssize_t)cseen, pl->pseen = (Py_ssize_t)pseen;
+    PyObject *h = attr(plan, "h");
+    if (h == NULL) return 0;
+    pl->h = PyFloat_AsDouble(h);
+    Py_DECREF(h);
+    if (PyErr_Occurred() || !read_messages(pl, plan) || !read_calls(pl, plan) || !read_records(pl, plan, k_stop))
+        return 0;
     if (pl->iw1 >= pl->npo || pl->iw2 >= pl->npo || pl->M < 1) {
         PyErr_SetString(PyExc_ValueError, "advance: iw1 / iw2 outside the plant outputs, or M < 1");
         return 0;
@@ -283,7 +309,8 @@ static void end_sample(const plan_t *pl, Py_ssize_t k) {
     pl->wn[2 * k + 1] = pl->pbuf[pl->iw2];
 }
 
-/* one phase of step (k, j); returns the call's status, or 0 for the phases without a call. */
+/* one phase of step (k, j); returns the call's status, or 0 for the phases without a call.
+   shape: one case per phase of the enum (the loop's dispatch table), each a line. */
 static int run_phase(const plan_t *pl, int phase, Py_ssize_t k, Py_ssize_t j, double t) {
     double *tm = pl->timing;
     switch (phase) {

@@ -314,17 +314,8 @@ class CosimSession:
     def _wire(self) -> None:
         """The value references and exchange buffers of the wiring of harness.connections."""
         p, c = self.plant, self.controller
-        # wiring, from harness.connections: plant -> controller and controller -> plant,
-        # each through one shared buffer (the connected outputs first, in connection order)
-        p2c = [k for k in CONNECTIONS if k.start_element == p.name]
-        c2p = [k for k in CONNECTIONS if k.start_element == c.name]
-        self._p_out_names = [k.start_connector for k in p2c]
-        self._c_in_names = [k.end_connector for k in p2c]
-        c_real = [n for n, t in RECORDED[c.name] if t == "Real"]
-        self._c_out_names = [k.start_connector for k in c2p] + \
-            [n for n in c_real if n not in {k.start_connector for k in c2p}]
-        self._p_in_names = [k.end_connector for k in c2p]
-        self._c_bool_names = [n for n, t in RECORDED[c.name] if t == "Boolean"]
+        (self._p_out_names, self._c_in_names, self._c_out_names, self._p_in_names,
+         self._c_bool_names) = _wiring_names(p.name, c.name)
         self._p_out_vr = p.vr_array(self._p_out_names)
         self._c_in_vr = c.vr_array(self._c_in_names)
         self._c_out_vr = c.vr_array(self._c_out_names)
@@ -477,6 +468,20 @@ class CosimSession:
             data.update({f"{name}_meas": plan.meas[:k, j].copy()
                          for j, name in enumerate(self._p_out_names)})
         return data
+
+
+def _wiring_names(plant: str, controller: str) -> tuple[list, list, list, list, list]:
+    """From harness.connections, the names of: the plant's outputs and the controller's inputs
+    they feed; the controller's Real outputs (the connected ones first, in connection order,
+    then the other recorded ones) and the plant's inputs; the controller's recorded Booleans.
+    Each direction goes through one shared buffer."""
+    p2c = [k for k in CONNECTIONS if k.start_element == plant]
+    c2p = [k for k in CONNECTIONS if k.start_element == controller]
+    connected = [k.start_connector for k in c2p]
+    c_real = [n for n, t in RECORDED[controller] if t == "Real" and n not in connected]
+    return ([k.start_connector for k in p2c], [k.end_connector for k in p2c], connected + c_real,
+            [k.end_connector for k in c2p],
+            [n for n, t in RECORDED[controller] if t == "Boolean"])
 
 
 class _LoopPlan:

@@ -137,30 +137,16 @@ def plot_torque(records: dict, path: Path, *, window: tuple[float, float],
     fig, axes = plt.subplots(len(keys), 1, figsize=(10, 1.5 * len(keys) + 1.0), sharex=True,
                              sharey=True, squeeze=False)
     axes = axes[:, 0]
-    peak = 0.0
-    for key in keys:
-        d = records[key]
-        t, u = _col(d, "time"), _col(d, "tau1")
-        sel = (t >= window[0]) & (t <= window[1]) & np.isfinite(u)
-        if sel.any():
-            peak = max(peak, float(np.max(np.abs(u[sel]))))
+    peak = max([float(np.max(np.abs(u[sel]))) for u, sel in
+                (_torque_in(records[k], window) for k in keys) if sel.any()], default=0.0)
     limits = [v for v in (tau_max.get(k) for k in keys) if v is not None and math.isfinite(v)]
     show_limit = bool(limits) and (peak == 0 or max(limits) <= 3 * max(peak, 1e-12))
     span = max([peak] + (limits if show_limit else [])) or 1.0
     for ax, key in zip(axes, keys):
-        d = records[key]
-        t, u = _col(d, "time"), _col(d, "tau1")
-        sel = (t >= window[0]) & (t <= window[1]) & np.isfinite(u)
+        t = _col(records[key], "time")
+        u, sel = _torque_in(records[key], window)
         ax.set_ylabel(f"{_mode(key)}\ntau1 (N m)", fontsize=8)
-        lim = tau_max.get(key)
-        if lim is not None and math.isfinite(lim) and show_limit:
-            for s in (1, -1):
-                ax.axhline(s * lim, color="tab:red", ls="--", lw=0.9)
-            ax.text(window[0], lim, f" limit ±{lim:g} N m", color="tab:red", fontsize=7,
-                    va="top", ha="left")
-        elif lim is not None:
-            ax.text(0.995, 0.93, f"limit ±{lim:g} N m (off the scale)", ha="right", va="top",
-                    transform=ax.transAxes, fontsize=7, color="tab:red")
+        _torque_limit(ax, tau_max.get(key), show_limit, window[0])
         if not sel.any():
             _empty_note(ax, "no finite samples in this window")
             continue
@@ -172,6 +158,26 @@ def plot_torque(records: dict, path: Path, *, window: tuple[float, float],
                  f"all rows); red dashed: the torque limit", fontsize=9)
     fig.tight_layout()
     return _save(fig, path)
+
+
+def _torque_in(d: dict, window) -> tuple[np.ndarray, np.ndarray]:
+    """tau1 and the mask of its finite samples inside ``window``."""
+    t, u = _col(d, "time"), _col(d, "tau1")
+    return u, (t >= window[0]) & (t <= window[1]) & np.isfinite(u)
+
+
+def _torque_limit(ax, lim, show: bool, t0: float) -> None:
+    """The limit +-lim as red dashed lines, or a note that it is off the scale."""
+    if lim is None:
+        return
+    if math.isfinite(lim) and show:
+        for s in (1, -1):
+            ax.axhline(s * lim, color="tab:red", ls="--", lw=0.9)
+        ax.text(t0, lim, f" limit ±{lim:g} N m", color="tab:red", fontsize=7,
+                va="top", ha="left")
+    else:
+        ax.text(0.995, 0.93, f"limit ±{lim:g} N m (off the scale)", ha="right", va="top",
+                transform=ax.transAxes, fontsize=7, color="tab:red")
 
 
 def plot_angles(records: dict, path: Path, *, window: tuple[float, float] | None = None) -> Path:
@@ -223,9 +229,7 @@ def plot_disturbance(records: dict, path: Path, *, modes=("estimate", "attractor
     alone and the two predictors (every run when none of them ran): left ``window`` on one
     scale for all rows, right a ``zoom`` s close-up of the steepest part, where the one-sample
     lag of the estimate shows."""
-    keys = [k for k in records if _mode(k) in modes] or list(records)
-    order = {m: i for i, m in enumerate(modes)}
-    keys.sort(key=lambda k: order.get(_mode(k), len(order)))
+    keys = _in_order(records, modes)
     fig, axes = plt.subplots(len(keys), 2, figsize=(12, 2.6 * len(keys) + 0.6), squeeze=False,
                              gridspec_kw={"width_ratios": [2.3, 1]})
     ref_key = next((k for k in keys if _mode(k) == "estimate"), keys[0])
@@ -234,34 +238,18 @@ def plot_disturbance(records: dict, path: Path, *, modes=("estimate", "attractor
     lo_all, hi_all = [], []
     for row, key in enumerate(keys):
         d = records[key]
-        t = _col(d, "time")
-        for col, (w, a) in enumerate(((window, axes[row, 0]), (z, axes[row, 1]))):
-            sel = (t >= w[0]) & (t <= w[1])
-            if not sel.any() or not np.isfinite(_col(d, "d_true1")[sel]).any():
-                _empty_note(a)
-                continue
-            a.step(t[sel], _col(d, "d_true1")[sel], where="post", color="k", lw=1.3,
-                   label="true d1 (mean over the interval it acts on)")
-            a.step(t[sel], _col(d, "d_est1")[sel], where="post", color="tab:blue", lw=1.0,
-                   label="DOB estimate d_est1")
-            fb_label = ("fed back d_fb1 = d_est1 (no predictor)" if _mode(key) == "estimate"
-                        else "fed back d_fb1 (one-step prediction)")
-            a.step(t[sel], _col(d, "d_fb1")[sel], where="post", color=_color(key), lw=1.0,
-                   ls="--", label=fb_label)
-            if col == 0:
-                vals = np.concatenate([_col(d, c)[sel] for c in ("d_true1", "d_est1", "d_fb1")])
-                vals = vals[np.isfinite(vals)]
-                if vals.size:
-                    lo_all.append(vals.min())
-                    hi_all.append(vals.max())
-            a.set_xlim(*w)
+        for col, w in enumerate((window, z)):
+            vals = _disturbance_panel(axes[row, col], key, d, w)
+            if col == 0 and vals is not None and vals.size:
+                lo_all.append(vals.min())
+                hi_all.append(vals.max())
         axes[row, 0].set_ylabel(f"{_mode(key)}\nd1 (N m)", fontsize=8)
         axes[row, 0].set_title(f"{key}: true, estimated and fed-back disturbance on axis 1, "
                                f"{window[0]:g}..{window[1]:g} s", fontsize=9)
         axes[row, 1].set_title(f"zoom {z[0]:.2f}..{z[1]:.2f} s (own scale)", fontsize=9)
         if axes[row, 0].get_legend_handles_labels()[0]:
             axes[row, 0].legend(loc="upper right", fontsize=7)
-    if lo_all:
+    if lo_all:  # the left column on one scale
         pad = 0.08 * (max(hi_all) - min(lo_all) or 1.0)
         for row in range(len(keys)):
             axes[row, 0].set_ylim(min(lo_all) - pad, max(hi_all) + pad)
@@ -269,6 +257,34 @@ def plot_disturbance(records: dict, path: Path, *, modes=("estimate", "attractor
         a.set_xlabel("time (s)")
     fig.tight_layout()
     return _save(fig, path)
+
+
+def _in_order(records: dict, modes) -> list:
+    """The run keys whose mode is one of ``modes``, in that order (every key when none is)."""
+    keys = [k for k in records if _mode(k) in modes] or list(records)
+    order = {m: i for i, m in enumerate(modes)}
+    return sorted(keys, key=lambda k: order.get(_mode(k), len(order)))
+
+
+def _disturbance_panel(a, key: str, d: dict, w) -> np.ndarray | None:
+    """One panel of :func:`plot_disturbance` over ``w``: true, estimated and fed-back d1;
+    returns the finite values drawn (None: nothing to draw, said in the panel)."""
+    t = _col(d, "time")
+    sel = (t >= w[0]) & (t <= w[1])
+    if not sel.any() or not np.isfinite(_col(d, "d_true1")[sel]).any():
+        _empty_note(a)
+        return None
+    a.step(t[sel], _col(d, "d_true1")[sel], where="post", color="k", lw=1.3,
+           label="true d1 (mean over the interval it acts on)")
+    a.step(t[sel], _col(d, "d_est1")[sel], where="post", color="tab:blue", lw=1.0,
+           label="DOB estimate d_est1")
+    fb_label = ("fed back d_fb1 = d_est1 (no predictor)" if _mode(key) == "estimate"
+                else "fed back d_fb1 (one-step prediction)")
+    a.step(t[sel], _col(d, "d_fb1")[sel], where="post", color=_color(key), lw=1.0,
+           ls="--", label=fb_label)
+    a.set_xlim(*w)
+    vals = np.concatenate([_col(d, c)[sel] for c in ("d_true1", "d_est1", "d_fb1")])
+    return vals[np.isfinite(vals)]
 
 
 def plot_attractor(series: np.ndarray, lag: int, path: Path, *, title: str,
