@@ -363,3 +363,37 @@ def test_random_parameter_sets_same_verdict_and_outputs(unzipped):
         assert got["native"] == got["python"], values
         accepted += got["native"][0][0] == 0
     assert 10 <= accepted <= 50, accepted  # both verdicts are exercised
+
+
+def test_python_repr_in_c(tmp_path):
+    """fmu_src/native/adob_pyfmt.c, which words the messages' values, against repr(): py_repr_double for random
+    doubles of every magnitude, integers, powers of ten at the notation switches, signed zeros, inf and nan;
+    py_repr_str for quotes, escapes and non-ASCII text."""
+    import ctypes
+    import random
+    import struct
+
+    src = tmp_path / "fmt.c"
+    src.write_text(f'#include "{Path(__file__).parents[1] / "fmu_src" / "native" / "adob_pyfmt.c"}"\n'
+                   "void fmt(double x, char *o, size_t n) { py_repr_double(x, o, n); }\n"
+                   "void str(const char *s, char *o, size_t n) { py_repr_str(s, o, n); }\n")
+    lib = tmp_path / "libfmt.so"
+    subprocess.run(["gcc", "-std=c99", "-O2", "-shared", "-fPIC", "-D_DEFAULT_SOURCE", "-Wall", "-Werror", str(src),
+                    "-o", str(lib), "-lm"], check=True)
+    fmt = ctypes.CDLL(str(lib)).fmt
+    fmt.argtypes = [ctypes.c_double, ctypes.c_char_p, ctypes.c_size_t]
+    rng = random.Random(3)
+    values = [0.0, -0.0, 1.0, -1.5, 1e16, 1e15, 9999999999999998.0, 1e-4, 1e-5, 0.0001234, 123456789012345678.0,
+              5e-324, 1.7976931348623157e308, float("inf"), float("-inf"), float("nan"), 0.1, 0.085, 1e6, 2e6, 3e-3]
+    values += [struct.unpack("<d", struct.pack("<Q", rng.getrandbits(64)))[0] for _ in range(3000)]
+    values += [rng.uniform(-1e3, 1e3) for _ in range(2000)] + [float(rng.randint(-10**9, 10**9)) for _ in range(500)]
+    out = ctypes.create_string_buffer(64)
+    for x in values:
+        fmt(x, out, 64)
+        assert out.value.decode() == repr(x), x
+    rs = ctypes.CDLL(str(lib)).str
+    rs.argtypes = [ctypes.c_char_p, ctypes.c_char_p, ctypes.c_size_t]
+    buf = ctypes.create_string_buffer(256)
+    for text in ("outside", "it's", 'say "hi"', "both ' and \"", "tab\tnew\nline\\", "\x01\x7f", "Stra\u00dfe"):
+        rs(text.encode(), buf, 256)
+        assert buf.value.decode() == repr(text), text

@@ -52,6 +52,7 @@ static long long clock_too_many(double h, double Ts, double count, int about, ch
 
 /* dobcore.clock.samples_in_step: the number of samples from sample k on that doStep(t, h) runs, the controller
  * being at time now; -1 with the message for a step it cannot run */
+/* shape: dobcore.clock.samples_in_step line for line (its one chained test of the usual case) */
 static long long clock_samples_in_step(double t0, double Ts, long long k, double now, double t, double h, char *err,
                                        size_t n) {
     double eps = 0.25 * (Ts < h ? Ts : h);

@@ -152,6 +152,7 @@ static const char *const SEARCHES[] = {"tracking", "exact", NULL};
 static const char *const SOLVERS[] = {"normal", "lstsq", NULL};
 
 /* AttractorParams.validate(Ts) */
+/* shape: a flat sequence of checks, one per field, in dobcore.params' order */
 static int validate_attractor(Attractor *a, double Ts, char *err, size_t n) {
     if (p_at_least("q", a->q, 1, "", err, n)) return -1;
     if (p_at_least("N", a->N, a->q + 1, "N must be at least q + 1 for the local linear fit", err, n)) return -1;
@@ -240,6 +241,7 @@ static void fill_config(const AdobValue *v, int kind, const Attractor *a, AdobCo
 
 /* ControllerParams.validate() then kernel_config(): 0 with the kernel's configuration in c, or -1 with the message
  * of the first check that fails (as ParameterError words it) */
+/* shape: a flat sequence of checks, one per field, in dobcore.params' order */
 static int adob_validate_params(const AdobValue *v, AdobConfig *c, char *err, size_t n) {
     if (p_positive("Ts", PR(Ts), err, n)) return -1;
     if (validate_axis(v, 1, err, n) || validate_axis(v, 2, err, n)) return -1;

@@ -5,50 +5,56 @@
 #include <stdlib.h>
 #include <string.h>
 
+/* the shortest decimal digits of x (no sign, no trailing zeros) that read back as x, and its exponent */
+static size_t shortest_digits(double x, char digits[20], int *exp10) {
+    char buf[40];
+    for (int prec = 1; prec <= 17; ++prec) {
+        snprintf(buf, sizeof buf, "%.*e", prec - 1, fabs(x));
+        if (strtod(buf, NULL) == fabs(x)) break;
+    }
+    size_t nd = 0;
+    const char *p = buf;
+    for (; *p && *p != 'e'; ++p)
+        if (*p != '.') digits[nd++] = *p;
+    *exp10 = atoi(p + 1);
+    while (nd > 1 && digits[nd - 1] == '0') --nd;
+    digits[nd] = '\0';
+    return nd;
+}
+
+/* digits d (nd of them) with exponent e in fixed notation, as repr writes exponents -4..15: "0.001", "12.0" */
+static size_t fixed_notation(const char *d, size_t nd, int e, char *res) {
+    size_t j = 0;
+    if (e < 0) {
+        res[j++] = '0', res[j++] = '.';
+        for (int z = 0; z < -e - 1; ++z) res[j++] = '0';
+        for (size_t i = 0; i < nd; ++i) res[j++] = d[i];
+        return j;
+    }
+    for (int i = 0; i <= e; ++i) res[j++] = (size_t)i < nd ? d[i] : '0';
+    res[j++] = '.';
+    if ((size_t)e + 1 >= nd) res[j++] = '0';
+    for (size_t i = (size_t)e + 1; i < nd; ++i) res[j++] = d[i];
+    return j;
+}
+
 /* repr(x) of a Python float: the shortest digits that read back as x; fixed notation for exponents -4..15, else
  * d.ddde+XX (at least two exponent digits), "inf", "-inf", "nan". */
 static void py_repr_double(double x, char *out, size_t n) {
     if (isnan(x)) { snprintf(out, n, "nan"); return; }
     if (isinf(x)) { snprintf(out, n, x > 0 ? "inf" : "-inf"); return; }
-    char buf[40];
-    int prec = 1;
-    for (; prec <= 17; ++prec) {
-        snprintf(buf, sizeof buf, "%.*e", prec - 1, x);
-        if (strtod(buf, NULL) == x) break;
-    }
-    /* buf = [-]d[.ddd]e[+-]XX: split into sign, digits and exponent */
-    const char *p = buf;
-    int neg = *p == '-';
-    if (neg) ++p;
-    char digits[20];
-    size_t nd = 0;
-    for (; *p && *p != 'e'; ++p)
-        if (*p != '.') digits[nd++] = *p;
-    digits[nd] = '\0';
-    int exp10 = atoi(p + 1);
-    while (nd > 1 && digits[nd - 1] == '0') digits[--nd] = '\0';
-    char res[64];
-    size_t j = 0;
-    if (neg) res[j++] = '-';
-    if (exp10 >= -4 && exp10 < 16) {
-        if (exp10 < 0) {
-            res[j++] = '0', res[j++] = '.';
-            for (int z = 0; z < -exp10 - 1; ++z) res[j++] = '0';
-            for (size_t i = 0; i < nd; ++i) res[j++] = digits[i];
-        } else {
-            for (int i = 0; i <= exp10; ++i) res[j++] = (size_t)i < nd ? digits[i] : '0';
-            res[j++] = '.';
-            if ((size_t)exp10 + 1 >= nd) res[j++] = '0';
-            for (size_t i = (size_t)exp10 + 1; i < nd; ++i) res[j++] = digits[i];
-        }
+    char digits[20], res[64];
+    int e;
+    size_t nd = shortest_digits(x, digits, &e), j = 0;
+    if (signbit(x)) res[j++] = '-';
+    if (e >= -4 && e < 16) {
+        j += fixed_notation(digits, nd, e, res + j);
         res[j] = '\0';
     } else {
         res[j++] = digits[0];
-        if (nd > 1) {
-            res[j++] = '.';
-            for (size_t i = 1; i < nd; ++i) res[j++] = digits[i];
-        }
-        snprintf(res + j, sizeof res - j, "e%c%02d", exp10 < 0 ? '-' : '+', abs(exp10));
+        if (nd > 1) res[j++] = '.';
+        for (size_t i = 1; i < nd; ++i) res[j++] = digits[i];
+        snprintf(res + j, sizeof res - j, "e%c%02d", e < 0 ? '-' : '+', abs(e));
     }
     snprintf(out, n, "%s", res);
 }

@@ -144,6 +144,7 @@ static int model_check_outputs(const ModelData *md, const double x[N_STATES], ch
     return 1;
 }
 
+/* shape: a flat switch with one case per value reference (-Wswitch-enum checks it is complete) */
 static int model_get_real(const ModelData *md, ValueReference vr, double *value) {
     double dx[N_STATES];
     switch (vr) {
@@ -184,6 +185,7 @@ static int model_get_real(const ModelData *md, ValueReference vr, double *value)
     }
 }
 
+/* shape: a flat switch with one case per value reference (-Wswitch-enum checks it is complete) */
 static int model_set_real(ModelData *md, ValueReference vr, double value) {
     switch (vr) {
     case vr_theta1: case vr_theta2: case vr_omega1: case vr_omega2:
