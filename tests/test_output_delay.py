@@ -51,7 +51,8 @@ def outputs(ctrl, rows) -> np.ndarray:
 
 def test_the_parameter_is_appended_to_the_table_with_its_bounds():
     v = BY_NAME["output_delay"]
-    assert VARIABLES[-1] is v and value_reference("output_delay") == len(VARIABLES) - 1 == 51
+    assert value_reference("output_delay") == 51  # appended after error_status and backend
+    assert all(w.name == "blend_time" for w in VARIABLES[52:])  # only appended after it
     # the value references before it are as they were
     assert (value_reference("theta1"), value_reference("tau1"), value_reference("Ts"),
             value_reference("solver"), value_reference("error_status"), value_reference("backend")) == \
@@ -116,7 +117,7 @@ def test_output_delay_0_keeps_the_state_image_layout():
                                                                                       min_library=24)))
     img = c.kernel_state()
     magic, ctrl_size, pred_size, kind, q, N, cap, H = struct.unpack_from("=Q7q", img)
-    assert (ctrl_size, pred_size) == (112, 104)  # CtrlRun, PredRun as before: no delay line
+    assert (ctrl_size, pred_size) == (112, 168)  # CtrlRun, PredRun (with the blend): no delay line
     assert len(img) == 64 + ctrl_size + pred_size + 8 * (2 * cap * (q + 1) + 2 * cap + 2 * H) + 8 * N
 
 
@@ -176,10 +177,12 @@ def delayed_plant_loop(ctrl, n: int, *, delayed: bool = True):
 
 
 @needs_kernel
-@pytest.mark.parametrize("kind,seconds,tol", [("estimate", 20, 0.0), ("linear", 20, 0.0), ("attractor", 15, 1e-12)])
+@pytest.mark.parametrize("kind,seconds,tol", [("estimate", 20, 0.0), ("linear", 20, 0.0), ("attractor", 15, 1e-10)])
 def test_closed_loop_with_a_one_sample_delay_agrees(kind, seconds, tol):
     """The attractor's closed loop amplifies rounding: measured 1e-13 rad at 15 s, 2e-9 at 20 s
-    (the delay-compensated loop is near its stability margin on this plant, see docs/delay-compensation.md)."""
+    (the delay-compensated loop is near its stability margin on this plant, see docs/delay-compensation.md);
+    with the evidence blend and the defaults of issue 14 B (gate 0.2, ridge 2e-3) 1.8e-11 at 15 s (the
+    blend with gate 0.1, ridge 1e-2: 1e-13; those defaults without the blend: 3e-3)."""
     p = ControllerParams(predictor=kind, output_delay=1)
     th_a, tau_a = delayed_plant_loop(Controller(p), seconds * 100)
     th_b, tau_b = delayed_plant_loop(CompiledController(p), seconds * 100)
