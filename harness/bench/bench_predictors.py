@@ -41,6 +41,8 @@ from dobcore.predictors import AttractorPredictor, LinearPredictor, predict_seri
 __all__ = ["lorenz_x", "henon_x", "Config", "run_config", "main"]
 
 LIBRARY_FRACTION = 0.7
+#: the production defaults (ridge, gate) for the "project defaults" row
+_D = AttractorParams()
 
 
 # ---------------------------------------------------------------------------------------------
@@ -198,8 +200,8 @@ def run_config(x: np.ndarray, cfg: Config, online_steps: int) -> list[tuple]:
         ("project tracking search, lstsq, ridge 0", {"search": "tracking"}),
         ("project tracking search, normal eq., ridge 0",
          {"search": "tracking", "solver": "normal"}),
-        ("project defaults (tracking, normal, ridge 1e-2)",
-         {"search": "tracking", "solver": "normal", "ridge": 1e-2}),
+        (f"project defaults (tracking, normal, ridge {_D.ridge:g}, gate {_D.gate:g})",
+         {"search": "tracking", "solver": "normal", "ridge": _D.ridge, "gate": _D.gate}),
     ]
     for name, over in variants:
         params = project_params(cfg, n, **over)
