@@ -224,17 +224,7 @@ def shadowed_sets(scenario, sets) -> tuple[list[str], list[str]]:
     errors, notes = [], []
     variants = list(scenario.variants) or [None]
     for text, section, key in _user_sets(sets):
-        shadow = {}   # where the scenario sets the key itself -> its value
-        unused = 0
-        for v in variants:
-            vt = {} if v is None else (v.controller if section == "controller" else v.plant)
-            if key in vt:
-                shadow[f"variant {v.label}"] = vt[key]
-            for m in scenario.modes:
-                mt = scenario.mode_overrides.get(m, {}) if section == "controller" else {}
-                if key in mt:
-                    shadow[f"mode {m}"] = mt[key]
-                unused += key in vt or key in mt
+        shadow, unused = _shadows(scenario, variants, section, key)
         if not shadow:
             continue
         said = ", ".join(f"{w}: {val!r}" for w, val in shadow.items())
@@ -268,6 +258,22 @@ def _choose_controller(args, notes: list[str]) -> None:
     except FileNotFoundError as exc:
         raise UsageError(str(exc)) from None
     notes.append(f"controller: {FMU_NAME} (native C, no Python)")
+
+
+def _shadows(scenario, variants: list, section: str, key: str) -> tuple[dict, int]:
+    """Where the scenario sets ``section.key`` itself (-> its value), and how many of its
+    (variant, mode) runs do not use a ``--set`` of it."""
+    shadow, unused = {}, 0
+    for v in variants:
+        vt = {} if v is None else (v.controller if section == "controller" else v.plant)
+        if key in vt:
+            shadow[f"variant {v.label}"] = vt[key]
+        for m in scenario.modes:
+            mt = scenario.mode_overrides.get(m, {}) if section == "controller" else {}
+            if key in mt:
+                shadow[f"mode {m}"] = mt[key]
+            unused += key in vt or key in mt
+    return shadow, unused
 
 
 def _say(line: str) -> None:

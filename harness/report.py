@@ -308,18 +308,22 @@ def _caveat_items(keys, metrics, params, errors, records) -> tuple[list[str], li
         if m.get("diverged"):
             diverged.append(_diverged_text(k, m, errors, records))
             continue
-        p = params.get(k)
-        item = {"key": k, "mode": _mode(k), "label": _label(k),
-                "lim": p.tau_max1 if p is not None else None, "sat": None, "chatter": None,
-                "ref": (ch_e if k != est else None), "est": _mode(est) if est else None}
-        if m.get("saturated"):
-            item["sat"] = m.get("saturation_fraction")
-        ch = m.get("torque_chatter")
-        if _finite(ch) and ch > 0.5 and (not _finite(ch_e) or ch > 3 * ch_e):
-            item["chatter"] = ch
+        item = _caveat_item(k, m, params.get(k), est, ch_e)
         if item["sat"] is not None or item["chatter"] is not None:
             other.append(item)
     return diverged, other
+
+
+def _caveat_item(k: str, m: dict, p, est: str | None, ch_e) -> dict:
+    """Run ``k``'s saturation (fraction of the window) and chatter (when it is above 0.5 and
+    over three times the DOB estimate's ``ch_e``), None where there is nothing to say."""
+    ch = m.get("torque_chatter")
+    chatters = _finite(ch) and ch > 0.5 and (not _finite(ch_e) or ch > 3 * ch_e)
+    return {"key": k, "mode": _mode(k), "label": _label(k),
+            "lim": p.tau_max1 if p is not None else None,
+            "sat": m.get("saturation_fraction") if m.get("saturated") else None,
+            "chatter": ch if chatters else None,
+            "ref": (ch_e if k != est else None), "est": _mode(est) if est else None}
 
 
 def _caveat_texts(items: list[dict], per_variant: bool, n_groups: int = 1) -> list[str]:
@@ -381,6 +385,23 @@ def _master_caveat(master: dict | None, params) -> str | None:
     return text
 
 
+def _result_sentence(results: list, window, multi: bool) -> str:
+    """The first sentence: the result, per variant when there are several."""
+    if multi:
+        return (f"Theta1 RMS error over {window[0]:g}..{window[1]:g} s, per variant: "
+                + "; ".join(f"{label}: {text}" for label, _, text, _ in results) + ".")
+    text = results[0][2]
+    return (text[0].upper() + text[1:] if not text.startswith("`") else text) + "."
+
+
+def _why_sentence(results: list, metrics: dict, params: dict, multi: bool) -> str:
+    """Why, for the first variant whose winner predicts (else the first with a winner)."""
+    ranked = [r for r in results if r[3]["winner"] is not None]
+    pick = next((r for r in ranked if _kind(params, r[3]["winner"]) in _PREDICTING), ranked[0])
+    why = _why(pick[3]["winner"], pick[3], metrics, params)
+    return why.replace("Why: ", f"Why ({pick[0]}): ", 1) if why and multi else why
+
+
 def summary(scenario, metrics: dict, errors: dict, records: dict, params: dict,
             master: dict | None) -> list[str]:
     """The report's first paragraph, as a list of sentences made from the metrics: the
@@ -402,19 +423,10 @@ def summary(scenario, metrics: dict, errors: dict, records: dict, params: dict,
     if all(found["winner"] is None for *_, found in results):
         return [f"No run finished its metrics window ({window[0]:g}..{window[1]:g} s): "
                 + "; ".join(div) + "."]
-    sentences = []
-    if multi:
-        sentences.append(f"Theta1 RMS error over {window[0]:g}..{window[1]:g} s, per variant: "
-                         + "; ".join(f"{label}: {text}" for label, _, text, _ in results) + ".")
-    else:
-        text = results[0][2]
-        sentences.append((text[0].upper() + text[1:] if not text.startswith("`") else text) + ".")
-    # why: for the first variant whose winner predicts (else the first with a winner)
-    ranked = [r for r in results if r[3]["winner"] is not None]
-    pick = next((r for r in ranked if _kind(params, r[3]["winner"]) in _PREDICTING), ranked[0])
-    why = _why(pick[3]["winner"], pick[3], metrics, params)
+    sentences = [_result_sentence(results, window, multi)]
+    why = _why_sentence(results, metrics, params, multi)
     if why:
-        sentences.append(why.replace("Why: ", f"Why ({pick[0]}): ", 1) if multi else why)
+        sentences.append(why)
     cav = div + _caveat_texts(items, multi, len(groups))
     mc = _master_caveat(master, params)
     if mc:
@@ -749,18 +761,20 @@ def previous_outputs(out: Path) -> list[Path]:
         return []
     names = doc.get("files")
     if not isinstance(names, list):
-        keys = list(doc.get("modes") or {}) if isinstance(doc.get("modes"), dict) else []
-        labels = {_label(k) for k in keys} | {""}
-        names = [f"{k.replace('/', '_')}.csv" for k in keys]
-        names += [f"{stem}{_suffix(lb)}.png" for lb in labels for stem in FIGURE_STEMS]
-        names += ["report.md", "report.html", "metrics.json"]
-    found = []
-    for n in names:
-        if isinstance(n, str) and _SAFE_NAME.fullmatch(n) and n not in (".", ".."):
-            p = out / n
-            if p.is_file() or p.is_symlink():
-                found.append(p)
-    return found
+        names = _older_outputs(doc)
+    safe = [n for n in names if isinstance(n, str) and _SAFE_NAME.fullmatch(n)
+            and n not in (".", "..")]
+    return [out / n for n in safe if (out / n).is_file() or (out / n).is_symlink()]
+
+
+def _older_outputs(doc: dict) -> list[str]:
+    """What a run of an older version (its metrics.json has no ``files``) wrote: the CSVs of
+    the runs it names, every figure name a run writes, the reports."""
+    keys = list(doc.get("modes") or {}) if isinstance(doc.get("modes"), dict) else []
+    labels = {_label(k) for k in keys} | {""}
+    names = [f"{k.replace('/', '_')}.csv" for k in keys]
+    names += [f"{stem}{_suffix(lb)}.png" for lb in labels for stem in FIGURE_STEMS]
+    return names + ["report.md", "report.html", "metrics.json"]
 
 
 # ---------------------------------------------------------------------------------------------
