@@ -88,7 +88,47 @@ def print_loop_table(rows, t_end: float, repeats: int) -> None:
               f"{err or ''}")
 
 
-def main(argv=None) -> int:
+def mode_rows(session, runs, sc, t_ends) -> list:
+    """Per (Ts, mode): ``(Ts, mode, t_end, harness s, its RTF, reference s, its RTF, error)``,
+    the reference being the pure-Python loop (plant and controller in Python, backend python)."""
+    rows = []
+    for Ts, t_end in t_ends:
+        for mode, c, p in runs:
+            c = dict(c, Ts=Ts)
+            t0 = time.perf_counter()
+            r = session.run(c, p, t_end=t_end, x0=sc.x0, solver_step=sc.solver_step)
+            w_h = time.perf_counter() - t0
+            t0 = time.perf_counter()
+            run_reference_loop(params_from_values(dict(c, backend="python")), plant_params(p),
+                               t_end=t_end, solver_step=sc.solver_step, x0=sc.x0)
+            w_r = time.perf_counter() - t0
+            rows.append((Ts, mode, t_end, w_h, t_end / w_h, w_r, t_end / w_r, r.error))
+    return rows
+
+
+def print_mode_rows(rows) -> None:
+    print(f"{'Ts [ms]':>7} {'mode':<18} {'sim [s]':>7} {'harness [s]':>11} {'RTF':>7} "
+          f"{'reference [s]':>13} {'RTF':>7}  error")
+    for Ts, mode, t_end, w_h, rtf_h, w_r, rtf_r, err in rows:
+        print(f"{Ts * 1e3:7.0f} {mode:<18} {t_end:7.0f} {w_h:11.2f} {rtf_h:7.1f} {w_r:13.2f} "
+              f"{rtf_r:7.1f}  {err or ''}")
+    for Ts in sorted({r[0] for r in rows}, reverse=True):
+        sel = [r for r in rows if r[0] == Ts]
+        print(f"{Ts * 1e3:7.0f} {'all modes':<18} {sel[0][2]:7.0f} {sum(r[3] for r in sel):11.2f} "
+              f"{'':>7} {sum(r[5] for r in sel):13.2f}")
+
+
+def print_overhead(ov, mode: str) -> None:
+    print(f"{'Ts [ms]':>7} {'step [us]':>10} {'ctrl doStep':>12} {'plant doStep':>13} "
+          f"{'overhead [us]':>14} {'overhead / step':>16} {'init [ms]':>10}   (mode {mode}, Gauss-Seidel)")
+    for Ts, step, over, c_step, p_step, init in ov:
+        print(f"{Ts * 1e3:7.0f} {step * 1e6:10.2f} {c_step * 1e6:12.2f} {p_step * 1e6:13.2f} "
+              f"{over * 1e6:14.2f} {over / step:16.1%} {init * 1e3:10.1f}")
+    print("overhead = everything but the two fmi2DoStep calls (the controller's and the plant's "
+          "get/set, recording, the loop)")
+
+
+def _arguments(argv):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--dist", help="folder with the built FMUs (default: build into a temp folder)")
     ap.add_argument("--t-end", type=float, default=60.0, help="simulated time at Ts = 10 ms [s]")
@@ -96,67 +136,37 @@ def main(argv=None) -> int:
     ap.add_argument("--modes", nargs="*", help="modes (default: the paper scenario's)")
     ap.add_argument("--repeats", type=int, default=5, help="runs per loop in the loop table")
     ap.add_argument("--loops-only", action="store_true", help="print only the loop table")
-    args = ap.parse_args(argv)
+    return ap.parse_args(argv)
 
-    tmp = None
-    dist = Path(args.dist) if args.dist else None
-    if dist is None:
-        from harness.cmd_build import build_all
-        tmp = tempfile.TemporaryDirectory(prefix="adob-bench-")
-        dist = Path(tmp.name)
-        build_all(dist, quiet=True)
-    sc = load_scenario("paper")
-    runs = [(m, c, p) for _, m, c, p in sc.runs() if not args.modes or m in args.modes]
-    rows = []
-    t_all = time.perf_counter()
-    with CosimSession(dist) as s:
-        s.run(runs[0][1], runs[0][2], t_end=0.1)  # warm up: first instantiation imports
-        att = next(spec for spec in sc.runs() if spec.mode == "attractor")
-        loop_rows = loop_table(s, att, args.t_end, args.repeats)
-        if args.loops_only:
-            print_loop_table(loop_rows, args.t_end, args.repeats)
-            if tmp is not None:
-                tmp.cleanup()
-            return 0
-        for Ts, t_end in ((0.01, args.t_end), (0.001, args.t_end_1ms)):
-            for mode, c, p in runs:
-                c = dict(c, Ts=Ts)
-                t0 = time.perf_counter()
-                r = s.run(c, p, t_end=t_end, x0=sc.x0, solver_step=sc.solver_step)
-                w_h = time.perf_counter() - t0
-                t0 = time.perf_counter()
-                # the pure-Python loop: plant and controller both in Python (backend python)
-                run_reference_loop(params_from_values(dict(c, backend="python")), plant_params(p),
-                                   t_end=t_end, solver_step=sc.solver_step, x0=sc.x0)
-                w_r = time.perf_counter() - t0
-                rows.append((Ts, mode, t_end, w_h, t_end / w_h, w_r, t_end / w_r, r.error))
-        ov_mode, c, p = next(((m, c, p) for m, c, p in runs if m == "attractor"), runs[0])
-        ov = [(Ts, *overhead(s, dict(c, Ts=Ts), p, sc, t)) for Ts, t in
-              ((0.01, args.t_end), (0.001, args.t_end_1ms))]
-    total = time.perf_counter() - t_all
 
-    print(f"{'Ts [ms]':>7} {'mode':<18} {'sim [s]':>7} {'harness [s]':>11} {'RTF':>7} "
-          f"{'reference [s]':>13} {'RTF':>7}  error")
-    for Ts, mode, t_end, w_h, rtf_h, w_r, rtf_r, err in rows:
-        print(f"{Ts * 1e3:7.0f} {mode:<18} {t_end:7.0f} {w_h:11.2f} {rtf_h:7.1f} {w_r:13.2f} "
-              f"{rtf_r:7.1f}  {err or ''}")
-    for Ts in (0.01, 0.001):
-        sel = [r for r in rows if r[0] == Ts]
-        print(f"{Ts * 1e3:7.0f} {'all modes':<18} {sel[0][2]:7.0f} {sum(r[3] for r in sel):11.2f} "
-              f"{'':>7} {sum(r[5] for r in sel):13.2f}")
-    print()
-    print(f"{'Ts [ms]':>7} {'step [us]':>10} {'ctrl doStep':>12} {'plant doStep':>13} "
-          f"{'overhead [us]':>14} {'overhead / step':>16} {'init [ms]':>10}   (mode {ov_mode}, Gauss-Seidel)")
-    for Ts, step, over, c_step, p_step, init in ov:
-        print(f"{Ts * 1e3:7.0f} {step * 1e6:10.2f} {c_step * 1e6:12.2f} {p_step * 1e6:13.2f} "
-              f"{over * 1e6:14.2f} {over / step:16.1%} {init * 1e3:10.1f}")
-    print("overhead = everything but the two fmi2DoStep calls (the controller's and the plant's "
-          "get/set, recording, the loop)")
-    print()
+def main(argv=None) -> int:
+    args = _arguments(argv)
+    with tempfile.TemporaryDirectory(prefix="adob-bench-") as tmp:
+        dist = Path(args.dist) if args.dist else Path(tmp)
+        if not args.dist:
+            from harness.cmd_build import build_all
+            build_all(dist, quiet=True)
+        sc = load_scenario("paper")
+        runs = [(m, c, p) for _, m, c, p in sc.runs() if not args.modes or m in args.modes]
+        t_ends = ((0.01, args.t_end), (0.001, args.t_end_1ms))
+        t_all = time.perf_counter()
+        with CosimSession(dist) as s:
+            s.run(runs[0][1], runs[0][2], t_end=0.1)  # warm up: first instantiation imports
+            att = next(spec for spec in sc.runs() if spec.mode == "attractor")
+            loop_rows = loop_table(s, att, args.t_end, args.repeats)
+            if not args.loops_only:
+                rows = mode_rows(s, runs, sc, t_ends)
+                ov_mode, c, p = next(((m, c, p) for m, c, p in runs if m == "attractor"), runs[0])
+                ov = [(Ts, *overhead(s, dict(c, Ts=Ts), p, sc, t)) for Ts, t in t_ends]
+        total = time.perf_counter() - t_all
+    if not args.loops_only:
+        print_mode_rows(rows)
+        print()
+        print_overhead(ov, ov_mode)
+        print()
     print_loop_table(loop_rows, args.t_end, args.repeats)
-    print(f"\nwhole benchmark: {total:.1f} s")
-    if tmp is not None:
-        tmp.cleanup()
+    if not args.loops_only:
+        print(f"\nwhole benchmark: {total:.1f} s")
     return 0
 
 
