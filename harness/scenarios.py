@@ -56,15 +56,14 @@ from . import resources
 from .auto_embedding import AUTO, MIN_SAMPLES, warmup_segment
 from .disturbances import DisturbanceError, check_disturbance_table, check_noise_table, disturbance_of
 from .reference_loop import COLUMNS
-from .runspec import RunSpec, spec_of
+from .runspec import X0_NAMES, RunSpec, spec_of
 
 __all__ = ["Scenario", "ScenarioError", "load_scenario", "builtin_scenarios", "apply_set",
            "SCENARIO_DIR", "MAX_RECORD_BYTES", "MODE_NAME_PATTERN", "check_mode_name", "RunSpec"]
 
 SCENARIO_DIR = resources.SCENARIO_DIR  # the built-in scenarios (checkout or installed package)
 _CONTROLLER_KEYS = {p.name: p for p in PARAMETERS}
-_PLANT_KEYS = {f.name for f in fields(PlantParams)} | {
-    "theta1_0", "theta2_0", "omega1_0", "omega2_0", "solver_step"}
+_PLANT_KEYS = {f.name for f in fields(PlantParams)} | set(X0_NAMES) | {"solver_step"}
 _MASTERS = ("gauss-seidel", "jacobi")
 #: What a scenario's ``predictor`` may be: the controller's kinds and ``auto``.
 _MODE_KINDS = PREDICTOR_KINDS + (AUTO,)
