@@ -13,7 +13,11 @@ is not a predictor of the controller FMU. Before such a run, :func:`resolve_auto
    settings (library_size, theiler, gate, ...), which the online validation then uses;
 4. returns the run's controller values with ``predictor = "attractor"`` and the chosen
    ``q``, ``tau`` (a whole multiple of Ts: the selection works in samples), ``N`` and
-   ``ridge``; every other value is the run's own.
+   ``ridge``; every other value is the run's own;
+5. unless the validation says the predictor does not help: when the chosen settings, as they
+   run (gate included), forecast the warm-up's d_est1 one step ahead with an NRMSE above
+   :data:`HELPS_BELOW` times that of persistence (feeding back the estimate itself), the run
+   is ``predictor = "estimate"`` instead and the record says so (``predictor``, ``reason``).
 
 The segment must hold at least :data:`MIN_SAMPLES` samples; :class:`harness.scenarios.Scenario`
 checks that, and ``ref_ramp < auto_warmup <= t_end``, before any FMU is loaded. The cost is one
@@ -32,7 +36,7 @@ import time
 
 import numpy as np
 
-__all__ = ["AUTO", "MIN_SAMPLES", "AutoEmbeddingError", "is_auto", "warmup_segment",
+__all__ = ["AUTO", "MIN_SAMPLES", "HELPS_BELOW", "AutoEmbeddingError", "predictor_helps", "is_auto", "warmup_segment",
            "warmup_scenario", "resolve_auto", "run_auto", "lazy_runner"]
 
 #: The scenario-level predictor setting resolved here.
@@ -40,6 +44,31 @@ AUTO = "auto"
 #: Fewest samples of d_est1 after the reference ramp that the selection is given (half of them
 #: are the validation's warm-up, so fewer leave too few scored predictions to compare q by).
 MIN_SAMPLES = 500
+
+
+#: The attractor predictor is run only when its validated one-step NRMSE on the warm-up's
+#: d_est1 is below this fraction of persistence's (see the module docstring). Measured on the
+#: 11 rows of harness.bench.bench_method with the rule off (harness.bench.bench_auto
+#: --helps-below inf, docs/embedding.md): auto was worse than the estimate in the three rows
+#: whose ratio was 0.97..1.00 (Ts 20 ms g 100, rate noise 10 mrad/s, chaos: up to 1.49x in the
+#: learning window), better or equal in every row at 0.90 or below; two rows at 0.97..0.98
+#: that auto won (external, b2 = 0.01) are given up for that.
+HELPS_BELOW = 0.95
+
+
+def predictor_helps(rec, helps_below: float = HELPS_BELOW) -> tuple[bool, str]:
+    """Whether a :class:`harness.embedding_selection.Recommendation` says the attractor
+    predictor helps: (``rec.nrmse < helps_below * rec.persistence``, the reason in words).
+    Without a validation (NaN) it is taken to help, as before this rule."""
+    ratio = rec.nrmse / rec.persistence if rec.persistence > 0 else math.nan
+    if not math.isfinite(ratio):
+        return True, "no validation figure: the attractor predictor as chosen"
+    verdict = ratio < helps_below
+    return verdict, (f"one-step NRMSE {rec.nrmse:.3g} as it runs against persistence's "
+                     f"{rec.persistence:.3g} (ratio {ratio:.2f}, "
+                     + ("below" if verdict else "not below") + f" {helps_below:g}): "
+                     + ("the attractor predictor" if verdict else
+                        "the predictor does not help here, the run uses the DOB estimate"))
 
 
 class AutoEmbeddingError(RuntimeError):
@@ -76,7 +105,8 @@ def lazy_runner(make):
     return run
 
 
-def resolve_auto(runner, scenario, ctrl: dict, plant: dict) -> tuple[dict, dict]:
+def resolve_auto(runner, scenario, ctrl: dict, plant: dict,
+                 helps_below: float = HELPS_BELOW) -> tuple[dict, dict]:
     """Resolve one ``auto`` run: warm-up with the DOB estimate, then choose the embedding.
 
     Parameters
@@ -89,13 +119,17 @@ def resolve_auto(runner, scenario, ctrl: dict, plant: dict) -> tuple[dict, dict]
         Gives ``auto_warmup`` (s).
     ctrl, plant : dict
         The run's controller values (``predictor = "auto"``) and plant values.
+    helps_below : float
+        See :func:`predictor_helps` (``math.inf``: always the attractor predictor).
 
     Returns
     -------
     (dict, dict)
         The controller values to run (``predictor = "attractor"`` with the chosen q, tau, N,
-        ridge), and the record of the choice for metrics.json: ``q``, ``tau`` (s),
-        ``lag_samples``, ``N``, ``ridge``, ``warmup_s``, ``segment_s`` ([from, to) in s),
+        ridge, or ``"estimate"`` when the predictor does not help), and the record of the
+        choice for metrics.json: ``q``, ``tau`` (s), ``lag_samples``, ``N``, ``ridge``,
+        ``delay_rule``, ``nrmse`` and ``persistence_nrmse`` (the validation's, as it runs),
+        ``predictor`` (what runs), ``reason``, ``warmup_s``, ``segment_s`` ([from, to) in s),
         ``samples``, ``warmup_wall_s``, ``selection_wall_s`` and ``notes`` (why, in words).
 
     Raises
@@ -124,21 +158,29 @@ def resolve_auto(runner, scenario, ctrl: dict, plant: dict) -> tuple[dict, dict]
         raise AutoEmbeddingError(f"auto embedding: the selection failed on the warm-up's "
                                  f"d_est1 ({k1 - k0} samples): {exc}") from None
     t2 = time.perf_counter()
-    resolved = dict(ctrl, predictor="attractor", q=rec.q, tau=rec.tau, N=rec.N,
-                    ridge=rec.ridge)
+    helps, reason = predictor_helps(rec, helps_below)
+    resolved = dict(ctrl, predictor="attractor" if helps else "estimate", q=rec.q, tau=rec.tau,
+                    N=rec.N, ridge=rec.ridge)
     try:
         params_from_values(resolved).validate()
     except DobError as exc:  # the selection validates against Ts; this is a safety net
         raise AutoEmbeddingError(f"auto embedding: the chosen settings are refused: {exc}") \
             from None
     info = {"q": rec.q, "tau": rec.tau, "lag_samples": rec.lag, "N": rec.N, "ridge": rec.ridge,
-            "warmup_s": warmup, "segment_s": [round(k0 * Ts, 12), round(k1 * Ts, 12)],
+            "delay_rule": rec.delay_rule, "nrmse": _number(rec.nrmse),
+            "persistence_nrmse": _number(rec.persistence), "predictor": resolved["predictor"],
+            "reason": reason, "warmup_s": warmup, "segment_s": [round(k0 * Ts, 12), round(k1 * Ts, 12)],
             "samples": k1 - k0,
             "warmup_wall_s": t1 - t0, "selection_wall_s": t2 - t1, "notes": list(rec.notes)}
     return resolved, info
 
 
-def run_auto(runner, warmup_runner, scenario, ctrl: dict, plant: dict):
+def _number(v: float):
+    return float(v) if math.isfinite(v) else None
+
+
+def run_auto(runner, warmup_runner, scenario, ctrl: dict, plant: dict,
+             helps_below: float = HELPS_BELOW):
     """Resolve an ``auto`` run with ``warmup_runner`` (see :func:`resolve_auto`) and run it
     with ``runner``; return ``(LoopResult, controller values run, choice record)``.
 
@@ -149,7 +191,7 @@ def run_auto(runner, warmup_runner, scenario, ctrl: dict, plant: dict):
     from .reference_loop import COLUMNS, LoopResult
 
     try:
-        resolved, info = resolve_auto(warmup_runner, scenario, ctrl, plant)
+        resolved, info = resolve_auto(warmup_runner, scenario, ctrl, plant, helps_below)
     except AutoEmbeddingError as exc:
         empty = {c: np.zeros(0) for c in COLUMNS}
         return (LoopResult(empty, str(exc)), dict(ctrl, predictor="attractor"),

@@ -5,6 +5,7 @@ on the paper scenario, and bad settings fail in validation naming the key."""
 from __future__ import annotations
 
 import json
+import math
 
 import numpy as np
 import pytest
@@ -150,3 +151,40 @@ def test_a_mode_with_its_own_name_gets_every_figure(tmp_path):
     doc = run_scenario(load_scenario(str(f)), tmp_path / "out", engine="reference", progress=False)
     assert set(doc["modes"]) == {"estimate", "mine"}
     assert all((tmp_path / "out" / f"{p}.png").is_file() for p in ("angles", "metrics", "disturbance"))
+
+
+# --- auto is never worse than the estimate (issue 14) ----------------------------------------
+def test_predictor_helps_compares_the_validation_with_persistence():
+    from types import SimpleNamespace
+    helps, why = auto_embedding.predictor_helps(SimpleNamespace(nrmse=0.02, persistence=1.0))
+    assert helps and "ratio 0.02, below 0.95" in why
+    helps, why = auto_embedding.predictor_helps(SimpleNamespace(nrmse=0.99, persistence=1.0))
+    assert not helps and "does not help" in why and "DOB estimate" in why
+    assert auto_embedding.predictor_helps(SimpleNamespace(nrmse=0.99, persistence=1.0),
+                                          helps_below=math.inf)[0]
+    assert auto_embedding.predictor_helps(SimpleNamespace(nrmse=math.nan, persistence=1.0))[0]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["g = 200 rad/s", "Ts = 20 ms, g = 50 rad/s",
+                                  "Ts = 20 ms, g = 100 rad/s"])
+def test_auto_is_never_worse_than_the_estimate_on_the_method_rows(name):
+    """Rows of the method benchmark (60 s each, reference engine), both windows: where the
+    validation says the predictor helps, auto runs it and beats the estimate; where it says it
+    does not (Ts = 20 ms at g = 100: one-step NRMSE at persistence's), auto runs the estimate,
+    bit for bit the estimate's run, and its record says why."""
+    from harness.bench.bench_auto import run_row
+    from harness.bench.bench_method import ROWS
+    row, = [r for r in ROWS if r.name == name]
+    res = run_row(row, "reference", None, auto_embedding.HELPS_BELOW)
+    choice = res["choice"]
+    ratio = choice["nrmse"] / choice["persistence_nrmse"]
+    for window in ("learning", "steady"):
+        w = res[window]
+        assert w["auto"] <= w["estimate"], (window, w, choice["reason"])
+    if ratio < auto_embedding.HELPS_BELOW:
+        assert choice["predictor"] == "attractor"
+        assert res["steady"]["auto"] < 0.9 * res["steady"]["estimate"]
+    else:
+        assert choice["predictor"] == "estimate" and "does not help" in choice["reason"]
+        assert all(res[w]["auto"] == res[w]["estimate"] for w in ("learning", "steady"))

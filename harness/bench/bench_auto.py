@@ -1,0 +1,97 @@
+"""``auto`` against ``estimate`` on the rows of the method benchmark (harness.bench.bench_method).
+
+    python -m harness.bench.bench_auto [--engine reference|harness] [--dist DIR] [--rows NAME ...]
+                                       [--helps-below X] [--json FILE]
+
+For each row (a scenario with ``--set`` overrides and a metrics window, the rows of
+:data:`harness.bench.bench_method.ROWS`), runs the DOB estimate alone and the ``auto`` mode
+(:func:`harness.auto_embedding.run_auto`: a warm-up with the estimate, the embedding chosen on its
+d_est1, then the run), and prints theta1 RMS error over the row's learning and steady windows
+(mrad, one run each), auto / estimate
+(<= 1: auto is not worse), what auto ran (attractor or estimate) with its q, tau, delay rule, and
+the validation's one-step NRMSE as it runs over persistence's (the figure
+:data:`harness.auto_embedding.HELPS_BELOW` is compared with). ``--helps-below inf`` turns the
+rule off (auto always runs the attractor predictor): the measurement the rule was chosen from.
+
+A benchmark script, not a test: it prints the table (and ``--json FILE`` writes it).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+from pathlib import Path
+
+from harness.bench.bench_method import ROWS, _runner, _window_rms
+
+
+def run_row(row, engine: str, dist: Path | None, helps_below: float) -> dict:
+    """estimate and auto on one row: errors (rad) over its window and auto's choice."""
+    from harness import auto_embedding
+    from harness.scenarios import load_scenario
+
+    sc = load_scenario(row.scenario, list(row.sets) + ['scenario.modes=["estimate"]'])
+    (_, _, ctrl, plant), = list(sc.runs())
+    run = _runner(engine, sc, dist)
+    warm = _runner(engine, auto_embedding.warmup_scenario(sc), dist)
+    t0 = time.perf_counter()
+    est = run(dict(ctrl, predictor="estimate"), plant)
+    res, _, info = auto_embedding.run_auto(run, warm, sc, dict(ctrl, predictor="auto"), plant,
+                                           helps_below)
+    out = {"name": row.name, "choice": info, "wall_s": time.perf_counter() - t0}
+    for window, lo, hi in (("learning", row.learn_lo, row.lo), ("steady", row.lo, row.hi)):
+        e_est, e_auto = (_window_rms(r.data, lo, hi) for r in (est, res))
+        out[window] = {"window": [lo, hi], "estimate": e_est, "auto": e_auto,
+                       "ratio_auto_estimate": e_auto / e_est}
+    return out
+
+
+def table(results) -> str:
+    """The results as a Markdown table (mrad)."""
+    lines = ["| row | window (s) | estimate | auto | auto/est | auto ran | q | tau (s) | "
+             "delay rule | NRMSE / persistence |", "|---|---|---|---|---|---|---|---|---|---|"]
+    for r in results:
+        c = r["choice"]
+        ratio = (c["nrmse"] / c["persistence_nrmse"]) if c.get("nrmse") is not None and \
+            c.get("persistence_nrmse") else math.nan
+        for window in ("learning", "steady"):
+            w = r[window]
+            lo, hi = w["window"]
+            lines.append(
+                f"| {r['name']} | {lo:g}–{'end' if hi is None else f'{hi:g}'} | "
+                f"{w['estimate'] * 1e3:#.3g} | {w['auto'] * 1e3:#.3g} | "
+                f"{w['ratio_auto_estimate']:.2f} | {c.get('predictor', 'failed')} | "
+                f"{c.get('q', '-')} | {c.get('tau', math.nan):g} | {c.get('delay_rule', '-')} | "
+                f"{ratio:.2f} |")
+    return "\n".join(lines)
+
+
+def main(argv=None) -> int:
+    from harness.auto_embedding import HELPS_BELOW
+    ap = argparse.ArgumentParser(description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--engine", choices=("reference", "harness"), default="reference")
+    ap.add_argument("--dist", default="dist", help="folder with the FMUs (harness engine)")
+    ap.add_argument("--rows", nargs="*", help="only the rows whose name contains one of these")
+    ap.add_argument("--helps-below", type=float, default=HELPS_BELOW,
+                    help=f"auto's rule (default {HELPS_BELOW:g}; inf: always the attractor)")
+    ap.add_argument("--json", help="also write the results as JSON to this file")
+    args = ap.parse_args(argv)
+    rows = [r for r in ROWS if not args.rows or any(s in r.name for s in args.rows)]
+    t0 = time.perf_counter()
+    results = []
+    for row in rows:
+        results.append(run_row(row, args.engine, Path(args.dist), args.helps_below))
+        print(f"  ran {row.name}: {results[-1]['wall_s']:.1f} s", file=sys.stderr, flush=True)
+    print(f"theta1 RMS error (mrad), engine {args.engine}, helps_below {args.helps_below:g}, "
+          f"{time.perf_counter() - t0:.0f} s:")
+    print(table(results))
+    if args.json:
+        Path(args.json).write_text(json.dumps(results, indent=1, default=float) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
