@@ -284,6 +284,7 @@ def _prepare(args, notes: list[str]) -> tuple[str, object]:
     """The engine and the scenario to run, every check before any work done (ScenarioError,
     UsageError or EngineError otherwise)."""
     check_out_dir(Path(args.out))
+    _choose_controller(args, notes)  # --controller native: a dist folder with the native controller
     engine = _resolve_engine(args, notes)
     sets = list(args.set or [])
     if args.master:
