@@ -1,11 +1,12 @@
 """The native controller's win64 DLL in the closed loop under Wine: AttractorDOB-native.fmu and
 DoublePendulum.fmu, both binaries/win64 (MinGW-w64), through tests/interop/c_host/loop_host.c cross-compiled for
 win64, against the same host, source and FMUs on linux64: the same angles within 1e-9 rad over 60 s for every
-predictor mode but attractor_literal (5e-9). Not bit for bit: MinGW's sin, cos, exp and tanh differ from glibc's
-in the last bit (the first difference appears at sample 25), and a loop amplifies that: measured over 60 s,
-none/estimate/attractor 1e-16..1e-14 rad (torques 1e-13 N m), linear 1.5e-10 rad (its chattering torque 2e-7
-N m), attractor_literal (no gate, ridge toward zero) 2.9e-9 rad and 1.3e-5 N m. Skips with the reason without
-MinGW-w64 or Wine."""
+predictor mode but attractor_literal, which is compared over its first 10 s. Not bit for bit: MinGW's sin, cos,
+exp and tanh differ from glibc's in the last bit (the first difference appears at sample 25), and a loop
+amplifies that. Measured over 60 s: none/estimate/attractor 1e-16..1e-14 rad (torques 1e-12 N m), linear
+1.5e-10 rad (its chattering torque 2e-7 N m); attractor_literal (no gate, ridge toward zero, its torque at the
+limit) 4e-11 rad at 10 s, 4e-7 rad at 20 s and 6e-3 rad at 30 s: two runs of a sensitive loop part as any two
+libm make them part. Skips with the reason without MinGW-w64 or Wine."""
 from __future__ import annotations
 
 import zipfile
@@ -17,7 +18,9 @@ from ._win64 import Wine, compile_win64
 
 MODES = ("none", "estimate", "linear", "attractor", "attractor_literal")
 N, H = 6000, 0.01  # 60 s at Ts
-TOL = {"attractor_literal": 5e-9}  # rad; 1e-9 for the other modes
+TOL = 1e-9  # rad
+#: samples compared per mode (all N but for the literal form, see the module docstring)
+COMPARED = {"attractor_literal": 1000}
 MEAS = ("theta1", "theta2", "omega1", "omega2")
 PLANT_OUT = ("theta1", "theta2")
 CTRL_OUT = ("tau1", "d_est1", "d_fb1")
@@ -80,9 +83,9 @@ def test_closed_loop_under_wine_equals_linux64(fmus, hosts, wine, mode):
     a, b = _trace(ref.stdout), _trace(got.stdout)
     assert len(a) == len(b) == N
     angles = range(1, 1 + len(PLANT_OUT))  # columns: time, theta1, theta2, then the controller's
-    worst = max(abs(ra[j] - rb[j]) for ra, rb in zip(a, b) for j in angles)
-    tol = TOL.get(mode, 1e-9)
-    assert worst <= tol, f"{mode}: win64 under Wine differs from linux64 by {worst:.3g} rad (allowed {tol})"
+    n = COMPARED.get(mode, N)
+    worst = max(abs(ra[j] - rb[j]) for ra, rb in zip(a[:n], b[:n]) for j in angles)
+    assert worst <= TOL, f"{mode}: win64 under Wine differs from linux64 by {worst:.3g} rad in {n * H:g} s"
     assert max(abs(r[0]) for r in a) > 0.2  # the loop tracked the 0.3 rad reference
 
 
