@@ -962,16 +962,16 @@ static int check_unused(const PredRun *s, int kind, int ax) {
  * the weight within 0..1, the last estimate and increments finite (outputs and inputs of successful samples), the
  * two-step increment 0 unless output_delay = 1. The averages C, V only enter the weight, which is clipped (a NaN
  * gives 0), so, like mean and m2, they are accepted whatever their value once the blend runs. */
+static int blend_is_zero(const BlendRun *b) {
+    return !b->started && b->C == 0.0 && b->V == 0.0 && b->w == 0.0 && b->d_prev == 0.0 && b->s_prev == 0.0 &&
+           b->r_prev == 0.0 && b->r2_prev == 0.0;
+}
+
 static int check_blend(const Pred *P, const PredRun *s, long long k, int ax) {
     const BlendRun *b = &s->blend;
-    const int on = P->kind == K_ATTRACTOR && P->blend_alpha > 0.0 && k > 0;
-    if (!on) {
-        if (b->started || b->C != 0.0 || b->V != 0.0 || b->w != 0.0 || b->d_prev != 0.0 || b->s_prev != 0.0 ||
-            b->r_prev != 0.0 || b->r2_prev != 0.0)
-            return refuse(ax, "evidence blend fields are not 0 (%s)",
-                          k > 0 ? "this predictor has no blend" : BEFORE_FIRST);
-        return 0;
-    }
+    if (!(P->kind == K_ATTRACTOR && P->blend_alpha > 0.0 && k > 0))
+        return blend_is_zero(b) ? 0 : refuse(ax, "evidence blend fields are not 0 (%s)",
+                                             k > 0 ? "this predictor has no blend" : BEFORE_FIRST);
     if (check_equal(ax, "evidence blend started", b->started, 1, "1 from the first sample on") ||
         check_finite(ax, "evidence blend last estimate", b->d_prev) ||
         check_finite(ax, "evidence blend applied increment", b->s_prev) ||
@@ -979,9 +979,8 @@ static int check_blend(const Pred *P, const PredRun *s, long long k, int ax) {
         check_finite(ax, "evidence blend two-step increment", b->r2_prev))
         return -1;
     if (!(b->w >= 0.0 && b->w <= 1.0)) return refuse(ax, "evidence blend weight %g is not within 0..1", b->w);
-    if (!P->two && b->r2_prev != 0.0)
-        return check_zero(ax, "evidence blend two-step increment", b->r2_prev, "no two-step fit (output_delay = 0)");
-    return 0;
+    return P->two ? 0 : check_zero(ax, "evidence blend two-step increment", b->r2_prev,
+                                   "no two-step fit (output_delay = 0)");
 }
 
 static int check_linear(const PredRun *s, long long k, int ax) {
