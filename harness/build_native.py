@@ -42,9 +42,9 @@ KERNEL = ("adob_kernel.c", "adob_kernel.h")  # + adob_config.h, generated (harne
 ENTRY = ("adob_fmu.c",)
 #: C99 and the plant's warnings; the kernel's code needs M_PI & co. from math.h
 NATIVE_CFLAGS = (*CFLAGS, "-D_DEFAULT_SOURCE")
-#: win64: MinGW's C99 printf (%zu, %lld; the messages as on Linux), whose formats gcc's printf check mistakes for
-#: msvcrt's
-NATIVE_WIN64_EXTRA = ("-D__USE_MINGW_ANSI_STDIO=1", "-Wno-format")
+#: win64: MinGW's C99 printf (WIN64_CFLAGS: %zu, %lld, the messages as on Linux), whose formats gcc's printf
+#: check mistakes for msvcrt's
+NATIVE_WIN64_EXTRA = ("-Wno-format",)
 _CAUSALITY = {"input": "i", "output": "o", "parameter": "p", "local": "l"}
 
 

@@ -37,8 +37,10 @@ HAND_WRITTEN = ("config.h", "model.c", "fmi2_glue.c", "fmi2Functions.h")
 FMI_HEADERS = ("fmi2FunctionTypes.h", "fmi2TypesPlatform.h")
 CFLAGS = ("-std=c99", "-O2", "-fPIC", "-shared", "-fvisibility=hidden", "-Wall", "-Wextra",
           "-Wswitch-enum", "-Werror")
-#: The win64 DLL: the same warnings; libgcc linked statically so the DLL needs only Windows' own C runtime.
-WIN64_CFLAGS = ("-std=c99", "-O2", "-shared", "-Wall", "-Wextra", "-Wswitch-enum", "-Werror", "-static-libgcc")
+#: The win64 DLL: the same warnings; libgcc linked statically so the DLL needs only Windows' own C runtime;
+#: MinGW's C99 printf, so that messages read as on Linux (msvcrt's %g writes 1e+006)
+WIN64_CFLAGS = ("-std=c99", "-O2", "-shared", "-Wall", "-Wextra", "-Wswitch-enum", "-Werror", "-static-libgcc",
+                "-D__USE_MINGW_ANSI_STDIO=1")
 #: The MinGW-w64 cross compiler (Debian package gcc-mingw-w64-x86-64); ``ATTRACTOR_DOB_MINGW_CC`` overrides it.
 MINGW_CC = "x86_64-w64-mingw32-gcc"
 

@@ -62,3 +62,17 @@ def test_win64_plant_under_wine_equals_linux64(plant, wine, tmp_path, start):
     worst = max(abs(x - y) for ra, rb in zip(a, b) for x, y in zip(ra, rb))
     assert worst <= TOL, f"win64 under Wine differs from linux64 by {worst:.3g} (allowed {TOL})"
     assert any(abs(r[1]) > 0.5 for r in a)  # the pendulum really swings
+
+
+def test_win64_plant_error_messages_read_as_on_linux64(plant, wine, tmp_path):
+    """Refused values (at fmi2SetReal, and a parameter set refused at initialisation): the same status and
+    message from the DLL under Wine as from the .so (MinGW's C99 printf, not msvcrt's, whose %g writes 1e+006)."""
+    linux = compile_c(C_HOST_DIR / "host.c", tmp_path / "host", "-ldl", "-lpthread")
+    win = compile_win64(C_HOST_DIR / "host.c", tmp_path / "host.exe", "-lpthread")
+    for bad in ({"m1": -1e300}, {"solver_step": -1.0}, {"omega_max": 0.0}, {"l1": 1e7}):
+        (name, value), = bad.items()
+        tail = [plant.ident, plant.guid, "1", repr(H), "--set", f"{plant.vr[name]}={value!r}", "--get", "0"]
+        a = run_clean([linux, str(plant.unzipped), *tail])
+        b = wine.run(win, wine.path(plant.unzipped), *tail)
+        logs = [[ln for ln in r.stdout.splitlines() if ln.startswith("LOG")] for r in (a, b)]
+        assert logs[0] and logs[0] == logs[1], (bad, logs)
