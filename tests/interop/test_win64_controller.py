@@ -106,3 +106,18 @@ def test_win64_controller_state_and_instances_under_wine(fmus, tmp_path, wine):
     assert got["trace"]["inst0"] == got["trace"]["inst1"]
     worst = max(abs(x - y) for ra, rb in zip(ref["trace"]["inst0"], got["trace"]["inst0"]) for x, y in zip(ra, rb))
     assert len(got["trace"]["inst0"]) == 600 and worst <= 1e-9, worst
+
+
+def test_win64_controller_messages_read_as_on_linux64(fmus, tmp_path, wine):
+    """Refused values and parameter sets: the same status and message from the DLL under Wine as from the .so
+    (the Python repr of values and %g both through MinGW's C99 printf)."""
+    _, ctrl = fmus
+    linux = compile_c(C_HOST_DIR / "host.c", tmp_path / "host", "-ldl", "-lpthread")
+    win = compile_win64(C_HOST_DIR / "host.c", tmp_path / "host.exe", "-lpthread")
+    for bad in ({"Ts": 0.0}, {"tau": 0.085}, {"Jn1_cos": 1.3}, {"omega1": 1e300}, {"Ts": 200.0}, {"theiler": 1e-7}):
+        sets = [a for k, v in bad.items() for a in ("--set", f"{ctrl.vr[k]}={v!r}")]
+        tail = [ctrl.ident, ctrl.guid, "1", "0.01", *sets, "--get", "0"]
+        a = run_clean([linux, str(ctrl.unzipped), *tail])
+        b = wine.run(win, wine.path(ctrl.unzipped), *tail)
+        logs = [[ln for ln in r.stdout.splitlines() if ln.startswith("LOG")] for r in (a, b)]
+        assert logs[0] and logs[0] == logs[1], (bad, logs)
