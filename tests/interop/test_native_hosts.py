@@ -111,3 +111,15 @@ def test_fmutool_check(dist):
     assert r.returncode == 0, log
     assert "This FMU seems to be compliant with FMI-2.0." in log and "No semantic error" in log, log
     assert not [ln for ln in log.splitlines() if ln.startswith(("WARNING", "ERROR", "CRITICAL"))], log
+
+
+def test_c_host_threaded_instances(c_host, native):
+    """Four instances stepped concurrently, each in its own thread (host.c --threaded): each ends where one
+    instance stepped alone ends."""
+    alone = run_clean([c_host, *host_args(native, N, H, CONTROLLER_START, CONTROLLER_OUT)])
+    threaded = run_clean([c_host, *host_args(native, N, H, CONTROLLER_START, CONTROLLER_OUT, "--instances", "4",
+                                             "--threaded")])
+    assert alone.returncode == 0 and threaded.returncode == 0, threaded.stdout[-2000:]
+    one = parse_host_output(alone.stdout)["final"]["inst0"]
+    finals = parse_host_output(threaded.stdout)["final"]
+    assert len(finals) == 4 and all(v == one for v in finals.values())
