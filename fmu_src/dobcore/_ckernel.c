@@ -187,48 +187,57 @@ static int too_small(void) {
  *     EXCHANGE_BYTES through ctypes' (c_char * EXCHANGE_BYTES).from_buffer(obj), which keeps the buffer exported
  *     (it cannot be resized or freed) until *hold is released, as PyObject_GetBuffer did. ctypes is imported on the
  *     first such call. */
+/* the array.array of typecode 'd' case of exchange_buffer: 1 with *buf set, 0 when obj is not one, -1 on error */
+static int array_buffer(PyObject *obj, double **buf) {
+    if ((PyObject *)Py_TYPE(obj) != ArrayType) return 0;
+    PyObject *tc = PyObject_GetAttr(obj, str_typecode);
+    if (tc == NULL) return -1;
+    int is_double = PyUnicode_CompareWithASCIIString(tc, "d") == 0;
+    Py_DECREF(tc);
+    if (!is_double) return 0;
+    PyObject *info = PyObject_CallMethodObjArgs(obj, str_buffer_info, NULL);
+    if (info == NULL) return -1;
+    void *addr = NULL;
+    Py_ssize_t len = -1;
+    if (PyTuple_Check(info) && PyTuple_Size(info) == 2) {
+        addr = PyLong_AsVoidPtr(PyTuple_GetItem(info, 0));
+        if (!PyErr_Occurred()) len = PyLong_AsSsize_t(PyTuple_GetItem(info, 1));
+    }
+    Py_DECREF(info);
+    if (PyErr_Occurred()) return -1;
+    if (addr == NULL || len < N_IN + N_OUT) return too_small();
+    *buf = addr;
+    return 1;
+}
+
+/* ctypes' (c_char * EXCHANGE_BYTES).from_buffer and ctypes.addressof, imported once; 0, or -1 on error */
+static int import_ctypes_view(void) {
+    if (ctypes_from_buffer != NULL) return 0;
+    PyObject *ctypes = PyImport_ImportModule("ctypes");
+    if (ctypes == NULL) return -1;
+    PyObject *c_char = PyObject_GetAttrString(ctypes, "c_char");
+    PyObject *size = PyLong_FromSsize_t(EXCHANGE_BYTES);
+    PyObject *array_type = c_char && size ? PyNumber_Multiply(c_char, size) : NULL;
+    PyObject *from_buffer = array_type ? PyObject_GetAttrString(array_type, "from_buffer") : NULL;
+    PyObject *addressof = from_buffer ? PyObject_GetAttrString(ctypes, "addressof") : NULL;
+    Py_XDECREF(c_char);
+    Py_XDECREF(size);
+    Py_XDECREF(array_type);
+    Py_DECREF(ctypes);
+    if (addressof == NULL) {
+        Py_XDECREF(from_buffer);
+        return -1;
+    }
+    ctypes_from_buffer = from_buffer;
+    ctypes_addressof = addressof;
+    return 0;
+}
+
 static int exchange_buffer(PyObject *obj, double **buf, PyObject **hold) {
     *hold = NULL;
-    if ((PyObject *)Py_TYPE(obj) == ArrayType) {
-        PyObject *tc = PyObject_GetAttr(obj, str_typecode);
-        if (tc == NULL) return -1;
-        int is_double = PyUnicode_CompareWithASCIIString(tc, "d") == 0;
-        Py_DECREF(tc);
-        if (is_double) {
-            PyObject *info = PyObject_CallMethodObjArgs(obj, str_buffer_info, NULL);
-            if (info == NULL) return -1;
-            void *addr = NULL;
-            Py_ssize_t len = -1;
-            if (PyTuple_Check(info) && PyTuple_Size(info) == 2) {
-                addr = PyLong_AsVoidPtr(PyTuple_GetItem(info, 0));
-                if (!PyErr_Occurred()) len = PyLong_AsSsize_t(PyTuple_GetItem(info, 1));
-            }
-            Py_DECREF(info);
-            if (PyErr_Occurred()) return -1;
-            if (addr == NULL || len < N_IN + N_OUT) return too_small();
-            *buf = addr;
-            return 0;
-        }
-    }
-    if (ctypes_from_buffer == NULL) {
-        PyObject *ctypes = PyImport_ImportModule("ctypes");
-        if (ctypes == NULL) return -1;
-        PyObject *c_char = PyObject_GetAttrString(ctypes, "c_char");
-        PyObject *size = PyLong_FromSsize_t(EXCHANGE_BYTES);
-        PyObject *array_type = c_char && size ? PyNumber_Multiply(c_char, size) : NULL;
-        PyObject *from_buffer = array_type ? PyObject_GetAttrString(array_type, "from_buffer") : NULL;
-        PyObject *addressof = from_buffer ? PyObject_GetAttrString(ctypes, "addressof") : NULL;
-        Py_XDECREF(c_char);
-        Py_XDECREF(size);
-        Py_XDECREF(array_type);
-        Py_DECREF(ctypes);
-        if (addressof == NULL) {
-            Py_XDECREF(from_buffer);
-            return -1;
-        }
-        ctypes_from_buffer = from_buffer;
-        ctypes_addressof = addressof;
-    }
+    int rc = array_buffer(obj, buf);
+    if (rc != 0) return rc < 0 ? -1 : 0;
+    if (import_ctypes_view() != 0) return -1;
     PyObject *view = PyObject_CallFunctionObjArgs(ctypes_from_buffer, obj, NULL);
     if (view == NULL) {
         if (PyErr_ExceptionMatches(PyExc_ValueError)) { /* ctypes: "Buffer size too small ..." */

@@ -190,20 +190,23 @@ static double two_step_target(const Pred *P, long t) {
     return P->hist[P->s.i + P->theiler - 1];
 }
 
-/* AttractorPredictor._neighbours; with P->two, D and the fit carry the two-step targets as column W */
-static void neighbours(Pred *P, const double *x, int reseed, Fit *f) {
-    const int q = P->q, W = P->W, N = P->N, WD = P->W + P->two;
+/* the neighbours of x in P->tracked: an exact search (returns 1) or the time-successors of the last ones (0) */
+static int select_neighbours(Pred *P, const double *x, int reseed) {
     P->s.countdown -= 1;
-    int fresh;
     if (P->exact || reseed || !P->s.has_tracked || P->s.countdown <= 0) {
         exact_select(P, x);
         P->s.has_tracked = 1;
         P->s.countdown = P->reseed_every;
-        fresh = 1;
-    } else {
-        for (int j = 0; j < N; ++j) P->tracked[j] += 1;
-        fresh = 0;
+        return 1;
     }
+    for (int j = 0; j < P->N; ++j) P->tracked[j] += 1;
+    return 0;
+}
+
+/* the tracked rows relative to the first one (D, with P->two the two-step targets as column W), f->r0, and their
+ * column sums f->m and products f->S */
+static void fit_moments(Pred *P, Fit *f) {
+    const int W = P->W, N = P->N, WD = P->W + P->two;
     const double *first = P->rows + P->tracked[0] * W;
     for (int c = 0; c < W; ++c) f->r0[c] = first[c];
     if (P->two) f->r0[W] = two_step_target(P, P->tracked[0]);
@@ -223,6 +226,13 @@ static void neighbours(Pred *P, const double *x, int reseed, Fit *f) {
             f->S[a][b] = f->S[b][a] = s;
         }
     }
+}
+
+/* AttractorPredictor._neighbours; with P->two, D and the fit carry the two-step targets as column W */
+static void neighbours(Pred *P, const double *x, int reseed, Fit *f) {
+    const int q = P->q, N = P->N;
+    int fresh = select_neighbours(P, x, reseed);
+    fit_moments(P, f);
     double radius2 = 0.0;
     for (int r = 0; r < q; ++r) {
         double e = f->r0[r] - x[r];
@@ -237,6 +247,32 @@ static void neighbours(Pred *P, const double *x, int reseed, Fit *f) {
     f->radius2 = radius2;
 }
 
+/* one Jacobi rotation orthogonalising columns p and k of A (M x n), accumulated in V; 0 when they already are */
+static int jacobi_rotate(double *A, double *V, int M, int n, int p, int k) {
+    double alpha = 0.0, beta = 0.0, gamma = 0.0;
+    for (int i = 0; i < M; ++i) {
+        double ap = A[i * n + p], ak = A[i * n + k];
+        alpha += ap * ap; beta += ak * ak; gamma += ap * ak;
+    }
+    if (gamma == 0.0 || fabs(gamma) <= 1e-15 * sqrt(alpha * beta)) return 0;
+    double zeta = (beta - alpha) / (2.0 * gamma);
+    double t = (zeta >= 0.0 ? 1.0 : -1.0) / (fabs(zeta) + sqrt(1.0 + zeta * zeta));
+    double c = 1.0 / sqrt(1.0 + t * t), s = c * t;
+    for (int i = 0; i < M; ++i) {
+        double ap = A[i * n + p], ak = A[i * n + k];
+        A[i * n + p] = c * ap - s * ak;
+        A[i * n + k] = s * ap + c * ak;
+    }
+    for (int i = 0; i < n; ++i) {
+        double vp = V[i * n + p], vk = V[i * n + k];
+        V[i * n + p] = c * vp - s * vk;
+        V[i * n + k] = s * vp + c * vk;
+    }
+    return 1;
+}
+
+static void jacobi_solve(const double *A, const double *V, int M, int n, const double *y, double *out);
+
 /* min-norm least squares of the M x n row-major A (destroyed) against y, by one-sided Jacobi SVD; singular
  * values at or below eps * max(M, n) * s_max count as zero (numpy.linalg.lstsq's default rcond) */
 static void jacobi_lstsq(double *A, int M, int n, const double *y, double *out) {
@@ -246,30 +282,14 @@ static void jacobi_lstsq(double *A, int M, int n, const double *y, double *out) 
     for (int sweep = 0; sweep < 80; ++sweep) {
         int rotated = 0;
         for (int p = 0; p < n - 1; ++p)
-            for (int k = p + 1; k < n; ++k) {
-                double alpha = 0.0, beta = 0.0, gamma = 0.0;
-                for (int i = 0; i < M; ++i) {
-                    double ap = A[i * n + p], ak = A[i * n + k];
-                    alpha += ap * ap; beta += ak * ak; gamma += ap * ak;
-                }
-                if (gamma == 0.0 || fabs(gamma) <= 1e-15 * sqrt(alpha * beta)) continue;
-                rotated = 1;
-                double zeta = (beta - alpha) / (2.0 * gamma);
-                double t = (zeta >= 0.0 ? 1.0 : -1.0) / (fabs(zeta) + sqrt(1.0 + zeta * zeta));
-                double c = 1.0 / sqrt(1.0 + t * t), s = c * t;
-                for (int i = 0; i < M; ++i) {
-                    double ap = A[i * n + p], ak = A[i * n + k];
-                    A[i * n + p] = c * ap - s * ak;
-                    A[i * n + k] = s * ap + c * ak;
-                }
-                for (int i = 0; i < n; ++i) {
-                    double vp = V[i * n + p], vk = V[i * n + k];
-                    V[i * n + p] = c * vp - s * vk;
-                    V[i * n + k] = s * vp + c * vk;
-                }
-            }
+            for (int k = p + 1; k < n; ++k) rotated |= jacobi_rotate(A, V, M, n, p, k);
         if (!rotated) break;
     }
+    jacobi_solve(A, V, M, n, y, out);
+}
+
+/* the min-norm solution from the orthogonalised columns of A (M x n) and the rotations V */
+static void jacobi_solve(const double *A, const double *V, int M, int n, const double *y, double *out) {
     double sv[KMAX_Q], smax = 0.0;
     for (int j = 0; j < n; ++j) {
         double s2 = 0.0;
@@ -314,51 +334,44 @@ static void solve_lstsq(Pred *P, const double *c, double *a, int col) {
     jacobi_lstsq(A, M, q, y, a);
 }
 
-/* _solve_shifted: (G + lam I) a = r + lam prior e1, r = S[:q][col]; 0 on success, -1 when singular/ill-conditioned */
-static int solve_shifted(double S[KMAX_F][KMAX_F], int q, double lam, double prior, double *out, int col) {
+/* the closed forms of solve_shifted for q = 1 and 2 */
+static int solve_shifted_12(double S[KMAX_F][KMAX_F], int q, double lam, double prior, double *out, int col) {
     if (q == 1) {
         double g = S[0][0] + lam;
         if (g <= 1e-300) return -1;
         out[0] = (S[0][col] + lam * prior) / g;
         return 0;
     }
-    if (q == 2) {
-        double a00 = S[0][0] + lam, a01 = S[0][1], a11 = S[1][1] + lam;
-        double b0 = S[0][col] + lam * prior, b1 = S[1][col];
-        double det = a00 * a11 - a01 * a01;
-        if (det <= 1e-14 * a00 * a11 || det <= 1e-300) return -1;
-        out[0] = (a11 * b0 - a01 * b1) / det;
-        out[1] = (a00 * b1 - a01 * b0) / det;
-        return 0;
-    }
-    if (q == 3) {
-        double a00 = S[0][0] + lam, a01 = S[0][1], a02 = S[0][2];
-        double a11 = S[1][1] + lam, a12 = S[1][2], a22 = S[2][2] + lam;
-        double b0 = S[0][col] + lam * prior, b1 = S[1][col], b2 = S[2][col];
-        double c00 = a11 * a22 - a12 * a12;
-        double c01 = a02 * a12 - a01 * a22;
-        double c02 = a01 * a12 - a02 * a11;
-        double det = a00 * c00 + a01 * c01 + a02 * c02;
-        if (det <= 1e-14 * a00 * a11 * a22 || det <= 1e-300) return -1;
-        double c11 = a00 * a22 - a02 * a02;
-        double c12 = a01 * a02 - a00 * a12;
-        double c22 = a00 * a11 - a01 * a01;
-        out[0] = (c00 * b0 + c01 * b1 + c02 * b2) / det;
-        out[1] = (c01 * b0 + c11 * b1 + c12 * b2) / det;
-        out[2] = (c02 * b0 + c12 * b1 + c22 * b2) / det;
-        return 0;
-    }
-    /* q > 3: Cholesky with the conditioning bound of predictors._COND_LIMIT */
-    if (q < 4 || q > KMAX_Q) return -1; /* not reached (q = 1..3 above, q <= KMAX_Q checked); L is filled below */
-    double L[KMAX_Q][KMAX_Q], b[KMAX_Q];
-    for (int r = 0; r < q; ++r) {
-        for (int s = 0; s < q; ++s) {
-            double g = S[r][s] + (r == s ? lam : 0.0);
-            if (!isfinite(g)) return -1;
-            L[r][s] = g;
-        }
-        b[r] = S[r][col] + (r == 0 ? lam * prior : 0.0);
-    }
+    double a00 = S[0][0] + lam, a01 = S[0][1], a11 = S[1][1] + lam;
+    double b0 = S[0][col] + lam * prior, b1 = S[1][col];
+    double det = a00 * a11 - a01 * a01;
+    if (det <= 1e-14 * a00 * a11 || det <= 1e-300) return -1;
+    out[0] = (a11 * b0 - a01 * b1) / det;
+    out[1] = (a00 * b1 - a01 * b0) / det;
+    return 0;
+}
+
+/* the closed form of solve_shifted for q = 3 */
+static int solve_shifted_3(double S[KMAX_F][KMAX_F], double lam, double prior, double *out, int col) {
+    double a00 = S[0][0] + lam, a01 = S[0][1], a02 = S[0][2];
+    double a11 = S[1][1] + lam, a12 = S[1][2], a22 = S[2][2] + lam;
+    double b0 = S[0][col] + lam * prior, b1 = S[1][col], b2 = S[2][col];
+    double c00 = a11 * a22 - a12 * a12;
+    double c01 = a02 * a12 - a01 * a22;
+    double c02 = a01 * a12 - a02 * a11;
+    double det = a00 * c00 + a01 * c01 + a02 * c02;
+    if (det <= 1e-14 * a00 * a11 * a22 || det <= 1e-300) return -1;
+    double c11 = a00 * a22 - a02 * a02;
+    double c12 = a01 * a02 - a00 * a12;
+    double c22 = a00 * a11 - a01 * a01;
+    out[0] = (c00 * b0 + c01 * b1 + c02 * b2) / det;
+    out[1] = (c01 * b0 + c11 * b1 + c12 * b2) / det;
+    out[2] = (c02 * b0 + c12 * b1 + c22 * b2) / det;
+    return 0;
+}
+
+/* the lower Cholesky factor of the q x q matrix in L, in place (its lower triangle); -1 when not positive definite */
+static int cholesky(double L[KMAX_Q][KMAX_Q], int q) {
     for (int j = 0; j < q; ++j) {
         double d = L[j][j];
         for (int k = 0; k < j; ++k) d -= L[j][k] * L[j][k];
@@ -370,12 +383,11 @@ static int solve_shifted(double S[KMAX_F][KMAX_F], int q, double lam, double pri
             L[i][j] = v / L[j][j];
         }
     }
-    double lo = L[0][0], hi = L[0][0];
-    for (int j = 1; j < q; ++j) {
-        if (L[j][j] < lo) lo = L[j][j];
-        if (L[j][j] > hi) hi = L[j][j];
-    }
-    if (!(lo > 0.0) || (hi / lo) * (hi / lo) > 1e10) return -1;
+    return 0;
+}
+
+/* L L^T out = b for the lower factor L (forward, then back substitution) */
+static void cholesky_solve(double L[KMAX_Q][KMAX_Q], int q, const double *b, double *out) {
     double z[KMAX_Q];
     for (int i = 0; i < q; ++i) {
         double v = b[i];
@@ -387,7 +399,36 @@ static int solve_shifted(double S[KMAX_F][KMAX_F], int q, double lam, double pri
         for (int k = i + 1; k < q; ++k) v -= L[k][i] * out[k];
         out[i] = v / L[i][i];
     }
+}
+
+/* solve_shifted for q > 3: Cholesky with the conditioning bound of predictors._COND_LIMIT */
+static int solve_shifted_chol(double S[KMAX_F][KMAX_F], int q, double lam, double prior, double *out, int col) {
+    if (q < 4 || q > KMAX_Q) return -1; /* not reached (q = 1..3 closed forms, q <= KMAX_Q checked) */
+    double L[KMAX_Q][KMAX_Q], b[KMAX_Q];
+    for (int r = 0; r < q; ++r) {
+        for (int s = 0; s < q; ++s) {
+            double g = S[r][s] + (r == s ? lam : 0.0);
+            if (!isfinite(g)) return -1;
+            L[r][s] = g;
+        }
+        b[r] = S[r][col] + (r == 0 ? lam * prior : 0.0);
+    }
+    if (cholesky(L, q) != 0) return -1;
+    double lo = L[0][0], hi = L[0][0];
+    for (int j = 1; j < q; ++j) {
+        if (L[j][j] < lo) lo = L[j][j];
+        if (L[j][j] > hi) hi = L[j][j];
+    }
+    if (!(lo > 0.0) || (hi / lo) * (hi / lo) > 1e10) return -1;
+    cholesky_solve(L, q, b, out);
     return 0;
+}
+
+/* _solve_shifted: (G + lam I) a = r + lam prior e1, r = S[:q][col]; 0 on success, -1 when singular/ill-conditioned */
+static int solve_shifted(double S[KMAX_F][KMAX_F], int q, double lam, double prior, double *out, int col) {
+    if (q <= 2) return solve_shifted_12(S, q, lam, prior, out, col);
+    if (q == 3) return solve_shifted_3(S, lam, prior, out, col);
+    return solve_shifted_chol(S, q, lam, prior, out, col);
 }
 
 /* the fit coefficients of target column col (AttractorPredictor._coefficients) */
@@ -403,11 +444,10 @@ static void coefficients(Pred *P, Fit *f, const double *c, int col, double *a) {
     }
 }
 
-/* AttractorPredictor._predict: the prediction of d(k+1); with P->two also that of d(k+2) in *d2 */
-static double predict(Pred *P, Fit *f, const double *x, double *d2) {
+/* eq. 4 as printed: the expansion point c is the neighbour nearest x, f->S the scatter about it */
+static void nearest_expansion(Pred *P, Fit *f, const double *x, double *c) {
     const int q = P->q, N = P->N, WD = P->W + P->two;
-    double c[KMAX_F];
-    if (P->nearest) {
+    {
         double xa[KMAX_Q];
         for (int r = 0; r < q; ++r) xa[r] = x[r] - f->r0[r];
         int jn = 0;
@@ -427,13 +467,25 @@ static double predict(Pred *P, Fit *f, const double *x, double *d2) {
                 for (int j = 0; j < N; ++j) s += (P->D[j * WD + a] - c[a]) * (P->D[j * WD + b] - c[b]);
                 f->S[a][b] = f->S[b][a] = s;
             }
-    } else {
-        for (int r = 0; r < WD; ++r) c[r] = f->m[r] / N;
-        for (int r = 0; r < WD; ++r) {
-            double cr = c[r] * N;
-            for (int s = 0; s < WD; ++s) f->S[r][s] -= cr * c[s];
-        }
     }
+}
+
+/* the default expansion: c the neighbours' centroid, f->S their centred scatter */
+static void centroid_expansion(Pred *P, Fit *f, double *c) {
+    const int N = P->N, WD = P->W + P->two;
+    for (int r = 0; r < WD; ++r) c[r] = f->m[r] / N;
+    for (int r = 0; r < WD; ++r) {
+        double cr = c[r] * N;
+        for (int s = 0; s < WD; ++s) f->S[r][s] -= cr * c[s];
+    }
+}
+
+/* AttractorPredictor._predict: the prediction of d(k+1); with P->two also that of d(k+2) in *d2 */
+static double predict(Pred *P, Fit *f, const double *x, double *d2) {
+    const int q = P->q;
+    double c[KMAX_F];
+    if (P->nearest) nearest_expansion(P, f, x, c);
+    else centroid_expansion(P, f, c);
     double u[KMAX_Q];
     for (int r = 0; r < q; ++r) u[r] = x[r] - f->r0[r] - c[r];
     double base = f->r0[q] + c[q];
@@ -447,6 +499,59 @@ static double predict(Pred *P, Fit *f, const double *x, double *d2) {
         *d2 = b2;
     }
     return base;
+}
+
+/* the attractor predictor's record of d(k) = v: the history ring, the running mean and m2, and the library row
+ * whose successor is now known; returns the samples seen */
+static long attractor_record(Pred *P, double v) {
+    const long H = P->H;
+    long i = P->s.i - 1;
+    if (i < 0) i = H - 1;
+    P->s.i = i;
+    double *hist = P->hist;
+    hist[i] = hist[i + H] = v;
+    long n = P->s.seen = P->s.seen + 1;
+    double delta = v - P->s.mean;
+    P->s.mean += delta / (double)n;
+    P->s.m2 += delta * (v - P->s.mean);
+    const int q = P->q;
+    if (n >= H) {
+        long j = i + 1 + P->theiler;
+        double row[KMAX_W];
+        for (int r = 0; r < q; ++r) row[r] = hist[j + (long)r * P->lag];
+        row[q] = hist[j - 1];
+        if (lib_append(P, row) && P->s.has_tracked)
+            for (int t = 0; t < P->N; ++t) P->tracked[t] -= P->cap;
+    }
+    return n;
+}
+
+/* AttractorPredictor._update after the record: the fallback v until the library holds min_library rows or when the
+ * gate trips, else the local fit's prediction (and with P->two the two-step one in *d2) */
+static double attractor_update(Pred *P, double v, double *d2) {
+    const long n = attractor_record(P, v);
+    const int q = P->q;
+    const double *hist = P->hist;
+    const long i = P->s.i;
+    if (P->s.count < P->min_library) {
+        P->s.ready = 0;
+        return v;
+    }
+    P->s.ready = 1;
+    double x[KMAX_Q];
+    for (int r = 0; r < q; ++r) x[r] = hist[i + (long)r * P->lag];
+    Fit f;
+    neighbours(P, x, 0, &f);
+    if (P->gate2 > 0.0) {
+        double limit = P->gate2 * (P->s.m2 / (double)n);
+        if (f.radius2 > limit && !P->exact) neighbours(P, x, 1, &f);
+        if (f.radius2 > limit) {
+            P->s.gated = 1;
+            return v;
+        }
+    }
+    P->s.gated = 0;
+    return predict(P, &f, x, d2);
 }
 
 /* the predictors' update(value): d(k) in, prediction of d(k+1) out; with d2 (update2, output_delay = 1) also
@@ -468,45 +573,8 @@ static double pred_update(Pred *P, double v, double *d2) {
     }
     default: break;
     }
-    *d2 = v; /* the fallbacks below */
-    const long H = P->H;
-    long i = P->s.i - 1;
-    if (i < 0) i = H - 1;
-    P->s.i = i;
-    double *hist = P->hist;
-    hist[i] = hist[i + H] = v;
-    long n = P->s.seen = P->s.seen + 1;
-    double delta = v - P->s.mean;
-    P->s.mean += delta / (double)n;
-    P->s.m2 += delta * (v - P->s.mean);
-    const int q = P->q;
-    if (n >= H) {
-        long j = i + 1 + P->theiler;
-        double row[KMAX_W];
-        for (int r = 0; r < q; ++r) row[r] = hist[j + (long)r * P->lag];
-        row[q] = hist[j - 1];
-        if (lib_append(P, row) && P->s.has_tracked)
-            for (int t = 0; t < P->N; ++t) P->tracked[t] -= P->cap;
-    }
-    if (P->s.count < P->min_library) {
-        P->s.ready = 0;
-        return v;
-    }
-    P->s.ready = 1;
-    double x[KMAX_Q];
-    for (int r = 0; r < q; ++r) x[r] = hist[i + (long)r * P->lag];
-    Fit f;
-    neighbours(P, x, 0, &f);
-    if (P->gate2 > 0.0) {
-        double limit = P->gate2 * (P->s.m2 / (double)n);
-        if (f.radius2 > limit && !P->exact) neighbours(P, x, 1, &f);
-        if (f.radius2 > limit) {
-            P->s.gated = 1;
-            return v;
-        }
-    }
-    P->s.gated = 0;
-    return predict(P, &f, x, d2);
+    *d2 = v; /* the fallbacks of attractor_update */
+    return attractor_update(P, v, d2);
 }
 
 /* EvidenceBlend._weigh: the averages and the weight from the estimate v = d(k) */
@@ -948,6 +1016,7 @@ static int check_ctrl(const AdobKernel *K, const CtrlRun *c) {
 }
 
 /* the fields of PredRun that a predictor of this kind never writes: 0, as reset left them */
+/* shape: a flat list of fields that must be zero, one comparison per field */
 static int check_unused(const PredRun *s, int kind, int ax) {
     if (kind != K_LINEAR && (s->last != 0.0 || s->has_last != 0))
         return refuse(ax, "predictor fields last, has_last are not 0 (unused by this kind of predictor)");
@@ -1266,6 +1335,7 @@ static int config_error(char *err, size_t err_size, const char *fmt, ...) {
 }
 
 /* the checks the kernel itself needs (the Python side, dobcore.params, validates every value for the user) */
+/* shape: a flat table of configuration checks, one condition per field and message */
 static int check_config(const AdobConfig *c, char *err, size_t n) {
     if (c->output_delay < 0 || c->output_delay > 1)
         return config_error(err, n, "output_delay = %d is not allowed: 0 or 1", c->output_delay);

@@ -189,30 +189,39 @@ def params_from_values(values: dict) -> ControllerParams:
     return replace(ControllerParams(), attractor=replace(AttractorParams(), **att), **top)
 
 
-def check_value(v: FmuVariable, value):
-    """``value`` as variable ``v`` holds it, or :class:`~dobcore.errors.ParameterError` naming
-    the variable, the value and what is allowed: the type, finiteness, the table's min/max
-    (the modelDescription's bounds) and, for strings, at most :data:`STRING_MAX` bytes. The one
-    check of the FMU interface: the setters, initialisation and the state reader use it."""
+def _check_number(v: FmuVariable, value):
+    """A Real as float (finite) or an Integer as int, or ParameterError."""
     if v.type == "Real":
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise ParameterError(v.name, value, "a real number")
         value = float(value)
         if not math.isfinite(value):
             raise ParameterError(v.name, value, "a finite number")
-    elif v.type == "Integer":
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise ParameterError(v.name, value, "a whole number")
-    elif v.type == "Boolean":
+    elif isinstance(value, bool) or not isinstance(value, int):
+        raise ParameterError(v.name, value, "a whole number")
+    return value
+
+
+def _check_string(v: FmuVariable, value) -> str:
+    if not isinstance(value, str):
+        raise ParameterError(v.name, value, "a string")
+    if len(value.encode("utf-8", "surrogatepass")) > STRING_MAX or "\x00" in value:
+        raise ParameterError(v.name, value[:80], f"a string of at most {STRING_MAX} bytes without NUL")
+    return value
+
+
+def check_value(v: FmuVariable, value):
+    """``value`` as variable ``v`` holds it, or :class:`~dobcore.errors.ParameterError` naming
+    the variable, the value and what is allowed: the type, finiteness, the table's min/max
+    (the modelDescription's bounds) and, for strings, at most :data:`STRING_MAX` bytes. The one
+    check of the FMU interface: the setters, initialisation and the state reader use it."""
+    if v.type == "Boolean":
         if not isinstance(value, (bool, int)) or isinstance(value, int) and value not in (0, 1):
             raise ParameterError(v.name, value, "true or false")
         return bool(value)
-    else:
-        if not isinstance(value, str):
-            raise ParameterError(v.name, value, "a string")
-        if len(value.encode("utf-8", "surrogatepass")) > STRING_MAX or "\x00" in value:
-            raise ParameterError(v.name, value[:80], f"a string of at most {STRING_MAX} bytes without NUL")
-        return value
+    if v.type not in ("Real", "Integer"):
+        return _check_string(v, value)
+    value = _check_number(v, value)
     lo = -math.inf if v.min is None else v.min
     hi = math.inf if v.max is None else v.max
     if not lo <= value <= hi:
