@@ -6,8 +6,6 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import pytest
-
 import lizard  # the test extra installs it (pyproject.toml)
 
 REPO = Path(__file__).resolve().parents[1]
