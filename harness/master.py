@@ -574,21 +574,22 @@ def _run_python(plan: _LoopPlan, warnings: list) -> None:
         for k in range(plan.n):
             plan.k = k
             plan.rec_p[k] = plan.pbuf
-            plan.tsum[:] = 0.0
-            plan.dsum[:] = 0.0
+            sums = [0.0] * (len(plan.p_in_vr) + 2)  # the torques', then d_ext's, over the sample
             for j in range(plan.M):
-                _python_step(plan, k, j, (k * plan.M + j) * plan.h, warnings)
-            plan.rec_tau[k] = plan.tsum / plan.M
+                _python_step(plan, k, j, (k * plan.M + j) * plan.h, warnings, sums)
+            npi = len(plan.p_in_vr)
+            plan.rec_tau[k] = [v / plan.M for v in sums[:npi]]
             plan.omega_next[k] = plan.pbuf[plan.iw1], plan.pbuf[plan.iw2]
             if plan.dext is not None:
-                plan.drec[k] = plan.dsum / plan.M
+                plan.drec[k] = [v / plan.M for v in sums[npi:]]
             plan.done = k + 1
     finally:
         plan.recorded = max(plan.recorded, plan.done)
 
 
-def _python_step(plan: _LoopPlan, k: int, j: int, t: float, warnings: list) -> None:
-    """Communication step j of sample k at t (the phases of ``harness/_cosim.c`` in order)."""
+def _python_step(plan: _LoopPlan, k: int, j: int, t: float, warnings: list, sums: list) -> None:
+    """Communication step j of sample k at t (the phases of ``harness/_cosim.c`` in order);
+    ``sums`` accumulates the torques the plant got, then d_ext."""
     p, c, h, fn = plan.p, plan.c, plan.h, plan.fn
     pc, cc, cbuf, npi = plan.pc, plan.cc, plan.cbuf, len(plan.p_in_vr)
     inputs = plan.pbuf
@@ -599,7 +600,7 @@ def _python_step(plan: _LoopPlan, k: int, j: int, t: float, warnings: list) -> N
             plan.meas[k] = plan.mbuf
     _ok(c, fn["c_set"](cc, plan.c_in_vr, len(plan.c_in_vr), inputs), "fmi2SetReal", t)
     if plan.jacobi:  # the plant gets the controller's outputs exchanged at t
-        _set_plant(plan, t)
+        _set_plant(plan, t, sums)
     st = fn["c_step"](cc, t, h, 1)
     if st or len(c.messages) > c.seen:
         c.step_failed(st, t, h, warnings)
@@ -613,22 +614,25 @@ def _python_step(plan: _LoopPlan, k: int, j: int, t: float, warnings: list) -> N
             _ok(c, fn["c_getb"](cc, plan.c_bool_vr, nb, plan.bbuf), "fmi2GetBoolean", t + h)
             plan.rec_b[k, :nb] = plan.bbuf[:nb]
     if not plan.jacobi:  # Gauss-Seidel: the plant gets the new outputs
-        _set_plant(plan, t)
+        _set_plant(plan, t, sums)
     if plan.dext is not None:  # the external disturbance at t, held over [t, t + h)
-        dv = plan.dext[k * plan.M + j]
-        plan.dbuf[0], plan.dbuf[1] = dv
+        d1, d2 = plan.dext[k * plan.M + j].tolist()
+        plan.dbuf[0], plan.dbuf[1] = d1, d2
         _ok(p, fn["p_set"](pc, plan.dvr, 2, plan.dbuf), "fmi2SetReal", t)
-        plan.dsum += dv
+        sums[npi] += d1
+        sums[npi + 1] += d2
     st = fn["p_step"](pc, t, h, 1)
     if st or len(p.messages) > p.seen:
         p.step_failed(st, t, h, warnings)
     _ok(p, fn["p_get"](pc, plan.p_out_vr, len(plan.p_out_vr), plan.pbuf), "fmi2GetReal", t + h)
 
 
-def _set_plant(plan: _LoopPlan, t: float) -> None:
+def _set_plant(plan: _LoopPlan, t: float, sums: list) -> None:
     npi = len(plan.p_in_vr)
     _ok(plan.p, plan.fn["p_set"](plan.pc, plan.p_in_vr, npi, plan.cbuf), "fmi2SetReal", t)
-    plan.tsum += np.frombuffer(plan.cbuf, count=npi)
+    cbuf = plan.cbuf
+    for q in range(npi):
+        sums[q] += cbuf[q]
 
 
 def _ok(fmu: "_Fmu", status: int, call: str, t: float) -> None:
