@@ -12,15 +12,13 @@ import pytest
 
 pytest.importorskip("pyEDM")
 
-from harness.bench.bench_forecast import (GOAL, LIBRARY_FRACTION, embed_dimension, nrmse,  # noqa: E402
-                                          project_nrmse, pyedm_smap, series)
+from harness.bench.bench_forecast import (CHOSEN_ON, GOAL, HELD_OUT, LIBRARY_FRACTION,  # noqa: E402
+                                          embed_dimension, nrmse, project_nrmse, pyedm_smap, series)
 
-#: series the defaults were chosen on; then the two first run after the choice, where the
-#: production defaults do not reach the goal (measured 2.66 and 2.76): the gate falls back on
-#: Mackey-Glass tau = 30 (gate 0: 0.80), and on the Henon map the ridge toward persistence and
-#: the tracking search cost accuracy (ridge 0 with exact search: 0.77)
-CHOSEN_ON = ("mackey-glass", "rossler", "lorenz")
-HELD_OUT = ("mackey-glass tau 30", "henon")
+# CHOSEN_ON: the series the defaults were chosen on; HELD_OUT: the two first run after the
+# choice, where the production defaults do not reach the goal (measured 2.66 and 2.76): the gate
+# falls back on Mackey-Glass tau = 30 (gate 0: 0.80), and on the Henon map the ridge toward
+# persistence and the tracking search cost accuracy (ridge 0 with exact search: 0.77)
 
 
 def _ratio(name: str) -> float:

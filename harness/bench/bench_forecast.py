@@ -37,7 +37,7 @@ from dobcore.params import AttractorParams
 from dobcore.predictors import AttractorPredictor, predict_series
 from harness.disturbances import lorenz, mackey_glass, rossler
 
-__all__ = ["SERIES", "Series", "series", "embed_dimension", "pyedm_smap", "project_nrmse",
+__all__ = ["SERIES", "CHOSEN_ON", "HELD_OUT", "Series", "series", "embed_dimension", "pyedm_smap", "project_nrmse",
            "nrmse", "LIBRARY_FRACTION", "GOAL"]
 
 LIBRARY_FRACTION = 0.7
@@ -76,7 +76,9 @@ def series(name: str, n: int = 4000) -> Series:
 
 
 #: the series the defaults were chosen on, then two held out (not run before the choice)
-SERIES = ("mackey-glass", "rossler", "lorenz", "mackey-glass tau 30", "henon")
+CHOSEN_ON = ("mackey-glass", "rossler", "lorenz")
+HELD_OUT = ("mackey-glass tau 30", "henon")
+SERIES = CHOSEN_ON + HELD_OUT
 
 
 def nrmse(pred: np.ndarray, target: np.ndarray) -> float:
@@ -150,15 +152,18 @@ def main(argv=None) -> int:
     print("| series | dt | lag | E (pyEDM) | N | pyEDM SMap theta 0 | persistence | production "
           "| production / pyEDM | before | before / pyEDM |")
     print("|---|---|---|---|---|---|---|---|---|---|---|")
-    worst = 0.0
+    worst = {CHOSEN_ON: 0.0, HELD_OUT: 0.0}
     for name in SERIES:
         r = row(name, args.n)
-        worst = max(worst, r["production"] / r["pyedm"])
+        group = CHOSEN_ON if name in CHOSEN_ON else HELD_OUT
+        worst[group] = max(worst[group], r["production"] / r["pyedm"])
         print(f"| {name} | {r['dt']:g} | {r['lag']} | {r['E']} | {r['N']} | {r['pyedm']:.3e} | "
               f"{r['persistence']:.3e} | {r['production']:.3e} | {r['production'] / r['pyedm']:.2f} | "
               f"{r['old']:.3e} | {r['old'] / r['pyedm']:.1f} |")
-    print(f"goal production / pyEDM <= {GOAL}: {'met' if worst <= GOAL else 'NOT met'} "
-          f"(worst {worst:.2f})")
+    for group, label in ((CHOSEN_ON, "the series the defaults were chosen on"), (HELD_OUT, "held out")):
+        w = worst[group]
+        print(f"goal production / pyEDM <= {GOAL} on {label}: {'met' if w <= GOAL else 'NOT met'} "
+              f"(worst {w:.2f})")
     return 0
 
 
