@@ -24,8 +24,9 @@ at ``--max-dim 8``, 90 with the validation at Ts = 10 ms: a delay of one sample 
 need that many); a series shorter than that is refused before the analysis, naming the number.
 A longer delay or dimension found in the data can need more; the analysis then says how many.
 
-The analysis takes a while (about 12 s for 6,000 samples, most of it the validation): the
-command says on stderr what it is doing and how long each part took.
+The analysis takes a while (about 20..30 s for 6,000 samples of Lorenz x, most of it the
+validation and the screening of the fallback delays): the command says on stderr what it is
+doing, how long it took, and which delay rule won.
 """
 from __future__ import annotations
 
@@ -317,7 +318,24 @@ def write_outputs(rec, x: np.ndarray, out: Path, source: str = "") -> list[Path]
     paths = []
     title = f" ({source})" if source else ""
 
-    # mutual information and autocorrelation vs delay
+    paths.append(_save(_plot_delay(rec, title, plt), out / "mutual_information.png", plt))
+    paths.append(_save(_plot_dimension(rec, title, plt), out / "dimension.png", plt))
+    paths.append(_save(_plot_validation(rec, title, plt), out / "validation.png", plt))
+    paths.append(_save(_plot_attractor(rec, x, title, plt), out / "attractor.png", plt))
+
+    p = out / "recommendation.json"
+    doc = rec.to_dict()
+    doc["source"] = source
+    p.write_text(json.dumps(doc, indent=2) + "\n")
+    paths.append(p)
+    p = out / "recommendation.toml"
+    p.write_text(scenario_toml(rec, source, f"attractor-dob run {p} --out {out / 'run'}"))
+    paths.append(p)
+    return paths
+
+
+def _plot_delay(rec, title, plt):
+    """The figure of mutual information and autocorrelation vs delay, the chosen delay."""
     mi, ac = rec.mutual_information, rec.autocorrelation
     fig, ax = plt.subplots(figsize=(7, 4.2))
     delay = mi.lags * rec.Ts
@@ -332,10 +350,12 @@ def write_outputs(rec, x: np.ndarray, out: Path, source: str = "") -> list[Path]
     ax2.set_ylim(-1.05, 1.05)
     handles = ax.get_legend_handles_labels()[0] + ax2.get_legend_handles_labels()[0]
     ax.legend(handles=handles, loc="upper right", fontsize=8)
-    ax.set_title("Delay: first minimum of the mutual information" + title, fontsize=9)
-    paths.append(_save(fig, out / "mutual_information.png", plt))
+    ax.set_title(f"Delay by the {rec.delay_rule}" + title, fontsize=9)
+    return fig
 
-    # FNN and Cao vs dimension
+
+def _plot_dimension(rec, title, plt):
+    """The figure of false nearest neighbours and Cao's E1/E2 vs dimension."""
     fnn, cao = rec.fnn, rec.cao
     fig, (a1, a2) = plt.subplots(1, 2, figsize=(9, 4))
     a1.semilogy(fnn.dims, np.maximum(fnn.fraction, 1e-4), "o-", label="either test")
@@ -361,9 +381,11 @@ def write_outputs(rec, x: np.ndarray, out: Path, source: str = "") -> list[Path]
     for a in (a1, a2):
         a.set_xticks(fnn.dims)
     fig.suptitle("Dimension" + title, fontsize=9)
-    paths.append(_save(fig, out / "dimension.png", plt))
+    return fig
 
-    # validation error vs q and N
+
+def _plot_validation(rec, title, plt):
+    """The figure of one-step validation NRMSE vs q and vs N."""
     val = rec.validation
     fig, (a1, a2) = plt.subplots(1, 2, figsize=(9, 4))
     if val is not None:
@@ -386,9 +408,11 @@ def write_outputs(rec, x: np.ndarray, out: Path, source: str = "") -> list[Path]
     a2.set_xlabel("neighbours N")
     a2.set_ylabel("one-step NRMSE (rolling origin)")
     fig.suptitle("Validation: online one-step prediction on the last half" + title, fontsize=9)
-    paths.append(_save(fig, out / "validation.png", plt))
+    return fig
 
-    # reconstructed attractor
+
+def _plot_attractor(rec, x, title, plt):
+    """The figure of the reconstructed attractor [d(k), d(k-L), d(k-2L)] in 3-D."""
     from dobcore.embedding import delay_embed
     emb = delay_embed(x, 3, rec.lag)
     fig = plt.figure(figsize=(6, 5.5))
@@ -401,17 +425,7 @@ def write_outputs(rec, x: np.ndarray, out: Path, source: str = "") -> list[Path]
     ax.set_zlabel(f"d(k - {2 * rec.lag})")
     ax.set_title(f"Reconstructed attractor, tau = {rec.tau:g} s (colour: time)" + title,
                  fontsize=9)
-    paths.append(_save(fig, out / "attractor.png", plt))
-
-    p = out / "recommendation.json"
-    doc = rec.to_dict()
-    doc["source"] = source
-    p.write_text(json.dumps(doc, indent=2) + "\n")
-    paths.append(p)
-    p = out / "recommendation.toml"
-    p.write_text(scenario_toml(rec, source, f"attractor-dob run {p} --out {out / 'run'}"))
-    paths.append(p)
-    return paths
+    return fig
 
 
 def _save(fig, path: Path, plt) -> Path:

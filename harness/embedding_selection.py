@@ -34,6 +34,7 @@ Examples
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import json
 import math
 from dataclasses import dataclass
@@ -650,49 +651,14 @@ def validate_predictor(
         Tie-break among admissible q, e.g. the dimension false nearest neighbours suggest.
     """
     x = check_series(series)
-    if not 0.0 < warmup < 1.0:
-        raise ParameterError("warmup", warmup, "a fraction strictly between 0 and 1")
-    n_blocks = _whole("n_blocks", n_blocks, 2)
-    qs = tuple(_whole("q", q, 1) for q in qs)
-    Ns = tuple(_whole("N", N, 2) for N in Ns)
-    ridges = tuple(float(r) for r in ridges)
-    if not qs or not Ns or not ridges:
-        raise ParameterError("grid", (qs, Ns, ridges), "non-empty qs, Ns and ridges")
+    qs, Ns, ridges, n_blocks = _check_grid(warmup, n_blocks, qs, Ns, ridges)
     base = base or AttractorParams()
-    lag = dataclasses.replace(base, q=max(qs), tau=tau).lag_samples(Ts)
-    theiler = base.theiler_samples(Ts)
-    start = int(round(warmup * x.size))
-    # the predictor switches on after min_library points, each of which needs a full history
-    first_point = (max(qs) - 1) * lag + theiler + 2
-    min_library = max(max(Ns), min(base.min_library, start - first_point - n_blocks))
-    if first_point + min_library > start or x.size - start < 4 * n_blocks:
-        raise ParameterError(
-            "series", f"{x.size} samples",
-            f"enough samples for a warm-up of {first_point + max(Ns)} and {4 * n_blocks} "
-            f"scored predictions",
-            f"too short for q up to {max(qs)}, delay {lag} samples, Theiler window "
-            f"{theiler} samples, N up to {max(Ns)}, warm-up fraction {warmup:g}")
-    target = x[start:]
-    scale = float(np.std(target)) or float(np.std(x))
-    blocks = np.array_split(np.arange(target.size), n_blocks)
-    shape = (len(qs), len(Ns), len(ridges))
-    nrmse = np.full(shape, np.nan)
-    stderr = np.full(shape, np.nan)
-    for iq, q in enumerate(qs):
-        for iN, N in enumerate(Ns):
-            if N < q + 1:
-                continue
-            for ir, ridge in enumerate(ridges):
-                params = dataclasses.replace(base, q=q, tau=tau, N=N, ridge=ridge,
-                                             min_library=min(min_library, base.library_size))
-                out = predict_series(AttractorPredictor(params, Ts), x)
-                err = out[start - 1: -1] - target
-                nrmse[iq, iN, ir], stderr[iq, iN, ir] = _scores(err, scale, blocks)
-    persistence = float(np.sqrt(np.mean((x[start - 1: -1] - target) ** 2)) / scale)
-    finite = np.isfinite(nrmse)
-    if not finite.any():
+    start, min_library = _warmup_split(x, Ts, tau, qs, Ns, base, warmup, n_blocks)
+    nrmse, stderr, persistence = _score_grid(x, Ts, tau, qs, Ns, ridges, base, start,
+                                             min_library, n_blocks)
+    if not np.isfinite(nrmse).any():
         raise ParameterError("grid", (qs, Ns), "at least one N >= q + 1")
-    best_i = np.unravel_index(np.nanargmin(nrmse), shape)
+    best_i = np.unravel_index(np.nanargmin(nrmse), nrmse.shape)
     best = float(nrmse[best_i])
     tol = max(float(stderr[best_i]), rel_tol * best, abs_tol)
     per_q = _nanmin(nrmse, axis=(1, 2))
@@ -706,6 +672,58 @@ def validate_predictor(
                       persistence=persistence, q=qs[iq], N=Ns[int(iN)], ridge=ridges[int(ir)],
                       best_nrmse=best, tolerance=tol, start=start, tau=float(tau),
                       Ts=float(Ts), base=base)
+
+
+def _check_grid(warmup, n_blocks, qs, Ns, ridges):
+    """The validation's grid and settings as whole numbers and floats, or ParameterError."""
+    if not 0.0 < warmup < 1.0:
+        raise ParameterError("warmup", warmup, "a fraction strictly between 0 and 1")
+    n_blocks = _whole("n_blocks", n_blocks, 2)
+    qs = tuple(_whole("q", q, 1) for q in qs)
+    Ns = tuple(_whole("N", N, 2) for N in Ns)
+    ridges = tuple(float(r) for r in ridges)
+    if not qs or not Ns or not ridges:
+        raise ParameterError("grid", (qs, Ns, ridges), "non-empty qs, Ns and ridges")
+    return qs, Ns, ridges, n_blocks
+
+
+def _warmup_split(x, Ts, tau, qs, Ns, base, warmup, n_blocks) -> tuple[int, int]:
+    """(first scored sample, min_library): the predictor switches on after min_library points,
+    each of which needs a full history; ParameterError when the series is too short."""
+    lag = dataclasses.replace(base, q=max(qs), tau=tau).lag_samples(Ts)
+    theiler = base.theiler_samples(Ts)
+    start = int(round(warmup * x.size))
+    first_point = (max(qs) - 1) * lag + theiler + 2
+    min_library = max(max(Ns), min(base.min_library, start - first_point - n_blocks))
+    if first_point + min_library > start or x.size - start < 4 * n_blocks:
+        raise ParameterError(
+            "series", f"{x.size} samples",
+            f"enough samples for a warm-up of {first_point + max(Ns)} and {4 * n_blocks} "
+            f"scored predictions",
+            f"too short for q up to {max(qs)}, delay {lag} samples, Theiler window "
+            f"{theiler} samples, N up to {max(Ns)}, warm-up fraction {warmup:g}")
+    return start, min_library
+
+
+def _score_grid(x, Ts, tau, qs, Ns, ridges, base, start, min_library, n_blocks):
+    """(nrmse, stderr) over the grid (NaN where N < q + 1) and persistence's NRMSE."""
+    target = x[start:]
+    scale = float(np.std(target)) or float(np.std(x))
+    blocks = np.array_split(np.arange(target.size), n_blocks)
+    shape = (len(qs), len(Ns), len(ridges))
+    nrmse = np.full(shape, np.nan)
+    stderr = np.full(shape, np.nan)
+    for (iq, q), (iN, N), (ir, ridge) in itertools.product(enumerate(qs), enumerate(Ns),
+                                                            enumerate(ridges)):
+        if N < q + 1:
+            continue
+        params = dataclasses.replace(base, q=q, tau=tau, N=N, ridge=ridge,
+                                     min_library=min(min_library, base.library_size))
+        out = predict_series(AttractorPredictor(params, Ts), x)
+        nrmse[iq, iN, ir], stderr[iq, iN, ir] = _scores(out[start - 1: -1] - target, scale,
+                                                        blocks)
+    persistence = float(np.sqrt(np.mean((x[start - 1: -1] - target) ** 2)) / scale)
+    return nrmse, stderr, persistence
 
 
 def _scores(err: np.ndarray, scale: float, blocks) -> tuple[float, float]:
@@ -1046,10 +1064,9 @@ def recommend(
     ac = autocorrelation_delay(x, max_lag=mi.lags[-1], Ts=Ts)
     ac_e = autocorrelation_delay(x, max_lag=mi.lags[-1], criterion="1/e", Ts=Ts)
     seg = x[-_whole("max_validation_samples", max_validation_samples, 64):]
-    vbase = validation_base(base)
     tried = _delay_candidates(x, mi, ac, ac_e, delay_method, delay_fallback and validate)
-    kept, fnn, cao, cands = _choose_delay(x, seg, Ts, tried, max_dim, Ns, ridges, vbase,
-                                          warmup, screen=validate)
+    kept, fnn, cao, cands = _choose_delay(x, seg, Ts, tried, max_dim, Ns, ridges,
+                                          validation_base(base), warmup, screen=validate)
     lag = kept.lag
     notes = [_delay_note(kept, cands, Ts, mi, ac)]
     notes.append(f"false nearest neighbours suggest q = {fnn.dim} ({fnn.method}); "
@@ -1058,17 +1075,9 @@ def recommend(
     tau = _seconds(lag, Ts)
     val, err, pers = None, math.nan, math.nan
     if validate:
-        lo, hi = min(fnn.dim, cao.dim), max(fnn.dim, cao.dim)
-        if qs is None:
-            qs = tuple(range(1, min(max_dim, hi + 1) + 1))
-        val = validate_predictor(seg, Ts, tau, qs=qs, Ns=Ns, ridges=ridges, base=vbase,
-                                 warmup=warmup, prefer_q=lo)
-        q, N, ridge = _geometric_floor(val, lo)
-        run = validate_predictor(seg, Ts, tau, qs=(q,), Ns=(N,), ridges=(ridge,), base=base,
-                                 warmup=warmup)
-        err, pers = float(run.nrmse[0, 0, 0]), run.persistence
-        notes.append(_validation_note(val, seg.size, x.size, warmup, qs, lo, base, err,
-                                      (q, N, ridge)))
+        val, (q, N, ridge), err, pers, note = _validate_choice(
+            seg, x.size, Ts, tau, fnn, cao, qs, max_dim, Ns, ridges, base, warmup)
+        notes.append(note)
     else:
         q, N, ridge = max(fnn.dim, cao.dim), max(base.N, max(fnn.dim, cao.dim) + 1), base.ridge
         notes.append(f"no validation: q = the larger suggestion, N = {N}, ridge = {ridge:g}")
@@ -1077,6 +1086,23 @@ def recommend(
                           autocorrelation=ac, fnn=fnn, cao=cao, validation=val,
                           notes=tuple(notes), delay_rule=kept.rule, delay_candidates=cands,
                           nrmse=err, persistence=pers)
+
+
+def _validate_choice(seg, n, Ts, tau, fnn, cao, qs, max_dim, Ns, ridges, base, warmup):
+    """The validation over the grid (gate off), the choice (q, N, ridge) after the geometric
+    floor, its NRMSE as it runs and persistence's, and the note that says so."""
+    lo, hi = min(fnn.dim, cao.dim), max(fnn.dim, cao.dim)
+    if qs is None:
+        qs = tuple(range(1, min(max_dim, hi + 1) + 1))
+    val = validate_predictor(seg, Ts, tau, qs=qs, Ns=Ns, ridges=ridges,
+                             base=validation_base(base), warmup=warmup, prefer_q=lo)
+    choice = _geometric_floor(val, lo)
+    q, N, ridge = choice
+    run = validate_predictor(seg, Ts, tau, qs=(q,), Ns=(N,), ridges=(ridge,), base=base,
+                             warmup=warmup)
+    err = float(run.nrmse[0, 0, 0])
+    note = _validation_note(val, seg.size, n, warmup, qs, lo, base, err, choice)
+    return val, choice, err, run.persistence, note
 
 
 def _geometric_floor(val: Validation, lo: int) -> tuple:

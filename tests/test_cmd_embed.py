@@ -101,3 +101,35 @@ def test_constant_column_gives_exit_status_2(tmp_path, capsys):
     args = parse(["embed", str(path), "--column", "d", "--out", str(tmp_path / "o")])
     assert args.func(args) == 2
     assert "column d" in capsys.readouterr().err
+
+
+def henon_csv(tmp_path, n: int = 900):
+    x, y, out = 0.1, 0.1, []
+    for _ in range(n + 300):
+        x, y = 1.0 - 1.4 * x * x + y, 0.3 * x
+        out.append(x)
+    t = np.arange(n, dtype=float)                             # a map: Ts = 1
+    return write_csv(tmp_path / "henon.csv", t, {"x": np.array(out[300:])})
+
+
+def test_embed_says_which_delay_rule_won(tmp_path, capsys):
+    """On the Henon map the mutual information's first minimum is spurious: the output says
+    the fallback won, the JSON has every candidate, and --no-delay-fallback keeps the MI's."""
+    path = henon_csv(tmp_path)
+    args = parse(["embed", str(path), "--column", "x", "--out", str(tmp_path / "e"),
+                  "--max-dim", "4"])
+    assert args.func(args) == 0
+    err = capsys.readouterr().err
+    rec = json.loads((tmp_path / "e" / "recommendation.json").read_text())
+    rule = rec["choice"]["delay_rule"]
+    assert rule != "mutual information" and rec["choice"]["lag_samples"] == 1
+    assert f"1 samples, by the {rule})" in err
+    cands = rec["delay_candidates"]
+    assert cands[0]["rule"] == "mutual information" and cands[0]["lag"] > 1
+    assert min(c["nrmse"] for c in cands) < 0.5 * cands[0]["nrmse"]
+    args = parse(["embed", str(path), "--column", "x", "--out", str(tmp_path / "f"),
+                  "--max-dim", "4", "--no-delay-fallback"])
+    assert args.func(args) == 0
+    fixed = json.loads((tmp_path / "f" / "recommendation.json").read_text())
+    assert fixed["choice"]["delay_rule"] == "mutual information"
+    assert fixed["choice"]["lag_samples"] == cands[0]["lag"]
