@@ -139,7 +139,8 @@ def _auto_line(key: str, a: dict) -> str:
         return f"`{key}`: failed: {a['error']}"
     return (f"`{key}`: q = {a['q']}, tau = {a['tau']:g} s, N = {a['N']}, ridge = "
             f"{a['ridge']:g}, chosen on d_est1 over {a['segment_s'][0]:g}..{a['segment_s'][1]:g}"
-            f" s of a {a['warmup_s']:g} s warm-up with predictor estimate")
+            f" s of a {a['warmup_s']:g} s warm-up with predictor estimate"
+            + (f"; {a['reason']}" if a.get("reason") else ""))
 
 
 # ---------------------------------------------------------------------------------------------
@@ -708,6 +709,8 @@ def _definitions_rows(show_wall: bool = True) -> list[list[str]]:
         ("theta2 irregularity", "rad", ("theta2_irregularity",)),
         ("theta2 revolutions", "revolutions", ("theta2_revolutions",)),
         ("torque chatter", "none", ("torque_chatter",)),
+        ("torque step RMS", "N m (torque_variation_rate: N m/s)",
+         ("torque_step_rms", "torque_variation_rate")),
         ("saturated", "% of the samples", ("saturated", "saturation_fraction")),
         ("diverged", "yes / no", ("diverged",)),
     ]
@@ -848,7 +851,7 @@ def _metrics_section(d: Document, metrics: dict, errors: dict, timings: dict, wi
     d.heading("Metrics")
     header = ["run", "theta1 RMS err (mrad)", "theta1 max err (mrad)", "NRMSE vs true d",
               "NRMSE vs next estimate", "theta2 irregularity (rad)", "theta2 revolutions",
-              "torque chatter", "saturated", "diverged", "wall time (s)"]
+              "torque chatter", "torque step RMS (N m)", "saturated", "diverged", "wall time (s)"]
     d.table(header, [_metrics_row(key, m, timings.get(key)) for key, m in metrics.items()])
     d.heading("Definitions")
     d.para(f"Every metric is computed over the metrics window {window[0]:g} <= t <= {window[1]:g} s "
@@ -872,8 +875,8 @@ def _metrics_row(key: str, m: dict, wall) -> list:
     return [key, _fmt(m.get("theta1_rms_error"), 1e3), _fmt(m.get("theta1_max_error"), 1e3),
             _fmt(m.get("prediction_nrmse_true")), _fmt(m.get("prediction_nrmse_estimate")),
             _fmt(m.get("theta2_irregularity")), _fmt(m.get("theta2_revolutions")),
-            _fmt(m.get("torque_chatter")), sat, _fmt(bool(m.get("diverged"))),
-            f"{wall:.2f}" if _finite(wall) else "-"]
+            _fmt(m.get("torque_chatter")), _fmt(m.get("torque_step_rms")), sat,
+            _fmt(bool(m.get("diverged"))), f"{wall:.2f}" if _finite(wall) else "-"]
 
 
 def _figures_section(d: Document, planned: list, results: list) -> list:
