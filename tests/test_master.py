@@ -199,3 +199,29 @@ def test_the_c_inner_loop_stops_at_a_failing_call_as_the_python_loop(session, pa
         assert np.array_equal(a[name], b[name], equal_nan=True), name
     with pytest.raises(ValueError, match="loop = 'fast'"):
         session.run(c, p, t_end=1.0, loop="fast")
+
+
+def test_the_c_loop_names_its_phases_and_reads_the_plan_by_name(session, paper):
+    """harness._cosim exports its phases (no numbers in Python) and refuses a plan with a
+    missing or short attribute, naming it, before any fmi2 call."""
+    import harness.master as hm
+    cosim = pytest.importorskip("harness._cosim")
+    assert cosim.PHASES[cosim.PHASE_C_STEP] == ("controller", "fmi2DoStep", 0)
+    assert cosim.PHASES[cosim.PHASE_P_GET] == ("plant", "fmi2GetReal", 1)
+    assert cosim.PHASES[cosim.PHASE_RECORD_PLANT] is None
+    assert len(cosim.PHASES) == cosim.PHASE_END
+    sc, runs = paper
+    c, p = runs["attractor"]
+    exo = {"noise": None, "dext": None, "dvr": None}
+    plan = hm._LoopPlan(session, 10, 1, 0.01, False, exo)
+    session._initialise(p, c, 0.1)
+    plan.bind()
+    del plan.rec_tau
+    with pytest.raises(TypeError, match="no attribute rec_tau"):
+        cosim.advance(plan, 10)
+    plan.rec_tau = np.zeros((5, 2))                   # 5 rows for 10 samples
+    with pytest.raises(ValueError, match="plan.rec_tau has 10 items of 8 bytes; 20 items"):
+        cosim.advance(plan, 10)
+    plan.rec_tau = np.full((10, 2), np.nan)
+    assert cosim.advance(plan, 10) == (10, 0, 0, -1)  # then it runs the ten samples
+    assert np.isfinite(plan.rec_tau).all() and np.isfinite(plan.rec_c).all()
