@@ -21,7 +21,7 @@ is not a predictor of the controller FMU. Before such a run, :func:`resolve_auto
 
 The segment must hold at least :data:`MIN_SAMPLES` samples; :class:`harness.scenarios.Scenario`
 checks that, and ``ref_ramp < auto_warmup <= t_end``, before any FMU is loaded. The cost is one
-warm-up run plus the selection (about 4 s for the 1,700 samples of the default 20 s warm-up
+warm-up run plus the selection (about 5..15 s for the 1,700 samples of the default 20 s warm-up
 of the paper scenario, roughly linear in the samples).
 
 A warm-up that stops before ``auto_warmup`` (an engine error, a diverged state) or a failed
