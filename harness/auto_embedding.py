@@ -59,7 +59,13 @@ HELPS_BELOW = 0.95
 def predictor_helps(rec, helps_below: float = HELPS_BELOW) -> tuple[bool, str]:
     """Whether a :class:`harness.embedding_selection.Recommendation` says the attractor
     predictor helps: (``rec.nrmse < helps_below * rec.persistence``, the reason in words).
-    Without a validation (NaN) it is taken to help, as before this rule."""
+    Without a validation (NaN) it is taken to help, as before this rule. ``helps_below`` must
+    be a number > 0 (``math.inf``: always helps)."""
+    if isinstance(helps_below, bool) or not isinstance(helps_below, (int, float)) \
+            or not helps_below > 0:
+        from dobcore.errors import ParameterError
+        raise ParameterError("helps_below", helps_below, "a number > 0 (a fraction of "
+                             "persistence's NRMSE; inf: always the attractor predictor)")
     ratio = rec.nrmse / rec.persistence if rec.persistence > 0 else math.nan
     if not math.isfinite(ratio):
         return True, "no validation figure: the attractor predictor as chosen"

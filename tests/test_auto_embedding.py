@@ -163,6 +163,9 @@ def test_predictor_helps_compares_the_validation_with_persistence():
     assert auto_embedding.predictor_helps(SimpleNamespace(nrmse=0.99, persistence=1.0),
                                           helps_below=math.inf)[0]
     assert auto_embedding.predictor_helps(SimpleNamespace(nrmse=math.nan, persistence=1.0))[0]
+    for bad in (0.0, -1.0, math.nan, "0.9"):
+        with pytest.raises(ValueError, match=r"helps_below = .*a number > 0"):
+            auto_embedding.predictor_helps(SimpleNamespace(nrmse=0.5, persistence=1.0), bad)
 
 
 @pytest.mark.slow
