@@ -42,6 +42,7 @@ from dobcore.runtime import make_controller
 from dobcore.errors import DobError
 from dobcore.exchange import EXCHANGE_INPUTS, EXCHANGE_OUTPUTS, EXCHANGE_SIZE
 from dobcore.fmu_variables import OUTPUTS, PARAMETERS, VARIABLES, check_value, params_from_values, value_reference
+from dobcore.params import literal_overrides
 
 _TYPES = {"Real": Real, "Integer": Integer, "Boolean": Boolean, "String": String}
 _CAUSALITY = {"input": Fmi2Causality.input, "output": Fmi2Causality.output,
@@ -210,6 +211,10 @@ class AttractorDOB(Fmi2Slave):
         except (DobError, TypeError, ValueError) as exc:
             raise DobError(f"invalid parameter: {exc}") from None
         self._controller = controller
+        if params.predictor == "attractor_literal":
+            for name, given, used in literal_overrides(params.attractor):
+                self.log(f"predictor = attractor_literal sets {name} = {used!r}: the given {name} = "
+                         f"{given!r} is not used (predictor = attractor uses it)", Fmi2Status.warning)
         # the compiled kernel refuses and undoes a sample with a non-finite output itself
         self._check_outputs = not hasattr(controller, "kernel_state")
         self._phase = RUNNING

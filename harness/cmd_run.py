@@ -244,6 +244,24 @@ def shadowed_sets(scenario, sets) -> tuple[list[str], list[str]]:
     return errors, notes
 
 
+def literal_notes(scenario) -> list[str]:
+    """A note for each setting that ``predictor = attractor_literal`` replaces in a run although
+    the scenario or ``--set`` gave it away from its default (the FMUs log the same as a
+    warning): an override is said, never silent."""
+    from dobcore.fmu_variables import params_from_values
+    from dobcore.params import literal_overrides
+
+    out = []
+    for spec in scenario.runs():
+        if spec.controller.get("predictor") != "attractor_literal":
+            continue
+        given = params_from_values(spec.controller).attractor
+        for name, value, used in literal_overrides(given):
+            out.append(f"run {spec.key}: predictor attractor_literal uses {name} = {used!r}, not the "
+                       f"given {value!r} (mode attractor uses it)")
+    return out
+
+
 def _choose_controller(args, notes: list[str]) -> None:
     """``--controller native``: the engines get a dist folder whose controller is AttractorDOB-native.fmu
     (:func:`harness.build_native.native_dist`); the reference engine has no FMU to swap."""
@@ -296,7 +314,7 @@ def _prepare(args, notes: list[str]) -> tuple[str, object]:
     errs, more = shadowed_sets(scenario, args.set)
     if errs:
         raise UsageError(errs[0])
-    notes += more
+    notes += more + literal_notes(scenario)
     from .engines import ENGINES as _ENGINES
     _ENGINES[engine].check(scenario)  # its master; noise / d_ext only where the engine can
     return engine, scenario

@@ -1,7 +1,7 @@
 """Validated parameter objects of the controller core.
 
-Each object is a frozen dataclass with defaults equal to the paper scenario of
-``shared/METHOD_NOTES.md`` (Ts = 10 ms, g = 100 rad/s, q = 3, tau = 80 ms, N = 16) and a
+Each object is a frozen dataclass with defaults equal to the paper scenario at the project's
+design setting (Ts = 10 ms, g = 100 rad/s, q = 3, tau = 80 ms, N = 16) and a
 ``validate`` method that raises :class:`~dobcore.errors.ParameterError` naming the parameter,
 the value and what is allowed. Times are in seconds, angles in rad, inertias in kg m^2,
 torques in N m.
@@ -25,6 +25,8 @@ __all__ = [
     "ControllerParams",
     "seconds_to_samples",
     "literal_attractor_params",
+    "literal_overrides",
+    "LITERAL_FIELDS",
 ]
 
 #: Predictor kinds, as the FMU parameter ``predictor`` spells them.
@@ -223,11 +225,30 @@ class AttractorParams:
 def literal_attractor_params(base: AttractorParams | None = None) -> AttractorParams:
     """The literal form of eq. 4: expansion about the nearest neighbour, ridge toward zero,
     switched on after 50 points (or N, if larger), no distance gate, the prediction fed back as
-    it is (no evidence blend, ``blend_time = 0``). N is kept as given
-    (METHOD_NOTES measured the literal form with N = 8; the harness's mode sets that)."""
+    it is (no evidence blend, ``blend_time = 0``). N is kept as given (the first prototype ran
+    the literal form with N = 8; the harness's mode sets that). :func:`literal_overrides` says
+    which given settings this replaces."""
     base = base or AttractorParams()
     return replace(base, expansion="nearest", shrink_to="zero",
                    min_library=max(50, int(base.N)), gate=0.0, blend_time=0.0)
+
+
+#: the settings predictor = attractor_literal fixes (literal_attractor_params)
+LITERAL_FIELDS = ("expansion", "shrink_to", "min_library", "gate", "blend_time")
+
+
+def literal_overrides(given: AttractorParams) -> list[tuple[str, object, object]]:
+    """(name, given value, value used) of each setting that ``predictor = attractor_literal``
+    replaces although it was set away from its default: the override is then said (the FMUs
+    log a warning at fmi2ExitInitializationMode, the harness a note), never silent. A setting
+    left at its default is not reported."""
+    default, used = AttractorParams(), literal_attractor_params(given)
+    out = []
+    for name in LITERAL_FIELDS:
+        g, d, u = getattr(given, name), getattr(default, name), getattr(used, name)
+        if g != d and g != u:
+            out.append((name, g, u))
+    return out
 
 
 @dataclass(frozen=True)
@@ -235,7 +256,7 @@ class ControllerParams:
     """The sampled controller: observer, predictor, PD law and reference, for two axes.
 
     Nominal inertia of axis i (eq. 7, diag J(theta)): ``Jn_i(theta2) = Jn{i} + Jn{i}_cos *
-    cos(theta2)`` in kg m^2. Defaults are the paper plant of METHOD_NOTES (point masses 1 kg at
+    cos(theta2)`` in kg m^2. Defaults are the paper plant of the design setting (point masses 1 kg at
     0.5 m, motor inertia 0.5 kg m^2 on axis 1): Jn1 = 1.25, Jn1_cos = 0.5, Jn2 = 0.25.
     The PD law is at acceleration level: a_ref = ref'' + kp e + kd e', u = Jn a_ref + d_fb.
 
