@@ -7,7 +7,8 @@ from pathlib import Path
 
 import pytest
 
-from harness.docs_tables import BEGIN, END, controller_table
+from dobcore.fmu_variables import VARIABLES
+from harness.docs_tables import BEGIN, BEGIN_ALL, END, END_ALL, controller_table
 
 REPO = Path(__file__).resolve().parents[1]
 PAGES = [REPO / "README.md", *sorted((REPO / "docs").glob("*.md"))]
@@ -21,6 +22,19 @@ def test_readme_interface_table_is_generated():
     text = (REPO / "README.md").read_text(encoding="utf-8")
     start, end = text.index(BEGIN) + len(BEGIN), text.index(END)
     assert text[start:end].strip("\n") == controller_table(), "run: python -m harness.docs_tables"
+
+
+def test_parameters_page_lists_every_variable_and_the_readme_the_rest():
+    text = (REPO / "docs" / "parameters.md").read_text(encoding="utf-8")
+    start, end = text.index(BEGIN_ALL) + len(BEGIN_ALL), text.index(END_ALL)
+    assert text[start:end].strip("\n") == controller_table(every=True), "run: python -m harness.docs_tables"
+    every, readme = controller_table(every=True), controller_table()
+    for v in VARIABLES:
+        assert f"| `{v.name}` |" in every
+        hidden = v.advanced or v.causality == "local"
+        assert (f"| `{v.name}` |" in readme) != hidden, v.name
+        assert v.description.startswith("advanced: ") == v.advanced, v.name
+    assert sum(v.advanced for v in VARIABLES) == 10
 
 
 def _cited(page: Path):

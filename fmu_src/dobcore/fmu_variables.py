@@ -5,6 +5,13 @@ Value references are the positions in :data:`VARIABLES` (pythonfmu numbers varia
 order they are registered). Parameters map one-to-one onto fields of
 :class:`~dobcore.params.ControllerParams` (``field``) or of its ``attractor`` sub-object
 (``attractor.<field>``).
+
+Parameters are of two kinds: those a user of the FMU sets (the plant's nominal model, gains,
+references, the predictor and its embedding), and ``advanced`` ones, implementation choices whose
+defaults are the tested design (search, solver, re-seeding, the local fit's regularisation,
+gate and Theiler window, the library's switch-on, the backend). An advanced parameter keeps its
+name and value reference; its description starts with ``advanced:`` in the modelDescription,
+and the README's table lists only the others (docs/parameters.md lists every variable).
 """
 from __future__ import annotations
 
@@ -34,6 +41,7 @@ class FmuVariable:
     min: float | None = None
     max: float | None = None
     field: str | None = None
+    advanced: bool = False
 
     @property
     def variability(self) -> str:
@@ -63,11 +71,13 @@ RATE_MAX = 1e6
 STRING_MAX = 64
 
 
-def _par(name, type_, description, unit=None, field=None, min=None, max=None):
+def _par(name, type_, description, unit=None, field=None, min=None, max=None, advanced=False):
     field = field or name
     obj, attr = (_A, field.split(".", 1)[1]) if field.startswith("attractor.") else (_C, field)
+    if advanced:
+        description = "advanced: " + description
     return FmuVariable(name, "parameter", type_, description, unit, getattr(obj, attr), min, max,
-                       field)
+                       field, advanced)
 
 
 VARIABLES: tuple[FmuVariable, ...] = (
@@ -130,28 +140,30 @@ VARIABLES: tuple[FmuVariable, ...] = (
     _par("library_size", "Integer", "cap of the sliding attractor library (points)",
          field="attractor.library_size", min=1, max=1_000_000),
     _par("ridge", "Real", "ridge regularisation relative to the trace of the scatter matrix",
-         field="attractor.ridge", min=0.0, max=1e6),
-    _par("expansion", "String", "centroid | nearest (eq. 4 as printed)", field="attractor.expansion"),
+         field="attractor.ridge", min=0.0, max=1e6, advanced=True),
+    _par("expansion", "String", "centroid | nearest (eq. 4 as printed)", field="attractor.expansion",
+         advanced=True),
     _par("shrink_to", "String", "persistence | zero: what the ridge pulls the local map toward",
-         field="attractor.shrink_to"),
+         field="attractor.shrink_to", advanced=True),
     _par("theiler", "Real", "Theiler window (a whole multiple of Ts)", "s", field="attractor.theiler",
-         min=0.0, max=1e4),
+         min=0.0, max=1e4, advanced=True),
     _par("gate", "Real", "distance gate in global standard deviations (0 = off)",
-         field="attractor.gate", min=0.0, max=1e6),
+         field="attractor.gate", min=0.0, max=1e6, advanced=True),
     _par("min_library", "Integer", "library points before the predictor switches on",
-         field="attractor.min_library", min=1, max=1_000_000),
+         field="attractor.min_library", min=1, max=1_000_000, advanced=True),
     _par("search", "String", "tracking (O(N) per sample) | exact (scan the library)",
-         field="attractor.search"),
+         field="attractor.search", advanced=True),
     _par("reseed_every", "Integer", "samples between exact neighbour re-seeds (0 = automatic)",
-         field="attractor.reseed_every", min=0, max=1_000_000_000),
-    _par("solver", "String", "normal (closed form) | lstsq (SVD)", field="attractor.solver"),
+         field="attractor.reseed_every", min=0, max=1_000_000_000, advanced=True),
+    _par("solver", "String", "normal (closed form) | lstsq (SVD)", field="attractor.solver",
+         advanced=True),
     # status for the native loader: nonzero after a call that failed (fmi2Error)
     FmuVariable("error_status", "local", "Integer",
                 "1 when the last call failed (the loader returns fmi2Error then); 0 otherwise",
                 None, 0),
     # added after error_status so that every earlier value reference stays as it was
     _par("backend", "String", "implementation of the per-sample path: compiled (C kernel) | python "
-         "(the readable reference); same algorithm, results equal to rounding"),
+         "(the readable reference); same algorithm, results equal to rounding", advanced=True),
     # appended so that every earlier value reference stays as it was
     _par("output_delay", "Integer", "samples between the controller's output and its application at "
          "the plant: 1 for Jacobi masters at h = Ts", min=0, max=1),
