@@ -356,10 +356,9 @@ def jacobi_paper(dist):
 @pytest.mark.fmu
 def test_the_compensated_jacobi_loop_tracks_without_saturation(jacobi_paper):
     """Paper scenario, harness engine, Jacobi, h = Ts, 60 s, metrics over 30..60 s. Measured
-    (docs/delay-compensation.md): without compensation 14.7 / 14.4 mrad with tau1 saturated in
-    58 / 54 % of the samples; with it estimate 2.17 mrad, attractor 0.55 mrad (this draw;
-    0.70..1.86 with theta1(0) moved by 1..7e-12 rad), no saturation. The bounds leave room for
-    that spread."""
+    (docs/delay-compensation.md): without compensation 14.7 / 17.9 mrad with tau1 saturated in
+    58 / 44 % of the samples; with it estimate 2.17 mrad, attractor 0.534 mrad (0.435..0.456 with
+    theta1(0) moved by 1..7e-12 rad), no saturation."""
     without, with_ = jacobi_paper[0], jacobi_paper[1]
     for mode in ("estimate", "attractor"):
         assert not with_[mode]["diverged"]
@@ -376,3 +375,26 @@ def test_the_compensated_jacobi_loop_tracks_without_saturation(jacobi_paper):
                    "1.01 mrad (goal 2x); see docs/delay-compensation.md")
 def test_the_goal_for_the_estimate(jacobi_paper):
     assert jacobi_paper[1]["estimate"]["theta1_rms_error"] <= 2 * 1.014e-3
+
+
+@pytest.mark.fmu
+@pytest.mark.parametrize("k", [0, 3, 7])
+def test_the_goal_for_the_attractor_holds_for_every_start(dist, k):
+    """The compensated attractor within 2x of its own Gauss-Seidel run, whatever the start (before
+    the evidence blend it met that only unperturbed: 0.70..1.86 mrad for k = 1..7). theta1(0) =
+    k 1e-12 rad; measured 0.534, 0.449, 0.442 mrad against 0.282 (docs/delay-compensation.md)."""
+    from harness.master import CosimSession
+    from harness.metrics import compute_metrics
+    from harness.ssp import paper_parameters
+
+    c, p, exp = paper_parameters("attractor")
+    p = dict(p, theta1_0=k * 1e-12)
+    errors = {}
+    with CosimSession(dist) as s:
+        for master, delay in (("gauss-seidel", 0), ("jacobi", 1)):
+            r = s.run(dict(c, output_delay=delay), p, t_end=exp["t_end"], master=master, comm_divisor=1)
+            assert r.error is None
+            m = compute_metrics(r.data, metrics_from=30.0, t_end=exp["t_end"], ref_freq=0.7, tau_max=30.0)
+            assert m["saturation_fraction"] == 0.0
+            errors[master] = m["theta1_rms_error"]
+    assert errors["jacobi"] <= 2 * errors["gauss-seidel"], errors
