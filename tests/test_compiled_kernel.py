@@ -1,9 +1,21 @@
-"""The compiled per-sample path (dobcore._ckernel via dobcore.compiled) against the Python
-controller (dobcore.controller.Controller): two implementations of one algorithm.
+"""The compiled kernel (dobcore._ckernel via dobcore.compiled, the fast implementation)
+against the specification (dobcore.controller.Controller on dobcore.predictors, plain numpy).
 
-Where the arithmetic is scalar and in the same order (observer, references, PD, none/estimate/
-linear) the outputs must be bit-identical; the attractor predictor's matrix sums and neighbour
-order differ from numpy's at rounding level, so there the bound is relative to the signal.
+Tolerances, per quantity (over 3000 samples of a quasi-periodic measurement, both axes):
+
+- observer (d_est), PD torque (tau), references (ref), the none/estimate/linear predictors and
+  the evidence blend's arithmetic: bit-identical where the predictor is scalar
+  (:func:`test_scalar_paths_are_bit_identical`, output_delay 0 and 1); the references stay
+  bit-identical with the attractor predictor too.
+- the attractor predictor's local fits (d_fb, and through the loop tau and d_est): the spec
+  sums, centres and solves with numpy (centroid first, np.linalg.solve / lstsq), the kernel
+  about the first neighbour with closed forms, Cholesky and a Jacobi SVD, so they agree to
+  rounding: :data:`FIT_RTOL` of the signal's largest value. Measured worst over
+  :data:`CONFIGS`: 1e-12 (attractor_literal), 8e-13 (shrink_to zero, two-step), <= 1e-13 else.
+  The neighbour decisions (tracking, re-seeds, gate) are the same in both: a different
+  decision would show as a difference of the size of the signal.
+- q = 1 is the exception: its slope through near-equal neighbour values amplifies rounding
+  through the loop (:func:`test_q1_agrees_until_rounding_is_amplified`).
 """
 from __future__ import annotations
 
@@ -41,27 +53,53 @@ def both(params: ControllerParams, n: int = 3000):
     return np.array(out_a, float), np.array(out_b, float), a, b
 
 
+#: the attractor fits agree to this fraction of the signal's largest value (measured 1e-12 worst)
+FIT_RTOL = 1e-10
+
+#: configurations of the spec-kernel comparison: (attractor overrides, output_delay, predictor)
+CONFIGS = [({}, 0, "attractor"), ({"search": "exact"}, 0, "attractor"),
+           ({"solver": "lstsq"}, 0, "attractor"), ({"q": 2, "N": 6}, 0, "attractor"),
+           ({"q": 5}, 0, "attractor"), ({"q": 4, "N": 30, "tau": 0.05}, 0, "attractor"),
+           ({"expansion": "nearest"}, 0, "attractor"),
+           ({"gate": 0.0, "shrink_to": "zero"}, 0, "attractor"),
+           ({"ridge": 0.0, "solver": "lstsq"}, 0, "attractor"), ({"blend_time": 0.0}, 0, "attractor"),
+           ({"library_size": 300, "min_library": 50}, 0, "attractor"),  # the kernel compacts often
+           ({}, 1, "attractor"), ({"q": 5, "solver": "lstsq"}, 1, "attractor"),
+           ({"search": "exact", "blend_time": 0.0}, 1, "attractor"),
+           ({"shrink_to": "zero", "gate": 0.0}, 1, "attractor"), ({}, 0, "attractor_literal")]
+
+
+def config_id(config):
+    extra, delay, kind = config
+    parts = [f"{k}={v}" for k, v in extra.items()] + [f"delay={delay}"] * delay
+    return ",".join([kind] * (kind != "attractor") + parts) or "default"
+
+
 @pytest.mark.parametrize("kind", ["none", "estimate", "linear"])
 @pytest.mark.parametrize("ref_source", ["internal", "input"])
-def test_scalar_paths_are_bit_identical(kind, ref_source):
-    p = ControllerParams(predictor=kind, ref_source=ref_source, actuated2=True, kp2=100.0)
+@pytest.mark.parametrize("delay", [0, 1])
+def test_scalar_paths_are_bit_identical(kind, ref_source, delay):
+    p = ControllerParams(predictor=kind, ref_source=ref_source, actuated2=True, kp2=100.0,
+                         output_delay=delay)
     a, b, *_ = both(p, 1500)
     assert np.array_equal(a, b)
     assert np.abs(a[:, 0]).max() > 0.1  # torques were computed, not all clipped or zero
 
 
-@pytest.mark.parametrize("extra", [{}, {"search": "exact"}, {"solver": "lstsq"}, {"q": 2, "N": 6}, {"q": 5}, {"expansion": "nearest"},
-                                   {"gate": 0.0, "shrink_to": "zero"}, {"ridge": 0.0, "solver": "lstsq"}],
-                         ids=lambda e: ",".join(f"{k}={v}" for k, v in e.items()) or "default")
-def test_attractor_predictions_agree_to_rounding(extra):
-    p = ControllerParams(predictor="attractor", attractor=dataclasses.replace(AttractorParams(), **extra))
+@pytest.mark.parametrize("config", CONFIGS, ids=config_id)
+def test_spec_and_kernel_agree_to_the_stated_tolerance(config):
+    extra, delay, kind = config
+    p = ControllerParams(predictor=kind, actuated2=True, output_delay=delay,
+                         attractor=dataclasses.replace(AttractorParams(), **extra))
     a, b, ca, cb = both(p)
     assert ca.predictor_ready and cb.predictor_ready  # the predictor was on
-    scale = np.abs(a[:, 4]).max()
-    assert scale > 1.0
-    assert np.max(np.abs(a - b)) <= 1e-7 * scale, np.max(np.abs(a - b))
+    np.testing.assert_array_equal(a[:, 6:], b[:, 6:])  # references and ready: bit-identical
+    for col, name in enumerate(("tau1", "tau2", "d_est1", "d_est2", "d_fb1", "d_fb2")):
+        scale = np.abs(a[:, col]).max()
+        assert scale > 0.1, name
+        assert np.max(np.abs(a[:, col] - b[:, col])) <= FIT_RTOL * scale, name
     # the predictor's own output differs from the plain estimate: the comparison covers it
-    assert np.max(np.abs(a[:, 4] - a[:, 2])) > 1e-3 * scale
+    assert np.max(np.abs(a[:, 4] - a[:, 2])) > 1e-3 * np.abs(a[:, 4]).max()
 
 
 def test_q1_agrees_until_rounding_is_amplified():
@@ -72,11 +110,6 @@ def test_q1_agrees_until_rounding_is_amplified():
     a, b, ca, cb = both(p, 260)
     assert ca.predictor_ready and cb.predictor_ready
     assert np.max(np.abs(a - b)) <= 1e-9 * np.abs(a[:, 4]).max()
-
-
-def test_literal_form_agrees_to_rounding():
-    a, b, *_ = both(ControllerParams(predictor="attractor_literal"))
-    assert np.max(np.abs(a - b)) <= 1e-7 * np.abs(a[:, 4]).max()
 
 
 @pytest.mark.parametrize("predictor", ["attractor", "estimate"])

@@ -103,16 +103,21 @@ def test_library_is_bounded_and_keeps_the_newest_rows():
     np.testing.assert_array_equal(lib.window()[:, 0], [18, 19, 20, 21, 22])
 
 
-def test_library_squared_distances_equal_the_direct_ones_across_compactions():
-    """The norms kept per row follow the rows through every compaction of the storage."""
+def test_library_ring_keeps_row_numbers_across_wraps():
+    """Row n stays row n while it is kept, through many wraps of the ring; kept() lists every
+    row kept with its number (storage order), and a row no longer kept is refused."""
     rng = np.random.default_rng(4)
-    lib = AttractorLibrary(4, 50, norm_cols=3)
-    for j in range(237):  # 237 rows into a capacity of 50: several compactions
-        lib.append(rng.normal(size=4).tolist())
-        if j % 17 == 0 or j > 230:
-            x = rng.normal(size=3)
-            direct = ((lib.window()[:, :3] - x) ** 2).sum(axis=1)
-            np.testing.assert_allclose(lib.squared_distances(x), direct, rtol=1e-12, atol=1e-12)
+    lib = AttractorLibrary(4, 50)
+    appended = []
+    for j in range(237):  # 237 rows into a capacity of 50: the ring wraps four times
+        appended.append(rng.normal(size=4))
+        lib.append(appended[-1])
+        numbers, rows = lib.kept()
+        assert sorted(numbers.tolist()) == list(range(max(0, j - 49), j + 1))
+        np.testing.assert_array_equal(rows, np.array(appended)[numbers])
+    np.testing.assert_array_equal(lib.get([lib.first, 236]), np.array(appended)[[187, 236]])
+    with pytest.raises(IndexError, match="not all kept"):
+        lib.get([lib.first - 1])
     assert len(lib) == 50
 
 
@@ -121,7 +126,7 @@ def test_predictor_library_cap_holds_over_a_long_series():
     for v in periodic(5000).tolist():
         p.update(v)
     assert len(p.library) == 500
-    assert p.library.rows.shape[0] == 1000
+    assert p.library.rows.shape[0] == 500  # the storage is the capacity, whatever the run length
 
 
 def test_reset_reproduces_the_same_predictions():

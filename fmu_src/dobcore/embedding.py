@@ -3,7 +3,7 @@
 The delay vector of a scalar series d at sample k, dimension q, lag L samples, is
 ``x(k) = [d(k), d(k-L), ..., d(k-(q-1)L)]`` (newest first). The library holds past delay
 vectors together with their successor d(k+1), in a ring buffer of fixed capacity, so memory is
-bounded whatever the run length.
+bounded whatever the run length (:class:`AttractorLibrary`).
 """
 from __future__ import annotations
 
@@ -53,17 +53,15 @@ def delay_embed(x, q: int, lag: int) -> np.ndarray:
 class AttractorLibrary:
     """Bounded library of past delay vectors with their successors.
 
-    Rows are ``[x_0, ..., x_{q-1}, successor]`` (``width = q + 1``), appended in time order.
-    At most ``capacity`` rows are kept (the newest). Storage is a linear array of twice the
-    capacity: rows are written at increasing positions and, when the end is reached, the newest
-    ``capacity`` rows are moved to the front once (amortised O(1) per row). The valid rows are
-    always the contiguous slice ``rows[start:end]``, so a time-successor of the row at position
-    p is at p + 1 and no modulo is needed on the per-sample path.
+    Rows are ``[x_0, ..., x_{q-1}, successor]`` (``width = q + 1``), appended in time order and
+    numbered from 0 in that order (the *row number*, which never changes). At most ``capacity``
+    rows are kept, the newest: rows ``first .. count - 1``. Row number ``n`` is stored at
+    ``rows[n % capacity]`` (a ring), so memory is ``capacity x width`` whatever the run length,
+    and the time-successor of row ``n`` is row ``n + 1``.
 
-    With ``norm_cols = m > 0`` the library also keeps, in ``sq`` (aligned with ``rows``), the
-    squared norm of the first m columns of each row, so that an exact neighbour scan needs one
-    matrix-vector product instead of a pass over a temporary of the whole window
-    (:meth:`squared_distances`).
+    This is the specification's plain layout; the compiled kernel (``adob_kernel.c``,
+    ``lib_append``) keeps the same rows in a linear array of twice the capacity, compacted
+    when full, with the squared norms cached per row for its exact scan.
 
     Parameters
     ----------
@@ -71,67 +69,54 @@ class AttractorLibrary:
         Length of a row (q + 1).
     capacity : int
         Maximum number of rows kept.
-    norm_cols : int
-        Number of leading columns whose squared norm is kept per row (0: none).
     """
 
-    __slots__ = ("width", "capacity", "rows", "count", "start", "end", "norm_cols", "sq")
+    __slots__ = ("width", "capacity", "rows", "count")
 
-    def __init__(self, width: int, capacity: int, norm_cols: int = 0):
+    def __init__(self, width: int, capacity: int):
         if int(capacity) != capacity or capacity < 1:
             raise ParameterError("library_size", capacity, "a whole number >= 1")
         self.width = int(width)
         self.capacity = int(capacity)
-        self.norm_cols = int(norm_cols)
-        self.rows = np.zeros((2 * self.capacity, self.width))
-        self.sq = np.zeros(2 * self.capacity) if self.norm_cols else None
+        self.rows = np.zeros((self.capacity, self.width))
         self.reset()
 
     def reset(self) -> None:
         self.rows.fill(0.0)
-        if self.sq is not None:
-            self.sq.fill(0.0)
-        self.count = 0  # rows ever appended
-        self.start = 0  # position of the oldest valid row
-        self.end = 0    # one past the newest valid row
+        self.count = 0  # rows ever appended; the newest is row number count - 1
+
+    @property
+    def first(self) -> int:
+        """Row number of the oldest row kept."""
+        return max(0, self.count - self.capacity)
 
     def __len__(self) -> int:
-        return self.end - self.start
+        return self.count - self.first
 
-    def append(self, row) -> bool:
-        """Append one row (length ``width``). Returns True when the storage was compacted,
-        i.e. every earlier position moved down by ``capacity``."""
-        compacted = False
-        if self.end == self.rows.shape[0]:
-            cap = self.capacity
-            self.rows[:cap] = self.rows[cap:]
-            if self.sq is not None:
-                self.sq[:cap] = self.sq[cap:]
-            self.start -= cap
-            self.end -= cap
-            compacted = True
-        self.rows[self.end] = row
-        if self.sq is not None:
-            sq = 0.0
-            for v in row[:self.norm_cols]:
-                sq += v * v
-            self.sq[self.end] = sq
-        self.end += 1
+    def append(self, row) -> None:
+        """Append one row (length ``width``) as row number ``count``; the oldest row is
+        forgotten when ``capacity`` rows are kept already."""
+        self.rows[self.count % self.capacity] = row
         self.count += 1
-        if self.end - self.start > self.capacity:
-            self.start += 1
-        return compacted
+
+    def numbers(self) -> np.ndarray:
+        """The row numbers kept, oldest first."""
+        return np.arange(self.first, self.count)
+
+    def get(self, numbers) -> np.ndarray:
+        """The rows of the given row numbers (each kept), shape (len(numbers), width)."""
+        numbers = np.asarray(numbers)
+        if numbers.size and (numbers.min() < self.first or numbers.max() >= self.count):
+            raise IndexError(f"row numbers {numbers.min()}..{numbers.max()} are not all kept "
+                             f"(kept: {self.first}..{self.count - 1})")
+        return self.rows[numbers % self.capacity]
+
+    def kept(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(numbers, rows)`` of every row kept, in storage order (not time order): ``rows`` is a
+        view of the storage, ``numbers[i]`` the row number of ``rows[i]``."""
+        slots = np.arange(len(self))
+        return self.first + (slots - self.first) % self.capacity, self.rows[:len(self)]
 
     def window(self) -> np.ndarray:
-        """The valid rows, oldest first (a view)."""
-        return self.rows[self.start:self.end]
-
-    def squared_distances(self, x: np.ndarray) -> np.ndarray:
-        """Squared Euclidean distance from ``x`` (``norm_cols`` values) to the leading
-        ``norm_cols`` columns of every valid row, oldest first:
-        ``|r|^2 - 2 r.x + |x|^2`` (clipped at 0 against rounding)."""
-        a, b = self.start, self.end
-        d2 = self.rows[a:b, :self.norm_cols] @ (-2.0 * x)
-        d2 += self.sq[a:b]
-        d2 += float(x @ x)
-        return np.maximum(d2, 0.0, out=d2)
+        """The rows kept, oldest first (a copy)."""
+        return self.get(self.numbers())

@@ -1,4 +1,10 @@
-"""One-step disturbance predictors behind one small protocol.
+"""One-step disturbance predictors behind one small protocol: the specification.
+
+This module is the documented algorithm of the predictors and of the evidence blend, written
+to be read (plain Python and numpy, no caches or hand-unrolled solves), and the oracle the
+compiled kernel (``adob_kernel.c``, the one fast implementation, run by the FMU, the harness
+and the reference loop by default) is tested against (``tests/test_compiled_kernel.py``). With
+``backend = python`` the controller runs this code: the readable reference, slow.
 
 Every predictor has ``update(value) -> float``: it takes the newest DOB estimate d(k) and
 returns its prediction of d(k+1); ``ready`` says whether the prediction is the predictor's own
@@ -25,6 +31,7 @@ prediction has done (``attractor``; ``attractor_literal`` is fed back as printed
 from __future__ import annotations
 
 import math
+from collections import deque
 
 import numpy as np
 
@@ -100,36 +107,60 @@ class LinearPredictor:
 
 
 class AttractorPredictor:
-    """Local linear ("Jacobian") prediction on the reconstructed attractor (eqs. 2 and 4).
+    """Local linear ("Jacobian") prediction on the reconstructed attractor (Bando & Hori, eqs. 2, 4).
 
-    At sample k the delay vector ``x(k) = [d(k), d(k-L), ..., d(k-(q-1)L)]`` is compared with
-    the library of past delay vectors whose successors are known and which are at least the
-    Theiler window older than k. The N nearest are fitted by a regularised affine map
-    ``d(j+1) ~ c + a . (x(j) - x_bar)``, expanded about their centroid (default) or about the
-    nearest one (eq. 4 as printed); the prediction is ``c + a . (x(k) - x_bar)``. Only the first
-    row of the Jacobian A_k of eq. 4 is needed: the other components of x(k+1) are known.
+    This class is the specification of the algorithm: plain numpy, written to be read. The fast
+    implementation is the compiled kernel (``adob_kernel.c``, ``attractor_update``), which the
+    FMU and the harness run by default (``backend = compiled``); ``tests/test_compiled_kernel.py``
+    compares the two, with the tolerance it states per quantity.
 
-    The ridge term ``ridge * trace(G)`` (G the neighbours' centred scatter matrix) pulls ``a``
-    toward persistence ``[1, 0, ..., 0]`` (or toward 0). A distance gate falls back to d(k)
-    when the neighbours' RMS distance from x(k), per coordinate, exceeds ``gate`` times the
-    global (since reset) standard deviation of d.
+    **Embedding (eq. 2).** With lag L = tau / Ts samples and dimension q, the delay vector of the
+    disturbance estimate d at sample k is ``x(k) = [d(k), d(k-L), ..., d(k-(q-1)L)]``.
+    The library holds the pairs ``(x(j), d(j+1))`` whose successor is known and which are at
+    least the Theiler window w (``theiler / Ts`` samples) older than the query:
+    j <= k - 1 - w. It keeps the newest ``library_size`` of them.
 
-    Neighbour search: ``search="exact"`` scans the whole library every sample (O(n)). The
-    default ``"tracking"`` follows the flow: the neighbours of x(k+1) are taken to be the
-    time-successors of the neighbours of x(k) (exact for a periodic orbit, whose passes keep
-    their phase), O(N) per sample whatever the library size; an exact scan re-seeds them every
-    ``reseed_every`` samples, whenever the gate trips, and whenever the tracked neighbourhood's
-    RMS radius has doubled since the last re-seed.
+    **Prediction (eq. 4).** The paper predicts ``x(k+1) = x(j') + A_k (x(k) - x(j'))`` with the
+    Jacobian A_k fitted by least squares on the N nearest neighbours x(j) of x(k) and their
+    successors. Only the first row of A_k is needed (the other components of x(k+1) are known
+    samples of d), so with the expansion point ``(x_bar, d_bar)`` the fit is the affine map
 
-    Two steps ahead (:meth:`update2`): the same N neighbours x(j) are fitted a second time,
-    to their two-step successors d(j+2) (the target of the library row after j's; for the newest
-    row, d(j+2) from the history, which needs a Theiler window of at least one sample), with the
-    same expansion, ridge, prior and solver; the prediction is that fit at x(k). The neighbour
-    search, gate and fallback are those of :meth:`update`, so the state changes exactly as
-    there; where the one-step prediction falls back to d(k), so does the two-step one. (Iterating
-    the one-step map instead, at x(k+1) = [d1, d(k+1-L), ...], was measured worse: on a
-    delay-compensated paper closed loop an NRMSE of 0.079 against the realised d(k+2), where the
-    direct fit has 0.044, and 7.9 mrad of theta1 RMS error fed back instead of 0.45..1.85.)
+        d(j+1) ~ d_bar + a . (x(j) - x_bar),     d_hat(k+1) = d_bar + a . (x(k) - x_bar),
+
+    where ``a`` minimises ``sum_j (d(j+1) - d_bar - a . (x(j) - x_bar))^2 + lam |a - a0|^2``,
+    i.e. solves the regularised normal equations ``(G + lam I) a = r + lam a0`` with
+    ``G = sum_j z_j z_j^T``, ``r = sum_j z_j (d(j+1) - d_bar)``, ``z_j = x(j) - x_bar``,
+    ``lam = ridge * trace(G)`` and the prior ``a0 = [1, 0, ..., 0]`` (persistence,
+    ``shrink_to = persistence``) or 0 (``shrink_to = zero``). The expansion point is the
+    neighbours' centroid (``expansion = centroid``, the default) or the neighbour nearest to
+    x(k) (``expansion = nearest``, eq. 4 as printed). ``solver = normal`` solves the normal
+    equations when ``G + lam I`` is well conditioned (:func:`well_conditioned`) and falls back
+    to least squares otherwise; ``solver = lstsq`` always uses least squares (SVD, on the
+    stacked system ``[Z; sqrt(lam) I] a = [y; sqrt(lam) a0]``).
+
+    **Distance gate.** When the neighbours' mean squared distance from x(k) exceeds
+    ``gate^2 q var(d)`` (var the population variance of every d since reset) the prediction
+    falls back to d(k) (persistence): ``gated`` is then True. Until the library holds
+    ``min_library`` rows the prediction is d(k) too and ``ready`` is False.
+
+    **Neighbour search.** ``search = exact`` takes the N nearest rows of the whole library at
+    every sample (Euclidean distance). ``search = tracking``
+    (the default) follows the flow: the neighbours of x(k+1) are the time-successors
+    j + 1 of the neighbours j of x(k) (exact on a periodic orbit, whose passes keep their
+    phase), O(N) per sample whatever the library size. An exact search re-seeds them every
+    ``reseed_every`` samples, when the gate trips, and when the tracked neighbourhood's mean
+    squared radius exceeds 4 times the one at the last re-seed (its RMS radius has doubled).
+    Tracking is an approximation of the exact search; this class implements both, as the
+    kernel does, with the same decisions.
+
+    **Two steps ahead** (:meth:`update2`, for ``output_delay = 1``): the same neighbours are
+    fitted a second time, to their two-step successors d(j+2), with the same expansion point,
+    ridge, prior and solver; the prediction of d(k+2) is that fit at x(k). d(j+2) is the
+    successor of the library row after j's, or for the newest row the history sample of age
+    w - 1 (so the Theiler window is at least one sample). The fallbacks are those of
+    :meth:`update`: d(k) for both. (Iterating the one-step map instead, at
+    x(k+1) = [d1, d(k+1-L), ...], was measured worse: on a delay-compensated paper closed loop
+    an NRMSE of 0.079 against the realised d(k+2), where the direct fit has 0.044.)
 
     Parameters
     ----------
@@ -140,198 +171,187 @@ class AttractorPredictor:
 
     def __init__(self, params: AttractorParams, Ts: float):
         p = params.validate(Ts)
+        numbers = p.run_numbers(Ts)
         self.params = p
         self.Ts = float(Ts)
-        self.q, self.N = q, N = p.q, p.N
-        num = p.run_numbers(Ts)
-        self.lag = num.lag
-        self.theiler = num.theiler
-        self.span = (q - 1) * self.lag
-        #: history length: d(k) back to d(k - 1 - theiler - span)
-        self._H = self.span + self.theiler + 2
-        self._xoff = [r * self.lag for r in range(q)]
-        self._lib = AttractorLibrary(q + 1, p.library_size, norm_cols=q)  # rows [x(j), d(j+1)]
-        self._reseed_every = num.reseed_every
-        self._prior = num.prior
-        self._ridge = p.ridge
-        self._nearest = p.expansion == "nearest"
-        self._exact = p.search == "exact"
-        self._lstsq = p.solver == "lstsq"
-        self._gate2 = num.gate2
-        self._onesN = np.ones(N)
+        self.q, self.N = p.q, p.N
+        self.lag = numbers.lag
+        self.theiler = numbers.theiler
+        self.reseed_every = numbers.reseed_every
+        self.prior = np.zeros(self.q)
+        self.prior[0] = numbers.prior
+        self.gate2 = numbers.gate2  # gate^2 q: the gate on the mean squared distance / var(d)
+        #: samples of history needed: d(k) back to d(k - 1 - theiler - (q - 1) lag)
+        self.history_length = (self.q - 1) * self.lag + self.theiler + 2
+        self.library = AttractorLibrary(self.q + 1, p.library_size)  # rows [x(j), d(j+1)]
         self.reset()
 
-    # -- state -------------------------------------------------------------------------
     def reset(self) -> None:
         """Forget everything: history, library, neighbours, statistics."""
-        self._hist = [0.0] * (2 * self._H)  # ring, mirrored: hist[i:i+H] newest first
-        self._i = 0
-        self._seen = 0
-        self._lib.reset()
-        self._tracked = None
-        self._countdown = 0
-        self._radius2 = 0.0
-        self._mean = 0.0
-        self._m2 = 0.0
+        self.history = deque(maxlen=self.history_length)  # d(k), d(k-1), ...: newest first
+        self.library.reset()
+        self.neighbours = None  # row numbers of the current neighbours (None: none yet)
+        self.countdown = 0  # samples until the tracking search re-seeds
+        self.seed_radius2 = 0.0  # mean squared radius of the neighbourhood at the last re-seed
+        self.moments = RunningMoments()
         self.ready = False
         self.gated = False
-
-    @property
-    def library(self) -> AttractorLibrary:
-        return self._lib
 
     # -- the per-sample path -------------------------------------------------------------
     def update(self, value: float) -> float:
         """Take d(k); return the prediction of d(k+1)."""
-        return self._update(value, False)
+        return self.step(value, two_steps=False)[0]
 
     def update2(self, value: float) -> tuple[float, float]:
         """Take d(k); return the predictions of d(k+1) and d(k+2)."""
-        return self._update(value, True)
+        return self.step(value, two_steps=True)
 
-    def _update(self, value: float, two: bool):
-        v = float(value)
-        H = self._H
-        i = self._i - 1
-        if i < 0:
-            i = H - 1
-        self._i = i
-        hist = self._hist
-        hist[i] = hist[i + H] = v
-        n = self._seen = self._seen + 1
-        delta = v - self._mean
-        self._mean += delta / n
-        self._m2 += delta * (v - self._mean)
-
-        lib = self._lib
-        if n >= H:  # x(k-1-w) and its successor d(k-w) are both known now
-            j = i + 1 + self.theiler
-            row = [hist[j + o] for o in self._xoff]
-            row.append(hist[j - 1])
-            if lib.append(row) and self._tracked is not None:
-                self._tracked -= lib.capacity  # storage was compacted
-        if lib.count < self.params.min_library:
+    def step(self, value: float, two_steps: bool) -> tuple[float, float]:
+        """Record d(k) = ``value``; return (d_hat(k+1), d_hat(k+2)) (the second is d(k) unless
+        ``two_steps``)."""
+        d = float(value)
+        self.record(d)
+        if self.library.count < self.params.min_library:
             self.ready = False
-            return (v, v) if two else v
+            return d, d
         self.ready = True
-        x = [hist[i + o] for o in self._xoff]
-        fit = self._neighbours(x, False, two)
-        if self._gate2 > 0.0:
-            limit = self._gate2 * (self._m2 / n)
-            if fit[0] > limit and not self._exact:
-                fit = self._neighbours(x, True, two)
-            if fit[0] > limit:
+        x = self.delay_vector(age=0)
+        radius2 = self.find_neighbours(x)
+        if self.gate2 > 0.0:
+            limit = self.gate2 * self.moments.variance()
+            if radius2 > limit and self.params.search != "exact":
+                radius2 = self.find_neighbours(x, reseed=True)
+            if radius2 > limit:
                 self.gated = True
-                return (v, v) if two else v
+                return d, d
         self.gated = False
-        return self._predict(fit, x, two)
+        return self.local_fit(x, two_steps)
 
-    def _neighbours(self, x, reseed, two=False):
-        """Find the N neighbours of ``x`` (list of q floats).
+    # -- embedding and library -----------------------------------------------------------
+    def record(self, d: float) -> None:
+        """Add d(k) to the history and the running moments; once the history is long enough,
+        add the library row (x(j), d(j+1)) of j = k - 1 - theiler, whose successor is now known."""
+        self.history.appendleft(d)
+        self.moments.add(d)
+        if len(self.history) == self.history_length:
+            age = 1 + self.theiler  # j = k - age
+            row = np.append(self.delay_vector(age), self.history[age - 1])
+            self.library.append(row)
 
-        Returns ``(radius2, D, r0, S, m)``: the neighbours' mean squared distance from x,
-        their rows relative to the first neighbour's row ``r0`` (``D``, shape (N, q+1), with
-        ``two`` (N, q+2): the two-step targets d(j+2) appended as a column), and, as nested
-        lists, ``S = D^T D`` and ``m = sum of the rows of D``.
-        """
-        lib = self._lib
-        self._countdown -= 1
-        t = self._tracked
-        N = self.N
-        if self._exact or reseed or t is None or self._countdown <= 0:
-            d2 = lib.squared_distances(np.array(x))
-            sel = np.argpartition(d2, N - 1)[:N]
-            t = self._tracked = sel + lib.start
-            self._countdown = self._reseed_every
-            fresh = True
+    def delay_vector(self, age: int) -> np.ndarray:
+        """Eq. 2: x(k - age) = [d(k-age), d(k-age-L), ..., d(k-age-(q-1)L)], shape (q,)."""
+        return np.array([self.history[age + r * self.lag] for r in range(self.q)])
+
+    def find_neighbours(self, x: np.ndarray, reseed: bool = False) -> float:
+        """Set :attr:`neighbours` to the N neighbours of ``x`` (exact search, or the tracked
+        ones; see the class docstring) and return their mean squared distance from ``x``."""
+        self.countdown -= 1
+        track = not (self.params.search == "exact" or reseed or self.neighbours is None
+                     or self.countdown <= 0)
+        if not track:
+            self.neighbours = self.nearest_rows(x)
+            self.countdown = self.reseed_every
         else:
-            t += 1  # the time-successors of the last neighbours, always in the library
-            fresh = False
-        D = lib.rows.take(t, 0)
-        if two:
-            D = np.column_stack([D, self._two_step_targets(t)])
-        r0 = D[0].tolist()
-        D -= D[0]
-        S = (D.T @ D).tolist()
-        m = (self._onesN @ D).tolist()
-        # mean squared distance from x: |D_j + r0 - x|^2 averaged over j, x columns only
-        radius2 = 0.0
-        for r in range(self.q):
-            e = r0[r] - x[r]
-            radius2 += S[r][r] / N + 2.0 * e * m[r] / N + e * e
-        if fresh:
-            self._radius2 = radius2
-        elif radius2 > 4.0 * self._radius2:
-            return self._neighbours(x, True, two)
-        return radius2, D, r0, S, m
+            self.neighbours = self.neighbours + 1  # the time-successors, always still kept
+        X = self.library.get(self.neighbours)[:, :self.q]
+        radius2 = float(np.mean(np.sum((X - x) ** 2, axis=1)))
+        if not track:
+            self.seed_radius2 = radius2
+        elif radius2 > 4.0 * self.seed_radius2:
+            return self.find_neighbours(x, reseed=True)
+        return radius2
 
-    def _two_step_targets(self, t):
-        """d(j+2) of the library rows at positions ``t`` (rows x(j), d(j+1)): the target of the
-        next row, which is x(j+1); the newest row's from the history (age Theiler window - 1)."""
-        lib = self._lib
-        nxt = t + 1
-        y = lib.rows.take(np.minimum(nxt, lib.end - 1), 0)[:, self.q]
-        y[nxt >= lib.end] = self._hist[self._i + self.theiler - 1]
-        return y
+    def nearest_rows(self, x: np.ndarray) -> np.ndarray:
+        """Row numbers of the N rows kept nearest to ``x`` (Euclidean distance over the delay
+        vector), nearest first; rows at equal distance in any order."""
+        numbers, rows = self.library.kept()
+        distance2 = np.sum((rows[:, :self.q] - x) ** 2, axis=1)
+        nearest = np.argpartition(distance2, self.N - 1)[:self.N]
+        return numbers[nearest[np.argsort(distance2[nearest])]]
 
-    def _predict(self, fit, x, two=False):
-        """Prediction of d(k+1) from the neighbours found by :meth:`_neighbours`; with ``two``
-        (a fit with the two-step column) the pair (d1, d2), d2 the fit of d(j+2) at x."""
-        radius2, D, r0, S, m = fit
-        q, N = self.q, self.N
-        if self._nearest:  # expand about the nearest neighbour (eq. 4 as printed)
-            xa = np.asarray(x) - np.asarray(r0[:q])
-            jn = int(np.argmin(((D[:, :q] - xa) ** 2).sum(axis=1)))
-            c = D[jn].tolist()
-            Z = D - D[jn]
-            S = (Z.T @ Z).tolist()
-        else:  # about the centroid: S - N c c^T is the centred scatter
-            c = [mr / N for mr in m]
-            w = len(c)  # q + 1, or q + 2 with the two-step column
-            for r in range(w):
-                cr = c[r] * N
-                Sr = S[r]
-                for s in range(w):
-                    Sr[s] -= cr * c[s]
-        # the query relative to the expansion point
-        u = [x[r] - r0[r] - c[r] for r in range(q)]
-        base = r0[q] + c[q]
-        a = self._coefficients(S, D, c, q)
-        for r in range(q):
-            base += a[r] * u[r]
-        if not two:
-            return base
-        d2 = r0[q + 1] + c[q + 1]
-        a = self._coefficients(S, D, c, q + 1)
-        for r in range(q):
-            d2 += a[r] * u[r]
-        return base, d2
+    def two_step_targets(self) -> np.ndarray:
+        """d(j+2) of each neighbour row (x(j), d(j+1)): the successor stored in the next row, or
+        for the newest row the history sample d(k + 1 - theiler)."""
+        lib = self.library
+        nxt = self.neighbours + 1
+        newest = nxt >= lib.count
+        targets = lib.get(np.where(newest, lib.count - 1, nxt))[:, self.q]
+        targets[newest] = self.history[self.theiler - 1]
+        return targets
 
-    def _coefficients(self, S, D, c, col):
-        """The fit coefficients of target column ``col`` (q: d(j+1); q + 1: d(j+2))."""
-        q = self.q
-        if self._lstsq:
-            return self._solve_lstsq(D, c, col)
-        lam = self._ridge * sum(S[r][r] for r in range(q))
-        a = _solve_shifted(S, q, lam, self._prior, col)
-        if a is None:
-            a = self._solve_lstsq(D, c, col)
-        return a
+    # -- the local fit (eq. 4) ------------------------------------------------------------
+    def local_fit(self, x: np.ndarray, two_steps: bool) -> tuple[float, float]:
+        """The predictions of d(k+1) (and with ``two_steps`` of d(k+2), else d(k)) from the
+        affine fit on the current neighbours, at ``x`` = x(k)."""
+        rows = self.library.get(self.neighbours)
+        X, y1 = rows[:, :self.q], rows[:, self.q]
+        if self.params.expansion == "nearest":
+            centre = int(np.argmin(np.sum((X - x) ** 2, axis=1)))  # eq. 4: about x(j')
+            x_bar = X[centre]
+            bar = lambda y: y[centre]  # noqa: E731
+        else:
+            x_bar = X.mean(axis=0)
+            bar = np.mean
+        Z = X - x_bar
+        d1 = bar(y1) + self.coefficients(Z, y1 - bar(y1)) @ (x - x_bar)
+        if not two_steps:
+            return float(d1), float(x[0])
+        y2 = self.two_step_targets()
+        d2 = bar(y2) + self.coefficients(Z, y2 - bar(y2)) @ (x - x_bar)
+        return float(d1), float(d2)
 
-    def _solve_lstsq(self, D, c, col=None):
-        """The regularised fit by SVD least squares (for ill-conditioned neighbourhoods), of
-        target column ``col`` (default q)."""
-        q = self.q
-        Z = D - np.asarray(c)
-        A, y = Z[:, :q], Z[:, q if col is None else col]
-        lam = self._ridge * float(np.einsum("ij,ij->", A, A))
-        if lam > 0:
+    def coefficients(self, Z: np.ndarray, y: np.ndarray) -> np.ndarray:
+        """The row ``a`` of the Jacobian: the ridge fit of ``y`` (N,) on ``Z`` (N, q), both
+        relative to the expansion point, shrunk toward the prior with lam = ridge trace(Z^T Z)."""
+        G = Z.T @ Z
+        lam = self.params.ridge * np.trace(G)
+        if self.params.solver == "normal":
+            A = G + lam * np.eye(self.q)
+            if well_conditioned(A):
+                return np.linalg.solve(A, Z.T @ y + lam * self.prior)
+        if lam > 0.0:  # the ridge as q extra rows of the least-squares system
             s = math.sqrt(lam)
-            prior = np.zeros(q)
-            prior[0] = self._prior
-            A = np.vstack([A, s * np.eye(q)])
-            y = np.concatenate([y, s * prior])
-        return np.linalg.lstsq(A, y, rcond=None)[0].tolist()
+            Z = np.vstack([Z, s * np.eye(self.q)])
+            y = np.concatenate([y, s * self.prior])
+        return np.linalg.lstsq(Z, y, rcond=None)[0]
+
+
+def well_conditioned(A: np.ndarray) -> bool:
+    """Whether the normal equations of the symmetric matrix ``A`` = G + lam I (q x q) are solved
+    (else least squares is): for q <= 3, ``det A > 1e-14 prod(diag A)`` and ``det A > 1e-300``;
+    for q > 3, A is finite, has a Cholesky factor L and ``(max L_ii / min L_ii)^2 <= 1e10``
+    (a lower bound of cond(A)). The kernel's rule (``solve_shifted``), which uses closed forms for
+    q <= 3."""
+    if not np.all(np.isfinite(A)):
+        return False
+    if len(A) <= 3:
+        det = np.linalg.det(A)
+        return bool(det > 1e-14 * np.prod(np.diag(A)) and det > 1e-300)
+    try:
+        diag = np.diag(np.linalg.cholesky(A))
+    except np.linalg.LinAlgError:
+        return False
+    return bool(diag.min() > 0.0 and (diag.max() / diag.min()) ** 2 <= _COND_LIMIT)
+
+
+#: normal equations are solved only below this (estimated) condition number of G + lam I
+_COND_LIMIT = 1e10
+
+
+class RunningMoments:
+    """Mean and population variance of the values added since construction (Welford)."""
+
+    def __init__(self):
+        self.n, self.mean, self.m2 = 0, 0.0, 0.0
+
+    def add(self, v: float) -> None:
+        self.n += 1
+        delta = v - self.mean
+        self.mean += delta / self.n
+        self.m2 += delta * (v - self.mean)
+
+    def variance(self) -> float:
+        return self.m2 / self.n
 
 
 class EvidenceBlend:
@@ -399,69 +419,6 @@ class EvidenceBlend:
         s2 = 0.5 * (r2 + self._r2_prev)
         self._r2_prev = r2
         return d1, v + self.w * s2
-
-
-def _solve_shifted(S, q, lam, prior, col=None):
-    """Solve ``(G + lam I) a = r + lam * prior * e1`` for the fit coefficients ``a``.
-
-    ``S`` is the (q+1) x (q+1) centred scatter matrix of ``[x, successor]`` as nested lists
-    (or (q+2) x (q+2) with the two-step successor): ``G = S[:q][:q]``, ``r = S[:q][col]``
-    (``col`` default q). Closed form for q <= 3 (on the hot path a numpy call
-    costs more than the arithmetic), numpy otherwise. Returns None when the matrix is singular
-    to working precision (the caller then uses least squares).
-    """
-    col = q if col is None else col
-    if q == 1:
-        g = S[0][0] + lam
-        if g <= 1e-300:
-            return None
-        return [(S[0][col] + lam * prior) / g]
-    if q == 2:
-        a00, a01, a11 = S[0][0] + lam, S[0][1], S[1][1] + lam
-        b0, b1 = S[0][col] + lam * prior, S[1][col]
-        det = a00 * a11 - a01 * a01
-        if det <= 1e-14 * a00 * a11 or det <= 1e-300:
-            return None
-        return [(a11 * b0 - a01 * b1) / det, (a00 * b1 - a01 * b0) / det]
-    if q == 3:
-        S0, S1, S2 = S[0], S[1], S[2]
-        a00, a01, a02 = S0[0] + lam, S0[1], S0[2]
-        a11, a12, a22 = S1[1] + lam, S1[2], S2[2] + lam
-        b0, b1, b2 = S0[col] + lam * prior, S1[col], S2[col]
-        c00 = a11 * a22 - a12 * a12
-        c01 = a02 * a12 - a01 * a22
-        c02 = a01 * a12 - a02 * a11
-        det = a00 * c00 + a01 * c01 + a02 * c02
-        if det <= 1e-14 * a00 * a11 * a22 or det <= 1e-300:
-            return None
-        c11 = a00 * a22 - a02 * a02
-        c12 = a01 * a02 - a00 * a12
-        c22 = a00 * a11 - a01 * a01
-        return [(c00 * b0 + c01 * b1 + c02 * b2) / det,
-                (c01 * b0 + c11 * b1 + c12 * b2) / det,
-                (c02 * b0 + c12 * b1 + c22 * b2) / det]
-    A = np.array(S)
-    G = A[:q, :q] + lam * np.eye(q)
-    b = A[:q, col].copy()
-    b[0] += lam * prior
-    if not np.all(np.isfinite(G)):
-        return None
-    # conditioning from the Cholesky factor, far cheaper than np.linalg.cond (an SVD):
-    # cond(G) = cond(L)^2 >= (max l_ii / min l_ii)^2, so a ratio above the bound proves G too
-    # ill-conditioned for the normal equations; a factorisation that fails proves it singular
-    try:
-        dL = np.linalg.cholesky(G).diagonal()
-    except np.linalg.LinAlgError:
-        return None
-    lo = dL.min()
-    if not lo > 0.0 or (dL.max() / lo) ** 2 > _COND_LIMIT:
-        return None
-    return np.linalg.solve(G, b).tolist()
-
-
-#: normal equations are solved only below this (estimated) condition number of G; above it
-#: the SVD least squares of :meth:`AttractorPredictor._solve_lstsq` is used
-_COND_LIMIT = 1e10
 
 
 def make_predictor(kind: str, Ts: float, params: AttractorParams | None = None):

@@ -35,8 +35,8 @@ def time_updates(size: int, search: str, samples: int) -> np.ndarray:
     params = AttractorParams(q=3, tau=0.08, N=16, library_size=size, search=search,
                              min_library=min(200, size))
     pred = AttractorPredictor(params, TS)
-    series = disturbance(size + pred._H + samples + 10)
-    warm = size + pred._H + 10
+    series = disturbance(size + pred.history_length + samples + 10)
+    warm = size + pred.history_length + 10
     for v in series[:warm].tolist():
         pred.update(v)
     assert len(pred.library) == size and pred.ready
