@@ -8,13 +8,13 @@ of a run and continue bit for bit. A sample whose output would be non-finite alt
 inputs are finite (an overflow) is refused as a :class:`~dobcore.errors.NumericalError` naming
 the output and undone, so no NaN is ever returned or written with success.
 
-The crafted images address fields by their offsets in the C structs of ``_ckernel.c`` (StateHeader,
-CtrlRun, PredRun; an LP64 build); ``test_the_image_layout_is_the_one_these_tests_address``
-checks those offsets against a real image first.
+The crafted images address fields by their offsets in the image's layout (adob_kernel.c, format
+version 3: every field 8 bytes little-endian, int64 or float64, the same on every platform, so these
+offsets hold on any build); ``test_the_image_layout_is_the_one_these_tests_address`` checks them
+against a real image first.
 """
 from __future__ import annotations
 
-import ctypes
 import dataclasses
 import math
 import struct
@@ -28,10 +28,7 @@ from dobcore.errors import NumericalError
 from dobcore.exchange import EXCHANGE_INPUTS, EXCHANGE_OUTPUTS
 from dobcore.params import AttractorParams, ControllerParams
 
-pytestmark = [
-    pytest.mark.skipif(not kernel_available(), reason="kernel not built (attractor-dob build)"),
-    pytest.mark.skipif(ctypes.sizeof(ctypes.c_long) != 8, reason="offsets below assume 8-byte long"),
-]
+pytestmark = pytest.mark.skipif(not kernel_available(), reason="kernel not built (attractor-dob build)")
 
 TS = 0.01
 SMALL = AttractorParams(library_size=48, min_library=24)  # compacts every 48 rows
@@ -74,23 +71,23 @@ def assert_continue_alike(a, b, rows=ROWS[WARMUP:WARMUP + 200]):
 
 
 class Image:
-    """A state image with named access to the fields the tests craft. Offsets as in _ckernel.c:
-    StateHeader (8 x 8 bytes), CtrlRun (k; 2 Obs of d_hat, omega_prev, u_prev, Jn_prev, started;
-    ref_prev[2]; ref_prev_set[2]), then per actuated axis PredRun and the attractor's arrays
-    rows (2 cap x (q + 1)), sq (2 cap), hist (2 H) as doubles and tracked (N) as longs
-    (C long: 8 bytes here, "q" in struct codes)."""
+    """A state image with named access to the fields the tests craft. Offsets as in adob_kernel.c's
+    layout (every field 8 bytes, little-endian: "<q" int64, "<d" float64): the header (magic, then
+    7 int64), the controller block (k; 2 observers of d_hat, omega_prev, u_prev, Jn_prev, started;
+    ref_prev[2]; ref_prev_set[2]), then per actuated axis the predictor block and the attractor's
+    arrays rows (2 cap x (q + 1)), sq (2 cap), hist (2 H) as float64 and tracked (N) as int64."""
 
-    HEADER = struct.Struct("=Q7q")
+    HEADER = struct.Struct("<Q7q")
     CTRL = {"k": (0, "q"), "d_hat": (8, "d"), "omega_prev": (16, "d"), "u_prev": (24, "d"),
-            "Jn_prev": (32, "d"), "started": (40, "i")}  # + 40 per axis for the observer fields
-    PRED = {"last": (0, "d"), "has_last": (8, "i"), "count": (16, "q"), "start": (24, "q"),
-            "end": (32, "q"), "head": (40, "q"), "seen": (48, "q"), "has_tracked": (56, "i"),
+            "Jn_prev": (32, "d"), "started": (40, "q")}  # + 40 per axis for the observer fields
+    PRED = {"last": (0, "d"), "has_last": (8, "q"), "count": (16, "q"), "start": (24, "q"),
+            "end": (32, "q"), "head": (40, "q"), "seen": (48, "q"), "has_tracked": (56, "q"),
             "countdown": (64, "q"), "radius2": (72, "d"), "mean": (80, "d"), "m2": (88, "d"),
-            "ready": (96, "i"), "gated": (100, "i"),
-            # BlendRun, the evidence blend: C, V, w, d_prev, s_prev, r_prev, r2_prev, started
-            "blend_C": (104, "d"), "blend_V": (112, "d"), "blend_w": (120, "d"),
-            "blend_d_prev": (128, "d"), "blend_s_prev": (136, "d"), "blend_r_prev": (144, "d"),
-            "blend_r2_prev": (152, "d"), "blend_started": (160, "i")}
+            "ready": (96, "q"), "gated": (104, "q"),
+            # the evidence blend: C, V, w, d_prev, s_prev, r_prev, r2_prev, started
+            "blend_C": (112, "d"), "blend_V": (120, "d"), "blend_w": (128, "d"),
+            "blend_d_prev": (136, "d"), "blend_s_prev": (144, "d"), "blend_r_prev": (152, "d"),
+            "blend_r2_prev": (160, "d"), "blend_started": (168, "q")}
 
     def __init__(self, data: bytes):
         self.data = bytearray(data)
@@ -105,8 +102,8 @@ class Image:
 
     def _at(self, off: int, fmt: str, value=None):
         if value is None:
-            return struct.unpack_from("=" + fmt, self.data, off)[0]
-        struct.pack_into("=" + fmt, self.data, off, value)
+            return struct.unpack_from("<" + fmt, self.data, off)[0]
+        struct.pack_into("<" + fmt, self.data, off, value)
         return None
 
     def ctrl(self, name: str, value=None, axis: int = 0):
@@ -130,7 +127,7 @@ class Image:
         return self._at(self.tracked_at + 8 * j, "q", value)
 
     def header(self, field: int, value: int) -> None:
-        struct.pack_into("=q", self.data, 8 * field, value)
+        struct.pack_into("<q", self.data, 8 * field, value)
 
     def bytes(self) -> bytes:
         return bytes(self.data)
@@ -139,7 +136,8 @@ class Image:
 def test_the_image_layout_is_the_one_these_tests_address():
     c, _ = twins(ControllerParams(attractor=SMALL))
     im = Image(c._kernel.state())
-    assert (im.ctrl_size, im.pred_size, im.q, im.N, im.cap) == (112, 168, 3, 16, 48)
+    assert (im.ctrl_size, im.pred_size, im.q, im.N, im.cap) == (120, 176, 3, 16, 48)
+    assert im.magic == 0x41444F424B320003  # "ADOBK2", image format version 3
     assert im.ctrl("k") == im.pred("seen") == c.k == WARMUP
     count, kept = c.library_count(0)
     assert (im.pred("count"), im.pred("end") - im.pred("start")) == (count, kept)
@@ -261,6 +259,9 @@ def _craft(name: str, im: Image):
     if name == "two-step increment without a two-step fit":
         im.pred("blend_r2_prev", 0.5)
         return "axis 1 evidence blend two-step increment 0.5 is not 0"
+    if name == "older image version":
+        struct.pack_into("<Q", im.data, 0, 0x41444F424B320002)  # version 2: the native struct layout
+        return "format version 2 is not supported: this kernel reads version 3"
     if name == "truncated":
         del im.data[-8:]
         return f"{len(im.data)} bytes is not the {len(im.data) + 8} bytes"
@@ -275,7 +276,7 @@ CRAFTED = ["library end out of range", "history head out of range",
            "NaN in the observer", "torque over the limit", "re-seed countdown out of range",
            "ready flag inconsistent", "negative sample counter", "header q", "truncated",
            "blend weight out of range", "NaN in the blend's last estimate", "blend not started",
-           "two-step increment without a two-step fit"]
+           "two-step increment without a two-step fit", "older image version"]
 
 
 @pytest.mark.parametrize("name", CRAFTED)

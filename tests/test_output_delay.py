@@ -116,8 +116,8 @@ def test_output_delay_0_keeps_the_state_image_layout():
     c = CompiledController(ControllerParams(output_delay=0, attractor=AttractorParams(library_size=48,
                                                                                       min_library=24)))
     img = c.kernel_state()
-    magic, ctrl_size, pred_size, kind, q, N, cap, H = struct.unpack_from("=Q7q", img)
-    assert (ctrl_size, pred_size) == (112, 168)  # CtrlRun, PredRun (with the blend): no delay line
+    magic, ctrl_size, pred_size, kind, q, N, cap, H = struct.unpack_from("<Q7q", img)
+    assert (ctrl_size, pred_size) == (120, 176)  # controller, predictor block (with the blend): no delay line
     assert len(img) == 64 + ctrl_size + pred_size + 8 * (2 * cap * (q + 1) + 2 * cap + 2 * H) + 8 * N
 
 
@@ -233,7 +233,7 @@ def test_on_an_exact_double_integrator_the_compensated_loop_retraces_the_undelay
 
 # -- the state image with the delay line ----------------------------------------------------------
 
-DELAY_LINE_AT = 64 + 112  # StateHeader, CtrlRun; then u_pend[2], Jn_pend[2] (doubles)
+DELAY_LINE_AT = 64 + 120  # header, controller block; then u_pend[2], Jn_pend[2] (little-endian float64)
 
 
 @needs_kernel
@@ -245,9 +245,9 @@ def test_state_round_trip_with_output_delay_1(kind):
     for row in rows[:1500]:
         last = a.sample(*row)
     img = a.kernel_state()
-    magic, ctrl_size, *_ = struct.unpack_from("=Q7q", img)
-    assert ctrl_size == 112 + 32
-    u1, u2, j1, j2 = struct.unpack_from("=4d", img, DELAY_LINE_AT)
+    magic, ctrl_size, *_ = struct.unpack_from("<Q7q", img)
+    assert ctrl_size == 120 + 32
+    u1, u2, j1, j2 = struct.unpack_from("<4d", img, DELAY_LINE_AT)
     assert (u1, u2) == (last.tau1, last.tau2)  # the torques in flight
     assert j1 == 1.25 + 0.5 * math.cos(rows[1499][1]) and j2 == 0.25
     b = CompiledController(p)
@@ -288,7 +288,7 @@ def test_a_crafted_delay_line_is_refused_and_changes_nothing(field, value, needl
         a.sample(*row)
         twin.sample(*row)
     img = bytearray(a.kernel_state())
-    struct.pack_into("=d", img, DELAY_LINE_AT + 8 * field, value)
+    struct.pack_into("<d", img, DELAY_LINE_AT + 8 * field, value)
     with pytest.raises(ValueError, match=needle):
         a.set_kernel_state(bytes(img))
     for row in rows[500:]:
@@ -299,7 +299,7 @@ def test_a_crafted_delay_line_is_refused_and_changes_nothing(field, value, needl
 def test_a_delay_line_before_the_first_sample_must_be_zero():
     c = CompiledController(ControllerParams(output_delay=1))
     img = bytearray(c.kernel_state())
-    struct.pack_into("=d", img, DELAY_LINE_AT + 16, 1.25)
+    struct.pack_into("<d", img, DELAY_LINE_AT + 16, 1.25)
     with pytest.raises(ValueError, match="delay line Jn_pend 1.25 is not 0"):
         c.set_kernel_state(bytes(img))
 

@@ -108,12 +108,22 @@ def test_non_finite_numbers_and_bad_strings_are_refused(state):
     assert "UTF-8" in sf.check(_reseal(bytes(blob)))
 
 
-def test_a_blob_of_format_version_1_is_refused_naming_both_versions(state):
-    """Version 1 had no evidence blend in its kernel image: refused, not misread."""
+@pytest.mark.parametrize("old", [1, 2])
+def test_a_blob_of_an_older_format_version_is_refused_naming_both_versions(state, old):
+    """Version 1 had no evidence blend in its kernel image, version 2 held the image in the native layout of
+    the build that wrote it (C structs, ``long``): refused, not misread."""
     bad = bytearray(sf.encode(state))
-    bad[8:10] = struct.pack("<H", 1)
-    assert sf.check(bytes(bad)) == ("state format version 1 is not supported: this FMU reads "
-                                    f"version {sf.FORMAT_VERSION}") and sf.FORMAT_VERSION == 2
+    bad[8:10] = struct.pack("<H", old)
+    assert sf.check(bytes(bad)) == (f"state format version {old} is not supported: this FMU reads "
+                                    f"version {sf.FORMAT_VERSION}") and sf.FORMAT_VERSION == 3
+
+
+def test_the_kernel_image_is_little_endian_8_byte_fields(state):
+    """The image inside a blob: the kernel's magic ("ADOBK2", image version 3) as a little-endian u64, then
+    int64 header fields; its length is a whole number of 8-byte fields."""
+    magic, ctrl_size, pred_size = struct.unpack_from("<Q2q", state.kernel)
+    assert magic == 0x41444F424B320003 and (ctrl_size, pred_size) == (120, 176)
+    assert len(state.kernel) % 8 == 0
 
 
 def test_header_fields_are_checked(state):

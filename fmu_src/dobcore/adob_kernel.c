@@ -820,35 +820,115 @@ int adob_sample(AdobKernel *K, const double *in, double *out) {
 /* the state image                                                                                              */
 /* ---------------------------------------------------------------------------------------------------------- */
 
-/* Layout (native byte order and type sizes): StateHeader | CtrlRun | DelayRun (output_delay = 1 only) | per
- * actuated axis its PredRun and, for an attractor predictor, its arrays rows (2 cap x W doubles) | sq (2 cap
- * doubles) | hist (2 H doubles) | tracked (N longs). The header's sizes and parameters identify the kind of kernel
- * that wrote it: ctrl_size is the size of the controller block, CtrlRun and with output_delay = 1 the DelayRun
- * after it, so it also tells the output delay (an image of output_delay = 0 is the one it always was). */
+/* Layout (format version 3, STATE_MAGIC): a sequence of 8-byte little-endian fields, int64 (two's complement) or
+ * IEEE-754 float64, the same on every platform and compiler; no struct is copied as it is, each field is written
+ * and read on its own (img_put_i64 / img_put_f64, img_get_i64 / img_get_f64). In order:
+ *   header      magic (u64), ctrl_size, pred_size, kind, q, N, cap (library_size), H (history length)   64 bytes
+ *   controller  CTRL_FIELDS                                                                             120 bytes
+ *   delay line  DELAY_FIELDS, with output_delay = 1 only                                                 32 bytes
+ *   per actuated axis: PRED_FIELDS (176 bytes) and, for an attractor predictor, its arrays rows (2 cap x W
+ *               float64) | sq (2 cap float64) | hist (2 H float64) | tracked (N int64)
+ * The header's sizes and parameters identify the kind of kernel that wrote it: ctrl_size is the size of the
+ * controller block, with output_delay = 1 the delay line after it included, so it also tells the output delay (an
+ * image of output_delay = 0 has no delay line). Flags are int64 0 or 1. */
+
+/* the fields of the running state in image order: F a float64, I an int64 */
+#define OBS_FIELDS(F, I, o) F(o.d_hat) F(o.omega_prev) F(o.u_prev) F(o.Jn_prev) I(o.started)
+#define CTRL_FIELDS(F, I)                                                                                         \
+    I(k) OBS_FIELDS(F, I, obs[0]) OBS_FIELDS(F, I, obs[1]) F(ref_prev[0]) F(ref_prev[1]) I(ref_prev_set[0])         \
+    I(ref_prev_set[1])
+#define DELAY_FIELDS(F, I) F(u_pend[0]) F(u_pend[1]) F(Jn_pend[0]) F(Jn_pend[1])
+#define PRED_FIELDS(F, I)                                                                                         \
+    F(last) I(has_last) I(count) I(start) I(end) I(i) I(seen) I(has_tracked) I(countdown) F(radius2) F(mean) F(m2)  \
+    I(ready) I(gated) F(blend.C) F(blend.V) F(blend.w) F(blend.d_prev) F(blend.s_prev) F(blend.r_prev)           \
+    F(blend.r2_prev) I(blend.started)
+#define FIELD_SIZE(f) +8
+enum {
+    IMAGE_HEADER_SIZE = 64,
+    CTRL_BLOCK = 0 CTRL_FIELDS(FIELD_SIZE, FIELD_SIZE),
+    DELAY_BLOCK = 0 DELAY_FIELDS(FIELD_SIZE, FIELD_SIZE),
+    PRED_BLOCK = 0 PRED_FIELDS(FIELD_SIZE, FIELD_SIZE)
+};
+#undef FIELD_SIZE
+
 typedef struct {
-    unsigned long long magic;
-    long long ctrl_size, pred_size;
-    long long kind, q, N, cap, H;
+    uint64_t magic;
+    int64_t ctrl_size, pred_size;
+    int64_t kind, q, N, cap, H;
 } StateHeader;
+
+/* 8-byte little-endian fields: on a little-endian machine (all that this project builds for: x86-64 linux64 and
+ * win64) the bytes of the value as they are, elsewhere assembled byte by byte (-DADOB_LITTLE_ENDIAN=0 takes that
+ * path anywhere: tests/test_kernel_sanitizers.py checks that it writes and reads the same bytes) */
+#ifndef ADOB_LITTLE_ENDIAN
+#if (defined(__BYTE_ORDER__) && __BYTE_ORDER__ == __ORDER_LITTLE_ENDIAN__) || defined(_WIN32)
+#define ADOB_LITTLE_ENDIAN 1
+#else
+#define ADOB_LITTLE_ENDIAN 0
+#endif
+#endif
+
+static void img_put_u64(unsigned char **p, uint64_t u) {
+    unsigned char *q = *p;
+#if ADOB_LITTLE_ENDIAN
+    memcpy(q, &u, 8);
+#else
+    for (int b = 0; b < 8; ++b) q[b] = (unsigned char)(u >> (8 * b));
+#endif
+    *p = q + 8;
+}
+
+static void img_put_i64(unsigned char **p, int64_t v) { img_put_u64(p, (uint64_t)v); }
+
+static void img_put_f64(unsigned char **p, double x) {
+    uint64_t u;
+    memcpy(&u, &x, 8);
+    img_put_u64(p, u);
+}
+
+static uint64_t img_get_u64(const unsigned char **p) {
+    const unsigned char *q = *p;
+    uint64_t u = 0;
+#if ADOB_LITTLE_ENDIAN
+    memcpy(&u, q, 8);
+#else
+    for (int b = 7; b >= 0; --b) u = (u << 8) | q[b];
+#endif
+    *p = q + 8;
+    return u;
+}
+
+/* two's complement without implementation-defined conversions of values >= 2^63 */
+static int64_t img_get_i64(const unsigned char **p) {
+    const uint64_t u = img_get_u64(p);
+    return u <= (uint64_t)INT64_MAX ? (int64_t)u : -(int64_t)(~u) - 1;
+}
+
+static double img_get_f64(const unsigned char **p) {
+    const uint64_t u = img_get_u64(p);
+    double x;
+    memcpy(&x, &u, 8);
+    return x;
+}
 
 static size_t pred_arrays_size(const Pred *P) {
     if (P->kind != K_ATTRACTOR) return 0;
-    return sizeof(double) * (size_t)(2 * P->cap * P->W + 2 * P->cap + 2 * P->H) + sizeof(long) * (size_t)P->N;
+    return 8 * (size_t)(2 * P->cap * P->W + 2 * P->cap + 2 * P->H + P->N);
 }
 
-/* CtrlRun, and the DelayRun after it with output_delay = 1 */
-static size_t ctrl_block_size(int delay) { return sizeof(CtrlRun) + (delay ? sizeof(DelayRun) : 0); }
+/* the controller block, and the delay line after it with output_delay = 1 */
+static size_t ctrl_block_size(int delay) { return CTRL_BLOCK + (delay ? DELAY_BLOCK : 0); }
 
 size_t adob_state_size(const AdobKernel *K) {
-    size_t size = sizeof(StateHeader) + ctrl_block_size(K->delay);
+    size_t size = IMAGE_HEADER_SIZE + ctrl_block_size(K->delay);
     for (int ax = 0; ax < 2; ++ax)
-        if (K->actuated[ax]) size += sizeof(PredRun) + pred_arrays_size(&K->pred[ax]);
+        if (K->actuated[ax]) size += PRED_BLOCK + pred_arrays_size(&K->pred[ax]);
     return size;
 }
 
 static StateHeader state_header(const AdobKernel *K) {
     const Pred *P0 = K->actuated[0] ? &K->pred[0] : &K->pred[1];
-    StateHeader h = {STATE_MAGIC, (long long)ctrl_block_size(K->delay), sizeof(PredRun), P0->kind, P0->q, P0->N,
+    StateHeader h = {STATE_MAGIC, (int64_t)ctrl_block_size(K->delay), PRED_BLOCK, P0->kind, P0->q, P0->N,
                      P0->cap, P0->H};
     return h;
 }
@@ -937,17 +1017,15 @@ static int check_zero(int ax, const char *what, double v, const char *why) {
     return 0;
 }
 
-/* element idx of an array of the image starting at base (memcpy: the image need not be aligned) */
-static double image_f64(const char *base, long idx) {
-    double v;
-    memcpy(&v, base + (size_t)idx * sizeof v, sizeof v);
-    return v;
+/* element idx of an array of 8-byte little-endian fields of the image starting at base */
+static double image_f64(const unsigned char *base, long idx) {
+    const unsigned char *p = base + 8 * (size_t)idx;
+    return img_get_f64(&p);
 }
 
-static long image_long(const char *base, long idx) {
-    long v;
-    memcpy(&v, base + (size_t)idx * sizeof v, sizeof v);
-    return v;
+static int64_t image_i64(const unsigned char *base, long idx) {
+    const unsigned char *p = base + 8 * (size_t)idx;
+    return img_get_i64(&p);
 }
 
 static int same_bits(double a, double b) { return memcmp(&a, &b, sizeof a) == 0; }
@@ -1085,14 +1163,15 @@ static int check_counters(const Pred *P, const PredRun *s, long long k, int ax) 
         check_range(ax, "library rows appended", s->count, 0, s->seen) ||
         check_range(ax, "library end", s->end, 0, 2 * cap) || check_range(ax, "library start", s->start, 0, s->end))
         return -1;
-    const long kept = s->end - s->start;
-    if (kept > cap) return refuse(ax, "library rows kept %ld (end - start) exceed the capacity %ld", kept, cap);
-    if (kept > s->count) return refuse(ax, "library rows kept %ld exceed the rows appended %ld", kept, s->count);
-    const LibLayout L = lib_layout(P, s->seen);
+    const long long kept = s->end - s->start;
+    if (kept > cap) return refuse(ax, "library rows kept %lld (end - start) exceed the capacity %ld", kept, cap);
+    if (kept > s->count)
+        return refuse(ax, "library rows kept %lld exceed the rows appended %lld", kept, (long long)s->count);
+    const LibLayout L = lib_layout(P, (long)s->seen); /* seen <= seen_max: a long */
     if (s->i != L.head || s->count != L.count || s->start != L.start || s->end != L.end)
-        return refuse(ax, "history head, library rows appended, start, end = %ld, %ld, %ld, %ld do not follow from "
-                      "%ld samples seen (%ld, %ld, %ld, %ld)", s->i, s->count, s->start, s->end, s->seen, L.head,
-                      L.count, L.start, L.end);
+        return refuse(ax, "history head, library rows appended, start, end = %lld, %lld, %lld, %lld do not follow "
+                      "from %lld samples seen (%ld, %ld, %ld, %ld)", (long long)s->i, (long long)s->count,
+                      (long long)s->start, (long long)s->end, (long long)s->seen, L.head, L.count, L.start, L.end);
     return 0;
 }
 
@@ -1114,7 +1193,7 @@ static int check_attractor_flags(const Pred *P, const PredRun *s, int ax) {
 }
 
 /* every stored row (valid or stale) is finite and its squared norm is the one lib_append computes from it */
-static int check_rows(const Pred *P, const char *rows, const char *sq, int ax) {
+static int check_rows(const Pred *P, const unsigned char *rows, const unsigned char *sq, int ax) {
     const int W = P->W;
     double row[KMAX_W];
     for (long p = 0; p < 2 * P->cap; ++p) {
@@ -1129,7 +1208,7 @@ static int check_rows(const Pred *P, const char *rows, const char *sq, int ax) {
     return 0;
 }
 
-static int check_hist(const Pred *P, const char *hist, int ax) {
+static int check_hist(const Pred *P, const unsigned char *hist, int ax) {
     const long H = P->H;
     for (long j = 0; j < 2 * H; ++j) {
         const double v = image_f64(hist, j);
@@ -1141,49 +1220,58 @@ static int check_hist(const Pred *P, const char *hist, int ax) {
     return 0;
 }
 
-static int check_tracked(const Pred *P, const PredRun *s, const char *tracked, int ax) {
-    const long lo = s->has_tracked ? s->start : 0, hi = s->has_tracked ? s->end - 1 : 0;
+static int check_tracked(const Pred *P, const PredRun *s, const unsigned char *tracked, int ax) {
+    const long long lo = s->has_tracked ? s->start : 0, hi = s->has_tracked ? s->end - 1 : 0;
     for (int j = 0; j < P->N; ++j) {
-        const long t = image_long(tracked, j);
+        const long long t = image_i64(tracked, j);
         if (t < lo || t > hi)
-            return refuse(ax, "tracked neighbour %d position %ld is outside %ld..%ld (%s)", j, t, lo, hi,
+            return refuse(ax, "tracked neighbour %d position %lld is outside %lld..%lld (%s)", j, t, lo, hi,
                           s->has_tracked ? "the valid library rows" : "none tracked yet");
     }
     return 0;
 }
 
-static int check_pred(const Pred *P, const PredRun *s, const char *arrays, long long k, int ax) {
+static int check_pred(const Pred *P, const PredRun *s, const unsigned char *arrays, long long k, int ax) {
     if (check_unused(s, P->kind, ax) || check_blend(P, s, k, ax)) return -1;
     if (P->kind == K_LINEAR) return check_linear(s, k, ax);
     if (P->kind != K_ATTRACTOR) return 0;
-    const char *rows = arrays;
-    const char *sq = rows + sizeof(double) * (size_t)(2 * P->cap * P->W);
-    const char *hist = sq + sizeof(double) * (size_t)(2 * P->cap);
-    const char *tracked = hist + sizeof(double) * (size_t)(2 * P->H);
+    const unsigned char *rows = arrays;
+    const unsigned char *sq = rows + 8 * (size_t)(2 * P->cap * P->W);
+    const unsigned char *hist = sq + 8 * (size_t)(2 * P->cap);
+    const unsigned char *tracked = hist + 8 * (size_t)(2 * P->H);
     if (check_counters(P, s, k, ax) || check_attractor_flags(P, s, ax) || check_rows(P, rows, sq, ax) ||
         check_hist(P, hist, ax) || check_tracked(P, s, tracked, ax))
         return -1;
     return 0;
 }
 
-/* an image parsed, not yet checked: the structs copied out, the arrays still in the image */
+/* an image parsed, not yet checked: the fields read into the structs, the arrays still in the image */
 typedef struct {
     CtrlRun ctrl;
     DelayRun dl; /* output_delay = 1; zero otherwise */
     PredRun pred[2];
-    const char *arrays[2]; /* an attractor axis's arrays inside the image; NULL otherwise */
+    const unsigned char *arrays[2]; /* an attractor axis's arrays inside the image; NULL otherwise */
 } Image;
+
+#define MAGIC_VERSION(m) ((unsigned)((m) & 0xffffu))
+#define MAGIC_NAME(m) ((m) >> 16) /* "ADOBK2" */
 
 static int check_header(const AdobKernel *K, const StateHeader *h) {
     const StateHeader want = state_header(K);
+    if (MAGIC_NAME(h->magic) == MAGIC_NAME(want.magic) && h->magic != want.magic)
+        return refuse(-1, "format version %u is not supported: this kernel reads version %u (version 3 is a "
+                      "little-endian layout of 8-byte fields, the same on every platform; version 2 was in the "
+                      "native byte order and C struct layout of the build that wrote it)",
+                      MAGIC_VERSION(h->magic), MAGIC_VERSION(want.magic));
     if (h->magic != want.magic)
-        return refuse(-1, "header magic %#llx is not %#llx (" FOREIGN ")", h->magic, want.magic);
+        return refuse(-1, "header magic %#llx is not %#llx (" FOREIGN ")", (unsigned long long)h->magic,
+                      (unsigned long long)want.magic);
     for (int delay = 0; delay <= 1; ++delay) /* a controller block of the other output delay */
         if (delay != K->delay && h->ctrl_size == (long long)ctrl_block_size(delay))
             return refuse(-1, "header controller block size %lld is that of output_delay = %d, not this kernel's "
-                          "output_delay = %d (" FOREIGN ")", h->ctrl_size, delay, K->delay);
-    static const char *const names[] = {"controller block size (CtrlRun, + DelayRun with output_delay = 1)",
-                                        "struct size PredRun", "predictor kind", "q", "N",
+                          "output_delay = %d (" FOREIGN ")", (long long)h->ctrl_size, delay, K->delay);
+    static const char *const names[] = {"controller block size (+ the delay line with output_delay = 1)",
+                                        "predictor block size", "predictor kind", "q", "N",
                                         "library_size", "history length H"};
     const long long got[] = {h->ctrl_size, h->pred_size, h->kind, h->q, h->N, h->cap, h->H};
     const long long exp[] = {want.ctrl_size, want.pred_size, want.kind, want.q, want.N, want.cap, want.H};
@@ -1193,29 +1281,38 @@ static int check_header(const AdobKernel *K, const StateHeader *h) {
     return 0;
 }
 
-static int image_parse(const AdobKernel *K, const char *p, size_t len, Image *im) {
-    const size_t size = adob_state_size(K);
+static StateHeader read_header(const unsigned char *p) {
     StateHeader h;
-    if (len >= sizeof h) {
-        memcpy(&h, p, sizeof h);
+    h.magic = img_get_u64(&p);
+    h.ctrl_size = img_get_i64(&p), h.pred_size = img_get_i64(&p), h.kind = img_get_i64(&p), h.q = img_get_i64(&p);
+    h.N = img_get_i64(&p), h.cap = img_get_i64(&p), h.H = img_get_i64(&p);
+    return h;
+}
+
+#define GET_F(f) r->f = img_get_f64(p);
+#define GET_I(f) r->f = img_get_i64(p);
+static void read_ctrl(const unsigned char **p, CtrlRun *r) { CTRL_FIELDS(GET_F, GET_I) }
+static void read_delay(const unsigned char **p, DelayRun *r) { DELAY_FIELDS(GET_F, GET_I) }
+static void read_pred(const unsigned char **p, PredRun *r) { PRED_FIELDS(GET_F, GET_I) }
+#undef GET_F
+#undef GET_I
+
+static int image_parse(const AdobKernel *K, const unsigned char *p, size_t len, Image *im) {
+    const size_t size = adob_state_size(K);
+    if (len >= IMAGE_HEADER_SIZE) {
+        const StateHeader h = read_header(p);
         if (check_header(K, &h)) return -1;
     }
     if (len != size)
         return refuse(-1, "%zu bytes is not the %zu bytes of this kernel's state (truncated, padded, or " FOREIGN ")",
                       len, size);
-    p += sizeof h;
-    memcpy(&im->ctrl, p, sizeof im->ctrl);
-    p += sizeof im->ctrl;
-    memset(&im->dl, 0, sizeof im->dl);
-    if (K->delay) {
-        memcpy(&im->dl, p, sizeof im->dl);
-        p += sizeof im->dl;
-    }
+    memset(im, 0, sizeof *im);
+    p += IMAGE_HEADER_SIZE;
+    read_ctrl(&p, &im->ctrl);
+    if (K->delay) read_delay(&p, &im->dl);
     for (int ax = 0; ax < 2; ++ax) {
-        im->arrays[ax] = NULL;
         if (!K->actuated[ax]) continue;
-        memcpy(&im->pred[ax], p, sizeof im->pred[ax]);
-        p += sizeof im->pred[ax];
+        read_pred(&p, &im->pred[ax]);
         if (K->pred[ax].kind != K_ATTRACTOR) continue;
         im->arrays[ax] = p;
         p += pred_arrays_size(&K->pred[ax]);
@@ -1230,23 +1327,55 @@ static int image_check(const AdobKernel *K, const Image *im) {
     return 0;
 }
 
+/* n float64 fields into dst (on a little-endian machine the array's bytes are its image: one copy) */
+static void read_f64s(const unsigned char **p, double *dst, long n) {
+#if ADOB_LITTLE_ENDIAN
+    memcpy(dst, *p, 8 * (size_t)n);
+    *p += 8 * (size_t)n;
+#else
+    for (long j = 0; j < n; ++j) dst[j] = img_get_f64(p);
+#endif
+}
+
 static void image_commit(AdobKernel *K, const Image *im) {
-    memcpy(&K->s, &im->ctrl, sizeof K->s);
-    memcpy(&K->dl, &im->dl, sizeof K->dl);
+    K->s = im->ctrl;
+    K->dl = im->dl;
     for (int ax = 0; ax < 2; ++ax) {
         if (!K->actuated[ax]) continue;
         Pred *P = &K->pred[ax];
-        memcpy(&P->s, &im->pred[ax], sizeof P->s);
+        P->s = im->pred[ax];
         if (P->kind != K_ATTRACTOR) continue;
-        const char *p = im->arrays[ax];
-        size_t n;
-        n = sizeof(double) * 2 * P->cap * P->W; memcpy(P->rows, p, n); p += n;
-        n = sizeof(double) * 2 * P->cap; memcpy(P->sq, p, n); p += n;
-        n = sizeof(double) * 2 * P->H; memcpy(P->hist, p, n); p += n;
-        n = sizeof(long) * P->N; memcpy(P->tracked, p, n);
+        const unsigned char *p = im->arrays[ax];
+        read_f64s(&p, P->rows, 2 * P->cap * P->W);
+        read_f64s(&p, P->sq, 2 * P->cap);
+        read_f64s(&p, P->hist, 2 * P->H);
+        for (int j = 0; j < P->N; ++j) P->tracked[j] = (long)img_get_i64(&p); /* checked: within start..end - 1 */
     }
 }
 
+/* writing: the same fields in the same order */
+#define PUT_F(f) img_put_f64(p, r->f);
+#define PUT_I(f) img_put_i64(p, r->f);
+static void write_ctrl(unsigned char **p, const CtrlRun *r) { CTRL_FIELDS(PUT_F, PUT_I) }
+static void write_delay(unsigned char **p, const DelayRun *r) { DELAY_FIELDS(PUT_F, PUT_I) }
+static void write_pred(unsigned char **p, const PredRun *r) { PRED_FIELDS(PUT_F, PUT_I) }
+#undef PUT_F
+#undef PUT_I
+
+static void write_header(unsigned char **p, const StateHeader *h) {
+    img_put_u64(p, h->magic);
+    img_put_i64(p, h->ctrl_size), img_put_i64(p, h->pred_size), img_put_i64(p, h->kind), img_put_i64(p, h->q);
+    img_put_i64(p, h->N), img_put_i64(p, h->cap), img_put_i64(p, h->H);
+}
+
+static void write_f64s(unsigned char **p, const double *src, long n) {
+#if ADOB_LITTLE_ENDIAN
+    memcpy(*p, src, 8 * (size_t)n);
+    *p += 8 * (size_t)n;
+#else
+    for (long j = 0; j < n; ++j) img_put_f64(p, src[j]);
+#endif
+}
 
 /* ---------------------------------------------------------------------------------------------------------- */
 /* the kernel's interface (adob_kernel.h)                                                                      */
@@ -1260,23 +1389,22 @@ const char *const ADOB_CONFIG_NAMES[] = {
 #undef ADOB_NAME
     NULL};
 
-/* the image of the running state, adob_state_size(K) bytes, into buf */
+/* the image of the running state, adob_state_size(K) bytes, into buf (the layout above) */
 void adob_state_write(const AdobKernel *K, char *buf) {
-    char *p = buf;
-    StateHeader h = state_header(K);
-    memcpy(p, &h, sizeof h); p += sizeof h;
-    memcpy(p, &K->s, sizeof K->s); p += sizeof K->s;
-    if (K->delay) { memcpy(p, &K->dl, sizeof K->dl); p += sizeof K->dl; }
+    unsigned char *p = (unsigned char *)buf;
+    const StateHeader h = state_header(K);
+    write_header(&p, &h);
+    write_ctrl(&p, &K->s);
+    if (K->delay) write_delay(&p, &K->dl);
     for (int ax = 0; ax < 2; ++ax) {
         if (!K->actuated[ax]) continue;
         const Pred *P = &K->pred[ax];
-        memcpy(p, &P->s, sizeof P->s); p += sizeof P->s;
+        write_pred(&p, &P->s);
         if (P->kind != K_ATTRACTOR) continue;
-        size_t n;
-        n = sizeof(double) * 2 * P->cap * P->W; memcpy(p, P->rows, n); p += n;
-        n = sizeof(double) * 2 * P->cap; memcpy(p, P->sq, n); p += n;
-        n = sizeof(double) * 2 * P->H; memcpy(p, P->hist, n); p += n;
-        n = sizeof(long) * P->N; memcpy(p, P->tracked, n); p += n;
+        write_f64s(&p, P->rows, 2 * P->cap * P->W);
+        write_f64s(&p, P->sq, 2 * P->cap);
+        write_f64s(&p, P->hist, 2 * P->H);
+        for (int j = 0; j < P->N; ++j) img_put_i64(&p, P->tracked[j]);
     }
 }
 
@@ -1284,7 +1412,7 @@ void adob_state_write(const AdobKernel *K, char *buf) {
  * nothing changed */
 int adob_state_read(AdobKernel *K, const char *buf, size_t len, char *err, size_t err_size) {
     Image im;
-    if (image_parse(K, buf, len, &im) != 0 || image_check(K, &im) != 0) {
+    if (image_parse(K, (const unsigned char *)buf, len, &im) != 0 || image_check(K, &im) != 0) {
         if (err != NULL && err_size > 0) snprintf(err, err_size, "%s", refuse_msg);
         return -1;
     }

@@ -16,6 +16,7 @@
 #define ADOB_KERNEL_H
 
 #include <stddef.h>
+#include <stdint.h>
 
 #include "adob_config.h"
 
@@ -24,7 +25,10 @@
 #define KMAX_F (KMAX_W + 1) /* columns of a fit: delay vector, successor, two-step successor (output_delay = 1) */
 #define N_IN ADOB_N_IN
 #define N_OUT ADOB_N_OUT
-#define STATE_MAGIC 0x41444f424b320002ULL /* "ADOBK2" + format version 2 (1: before the evidence blend) */
+/* "ADOBK2" + the image's format version in the low 16 bits: 3, a little-endian layout of 8-byte fields (int64 and
+ * float64), the same on every platform and compiler; 2: native byte order and C struct layout (`long`: 8 bytes on
+ * linux64, 4 on win64); 1: before the evidence blend. Older images are refused naming both versions. */
+#define STATE_MAGIC 0x41444f424b320003ULL
 
 /* predictor kinds (AdobConfig.kind): the codes dobcore.kernel_config.KIND_CODES gives */
 enum { K_NONE = ADOB_KIND_NONE, K_ESTIMATE = ADOB_KIND_ESTIMATE, K_LINEAR = ADOB_KIND_LINEAR,
@@ -34,19 +38,21 @@ enum { K_NONE = ADOB_KIND_NONE, K_ESTIMATE = ADOB_KIND_ESTIMATE, K_LINEAR = ADOB
  * the last estimate d_prev, applied increment s_prev and raw increments r_prev, r2_prev (one and two steps) */
 typedef struct {
     double C, V, w, d_prev, s_prev, r_prev, r2_prev;
-    int started;
+    int64_t started;
 } BlendRun;
 
-/* everything that changes while running and has no pointer: copied as it is into the serialised state */
+/* everything that changes while running and has no pointer. Every integer of the running state (PredRun, Obs,
+ * CtrlRun) is an int64_t, so that the state image (adob_kernel.c: PRED_FIELDS, CTRL_FIELDS) holds each field at
+ * its full width on every platform (C long is 4 bytes on win64) */
 typedef struct {
     double last;
-    int has_last;
-    long count, start, end; /* library: rows ever appended, first valid position, one past the last */
-    long i, seen;           /* history ring: newest at hist[i]; samples seen since reset */
-    int has_tracked;
-    long countdown;
+    int64_t has_last;
+    int64_t count, start, end; /* library: rows ever appended, first valid position, one past the last */
+    int64_t i, seen;           /* history ring: newest at hist[i]; samples seen since reset */
+    int64_t has_tracked;
+    int64_t countdown;
     double radius2, mean, m2;
-    int ready, gated;
+    int64_t ready, gated;
     BlendRun blend; /* all 0 without a blend (blend_alpha = 0) */
 } PredRun;
 
@@ -75,14 +81,14 @@ typedef struct {
 
 typedef struct {
     double d_hat, omega_prev, u_prev, Jn_prev;
-    int started;
+    int64_t started;
 } Obs;
 
 typedef struct {
-    long long k;
+    int64_t k;
     Obs obs[2];
     double ref_prev[2];
-    int ref_prev_set[2];
+    int64_t ref_prev_set[2];
 } CtrlRun;
 
 /* output_delay = 1 (Controller._pending): the torque in flight, u(k-1), output at the previous sample and acting

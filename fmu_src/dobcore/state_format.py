@@ -9,7 +9,8 @@ Layout (little-endian; offsets in bytes)::
 
     header (72 bytes)
       0   8   magic              b"ADOBSTAT"
-      8   2   format version     FORMAT_VERSION (2; 1 before the evidence blend, refused)
+      8   2   format version     FORMAT_VERSION (3; 2 before the portable kernel image, 1 before the
+                                 evidence blend: both refused)
      10   1   phase              1 instantiated, 2 initialisation mode, 3 step complete, 4 terminated
      11   1   flags              bit 0: a controller (kernel image) is present
      12   4   reserved           0
@@ -23,7 +24,10 @@ Layout (little-endian; offsets in bytes)::
       parameters, in the order of dobcore.fmu_variables.PARAMETERS:
         Real f64 | Integer i64 | Boolean u8 (0/1) | String u16 length + UTF-8 bytes (<= 64)
       kernel image               u64 length + bytes (0 when no controller): the C kernel's own
-                                 state() image, checked field by field by Kernel.set_state
+                                 state() image, checked field by field by Kernel.set_state; since
+                                 version 3 it too is little-endian, every field 8 bytes (int64 or
+                                 float64; fmu_src/dobcore/adob_kernel.c), so a blob saved on one
+                                 platform (linux64, win64) restores on the other
 
 The native loader reads the header's phase after a successful fmi2SetFMUstate to put the
 instance into the matching FMI state, and checks magic, version and length before it asks
@@ -44,9 +48,10 @@ __all__ = ["MAGIC", "FORMAT_VERSION", "HEADER_SIZE", "PHASES", "StateFormatError
            "encode", "decode", "check", "LAYOUT"]
 
 MAGIC = b"ADOBSTAT"
-#: 2 since the attractor's evidence blend (fmu parameter blend_time, its state in the kernel image);
-#: a version-1 blob is refused with a message naming both versions
-FORMAT_VERSION = 2
+#: 3 since the kernel image is portable (little-endian fixed-width fields, no C struct or ``long``;
+#: version 2 held it in the native layout of the build that wrote it), 2 since the attractor's
+#: evidence blend; an older blob is refused with a message naming both versions
+FORMAT_VERSION = 3
 _HEADER = struct.Struct("<8sHBBIQ16s32s")
 HEADER_SIZE = _HEADER.size  # 72
 #: phase codes of the header (the slave's life-cycle phase when the state was taken)

@@ -5,10 +5,18 @@
  * usage: host <fmu_dir> <modelIdentifier> <guid> <n_steps> <step_size>
  *             [--set VR=VALUE]... [--get VR[,VR...]] [--instances K] [--trace] [--state-check] [--logging]
  *             [--threaded] [--also DIR:IDENT:GUID:VR[,VR...]]
+ *             [--inputs VR[,VR...]=FILE] [--save-state K=FILE] [--load-state K=FILE]
+ *             [--int VR=INT]... [--bool VR=0|1]... [--str VR=TEXT]...   (at initialisation, like --set)
  *
  * --threaded: each instance does its doSteps in its own thread, all concurrently (instantiated in main).
  * --also: a second FMU loaded in the same process after the first one's instances exist, stepped alongside;
  *         its reals VR... are printed as "also <ident> <v1> ...".
+ * --inputs: FILE holds n_steps rows of one little-endian float64 per VR (raw bytes, no text parsing); row i is set
+ *         on every instance before doStep i.
+ * --save-state: after K doSteps (K = the first step: right after loading), instance 0's FMU state is taken,
+ *         serialized and written to FILE (raw bytes).
+ * --load-state: after initialisation, every instance deserializes FILE and sets that state; stepping then starts
+ *         at step K (t = K h), for the steps K .. n_steps - 1.
  *
  * Output (stdout): "LOG ..." lines from the logger; with --trace "step <k> <t> <v1> <v2> ..." after each doStep;
  * at the end "final <instance> <v1> ..." (%.17g) and "state_check <0|1>" when asked.
@@ -62,6 +70,76 @@ static void *step_thread(void *arg) {
         if (s_ > fmi2Warning) { printf("error %s -> %d\n", #call, (int)s_); fflush(stdout); return 3; }         \
     } while (0)
 
+/* the bytes of a file (malloc'd, *n of them), NULL if it cannot be read */
+static unsigned char *read_file(const char *path, size_t *n) {
+    FILE *f = fopen(path, "rb");
+    if (!f) return NULL;
+    unsigned char *buf = NULL;
+    size_t cap = 0, len = 0, got;
+    do {
+        if (len == cap) {
+            unsigned char *more = realloc(buf, cap = cap ? 2 * cap : 1 << 16);
+            if (!more) { free(buf); fclose(f); return NULL; }
+            buf = more;
+        }
+        got = fread(buf + len, 1, cap - len, f);
+        len += got;
+    } while (got > 0);
+    fclose(f);
+    *n = len;
+    return buf;
+}
+
+static int write_file(const char *path, const void *p, size_t n) {
+    FILE *f = fopen(path, "wb");
+    if (!f) return -1;
+    int ok = fwrite(p, 1, n, f) == n;
+    return fclose(f) == 0 && ok ? 0 : -1;
+}
+
+/* "K=FILE": K and the file name; -1 if malformed */
+static int step_and_file(char *arg, int *k, const char **file) {
+    char *eq = strchr(arg, '=');
+    if (!eq) return -1;
+    *eq = '\0';
+    *k = atoi(arg);
+    *file = eq + 1;
+    return 0;
+}
+
+/* instance c's FMU state, serialized into path */
+static int save_state(fmi2Component c, fmi2GetFMUstateTYPE *Get, fmi2SerializedFMUstateSizeTYPE *Size,
+                      fmi2SerializeFMUstateTYPE *Ser, fmi2FreeFMUstateTYPE *Free, const char *path) {
+    fmi2FMUstate st = NULL;
+    size_t sz = 0;
+    CHECK(Get(c, &st));
+    CHECK(Size(c, st, &sz));
+    fmi2Byte *bytes = malloc(sz);
+    if (!bytes) return 4;
+    CHECK(Ser(c, st, bytes, sz));
+    CHECK(Free(c, &st));
+    int rc = write_file(path, bytes, sz);
+    free(bytes);
+    if (rc) { printf("cannot write %s\n", path); return 4; }
+    printf("saved_state %zu\n", sz);
+    return 0;
+}
+
+/* deserialize the blob in path and set it as c's state */
+static int load_state(fmi2Component c, fmi2DeSerializeFMUstateTYPE *DeSer, fmi2SetFMUstateTYPE *Set,
+                      fmi2FreeFMUstateTYPE *Free, const char *path) {
+    size_t sz = 0;
+    unsigned char *bytes = read_file(path, &sz);
+    if (!bytes) { printf("cannot read %s\n", path); return 4; }
+    fmi2FMUstate st = NULL;
+    fmi2Status s = DeSer(c, (const fmi2Byte *)bytes, sz, &st);
+    free(bytes);
+    CHECK(s);
+    CHECK(Set(c, st));
+    CHECK(Free(c, &st));
+    return 0;
+}
+
 int main(int argc, char **argv) {
     if (argc < 6) { fprintf(stderr, "usage: see source\n"); return 4; }
     const char *dir = argv[1], *ident = argv[2], *guid = argv[3];
@@ -72,11 +150,32 @@ int main(int argc, char **argv) {
     size_t n_set = 0, n_get = 0;
     int n_inst = 1, trace = 0, state_check = 0, logging = 0, threaded = 0;
     char *also = NULL;
+    fmi2ValueReference in_vr[MAXV];
+    size_t in_n = 0, in_bytes = 0;
+    unsigned char *in_raw = NULL;
+    int save_at = -1, first = 0;
+    fmi2ValueReference int_vr[MAXV], bool_vr[MAXV], str_vr[MAXV];
+    fmi2Integer int_val[MAXV];
+    fmi2Boolean bool_val[MAXV];
+    fmi2String str_val[MAXV];
+    size_t n_int = 0, n_bool = 0, n_str = 0;
+    const char *save_file = NULL, *load_file = NULL;
     for (int i = 6; i < argc; ++i) {
         if (strcmp(argv[i], "--set") == 0 && i + 1 < argc) {
             unsigned vr; double v;
             if (sscanf(argv[++i], "%u=%lf", &vr, &v) != 2) return 4;
             set_vr[n_set] = vr; set_val[n_set++] = v;
+        } else if ((strcmp(argv[i], "--int") == 0 || strcmp(argv[i], "--bool") == 0) && i + 1 < argc) {
+            unsigned vr; int x;
+            int is_int = argv[i][2] == 'i';
+            if (sscanf(argv[++i], "%u=%d", &vr, &x) != 2 || n_int >= MAXV || n_bool >= MAXV) return 4;
+            if (is_int) int_vr[n_int] = vr, int_val[n_int++] = x;
+            else bool_vr[n_bool] = vr, bool_val[n_bool++] = x ? fmi2True : fmi2False;
+        } else if (strcmp(argv[i], "--str") == 0 && i + 1 < argc) {
+            char *eq = strchr(argv[++i], '=');
+            if (!eq || n_str >= MAXV) return 4;
+            *eq = '\0';
+            str_vr[n_str] = (unsigned)atoi(argv[i]), str_val[n_str++] = eq + 1;
         } else if (strcmp(argv[i], "--get") == 0 && i + 1 < argc) {
             char *s = argv[++i], *tok;
             for (tok = strtok(s, ","); tok && n_get < MAXV; tok = strtok(NULL, ",")) get_vr[n_get++] = (unsigned)atoi(tok);
@@ -88,9 +187,25 @@ int main(int argc, char **argv) {
         else if (strcmp(argv[i], "--logging") == 0) logging = 1;
         else if (strcmp(argv[i], "--threaded") == 0) threaded = 1;
         else if (strcmp(argv[i], "--also") == 0 && i + 1 < argc) also = argv[++i];
-        else { fprintf(stderr, "bad argument %s\n", argv[i]); return 4; }
+        else if (strcmp(argv[i], "--inputs") == 0 && i + 1 < argc) {
+            char *s = argv[++i], *eq = strchr(s, '='), *tok;
+            if (!eq) return 4;
+            *eq = '\0';
+            for (tok = strtok(s, ","); tok && in_n < MAXV; tok = strtok(NULL, ",")) in_vr[in_n++] = (unsigned)atoi(tok);
+            in_raw = read_file(eq + 1, &in_bytes);
+            if (!in_raw) { printf("cannot read %s\n", eq + 1); return 4; }
+        } else if (strcmp(argv[i], "--save-state") == 0 && i + 1 < argc) {
+            if (step_and_file(argv[++i], &save_at, &save_file)) return 4;
+        } else if (strcmp(argv[i], "--load-state") == 0 && i + 1 < argc) {
+            if (step_and_file(argv[++i], &first, &load_file)) return 4;
+        } else { fprintf(stderr, "bad argument %s\n", argv[i]); return 4; }
     }
 
+    if (in_n && in_bytes != (size_t)n_steps * in_n * 8) {
+        printf("inputs: %zu bytes, not %d steps x %zu float64\n", in_bytes, n_steps, in_n);
+        return 4;
+    }
+    if ((in_n || load_file) && state_check) { fprintf(stderr, "--state-check replays without inputs\n"); return 4; }
     char lib[4096], res[4200];
     snprintf(lib, sizeof lib, "%s/binaries/" FMU_PLATFORM "/%s" FMU_LIB_SUFFIX, dir, ident);
     snprintf(res, sizeof res, "file://%s/resources", dir);
@@ -99,7 +214,7 @@ int main(int argc, char **argv) {
     LOAD(GetTypesPlatform) LOAD(GetVersion) LOAD(Instantiate) LOAD(FreeInstance) LOAD(SetupExperiment)
     LOAD(EnterInitializationMode) LOAD(ExitInitializationMode) LOAD(Terminate) LOAD(DoStep) LOAD(GetReal)
     LOAD(SetReal) LOAD(GetFMUstate) LOAD(SetFMUstate) LOAD(FreeFMUstate) LOAD(SerializedFMUstateSize)
-    LOAD(SerializeFMUstate) LOAD(DeSerializeFMUstate)
+    LOAD(SerializeFMUstate) LOAD(DeSerializeFMUstate) LOAD(SetInteger) LOAD(SetBoolean) LOAD(SetString)
     printf("types_platform %s version %s\n", GetTypesPlatform(), GetVersion());
     fflush(stdout);
 
@@ -113,7 +228,14 @@ int main(int argc, char **argv) {
         CHECK(SetupExperiment(c[k], fmi2False, 0.0, 0.0, fmi2False, 0.0));
         CHECK(EnterInitializationMode(c[k]));
         if (n_set) CHECK(SetReal(c[k], set_vr, n_set, set_val));
+        if (n_int) CHECK(SetInteger(c[k], int_vr, n_int, int_val));
+        if (n_bool) CHECK(SetBoolean(c[k], bool_vr, n_bool, bool_val));
+        if (n_str) CHECK(SetString(c[k], str_vr, n_str, str_val));
         CHECK(ExitInitializationMode(c[k]));
+        if (load_file) {
+            int rc = load_state(c[k], DeSerializeFMUstate, SetFMUstate, FreeFMUstate, load_file);
+            if (rc) return rc;
+        }
     }
     /* optional second FMU in the same process */
     fmi2Component ac = NULL;
@@ -152,7 +274,11 @@ int main(int argc, char **argv) {
     }
 
     double v[MAXV];
-    double t = 0.0;
+    double t = first * h_step;
+    if (save_at == first) {
+        int rc = save_state(c[0], GetFMUstate, SerializedFMUstateSize, SerializeFMUstate, FreeFMUstate, save_file);
+        if (rc) return rc;
+    }
     if (threaded) {
         pthread_t th[MAXI];
         step_job jobs[MAXI];
@@ -171,8 +297,13 @@ int main(int argc, char **argv) {
     double at_end[MAXV];
     int mid_step = n_steps / 2;
     double t_mid = 0.0;
-    for (int i = 0; i < n_steps; ++i) {
+    for (int i = first; i < n_steps; ++i) {
         if (state_check && i == mid_step) { CHECK(GetFMUstate(c[0], &mid)); t_mid = t; }
+        if (in_n) {
+            double u[MAXV];
+            memcpy(u, in_raw + (size_t)i * in_n * 8, in_n * 8); /* little-endian, as the machines here */
+            for (int k = 0; k < n_inst; ++k) CHECK(SetReal(c[k], in_vr, in_n, u));
+        }
         for (int k = 0; k < n_inst; ++k) CHECK(DoStep(c[k], t, h_step, fmi2True));
         if (ac) CHECK(aDoStep(ac, t, h_step, fmi2True));
         t = (i + 1) * h_step;
@@ -184,7 +315,12 @@ int main(int argc, char **argv) {
                 printf("\n");
             }
         }
+        if (save_at == i + 1) {
+            int rc = save_state(c[0], GetFMUstate, SerializedFMUstateSize, SerializeFMUstate, FreeFMUstate, save_file);
+            if (rc) return rc;
+        }
     }
+    free(in_raw);
     for (int k = 0; k < n_inst; ++k) {
         CHECK(GetReal(c[k], get_vr, n_get, v));
         printf("final inst%d", k);
