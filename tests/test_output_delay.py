@@ -182,12 +182,14 @@ def test_closed_loop_with_a_one_sample_delay_agrees(kind, seconds, tol):
     """The attractor's closed loop amplifies rounding: measured 1e-13 rad at 15 s, 2e-9 at 20 s
     (the delay-compensated loop is near its stability margin on this plant, see docs/delay-compensation.md);
     with the evidence blend and the defaults of issue 14 B (gate 0.2, ridge 2e-3) 1.8e-11 at 15 s (the
-    blend with gate 0.1, ridge 1e-2: 1e-13; those defaults without the blend: 3e-3)."""
+    blend with gate 0.1, ridge 1e-2: 1e-13; those defaults without the blend: 3e-3). Against the plain numpy
+    specification of issue 13 (dobcore.predictors, the python backend): 3e-15 rad and 7e-12 N m up to 8 s, then
+    growing about 10x per 2 s, 4.0e-11 rad and 1.4e-7 N m at 15 s; tau is compared to 1e4 x the theta bound."""
     p = ControllerParams(predictor=kind, output_delay=1)
     th_a, tau_a = delayed_plant_loop(Controller(p), seconds * 100)
     th_b, tau_b = delayed_plant_loop(CompiledController(p), seconds * 100)
     assert np.max(np.abs(th_a - th_b)) <= tol
-    assert np.max(np.abs(tau_a - tau_b)) <= 1e3 * tol
+    assert np.max(np.abs(tau_a - tau_b)) <= 1e4 * tol
 
 
 # -- analytic: exact prediction on a double integrator ------------------------------------------
