@@ -10,7 +10,7 @@ Every predictor has ``update(value) -> float``: it takes the newest DOB estimate
 returns its prediction of d(k+1); ``ready`` says whether the prediction is the predictor's own
 (False while the attractor predictor is still falling back to the estimate); ``reset()``
 returns it to its state after construction. ``update2(value) -> (d1, d2)`` is ``update`` that
-also returns the prediction of d(k+2) (d1 as ``update`` computes it, to rounding): what a
+also returns the prediction of d(k+2) (d1 exactly as ``update`` computes it): what a
 controller whose output reaches the plant one sample late feeds back
 (``output_delay = 1``, see :class:`dobcore.controller.Controller`).
 
@@ -254,7 +254,7 @@ class AttractorPredictor:
         else:
             self.neighbours = self.neighbours + 1  # the time-successors, always still kept
         X = self.library.get(self.neighbours)[:, :self.q]
-        radius2 = float(np.mean(np.sum((X - x) ** 2, axis=1)))
+        radius2 = float(np.mean(squared_distances(X, x)))
         if not track:
             self.seed_radius2 = radius2
         elif radius2 > 4.0 * self.seed_radius2:
@@ -265,7 +265,7 @@ class AttractorPredictor:
         """Row numbers of the N rows kept nearest to ``x`` (Euclidean distance over the delay
         vector), nearest first; rows at equal distance in any order."""
         numbers, rows = self.library.kept()
-        distance2 = np.sum((rows[:, :self.q] - x) ** 2, axis=1)
+        distance2 = squared_distances(rows[:, :self.q], x)
         nearest = np.argpartition(distance2, self.N - 1)[:self.N]
         return numbers[nearest[np.argsort(distance2[nearest])]]
 
@@ -286,7 +286,7 @@ class AttractorPredictor:
         rows = self.library.get(self.neighbours)
         X, y1 = rows[:, :self.q], rows[:, self.q]
         if self.params.expansion == "nearest":
-            centre = int(np.argmin(np.sum((X - x) ** 2, axis=1)))  # eq. 4: about x(j')
+            centre = int(np.argmin(squared_distances(X, x)))  # eq. 4: about x(j')
             x_bar = X[centre]
             bar = lambda y: y[centre]  # noqa: E731
         else:
@@ -314,6 +314,12 @@ class AttractorPredictor:
             Z = np.vstack([Z, s * np.eye(self.q)])
             y = np.concatenate([y, s * self.prior])
         return np.linalg.lstsq(Z, y, rcond=None)[0]
+
+
+def squared_distances(X: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """``|X_i - x|^2`` for each row of ``X`` (n, q) from ``x`` (q,): shape (n,)."""
+    diff = X - x
+    return np.einsum("ij,ij->i", diff, diff)
 
 
 def well_conditioned(A: np.ndarray) -> bool:
