@@ -18,7 +18,8 @@ Methods, each at the same E (= q), tau (lag in samples) and N (= knn):
   counterpart is the online call; the batch pyEDM rows show what a frozen library gives.
 
 NRMSE = RMS one-step error / standard deviation of the targets. Cost = wall time per step
-(append one sample, predict the next), single process. Run::
+(append one sample, predict the next), single process; the project's is that of the plain numpy
+specification (the compiled kernel has no entry point for a recorded series). Run::
 
     python -m harness.bench.bench_predictors [--online-steps 300] [--quick]
 """
@@ -234,7 +235,8 @@ def print_table(cfg: Config, rows, m: int, n: int) -> None:
           + ", ".join(f"{k} {r[2] / smap_o[2]:.3f}" for k, r in configs))
     print("NRMSE ratio, whole test, project (learning online) / pyEDM SMap batch (fixed "
           "library): " + ", ".join(f"{k} {r[1] / smap_b[1]:.3f}" for k, r in configs))
-    print("cost ratio pyEDM SMap online / project (target >= 100x): "
+    print("cost ratio pyEDM SMap online / project's specification (plain numpy; the target "
+          ">= 100x was set for the optimised Python it replaced, 5x faster): "
           + "; ".join(f"{k} {smap_o[3][0] / r[3][0]:.0f}x wall, {smap_o[3][1] / r[3][1]:.0f}x CPU"
                       for k, r in configs))
 
@@ -253,7 +255,9 @@ def main(argv: list[str] | None = None) -> int:
     print(f"{os.cpu_count()} CPUs, load average {load:.2f} at the start: wall times scale "
           "with the load, CPU times less so.")
     print("project predictor: online, library holds the whole series (library_size = n), "
-          "gate 0, Theiler 0, min_library max(N, 50); it keeps learning over the test part.")
+          "gate 0, Theiler 0, min_library max(N, 50); it keeps learning over the test part. "
+          "Its cost is the specification's (dobcore.predictors, plain numpy, the python "
+          "backend), not the compiled kernel's.")
     configs = [Config("Lorenz x (dt = 0.01)", 8, 1, 40), Config("Lorenz x (dt = 0.01)", 3, 8, 16),
                Config("Henon x", 2, 1, 8), Config("Henon x", 3, 1, 16)]
     if args.quick:
