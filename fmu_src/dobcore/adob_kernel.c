@@ -939,7 +939,8 @@ static StateHeader state_header(const AdobKernel *K) {
 /* ---------------------------------------------------------------------------------------------------------- */
 /*
  * What is checked (ax: an actuated axis; k: the image's sample counter):
- *   header      magic, struct sizes, predictor kind, q, N, library_size (cap), history length H: this kernel's
+ *   header      magic (and image version), block sizes, predictor kind, q, N, library_size (cap), history length
+ *               H: this kernel's
  *   k           0..2^53 (k * Ts stays a whole number of samples; k + 1 cannot overflow)
  *   observer    started = (k > 0); d_hat, omega_prev, u_prev, Jn_prev finite, all 0 before the first sample;
  *               |u_prev| <= tau_max (0 on an unactuated axis); Jn_prev within Jn - |Jn_cos| .. Jn + |Jn_cos|
