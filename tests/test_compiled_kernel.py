@@ -11,7 +11,8 @@ Tolerances, per quantity (over 3000 samples of a quasi-periodic measurement, bot
   sums, centres and solves with numpy (centroid first, np.linalg.solve / lstsq), the kernel
   about the first neighbour with closed forms, Cholesky and a Jacobi SVD, so they agree to
   rounding: :data:`FIT_RTOL` of the signal's largest value. Measured worst over
-  :data:`CONFIGS`: 1e-12 (attractor_literal), 8e-13 (shrink_to zero, two-step), <= 1e-13 else.
+  :data:`CONFIGS`: 1.0e-12 (attractor_literal), 7.7e-13 (shrink_to zero, gate off),
+  <= 1.3e-13 else.
   The neighbour decisions (tracking, re-seeds, gate) are the same in both: a different
   decision would show as a difference of the size of the signal.
 - q = 1 is the exception: its slope through near-equal neighbour values amplifies rounding

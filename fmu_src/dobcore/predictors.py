@@ -283,21 +283,20 @@ class AttractorPredictor:
     def local_fit(self, x: np.ndarray, two_steps: bool) -> tuple[float, float]:
         """The predictions of d(k+1) (and with ``two_steps`` of d(k+2), else d(k)) from the
         affine fit on the current neighbours, at ``x`` = x(k)."""
-        rows = self.library.get(self.neighbours)
-        X, y1 = rows[:, :self.q], rows[:, self.q]
-        if self.params.expansion == "nearest":
-            centre = int(np.argmin(squared_distances(X, x)))  # eq. 4: about x(j')
-            x_bar = X[centre]
-            bar = lambda y: y[centre]  # noqa: E731
-        else:
-            x_bar = X.mean(axis=0)
-            bar = np.mean
-        Z = X - x_bar
-        d1 = bar(y1) + self.coefficients(Z, y1 - bar(y1)) @ (x - x_bar)
+        q = self.q
+        rows = self.library.get(self.neighbours)  # [x(j), d(j+1)]
+        if two_steps:
+            rows = np.column_stack([rows, self.two_step_targets()])  # [x(j), d(j+1), d(j+2)]
+        if self.params.expansion == "nearest":  # eq. 4 as printed: about the nearest x(j')
+            point = rows[np.argmin(squared_distances(rows[:, :q], x))]
+        else:  # about the centroid (x_bar, d_bar)
+            point = rows.mean(axis=0)
+        Z = rows[:, :q] - point[:q]
+        u = x - point[:q]
+        d1 = point[q] + self.coefficients(Z, rows[:, q] - point[q]) @ u
         if not two_steps:
             return float(d1), float(x[0])
-        y2 = self.two_step_targets()
-        d2 = bar(y2) + self.coefficients(Z, y2 - bar(y2)) @ (x - x_bar)
+        d2 = point[q + 1] + self.coefficients(Z, rows[:, q + 1] - point[q + 1]) @ u
         return float(d1), float(d2)
 
     def coefficients(self, Z: np.ndarray, y: np.ndarray) -> np.ndarray:
