@@ -158,3 +158,36 @@ def test_make_predictor_kinds(kind):
 def test_make_predictor_unknown_kind():
     with pytest.raises(ParameterError, match="predictor = 'bogus'.*one of"):
         make_predictor("bogus", TS)
+
+
+def test_update2_first_prediction_is_update_exactly():
+    """update2's d(k+1) is update's, operation for operation (one code path), and its d(k+2)
+    is a fit of its own (not a copy of d(k+1))."""
+    x = np.tanh(3 * np.sin(2 * np.pi * np.arange(1500) / 83.3))
+    params = AttractorParams(min_library=100)
+    one, two = AttractorPredictor(params, TS), AttractorPredictor(params, TS)
+    d1 = np.array([one.update(v) for v in x])
+    pairs = np.array([two.update2(v) for v in x])
+    np.testing.assert_array_equal(pairs[:, 0], d1)
+    assert np.max(np.abs(pairs[-500:, 1] - pairs[-500:, 0])) > 1e-3
+
+
+@pytest.mark.parametrize("q", [1, 2, 3, 5])
+def test_well_conditioned_refuses_singular_and_ill_conditioned_matrices(q):
+    """The kernel's rule (solve_shifted): q <= 3 det A > 1e-14 prod(diag A) and > 1e-300;
+    q > 3 a Cholesky factor with (max L_ii / min L_ii)^2 <= 1e10."""
+    from dobcore.predictors import well_conditioned
+
+    assert well_conditioned(np.eye(q))
+    singular = np.zeros((q, q))
+    singular[0, 0] = 1.0 if q > 1 else 0.0
+    assert not well_conditioned(singular)
+    if q == 1:
+        assert not well_conditioned(np.array([[1e-301]]))
+    else:  # nearly collinear: ones + eps I, det / prod(diag) ~ q eps^(q-1), cond ~ q / eps
+        eps = {2: 1e-15, 3: 1e-8}.get(q, 1e-11)
+        assert not well_conditioned(np.ones((q, q)) + eps * np.eye(q))
+        assert well_conditioned(np.ones((q, q)) + 0.1 * np.eye(q))
+    if q > 3:  # the Cholesky bound also sees a badly scaled diagonal; det / prod(diag) does not
+        assert not well_conditioned(np.diag(np.logspace(0, -12, q)))
+    assert not well_conditioned(np.full((q, q), np.nan))
