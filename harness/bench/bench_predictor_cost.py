@@ -1,5 +1,9 @@
 """Benchmark: cost of one attractor-predictor sample (append d(k), predict d(k+1)).
 
+It times the specification, :class:`dobcore.predictors.AttractorPredictor` (plain numpy, what
+``backend = python`` runs: the readable reference, slow); the compiled kernel runs a whole
+controller sample in about 2 us (docs/performance.md).
+
 Run:  python -m harness.bench.bench_predictor_cost [--samples 3000] [--repeats 5]
 
 For library sizes 1,000 / 10,000 / 50,000 (q = 3, N = 16, tau = 80 ms at Ts = 10 ms) the
