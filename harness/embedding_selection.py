@@ -11,8 +11,9 @@ analysis returns its curve as well as its choice so that a user can see why:
   and Abarbanel 1992) and from Cao's E1/E2 (:func:`cao_embedding`, Cao 1997);
 - ``q``, ``N`` and the ridge by rolling-origin one-step prediction on the series itself
   (:func:`validate_predictor`): the predictor runs online through the series exactly as it
-  would in the controller (:func:`dobcore.predictors.predict_series`), every prediction uses
-  only the past, and the predictions after a warm-up are scored;
+  would in the controller (the compiled kernel, :func:`dobcore.compiled.predict_series`; the
+  specification :func:`dobcore.predictors.predict_series` where the kernel is not built), every
+  prediction uses only the past, and the predictions after a warm-up are scored;
 - :func:`recommend` chains them and returns a :class:`Recommendation` whose ``to_toml()``
   fragment has :class:`dobcore.params.AttractorParams` field names as keys.
 
@@ -47,6 +48,8 @@ from scipy.spatial import cKDTree
 from dobcore.embedding import delay_embed
 from dobcore.errors import ParameterError
 from dobcore.params import AttractorParams
+from dobcore.compiled import kernel_max_q
+from dobcore.compiled import predict_series as compiled_predict_series
 from dobcore.predictors import AttractorPredictor, predict_series
 
 __all__ = [
@@ -620,7 +623,7 @@ def validate_predictor(
     """Rolling-origin one-step validation of the attractor predictor over (q, N, ridge).
 
     For every combination the predictor (``base`` with q, tau, N, ridge replaced) runs online
-    through the whole series via :func:`dobcore.predictors.predict_series`, so every
+    through the whole series (on the compiled kernel, :func:`_one_step_predictions`), so every
     prediction uses only the samples before it and the library slides as in the controller.
     Predictions of ``series[start:]``, ``start = round(warmup * n)``, are scored.
 
@@ -705,6 +708,16 @@ def _warmup_split(x, Ts, tau, qs, Ns, base, warmup, n_blocks) -> tuple[int, int]
     return start, min_library
 
 
+def _one_step_predictions(params, Ts: float, x: np.ndarray) -> np.ndarray:
+    """``out[k]`` predicts ``x[k + 1]``: through the compiled kernel, the one fast implementation
+    the controller runs (:func:`dobcore.compiled.predict_series`), when it is built and takes this
+    q; else through the specification (:func:`dobcore.predictors.predict_series`; equal within
+    rounding, tests/test_kernel_predict_series.py)."""
+    if params.q <= kernel_max_q():
+        return np.frombuffer(compiled_predict_series(params, Ts, x), dtype=float)
+    return predict_series(AttractorPredictor(params, Ts), x)
+
+
 def _score_grid(x, Ts, tau, qs, Ns, ridges, base, start, min_library, n_blocks):
     """(nrmse, stderr) over the grid (NaN where N < q + 1) and persistence's NRMSE."""
     target = x[start:]
@@ -719,7 +732,7 @@ def _score_grid(x, Ts, tau, qs, Ns, ridges, base, start, min_library, n_blocks):
             continue
         params = dataclasses.replace(base, q=q, tau=tau, N=N, ridge=ridge,
                                      min_library=min(min_library, base.library_size))
-        out = predict_series(AttractorPredictor(params, Ts), x)
+        out = _one_step_predictions(params, Ts, x)
         nrmse[iq, iN, ir], stderr[iq, iN, ir] = _scores(out[start - 1: -1] - target, scale,
                                                         blocks)
     persistence = float(np.sqrt(np.mean((x[start - 1: -1] - target) ** 2)) / scale)

@@ -109,17 +109,25 @@ static int unknown_field(PyObject *kwds) {
     return 0;
 }
 
-static int Kernel_init(Kernel *K, PyObject *args, PyObject *kwds) {
-    if (PyTuple_Size(args) != 0 || kwds == NULL) {
-        PyErr_SetString(PyExc_TypeError, "Kernel takes the configuration as keywords only (dobcore.kernel_config)");
-        return -1;
-    }
+/* the whole AdobConfig from the keywords: every field, nothing else */
+static int read_config(PyObject *kwds, AdobConfig *out) {
     AdobConfig c;
     memset(&c, 0, sizeof c);
     if (unknown_field(kwds) != 0) return -1;
 #define ADOB_READ(type, name) if (FIELD_##type(name) != 0) return -1;
     ADOB_CONFIG_FIELDS(ADOB_READ)
 #undef ADOB_READ
+    *out = c;
+    return 0;
+}
+
+static int Kernel_init(Kernel *K, PyObject *args, PyObject *kwds) {
+    if (PyTuple_Size(args) != 0 || kwds == NULL) {
+        PyErr_SetString(PyExc_TypeError, "Kernel takes the configuration as keywords only (dobcore.kernel_config)");
+        return -1;
+    }
+    AdobConfig c;
+    if (read_config(kwds, &c) != 0) return -1;
     char err[200] = "";
     int rc = adob_init(&K->k, &c, err, sizeof err);
     if (rc == -2) {
@@ -359,9 +367,58 @@ static PyType_Slot Kernel_slots[] = {
 
 static PyType_Spec Kernel_spec = {"dobcore._ckernel.Kernel", sizeof(Kernel), 0, Py_TPFLAGS_DEFAULT, Kernel_slots};
 
+/* adob_predict_series on len bytes of float64 (possibly unaligned) into out (len bytes) */
+static int series_through(const AdobConfig *c, const char *series, size_t len, char *out, char *err, size_t n) {
+    size_t count = len / sizeof(double);
+    double *x = malloc(sizeof(double) * (count ? count : 1)), *y = malloc(sizeof(double) * (count ? count : 1));
+    int rc = x && y ? 0 : -2;
+    if (rc == 0) {
+        memcpy(x, series, len); /* aligned copies of the bytes */
+        rc = adob_predict_series(c, x, count, y, err, n);
+        if (rc == 0) memcpy(out, y, len);
+    }
+    free(x);
+    free(y);
+    return rc;
+}
+
+/* predict_series(series, **config) -> bytes: the one-step predictions of a float64 series (bytes, native order)
+ * through one predictor (adob_predict_series) */
+static PyObject *predict_series(PyObject *self, PyObject *args, PyObject *kwds) {
+    (void)self;
+    char *series;
+    Py_ssize_t len;
+    if (PyTuple_Size(args) != 1 || kwds == NULL) {
+        PyErr_SetString(PyExc_TypeError, "predict_series(series_bytes, **config)");
+        return NULL;
+    }
+    if (PyBytes_AsStringAndSize(PyTuple_GetItem(args, 0), &series, &len) != 0) return NULL;
+    if (len % (Py_ssize_t)sizeof(double) != 0) {
+        PyErr_Format(PyExc_ValueError, "predict_series: %zd bytes are not a whole number of float64", len);
+        return NULL;
+    }
+    AdobConfig c;
+    if (read_config(kwds, &c) != 0) return NULL;
+    PyObject *out = PyBytes_FromStringAndSize(NULL, len);
+    char *p = out ? PyBytes_AsString(out) : NULL;
+    char err[200] = "";
+    int rc = p == NULL ? -3 : series_through(&c, series, (size_t)len, p, err, sizeof err);
+    if (rc == 0) return out;
+    Py_XDECREF(out);
+    if (rc == -2) return PyErr_NoMemory();
+    if (rc == -1) PyErr_SetString(PyExc_ValueError, err);
+    return NULL; /* -3: the bytes object's error is set */
+}
+
+static PyMethodDef module_methods[] = {
+    {"predict_series", (PyCFunction)(void (*)(void))predict_series, METH_VARARGS | METH_KEYWORDS,
+     "one-step predictions of a float64 series (bytes) through one predictor of the given configuration"},
+    {NULL, NULL, 0, NULL},
+};
+
 static struct PyModuleDef kernel_module = {
     PyModuleDef_HEAD_INIT, "_ckernel", "compiled per-sample path of the controller (see dobcore.compiled)", -1,
-    NULL, NULL, NULL, NULL, NULL,
+    module_methods, NULL, NULL, NULL, NULL,
 };
 
 static int add_sample_error(PyObject *m) {

@@ -81,7 +81,8 @@ static double row_sq(const double *row, int q) {
     return sq;
 }
 
-/* AttractorLibrary.append: returns 1 when the storage was compacted */
+/* the library append of AttractorLibrary.append (the spec keeps a plain ring; this storage is doubled so that a
+ * row window is contiguous): returns 1 when the storage was compacted */
 static int lib_append(Pred *P, const double *row) {
     int compacted = 0;
     const int W = P->W;
@@ -182,7 +183,7 @@ static void exact_select(Pred *P, const double *x) {
     for (int j = 0; j < N; ++j) P->tracked[j] = hp[j];
 }
 
-/* d(j+2) of the library row at position t (row x(j), d(j+1)), as AttractorPredictor._two_step_targets: the
+/* d(j+2) of the library row at position t (row x(j), d(j+1)), as AttractorPredictor.two_step_targets: the
  * target of the next row, which is x(j+1); for the newest row the history value of age theiler - 1 (>= 0: the
  * kernel is built with theiler >= 1 when two) */
 static double two_step_target(const Pred *P, long t) {
@@ -228,7 +229,7 @@ static void fit_moments(Pred *P, Fit *f) {
     }
 }
 
-/* AttractorPredictor._neighbours; with P->two, D and the fit carry the two-step targets as column W */
+/* AttractorPredictor.find_neighbours; with P->two, D and the fit carry the two-step targets as column W */
 static void neighbours(Pred *P, const double *x, int reseed, Fit *f) {
     const int q = P->q, N = P->N;
     int fresh = select_neighbours(P, x, reseed);
@@ -308,7 +309,7 @@ static void jacobi_solve(const double *A, const double *V, int M, int n, const d
     }
 }
 
-/* AttractorPredictor._solve_lstsq on the rows D - c, for target column col (q: d(j+1); q + 1: d(j+2)) */
+/* AttractorPredictor.coefficients (solver lstsq) on the rows D - c, for target column col (q: d(j+1); q + 1: d(j+2)) */
 static void solve_lstsq(Pred *P, const double *c, double *a, int col) {
     const int q = P->q, WD = P->W + P->two, N = P->N;
     double *A = P->Aw, *y = P->yw;
@@ -431,7 +432,7 @@ static int solve_shifted(double S[KMAX_F][KMAX_F], int q, double lam, double pri
     return solve_shifted_chol(S, q, lam, prior, out, col);
 }
 
-/* the fit coefficients of target column col (AttractorPredictor._coefficients) */
+/* the fit coefficients of target column col (AttractorPredictor.coefficients) */
 static void coefficients(Pred *P, Fit *f, const double *c, int col, double *a) {
     const int q = P->q;
     if (P->lstsq) {
@@ -480,7 +481,7 @@ static void centroid_expansion(Pred *P, Fit *f, double *c) {
     }
 }
 
-/* AttractorPredictor._predict: the prediction of d(k+1); with P->two also that of d(k+2) in *d2 */
+/* AttractorPredictor.local_fit: the prediction of d(k+1); with P->two also that of d(k+2) in *d2 */
 static double predict(Pred *P, Fit *f, const double *x, double *d2) {
     const int q = P->q;
     double c[KMAX_F];
@@ -526,7 +527,7 @@ static long attractor_record(Pred *P, double v) {
     return n;
 }
 
-/* AttractorPredictor._update after the record: the fallback v until the library holds min_library rows or when the
+/* AttractorPredictor.step after the record: the fallback v until the library holds min_library rows or when the
  * gate trips, else the local fit's prediction (and with P->two the two-step one in *d2) */
 static double attractor_update(Pred *P, double v, double *d2) {
     const long n = attractor_record(P, v);
@@ -1525,5 +1526,28 @@ int adob_init(AdobKernel *K, const AdobConfig *c, char *err, size_t err_size) {
         }
     }
     adob_reset(K);
+    return 0;
+}
+
+/* One-step predictions of a recorded series through one predictor of configuration c (output_delay and the
+ * evidence blend ignored: the predictor alone, as dobcore.predictors.predict_series runs it): out[k] predicts
+ * series[k + 1] from series[0..k]. The offline embedding validation runs on this. 0; -1 with a message in err
+ * (a configuration the kernel cannot run, a non-finite value); -2 when the storage cannot be allocated. */
+int adob_predict_series(const AdobConfig *c, const double *series, size_t n, double *out, char *err, size_t err_size) {
+    AdobConfig one = *c;
+    one.output_delay = 0;
+    if (check_config(&one, err, err_size) != 0) return -1;
+    for (size_t k = 0; k < n; ++k)
+        if (!isfinite(series[k])) return config_error(err, err_size, "series value %zu is not finite", k);
+    Pred P;
+    memset(&P, 0, sizeof P);
+    if (init_pred(&P, &one) != 0) {
+        pred_free(&P);
+        snprintf(err, err_size, "out of memory for the predictor's storage");
+        return -2;
+    }
+    pred_reset(&P);
+    for (size_t k = 0; k < n; ++k) out[k] = pred_update(&P, series[k], NULL);
+    pred_free(&P);
     return 0;
 }

@@ -121,6 +121,8 @@ int adob_ready(const AdobKernel *K);
 void adob_library_count(const AdobKernel *K, int ax, long *count, long *kept);
 size_t adob_state_size(const AdobKernel *K);
 void adob_state_write(const AdobKernel *K, char *buf);
+int adob_predict_series(const AdobConfig *c, const double *series, size_t n, double *out, char *err,
+                        size_t err_size);
 int adob_state_read(AdobKernel *K, const char *buf, size_t len, char *err, size_t err_size);
 
 extern const char *const ADOB_OUTPUT_NAMES[ADOB_N_OUT];

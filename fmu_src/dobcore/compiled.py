@@ -21,8 +21,8 @@ from .exchange import EXCHANGE_INPUTS, EXCHANGE_OUTPUTS, EXCHANGE_SIZE
 from .kernel_config import CONFIG_NAMES, kernel_config
 from .params import ControllerParams
 
-__all__ = ["CompiledController", "kernel_available", "EXCHANGE_INPUTS", "EXCHANGE_OUTPUTS",
-           "EXCHANGE_SIZE"]
+__all__ = ["CompiledController", "kernel_available", "kernel_max_q", "predict_series", "EXCHANGE_INPUTS",
+           "EXCHANGE_OUTPUTS", "EXCHANGE_SIZE"]
 
 
 try:
@@ -44,6 +44,33 @@ else:
 def kernel_available() -> bool:
     """True when the compiled kernel imports (``attractor-dob build`` compiles it)."""
     return _ckernel is not None
+
+
+def kernel_max_q() -> int:
+    """The compiled kernel's largest embedding dimension (0 when it is not built)."""
+    return _ckernel.MAX_Q if _ckernel is not None else 0
+
+
+def predict_series(attractor, Ts: float, series):
+    """One-step predictions of a recorded series through the compiled attractor predictor, as
+    :func:`dobcore.predictors.predict_series` gives them through the specification (``out[k]``
+    predicts ``series[k + 1]`` from ``series[: k + 1]``): the predictor alone, no evidence blend.
+    ``attractor``: :class:`~dobcore.params.AttractorParams`; ``Ts`` in s; ``series``: floats.
+    Returns an ``array.array('d')``. A bad setting raises :class:`ParameterError`, a non-finite
+    value ValueError naming its index."""
+    from array import array
+    from dataclasses import replace
+
+    if _ckernel is None:
+        raise ParameterError("backend", "compiled", "a backend that is available here",
+                             f"the compiled kernel is not built ({_IMPORT_ERROR})")
+    p = replace(ControllerParams(), Ts=Ts, predictor="attractor", attractor=attractor).validate()
+    if p.attractor.q > _ckernel.MAX_Q:
+        raise ParameterError("q", p.attractor.q, f"<= {_ckernel.MAX_Q} with the compiled kernel")
+    data = array("d", series)
+    out = array("d")
+    out.frombytes(_ckernel.predict_series(data.tobytes(), **kernel_config(p)))
+    return out
 
 
 class CompiledController:

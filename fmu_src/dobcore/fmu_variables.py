@@ -163,7 +163,7 @@ VARIABLES: tuple[FmuVariable, ...] = (
                 None, 0),
     # added after error_status so that every earlier value reference stays as it was
     _par("backend", "String", "implementation of the per-sample path: compiled (C kernel) | python "
-         "(the readable reference); same algorithm, results equal to rounding", advanced=True),
+         "(the readable reference, slow); same algorithm, results equal to rounding", advanced=True),
     # appended so that every earlier value reference stays as it was
     _par("output_delay", "Integer", "samples between the controller's output and its application at "
          "the plant: 1 for Jacobi masters at h = Ts", min=0, max=1),
