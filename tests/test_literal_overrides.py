@@ -14,6 +14,7 @@ from dobcore.params import LITERAL_FIELDS, AttractorParams, literal_attractor_pa
 
 REPO = Path(__file__).resolve().parents[1]
 FMU = REPO / "dist" / "AttractorDOB.fmu"
+NATIVE = REPO / "dist" / "AttractorDOB-native.fmu"
 
 
 def test_defaults_are_not_reported():
@@ -43,27 +44,40 @@ def test_the_run_command_says_it(tmp_path):
     assert "run attractor:" not in r.stderr
 
 
-@pytest.mark.fmu
-def test_the_fmu_logs_a_warning(tmp_path):
-    if not FMU.is_file():
-        pytest.skip("dist/AttractorDOB.fmu not built (attractor-dob build)")
+def _warnings(fmu: Path, tmp_path: Path) -> dict[str, list[str]]:
+    """The warnings each FMU logs at fmi2ExitInitializationMode, with gate = 0.3, min_library = 500 and
+    expansion = 'nearest' (the literal form's own value: not reported) given, per predictor."""
     sys.path.insert(0, str(REPO / "tests" / "support"))
-    from ctypes import c_char_p, c_uint
+    from ctypes import c_char_p, c_int, c_uint
     from hardening_cases import OK, Host
 
-    h = Host(FMU, tmp_path)
+    h = Host(fmu, tmp_path)
     warnings = {}
     for predictor in ("attractor_literal", "attractor"):
         c = h.instantiate(predictor.encode(), logging=1)
         assert h.f["fmi2SetupExperiment"](c, 0, 0.0, 0.0, 0, 0.0) == OK
         assert h.f["fmi2EnterInitializationMode"](c) == OK
         assert h.set_real(c, gate=0.3) == OK
-        vr = (c_uint * 1)(h.vr["predictor"])
-        assert h.f["fmi2SetString"](c, vr, 1, (c_char_p * 1)(predictor.encode())) == OK
+        assert h.f["fmi2SetInteger"](c, (c_uint * 1)(h.vr["min_library"]), 1, (c_int * 1)(500)) == OK
+        for name, text in (("predictor", predictor), ("expansion", "nearest")):
+            vr = (c_uint * 1)(h.vr[name])
+            assert h.f["fmi2SetString"](c, vr, 1, (c_char_p * 1)(text.encode())) == OK
         h.messages.clear()
         assert h.f["fmi2ExitInitializationMode"](c) == OK
         warnings[predictor] = [m for st, m in h.messages if st == 1]
         h.f["fmi2FreeInstance"](c)
-    assert any("predictor = attractor_literal sets gate = 0.0: the given gate = 0.3 is not used" in m
-               for m in warnings["attractor_literal"]), warnings
-    assert not any("attractor_literal" in m for m in warnings["attractor"]), warnings
+    return warnings
+
+
+@pytest.mark.fmu
+@pytest.mark.parametrize("fmu", [FMU, NATIVE], ids=["pythonfmu", "native"])
+def test_the_fmus_log_the_same_warnings(fmu, tmp_path):
+    if not fmu.is_file():
+        pytest.skip(f"dist/{fmu.name} not built (attractor-dob build)")
+    warnings = _warnings(fmu, tmp_path)
+    assert warnings["attractor_literal"] == [
+        "predictor = attractor_literal sets min_library = 50: the given min_library = 500 is not used "
+        "(predictor = attractor uses it)",
+        "predictor = attractor_literal sets gate = 0.0: the given gate = 0.3 is not used "
+        "(predictor = attractor uses it)"], warnings
+    assert warnings["attractor"] == [], warnings

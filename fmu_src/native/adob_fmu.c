@@ -254,6 +254,43 @@ static int make_kernel(const AdobValue *v, AdobKernel *K, char *msg, size_t n) {
     return 0;
 }
 
+/* one warning of warn_literal_overrides, in the pythonfmu slave's words (Python reprs of the values) */
+static void warn_override(const Inst *c, const char *name, const char *used, const char *given) {
+    char msg[MSG];
+    snprintf(msg, sizeof msg, "predictor = attractor_literal sets %s = %s: the given %s = %s is not used (predictor = "
+             "attractor uses it)", name, used, name, given);
+    emit(c, fmi2Warning, msg);
+}
+
+/* predictor = attractor_literal fixes expansion, shrink_to, min_library, gate and blend_time
+ * (dobcore.params.literal_overrides): a warning for each given away from its default and from the value used */
+static void warn_literal_overrides(const Inst *c) {
+    static const struct { int vr; const char *used; } texts[] = {{VR_expansion, "nearest"}, {VR_shrink_to, "zero"}};
+    static const int reals[] = {VR_gate, VR_blend_time};
+    char g[2 * ADOB_STRING_MAX + 8], u[2 * ADOB_STRING_MAX + 8];
+    if (strcmp(c->v[VR_predictor].s, "attractor_literal") != 0) return;
+    for (size_t i = 0; i < sizeof texts / sizeof texts[0]; ++i) {
+        const char *given = c->v[texts[i].vr].s;
+        if (strcmp(given, ADOB_VARS[texts[i].vr].start_s) == 0 || strcmp(given, texts[i].used) == 0) continue;
+        py_repr_str(given, g, sizeof g);
+        py_repr_str(texts[i].used, u, sizeof u);
+        warn_override(c, ADOB_VARS[texts[i].vr].name, u, g);
+    }
+    long long n = c->v[VR_N].i, ml = c->v[VR_min_library].i, ml_used = n > 50 ? n : 50;
+    if (ml != ADOB_VARS[VR_min_library].start_i && ml != ml_used) {
+        snprintf(g, sizeof g, "%lld", ml);
+        snprintf(u, sizeof u, "%lld", ml_used);
+        warn_override(c, "min_library", u, g);
+    }
+    for (size_t i = 0; i < sizeof reals / sizeof reals[0]; ++i) {
+        double given = c->v[reals[i]].r;
+        if (given == ADOB_VARS[reals[i]].start_r || given == 0.0) continue;
+        py_repr_double(given, g, sizeof g);
+        py_repr_double(0.0, u, sizeof u);
+        warn_override(c, ADOB_VARS[reals[i]].name, u, g);
+    }
+}
+
 fmi2Status fmi2ExitInitializationMode(fmi2Component comp) {
     Inst *c = enter_slave(comp, "fmi2ExitInitializationMode", S_INIT);
     char msg[MSG], full[MSG + 32];
@@ -266,6 +303,7 @@ fmi2Status fmi2ExitInitializationMode(fmi2Component comp) {
     adob_free(&c->K);
     c->K = K;
     c->has_kernel = 1;
+    warn_literal_overrides(c);
     c->phase = P_RUNNING;
     c->time = c->start;
     for (int i = ADOB_X_INPUTS; i < ADOB_X_SIZE; ++i) c->x[i] = 0.0; /* the outputs' start values */
