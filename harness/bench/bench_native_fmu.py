@@ -15,13 +15,12 @@ timed. Goal (issue 16): the native attractor controller within 1.5x of the trivi
 from __future__ import annotations
 
 import argparse
-import math
 import statistics
 import tempfile
 import time
-import zipfile
-import xml.etree.ElementTree as ET
 from pathlib import Path
+
+from harness.bench.bench_controller_fmu import _meas, _open
 
 TRIVIAL_C = r'''
 #include <stdlib.h>
@@ -106,26 +105,6 @@ def build_trivial(dest: Path) -> Path:
     compile_binary(src, root / "binaries" / "linux64" / "AdobBenchTrivialC.so", files=("trivial.c",), flags=flags,
                    what="the trivial C FMU")
     return zip_and_validate(root, dest / "AdobBenchTrivialC.fmu")
-
-
-def _open(fmu_path: Path, unzip: Path, name: str):
-    from fmpy.fmi2 import FMU2Slave
-
-    with zipfile.ZipFile(fmu_path) as z:
-        z.extractall(unzip)
-        root = ET.fromstring(z.read("modelDescription.xml"))
-    vr = {sv.get("name"): int(sv.get("valueReference")) for sv in root.iter("ScalarVariable")}
-    s = FMU2Slave(guid=root.get("guid"), unzipDirectory=str(unzip),
-                  modelIdentifier=root.find("CoSimulation").get("modelIdentifier"), instanceName=name)
-    s.instantiate()
-    return s, vr
-
-
-def _meas(t: float) -> list[float]:
-    w = 2 * math.pi
-    return [0.3 * math.sin(w * 0.5 * t) + 0.05 * math.sin(w * 1.7 * t), 0.2 * math.sin(w * 0.8 * t + 0.4),
-            0.3 * w * 0.5 * math.cos(w * 0.5 * t) + 0.05 * w * 1.7 * math.cos(w * 1.7 * t),
-            0.2 * w * 0.8 * math.cos(w * 0.8 * t + 0.4)]
 
 
 def _instances(tmp: Path, library: int) -> dict:
