@@ -37,7 +37,7 @@ import time
 import numpy as np
 
 __all__ = ["AUTO", "MIN_SAMPLES", "HELPS_BELOW", "AutoEmbeddingError", "predictor_helps", "is_auto", "warmup_segment",
-           "warmup_scenario", "resolve_auto", "run_auto", "lazy_runner"]
+           "warmup_scenario", "resolve_auto", "run_auto"]
 
 #: The scenario-level predictor setting resolved here.
 AUTO = "auto"
@@ -97,18 +97,6 @@ def warmup_segment(ref_ramp: float, warmup: float, Ts: float) -> tuple[int, int]
 def warmup_scenario(scenario):
     """The scenario whose runs last ``scenario.auto_warmup`` seconds (for a warm-up runner)."""
     return dataclasses.replace(scenario, t_end=scenario.auto_warmup)
-
-
-def lazy_runner(make):
-    """A runner that calls ``make()`` on its first use and then delegates to what it returned
-    (so that a scenario without an ``auto`` mode never builds a warm-up runner)."""
-    made = []
-
-    def run(ctrl, plant):
-        if not made:
-            made.append(make())
-        return made[0](ctrl, plant)
-    return run
 
 
 def resolve_auto(runner, scenario, ctrl: dict, plant: dict,
@@ -194,7 +182,7 @@ def run_auto(runner, warmup_runner, scenario, ctrl: dict, plant: dict,
     the controller values are the run's with ``predictor = "attractor"`` (so that metrics can
     read Ts, ref_freq1 and tau_max1), and the choice record is ``{"warmup_s", "error"}``.
     """
-    from .reference_loop import COLUMNS, LoopResult
+    from .engine.record import COLUMNS, LoopResult
 
     try:
         resolved, info = resolve_auto(warmup_runner, scenario, ctrl, plant, helps_below)

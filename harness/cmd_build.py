@@ -6,24 +6,18 @@
 the native loader (its Python code under names unique to the build, see
 :func:`harness.build_controller.private_layout`), completes its modelDescription from the variable
 table, builds ``AttractorDOB-native.fmu`` (the same controller in C, no Python: :mod:`harness.build_native`),
-writes the SSP when its writer is present, and runs fmpy's validator on each FMU (a problem is an error).
+writes the SSP, and runs fmpy's validator on each FMU (a problem is an error).
 ``build --native`` builds the native controller alone.
 """
 from __future__ import annotations
 
 import argparse
-import importlib.util
 from pathlib import Path
 
-__all__ = ["register", "build_all", "build_native", "REPO", "DIST", "CORE_RUNTIME", "stage_core"]
+__all__ = ["register", "build_all", "build_native", "CORE_RUNTIME", "stage_core"]
 
 from . import resources
 
-#: the source checkout, or None for an installed package (paths: :mod:`harness.resources`)
-REPO = resources.CHECKOUT
-DIST = resources.DIST
-CONTROLLER_SCRIPT = resources.CONTROLLER_SCRIPT
-CORE_PACKAGE = resources.CORE_DIR
 #: What the controller FMU ships of the core, and nothing else (``resources/adob_<tag>/dobcore/``):
 #: the run-time path (standard library + the compiled kernel, ``backend = compiled``) and the readable
 #: numpy reference that ``backend = python`` imports (controller, predictors, embedding; see
@@ -45,10 +39,10 @@ def stage_core(dest: Path) -> Path:
     ships); a declared file that is missing is an error (run the kernel's compilation first)."""
     import shutil
 
-    out = Path(dest) / CORE_PACKAGE.name
+    out = Path(dest) / resources.CORE_DIR.name
     out.mkdir(parents=True, exist_ok=True)
     for name in CORE_RUNTIME:
-        src = CORE_PACKAGE / name
+        src = resources.CORE_DIR / name
         if not src.is_file():
             raise FileNotFoundError(f"{src}: declared in CORE_RUNTIME but missing")
         shutil.copy2(src, out / name)
@@ -65,7 +59,7 @@ def build_controller(dist: Path) -> Path:
     with tempfile.TemporaryDirectory(prefix="adob_core_") as tmp:
         core = stage_core(Path(tmp))  # exactly the run-time files (CORE_RUNTIME)
         # the modules are named as in the repo; the cfg gets their private names in the FMU (adob_<tag>.dobcore...)
-        return build_controller_fmu(CONTROLLER_SCRIPT, [core], dist,
+        return build_controller_fmu(resources.CONTROLLER_SCRIPT, [core], dist,
                                     model_description_patch=patch_model_description,
                                     exchange_module="dobcore.exchange", state_module="dobcore.state_format",
                                     require=())  # the run-time path is standard library only (dobcore.runtime)
@@ -81,8 +75,8 @@ def build_native(dist: Path) -> Path:
     return build_native_fmu(dist)
 
 
-def build_all(dist: Path = DIST, *, quiet: bool = False, native_only: bool = False) -> list[Path]:
-    """Build the FMUs (and the SSP when available) into ``dist``; return the paths written. With
+def build_all(dist: Path = resources.DIST, *, quiet: bool = False, native_only: bool = False) -> list[Path]:
+    """Build the FMUs and the SSP into ``dist``; return the paths written. With
     ``native_only``, the native controller FMU alone."""
     from fmpy.validation import validate_fmu
 
@@ -104,7 +98,7 @@ def build_all(dist: Path = DIST, *, quiet: bool = False, native_only: bool = Fal
         if not quiet:
             print(f"built {label}: {path} (validated)")
         written.append(path)
-    if not native_only and importlib.util.find_spec("harness.ssp") is not None:
+    if not native_only:
         from harness.ssp import write_ssp
         path = write_ssp(dist)
         if not quiet:
@@ -121,7 +115,7 @@ def _run(args) -> int:
 def register(sub) -> None:
     p = sub.add_parser("build", help="build the FMUs and the SSP into dist/ and validate them",
                        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--dist", default=str(DIST), help=f"output folder ({resources.DIST_HELP}: %(default)s)")
+    p.add_argument("--dist", default=str(resources.DIST), help=f"output folder ({resources.DIST_HELP}: %(default)s)")
     p.add_argument("--native", action="store_true",
                    help="build only the native (Python-free) controller, AttractorDOB-native.fmu")
     p.set_defaults(func=_run)

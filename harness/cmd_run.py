@@ -29,6 +29,7 @@ from pathlib import Path
 from tqdm import tqdm
 
 from .scenarios import ScenarioError, load_scenario
+from .ssp import SSP_COMM_DIVISOR
 
 __all__ = ["register", "run_scenario", "ENGINES", "DEFAULT_ENGINE", "check_out_dir",
            "check_fmus", "shadowed_sets"]
@@ -41,29 +42,6 @@ FMU_NAMES = ("AttractorDOB.fmu", "DoublePendulum.fmu")
 
 class UsageError(ValueError):
     """A bad option, --out or FMU: one line, exit 2, before any work."""
-
-
-def _runner(engine: str, scenario, dist=None):
-    """``run(controller_values, plant_values) -> LoopResult`` of runs of ``scenario`` on
-    ``engine``: the older form of ``make_engine(engine, dist).run(spec)``, kept for callers
-    written for it (``plant_values`` without x0 / solver_step get the scenario's)."""
-    from .engines import make_engine
-    from .runspec import spec_of
-    eng = make_engine(engine, dist)
-
-    def run(ctrl, plant):
-        return eng.run(spec_of(scenario, ctrl, plant))
-    return run
-
-
-def _reference_runner(scenario):
-    """The reference engine as ``run(ctrl, plant)`` (see :func:`_runner`)."""
-    return _runner("reference", scenario)
-
-
-def _harness_runner(scenario, dist: Path):
-    """The harness engine on the FMUs of ``dist`` as ``run(ctrl, plant)`` (see :func:`_runner`)."""
-    return _runner("harness", scenario, dist)
 
 
 def _run_metrics(res, spec) -> dict:
@@ -112,10 +90,6 @@ def run_scenario(scenario, out: Path, *, engine: str = "harness", dist: Path | N
         metrics[key].update(extra)
     return write_outputs(out, scenario, records, metrics, errors, engine=engine, timings=timings,
                          controls=controls, specs=ran, notes=notes)
-
-
-#: communication steps per sample the SSP engines run when the scenario does not say (the SSP's own step, Ts/10)
-SSP_COMM_DIVISOR = 10
 
 
 def _engine_defaults(engine: str, args, sets: list[str], notes: list[str]) -> list[str]:
@@ -353,7 +327,7 @@ def _run(args) -> int:
 
 
 def register(sub) -> None:
-    from .cmd_build import DIST
+    from .resources import DIST
     p = sub.add_parser("run", help="co-simulate a scenario and write metrics, figures, report",
                        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("scenario", help="paper | friction | ts-sweep | path/to/scenario.toml")

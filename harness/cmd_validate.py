@@ -155,7 +155,7 @@ def _run(args) -> int:
 
 
 def register(sub) -> None:
-    from .cmd_build import DIST
+    from .resources import DIST
     p = sub.add_parser("validate", help="validate every FMU in dist/ and smoke-run it",
                        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--dist", default=str(DIST), help="folder with the FMUs (default: %(default)s)")

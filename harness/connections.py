@@ -26,7 +26,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 __all__ = ["Component", "Connection", "PLANT", "CONTROLLER", "COMPONENTS", "CONNECTIONS",
-           "RECORDED", "inputs_of", "connections_into", "check_against_tables"]
+           "RECORDED", "inputs_of", "check_against_tables"]
 
 
 @dataclass(frozen=True)
@@ -84,11 +84,6 @@ RECORDED: dict[str, tuple[tuple[str, str], ...]] = {
 def inputs_of(component: str) -> tuple[str, ...]:
     """Names of the inputs of ``component`` that a connection drives, in connection order."""
     return tuple(c.end_connector for c in CONNECTIONS if c.end_element == component)
-
-
-def connections_into(component: str) -> tuple[Connection, ...]:
-    """The connections that end at ``component``."""
-    return tuple(c for c in CONNECTIONS if c.end_element == component)
 
 
 def check_against_tables() -> list[str]:

@@ -13,8 +13,7 @@ disturbance); :meth:`Engine.check_master` refuses an option an engine cannot hon
 engines cannot apply (they run the SSP's connections as they are: nothing sits between the
 FMUs, and nothing drives the plant's ``d_ext`` inputs), and :meth:`Engine.master_record` is
 what the run's metrics.json and report.md record as its master. The SSP tools' own functions
-(``run_ssp_fmpy``, ``run_ssp_libcosim``, ``ssp_step``, ``ssp_parameters``) are importable from
-here as before.
+are in :mod:`harness.ssp_runners`.
 """
 from __future__ import annotations
 
@@ -26,13 +25,10 @@ from pathlib import Path
 
 import numpy as np
 
-from harness.reference_loop import COLUMNS, LoopResult
-from harness.ssp_runners import (  # noqa: F401 - the SSP tools, importable from here as before
-    SSP_RUNNERS, EngineError, _record_from_grid, run_ssp_fmpy, run_ssp_libcosim, ssp_parameters,
-    ssp_step)
+from harness.engine.record import COLUMNS, LoopResult
+from harness.ssp_runners import SSP_RUNNERS, EngineError
 
-__all__ = ["run_ssp_fmpy", "run_ssp_libcosim", "scenario_runner", "EngineError", "ssp_parameters",
-           "ssp_step", "Engine", "ENGINES", "make_engine"]
+__all__ = ["EngineError", "Engine", "ENGINES", "make_engine"]
 
 
 @dataclass(frozen=True)
@@ -212,22 +208,6 @@ def make_engine(name: str, dist=None) -> Engine:
     if name not in ENGINES:
         raise EngineError(f"engine {name!r}: allowed {', '.join(ENGINES)}")
     if dist is None:
-        from harness.cmd_build import DIST
+        from harness.resources import DIST
         dist = DIST
     return dataclasses.replace(ENGINES[name], dist=Path(dist))
-
-
-def scenario_runner(engine: str, scenario, dist):
-    """A ``run(controller_values, plant_values) -> LoopResult`` that runs runs of ``scenario``
-    through ``engine`` ("fmpy-ssp" or "libcosim") on the FMUs of ``dist``: the older form of
-    ``make_engine(engine, dist).run(spec)``. Refuses (:class:`EngineError`) a master, a
-    comm_divisor or exogenous inputs the engine cannot honour before any run."""
-    from harness.runspec import spec_of
-    if engine not in ("fmpy-ssp", "libcosim"):
-        raise ValueError(f"engine {engine!r}: allowed fmpy-ssp, libcosim")
-    eng = make_engine(engine, dist)
-    eng.check(scenario)
-
-    def run(ctrl, plant):
-        return eng.run(spec_of(scenario, ctrl, plant))
-    return run

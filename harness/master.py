@@ -19,7 +19,7 @@ Orderings (``master=``):
     the plant sees the controller's output one communication step later.
 
 The record has one row per controller sample k (t_k = k * Ts) with the columns of
-:data:`harness.reference_loop.COLUMNS`: the plant's state at t_k, the controller's outputs of
+:data:`harness.engine.record.COLUMNS`: the plant's state at t_k, the controller's outputs of
 sample k, and the true interval disturbance d_true_i(k) = tau_i - Jn_i(theta2(t_k)) *
 (omega_i(t_k+1) - omega_i(t_k)) / Ts, with tau_i the torque the plant actually received,
 averaged over the interval (Jacobi delays it).
@@ -27,7 +27,7 @@ averaged over the interval (Jacobi delays it).
 Errors: a call that returns fmi2Error or fmi2Fatal, or a doStep that returns fmi2Discard
 (the FMU cannot complete the step; the standard lets the master stop there), stops the run;
 ``LoopResult.error`` gives the component, the call, the time and the FMU's logged message;
-the rows recorded so far are kept (the caller writes them, e.g. with :func:`write_csv`).
+the rows recorded so far are kept (the caller writes them, e.g. with :func:`harness.report.write_csv`).
 fmi2Warning is kept in ``CosimSession.warnings`` and the run continues. A call that returns
 fmi2OK but logs a message with status fmi2Error also stops the run: the controller's native
 loader is meant to turn the slave's logged errors into fmi2Error, and until it does (its
@@ -69,7 +69,7 @@ import numpy as np
 
 from harness.connections import CONNECTIONS, CONTROLLER, PLANT, RECORDED
 from harness.disturbances import communication_times
-from harness.reference_loop import COLUMNS, DISTURBANCE_COLUMNS, LoopResult
+from harness.engine.record import COLUMNS, DISTURBANCE_COLUMNS, LoopResult
 from harness.runspec import fold_plant
 
 try:
@@ -77,8 +77,7 @@ try:
 except ImportError:  # not built: the Python loop runs the same calls
     _cosim = None
 
-__all__ = ["CosimSession", "CosimError", "MASTERS", "LOOPS", "shared_session", "write_csv",
-           "to_structured"]
+__all__ = ["CosimSession", "CosimError", "MASTERS", "LOOPS", "shared_session"]
 
 MASTERS = ("gauss-seidel", "jacobi")
 #: implementations of the inner loop: the C one (``harness/_cosim.c``) and the Python one; they
@@ -657,29 +656,3 @@ def shared_session(dist_dir) -> CosimSession:
         # while the interpreter shuts down is not safe
         atexit.register(shutil.rmtree, s._tmp, True)
     return s
-
-
-def to_structured(result: LoopResult) -> np.ndarray:
-    """The record as a structured array (time first), as fmpy's ``simulate_fmu`` returns."""
-    names = list(result.data)
-    if names[0] != "time":
-        names.remove("time")
-        names.insert(0, "time")
-    n = len(result.data["time"])
-    arr = np.zeros(n, dtype=[(nm, np.float64) for nm in names])
-    for nm in names:
-        arr[nm] = result.data[nm]
-    return arr
-
-
-def write_csv(result: LoopResult, path) -> Path:
-    """Write the record as CSV the way ``fmpy.util.write_csv`` does (quoted header, time
-    first, one row per sample, full precision). A failed run's partial record is written
-    as well; its error belongs in the caller's report."""
-    path = Path(path)
-    arr = to_structured(result)
-    header = ",".join(f'"{n}"' for n in arr.dtype.names)
-    table = np.column_stack([arr[n] for n in arr.dtype.names]) if len(arr) else \
-        np.zeros((0, len(arr.dtype.names)))
-    np.savetxt(path, table, delimiter=",", header=header, comments="", fmt="%.17g")
-    return path

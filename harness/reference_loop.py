@@ -1,7 +1,7 @@
 """The whole paper loop in plain Python: the ground truth of the FMU co-simulation.
 
 The plant (``plant_model.reference``) is integrated with fixed-step RK4 at ``solver_step``; the
-controller (``dobcore.controller.make_controller``: the C kernel or the Python controller, as
+controller (``dobcore.runtime.make_controller``: the C kernel or the Python controller, as
 ``ctrl.backend`` says) samples at k*Ts and its torques are held over
 [k*Ts, (k+1)*Ts) (zero-order hold). This is the Gauss-Seidel semantics the harness's default
 master reproduces with the FMUs: u(k) is computed from theta(t_k) and acts on the interval
@@ -13,32 +13,20 @@ step); ``tests/test_reference_loop.py`` checks it against ``plant_model.referenc
 Exogenous inputs (:mod:`harness.disturbances`), as the harness master applies them: an external
 disturbance torque ``d_ext`` (the plant feels tau + d_ext; its value at t_k held over the sample)
 and measurement noise added to theta and omega before the controller reads them (the draw of
-sample k). The record then has the extra columns :data:`DISTURBANCE_COLUMNS` /
-:data:`NOISE_COLUMNS` after :data:`COLUMNS`.
+sample k). The record then has the extra columns :data:`~harness.engine.record.DISTURBANCE_COLUMNS` /
+:data:`~harness.engine.record.NOISE_COLUMNS` after :data:`~harness.engine.record.COLUMNS`.
 """
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
-
 import numpy as np
 
-from dobcore.controller import make_controller
+from dobcore.runtime import make_controller
 from dobcore.params import ControllerParams
+from harness.engine.record import COLUMNS, DISTURBANCE_COLUMNS, NOISE_COLUMNS, LoopResult
 from plant_model.reference import PlantParams
 
-__all__ = ["LoopResult", "run_reference_loop", "substeps", "PlantIntegrator",
-           "DISTURBANCE_COLUMNS", "NOISE_COLUMNS"]
-
-#: Columns of a loop result, in order (the same names as the FMU variables where they exist).
-COLUMNS = ("time", "theta1", "theta2", "omega1", "omega2", "tau1", "tau2", "d_est1", "d_est2",
-           "d_fb1", "d_fb2", "ref1", "ref2", "predictor_ready", "d_true1", "d_true2")
-#: Columns a run with an external disturbance adds: d_ext_i over the sample's interval [N m]
-#: (its mean over the communication steps; the value at t_k at one step per sample).
-DISTURBANCE_COLUMNS = ("d_ext1", "d_ext2")
-#: Columns a run with measurement noise adds: what the controller read at t_k (state + noise).
-NOISE_COLUMNS = ("theta1_meas", "theta2_meas", "omega1_meas", "omega2_meas")
-
+__all__ = ["run_reference_loop", "substeps", "PlantIntegrator"]
 
 def substeps(step: float, h: float) -> tuple[int, float]:
     """Split a step of ``step`` seconds into ``n`` RK4 steps of ``h`` and a remainder.
@@ -110,27 +98,6 @@ class PlantIntegrator:
         if rest > 0.0:
             x = self.step(x, t1, t2, rest)
         return x
-
-
-@dataclass
-class LoopResult:
-    """Per-sample record of a closed-loop run: ``data[name]`` is an array per column of
-    :data:`COLUMNS` (SI units), then :data:`DISTURBANCE_COLUMNS` / :data:`NOISE_COLUMNS` when
-    the run had a disturbance / noise. ``d_true{i}`` is the true disturbance of axis i averaged
-    over the interval [t_k, t_k+1): u_i(k) - Jn_i(k) (omega_i(k+1) - omega_i(k)) / Ts, i.e. the
-    interval mean of tau_i - Jn_i alpha_i with Jn_i frozen at its sample value (with u_i the
-    controller's torque, so an external disturbance d_ext_i appears in it as -d_ext_i)."""
-
-    data: dict
-    error: str | None = None
-    #: the :class:`harness.runspec.RunSpec` that ran (an ``auto`` one with its chosen
-    #: embedding), set by ``Engine.run``
-    spec: object = None
-    #: what an ``auto`` predictor chose (:func:`harness.auto_embedding.resolve_auto`), else None
-    auto_embedding: dict | None = None
-
-    def __getitem__(self, name):
-        return self.data[name]
 
 
 def run_reference_loop(ctrl: ControllerParams, plant: PlantParams | None = None, *,

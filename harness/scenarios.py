@@ -55,7 +55,7 @@ from plant_model.reference import PlantParams
 from . import resources
 from .auto_embedding import AUTO, MIN_SAMPLES, warmup_segment
 from .disturbances import DisturbanceError, check_disturbance_table, check_noise_table, disturbance_of
-from .reference_loop import COLUMNS
+from .engine.record import COLUMNS
 from .runspec import X0_NAMES, RunSpec, spec_of
 
 __all__ = ["Scenario", "ScenarioError", "load_scenario", "builtin_scenarios", "apply_set",

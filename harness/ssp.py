@@ -205,7 +205,7 @@ def write_ssp(dist: Path, step: float | None = None) -> Path:
 def write_ssp_for(path: Path, dist: Path, controller_values: dict, plant_values: dict, *,
                   t_end: float, step: float, set_name: str = "paper") -> Path:
     """Write an SSP at ``path`` for these parameter values, with the FMUs of ``dist``
-    (what :func:`harness.engines.scenario_runner` does for every run of a scenario)."""
+    (what the SSP engines of :mod:`harness.engines` do for every run)."""
     path, dist = Path(path), Path(dist)
     for comp in COMPONENTS:
         if not (dist / comp.fmu).is_file():

@@ -41,7 +41,7 @@ from pathlib import Path
 import numpy as np
 
 from harness.connections import CONNECTIONS, CONTROLLER, PLANT, RECORDED
-from harness.reference_loop import COLUMNS
+from harness.engine.record import COLUMNS
 
 __all__ = ["run_ssp_fmpy", "run_ssp_libcosim", "EngineError", "ssp_parameters", "ssp_step",
            "SSP_RUNNERS"]

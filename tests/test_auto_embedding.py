@@ -13,8 +13,9 @@ import pytest
 from dobcore.fmu_variables import params_from_values
 from harness.embedding_selection import recommend
 from harness import auto_embedding
-from harness.cmd_run import _reference_runner, run_scenario
+from harness.cmd_run import run_scenario
 from harness.scenarios import ScenarioError, from_dict, load_scenario
+from support.engine_runs import engine_runs
 
 SHORT = ["scenario.t_end=30", "scenario.metrics_from=15", "scenario.auto_warmup=15"]
 
@@ -41,7 +42,7 @@ def test_auto_resolves_to_what_recommend_chooses_on_the_warmup(paper_doc):
     scenario, _, doc = paper_doc
     _, ctrl, plant = _auto_run(scenario)
     # independently: the warm-up run with the DOB estimate, d_est1 after the 3 s ramp
-    warm = _reference_runner(auto_embedding.warmup_scenario(scenario))(
+    warm = engine_runs("reference", auto_embedding.warmup_scenario(scenario))(
         dict(ctrl, predictor="estimate"), plant)
     t = warm["time"]
     assert t[-1] == pytest.approx(15.0 - 0.01)
@@ -51,7 +52,7 @@ def test_auto_resolves_to_what_recommend_chooses_on_the_warmup(paper_doc):
     rec = recommend(series, 0.01, base=p.attractor)
 
     resolved, info = auto_embedding.resolve_auto(
-        _reference_runner(auto_embedding.warmup_scenario(scenario)), scenario, ctrl, plant)
+        engine_runs("reference", auto_embedding.warmup_scenario(scenario)), scenario, ctrl, plant)
     assert resolved["predictor"] == "attractor"
     assert (resolved["q"], resolved["tau"], resolved["N"], resolved["ridge"]) == \
         (rec.q, rec.tau, rec.N, rec.ridge)
@@ -133,7 +134,7 @@ def test_a_failed_warmup_is_a_failed_run_with_its_reason():
     _, ctrl, plant = _auto_run(scenario)
 
     def broken(c, p):
-        res = _reference_runner(auto_embedding.warmup_scenario(scenario))(c, p)
+        res = engine_runs("reference", auto_embedding.warmup_scenario(scenario))(c, p)
         return type(res)({k: v[:400] for k, v in res.data.items()}, "engine gave up")
 
     res, run_ctrl, info = auto_embedding.run_auto(None, broken, scenario, ctrl, plant)

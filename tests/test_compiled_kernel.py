@@ -28,7 +28,8 @@ import numpy as np
 import pytest
 
 from dobcore.compiled import EXCHANGE_SIZE, CompiledController, kernel_available
-from dobcore.controller import Controller, make_controller
+from dobcore.controller import Controller
+from dobcore.runtime import make_controller
 from dobcore.errors import InputError, ParameterError
 from dobcore.params import AttractorParams, ControllerParams
 

@@ -2,7 +2,7 @@
 
 The FMU is built once per session with :func:`harness.cmd_build.build_controller` (the patched
 modelDescription, the native loader with the error_status check). Every run is compared with the
-core (:func:`dobcore.controller.make_controller`, on the same backend as the FMU) or the reference loop;
+core (:func:`dobcore.runtime.make_controller`, on the same backend as the FMU) or the reference loop;
 the closed-loop and sampling comparisons run once per backend (compiled C kernel, Python).
 """
 from __future__ import annotations
@@ -23,7 +23,7 @@ from fmpy.fmi1 import FMICallException  # noqa: E402
 from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,  # noqa: E402
                        fmi2CallbackFunctions, fmi2CallbackLoggerTYPE, fmi2Error)
 
-from dobcore.controller import make_controller  # noqa: E402
+from dobcore.runtime import make_controller  # noqa: E402
 from dobcore.fmu_variables import OUTPUTS, PARAMETERS, VARIABLES, value_reference  # noqa: E402
 from dobcore.params import ControllerParams  # noqa: E402
 

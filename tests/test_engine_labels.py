@@ -13,6 +13,7 @@ import pytest
 
 from harness.engines import EngineError
 from harness.ssp import SSP_NAME, paper_parameters
+from support.engine_runs import engine_runs
 
 pytestmark = [pytest.mark.fmu, pytest.mark.interop]
 
@@ -26,6 +27,7 @@ def _scenario(*sets):
 
 def _attractor(sc):
     return next((c, p) for _, m, c, p in sc.runs() if m == "attractor")
+
 
 
 # -- master: what each engine is, what it refuses, what the run records ------------------------------
@@ -54,12 +56,11 @@ def test_each_engine_states_its_master_and_refuses_what_it_cannot_honour():
 
 
 def test_the_ssp_engines_refuse_a_gauss_seidel_scenario(dist):
-    from harness.engines import scenario_runner
     sc = _scenario()
     assert sc.master == "gauss-seidel"  # the paper scenario's default
     for name in ("fmpy-ssp", "libcosim"):
         with pytest.raises(EngineError, match=f"engine '{name}' cannot run master = 'gauss-seidel'"):
-            scenario_runner(name, sc, dist)
+            engine_runs(name, sc, dist)
 
 
 def test_metrics_json_and_report_name_the_master_that_ran(dist, tmp_path):
@@ -84,12 +85,12 @@ def test_metrics_json_and_report_name_the_master_that_ran(dist, tmp_path):
 
 def test_libcosim_records_predictor_ready_as_a_boolean_and_does_not_diverge(dist):
     pytest.importorskip("libcosimpy")
-    from harness.engines import run_ssp_libcosim, scenario_runner
+    from harness.ssp_runners import run_ssp_libcosim
     from harness.master import CosimSession
     from harness.metrics import compute_metrics
     sc = _scenario("scenario.master=jacobi", "scenario.comm_divisor=2")
     c, p = _attractor(sc)
-    r = scenario_runner("libcosim", sc, dist)(c, p)
+    r = engine_runs("libcosim", sc, dist)(c, p)
     assert r.error is None
     ready = r["predictor_ready"]
     assert np.all(np.isin(ready, (0.0, 1.0))) and ready[0] == 0.0 and ready[-1] == 1.0
@@ -105,15 +106,14 @@ def test_libcosim_records_predictor_ready_as_a_boolean_and_does_not_diverge(dist
 
 def test_a_genuinely_diverged_libcosim_run_is_still_detected(dist):
     pytest.importorskip("libcosimpy")
-    from harness.engines import scenario_runner
     from harness.metrics import compute_metrics
     sc = _scenario("scenario.master=jacobi")
     c, p = _attractor(sc)
-    bad = scenario_runner("libcosim", sc, dist)(c, dict(p, omega_max=0.5))  # the plant blows up
+    bad = engine_runs("libcosim", sc, dist)(c, dict(p, omega_max=0.5))  # the plant blows up
     assert bad.error and "omega_max" in bad.error
     kw = dict(metrics_from=sc.metrics_from, t_end=sc.t_end, ref_freq=0.7, tau_max=30.0)
     assert compute_metrics(bad.data, error=bad.error, **kw)["diverged"] is True
-    good = scenario_runner("libcosim", sc, dist)(c, p)
+    good = engine_runs("libcosim", sc, dist)(c, p)
     data = {k: np.array(v, dtype=float) for k, v in good.data.items()}
     assert compute_metrics(data, **kw)["diverged"] is False
     data["theta1"][len(data["theta1"]) // 2:] = np.nan  # a non-finite state, no error
@@ -128,7 +128,6 @@ def test_a_genuinely_diverged_libcosim_run_is_still_detected(dist):
 def test_an_engine_run_leaves_no_temporary_folder(engine, dist, tmp_path, monkeypatch):
     if engine == "libcosim":
         pytest.importorskip("libcosimpy")
-    from harness.engines import scenario_runner
     tmp = tmp_path / "tmp"
     tmp.mkdir()
     monkeypatch.setenv("TMPDIR", str(tmp))
@@ -137,7 +136,7 @@ def test_an_engine_run_leaves_no_temporary_folder(engine, dist, tmp_path, monkey
     sc = _scenario("scenario.master=jacobi", "scenario.t_end=1.0", "scenario.metrics_from=0.5")
     c, p = _attractor(sc)
     before = sorted(os.listdir(tmp))
-    run = scenario_runner(engine, sc, dist)
+    run = engine_runs(engine, sc, dist)
     assert run(c, p).error is None
     bad = run(c, dict(p, omega_max=0.5))  # a failed run cleans up too
     assert bad.error
@@ -147,7 +146,7 @@ def test_an_engine_run_leaves_no_temporary_folder(engine, dist, tmp_path, monkey
 # -- the SSP's communication step --------------------------------------------------------------------
 
 def test_the_ssp_carries_a_communication_step_of_Ts_over_10_and_says_why(dist):
-    from harness.engines import ssp_step
+    from harness.ssp_runners import ssp_step
     c, _, _ = paper_parameters()
     Ts = c["Ts"]
     with zipfile.ZipFile(dist / SSP_NAME) as z:
@@ -163,7 +162,7 @@ def test_the_ssp_carries_a_communication_step_of_Ts_over_10_and_says_why(dist):
 def test_fmpy_ssp_at_the_ssps_step_does_not_saturate_the_torque(dist, tmp_path):
     """The paper loop through fmpy's SSP runner at the SSP's own step; at Ts it saturates."""
     from dobcore.fmu_variables import BY_NAME
-    from harness.engines import run_ssp_fmpy
+    from harness.ssp_runners import run_ssp_fmpy
     from harness.ssp import write_ssp_for
     c, p, _ = paper_parameters()
     tau_max = float(c.get("tau_max1", BY_NAME["tau_max1"].start))

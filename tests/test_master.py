@@ -9,8 +9,9 @@ import pytest
 
 from dobcore.fmu_variables import params_from_values
 from harness.connections import CONNECTIONS, check_against_tables, inputs_of
-from harness.master import write_csv
-from harness.reference_loop import COLUMNS, run_reference_loop
+from harness.report import write_csv
+from harness.engine.record import COLUMNS
+from harness.reference_loop import run_reference_loop
 from harness.scenarios import plant_params
 
 pytestmark = [pytest.mark.fmu, pytest.mark.cosim]
@@ -98,7 +99,7 @@ def test_a_failing_plant_call_keeps_the_partial_record(session, paper, gs_attrac
     assert 10 < k < 500
     assert np.array_equal(r["theta1"], gs_attractor["theta1"][:k])
     assert np.isnan(r["d_true1"][-1]) and np.isfinite(r["d_true1"][:-1]).all()
-    path = write_csv(r, tmp_path / "partial.csv")
+    path = write_csv(r.data, tmp_path / "partial.csv")
     from fmpy.util import read_csv
     back = read_csv(str(path))
     assert back.dtype.names[0] == "time" and len(back) == k

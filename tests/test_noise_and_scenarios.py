@@ -6,7 +6,7 @@ the metrics of the learning window.
   inputs = its state + the draws, bit for bit; the run itself as close as the FMUs' is without
   noise); the same seed gives the same controller inputs, another seed others; zero sigmas (and
   a zero d_ext) change nothing, bit for bit;
-- the SSP engines refuse noise and a disturbance (engine, scenario_runner, the command line);
+- the SSP engines refuse noise and a disturbance (the engine's check, the command line);
 - the scenario tables are checked; a disturbance file must cover the run;
 - chaos: its largest Lyapunov exponent estimate (two runs, theta2(0) 1e-9 apart) is positive,
   the paper scenario's is not;
@@ -23,7 +23,8 @@ import pytest
 
 from dobcore.fmu_variables import params_from_values
 from harness import disturbances as D
-from harness.reference_loop import COLUMNS, DISTURBANCE_COLUMNS, NOISE_COLUMNS, run_reference_loop
+from harness.engine.record import COLUMNS, DISTURBANCE_COLUMNS, NOISE_COLUMNS
+from harness.reference_loop import run_reference_loop
 from harness.scenarios import ScenarioError, load_scenario, plant_params
 
 NOISE = D.MeasurementNoise(theta_sigma=2e-4, omega_sigma=0.01, seed=5)
@@ -148,12 +149,12 @@ def test_a_disturbance_that_does_not_cover_the_run_or_an_old_plant_is_refused_be
 @pytest.mark.parametrize("name, what", [("noise", "measurement noise"),
                                         ("external", "an external disturbance")])
 def test_the_ssp_engines_refuse_noise_and_a_disturbance(engine, name, what, tmp_path):
-    from harness.engines import ENGINES, EngineError, scenario_runner
+    from harness.engines import ENGINES, EngineError, make_engine
     sc = load_scenario(name, ["scenario.master=jacobi"])
     with pytest.raises(EngineError, match=f"engine '{engine}' cannot apply {what}.*--engine harness"):
         ENGINES[engine].check_inputs(sc)
     with pytest.raises(EngineError, match=f"engine '{engine}' cannot apply"):
-        scenario_runner(engine, sc, tmp_path)          # before any work: no FMU needed
+        make_engine(engine, tmp_path).check(sc)        # before any work: no FMU needed
     for ok in ("harness", "reference"):
         ENGINES[ok].check_inputs(sc)
     ENGINES[engine].check_inputs(load_scenario("paper"))

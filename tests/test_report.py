@@ -15,7 +15,7 @@ import pytest
 
 from harness import plots, report
 from harness.metrics import METRIC_KEYS, compute_metrics, metric_definitions
-from harness.reference_loop import COLUMNS
+from harness.engine.record import COLUMNS
 from harness.scenarios import load_scenario
 
 PNG = b"\x89PNG\r\n\x1a\n"

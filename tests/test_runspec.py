@@ -11,7 +11,8 @@ import pytest
 
 from dobcore.fmu_variables import params_from_values
 from harness.engines import ENGINES, EngineError, make_engine
-from harness.reference_loop import COLUMNS, run_reference_loop
+from harness.engine.record import COLUMNS
+from harness.reference_loop import run_reference_loop
 from harness.runspec import RunSpec, fold_plant, spec_of
 from harness.scenarios import load_scenario, plant_params
 

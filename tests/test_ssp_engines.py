@@ -11,6 +11,7 @@ import pytest
 from harness.connections import COMPONENTS, CONNECTIONS, RECORDED
 from harness.master import CosimSession
 from harness.ssp import SSP_NAME, paper_parameters
+from support.engine_runs import engine_runs
 
 pytestmark = [pytest.mark.fmu, pytest.mark.interop]
 
@@ -85,7 +86,7 @@ def _agree(name, got, want, columns):
 
 
 def test_fmpy_ssp_runner_agrees_with_the_harness_jacobi(dist, harness_jacobi):
-    from harness.engines import run_ssp_fmpy
+    from harness.ssp_runners import run_ssp_fmpy
     _, _, exp = paper_parameters()
     r = run_ssp_fmpy(dist / SSP_NAME, T_END, exp["step"])
     _agree("fmpy", r, harness_jacobi, list(r))
@@ -94,7 +95,7 @@ def test_fmpy_ssp_runner_agrees_with_the_harness_jacobi(dist, harness_jacobi):
 
 def test_libcosim_agrees_with_the_harness_jacobi(dist, harness_jacobi):
     pytest.importorskip("libcosimpy")
-    from harness.engines import run_ssp_libcosim
+    from harness.ssp_runners import run_ssp_libcosim
     _, _, exp = paper_parameters()
     r = run_ssp_libcosim(dist / SSP_NAME, T_END, exp["step"])
     _agree("libcosim", r, harness_jacobi, list(r))
@@ -122,7 +123,7 @@ def test_libcosim_takes_the_step_from_the_ssd(dist):
 
 def test_engines_agree_at_a_communication_step_of_half_Ts(dist):
     pytest.importorskip("libcosimpy")
-    from harness.engines import run_ssp_fmpy, run_ssp_libcosim
+    from harness.ssp_runners import run_ssp_fmpy, run_ssp_libcosim
     c, p, _ = paper_parameters()
     T = 5.0
     with CosimSession(dist) as s:
@@ -138,10 +139,11 @@ def test_engines_agree_at_a_communication_step_of_half_Ts(dist):
     assert np.max(np.abs(h["theta1"] - one["theta1"])) > 1e-6  # the step did change the loop
 
 
-def test_scenario_runner_runs_each_mode_through_an_engine(dist, tmp_path):
+
+def test_an_ssp_engine_runs_each_mode_with_its_values(dist, tmp_path):
     """`run --engine fmpy-ssp|libcosim`: one SSP per run with that run's values."""
     pytest.importorskip("libcosimpy")
-    from harness.engines import EngineError, run_ssp_fmpy, scenario_runner
+    from harness.ssp_runners import EngineError, run_ssp_fmpy
     from harness.scenarios import load_scenario
     from harness.ssp import write_ssp_for
     sc = load_scenario("paper", ["scenario.t_end=3.0", "scenario.metrics_from=1.0",
@@ -151,12 +153,12 @@ def test_scenario_runner_runs_each_mode_through_an_engine(dist, tmp_path):
     with CosimSession(dist) as s:
         h = s.run(c, p, t_end=sc.t_end, master="jacobi", x0=sc.x0)
     for engine in ("fmpy-ssp", "libcosim"):
-        r = scenario_runner(engine, sc, dist)(c, p)
+        r = engine_runs(engine, sc, dist)(c, p)
         assert r.error is None, engine
         assert np.max(np.abs(r["theta1"] - h["theta1"])) < TOL, engine
     # without the shim, fmpy's runner refuses rather than silently running another mode
     path = write_ssp_for(tmp_path / "linear.ssp", dist, c, p, t_end=1.0, step=0.01)
     with pytest.raises(EngineError, match="String"):
         run_ssp_fmpy(path, 1.0, 0.01)
-    bad = scenario_runner("libcosim", sc, dist)(runs["attractor"][0], dict(p, omega_max=0.5))
+    bad = engine_runs("libcosim", sc, dist)(runs["attractor"][0], dict(p, omega_max=0.5))
     assert bad.error and "omega_max" in bad.error and "t = " in bad.error

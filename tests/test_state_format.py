@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from dobcore import state_format as sf
-from dobcore.controller import make_controller
+from dobcore.runtime import make_controller
 from dobcore.exchange import EXCHANGE_SIZE
 from dobcore.fmu_variables import PARAMETERS, params_from_values
 from dobcore.params import ControllerParams

@@ -48,7 +48,7 @@ from .observer import DisturbanceObserver
 from .params import ControllerParams
 from .predictors import EvidenceBlend, make_predictor
 
-__all__ = ["Controller", "ControllerOutput", "make_controller"]
+__all__ = ["Controller", "ControllerOutput"]
 
 
 class Controller:
@@ -183,5 +183,3 @@ class Controller:
                 buffer[n_in + i] = v  # any float64 buffer: numpy array or array.array
         return n
 
-
-from .runtime import make_controller  # noqa: E402  (the FMU imports it from there, numpy-free)

@@ -80,7 +80,8 @@ def main(argv=None) -> int:
     a = ap.parse_args(argv)
 
     from harness.build_controller import build_controller_fmu
-    from harness.cmd_build import CONTROLLER_SCRIPT, CORE_PACKAGE, build_controller
+    from harness.cmd_build import build_controller
+    from harness.resources import CONTROLLER_SCRIPT, CORE_DIR as CORE_PACKAGE
     from harness.controller_description import patch_model_description
     from dobcore.fmu_variables import value_reference
     from dobcore.params import ControllerParams

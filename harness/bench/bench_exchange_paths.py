@@ -25,7 +25,8 @@ from harness.bench.bench_controller_fmu import _meas, _open
 
 def _build(tmp: Path) -> dict[str, Path]:
     from harness.build_controller import build_controller_fmu
-    from harness.cmd_build import CONTROLLER_SCRIPT, build_controller, stage_core
+    from harness.cmd_build import build_controller, stage_core
+    from harness.resources import CONTROLLER_SCRIPT
     from harness.controller_description import patch_model_description
 
     fast = build_controller(tmp / "fast")

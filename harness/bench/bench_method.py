@@ -100,8 +100,11 @@ SPREADS = (
 
 
 def _runner(engine: str, scenario, dist: Path):
-    from harness.cmd_run import _harness_runner, _reference_runner
-    return _reference_runner(scenario) if engine == "reference" else _harness_runner(scenario, dist)
+    """``run(ctrl, plant)`` of runs of ``scenario`` on ``engine`` (reference or harness on ``dist``)."""
+    from harness.engines import make_engine
+    from harness.runspec import spec_of
+    eng = make_engine(engine, dist)
+    return lambda ctrl, plant: eng.run(spec_of(scenario, ctrl, plant))
 
 
 def _window_rms(data, lo, hi) -> float:

@@ -142,7 +142,7 @@ def _prepare(spec_path, opts: SweepOptions):
     if opts.dist is not None:
         spec = dataclasses.replace(spec, dist=str(opts.dist))
     if spec.engine == "harness":   # the workers get an absolute folder
-        from ..cmd_build import DIST
+        from ..resources import DIST
         spec = dataclasses.replace(spec, dist=str(Path(spec.dist or DIST).resolve()))
     tasks = expand(spec, opts.max_points, limit=opts.limit)
     if spec.engine == "harness":

@@ -42,7 +42,7 @@ import numpy as np
 import pytest
 
 from harness.connections import CONNECTIONS, CONTROLLER, PLANT, RECORDED
-from harness.engines import _record_from_grid, ssp_parameters, ssp_step
+from harness.ssp_runners import _record_from_grid, ssp_parameters, ssp_step
 
 SSV = "{http://ssp-standard.org/SSP1/SystemStructureParameterValues}"
 STATE = ("theta1", "theta2", "omega1", "omega2")

@@ -205,14 +205,14 @@ def _timed(fn, *args):
 def test_libcosim(ssp, harness_jacobi, window, capsys):
     """OSP libcosim through libcosimpy (``CosimExecution.from_ssp_file``, the SSP's step)."""
     pytest.importorskip("libcosimpy")
-    from harness.engines import run_ssp_libcosim
+    from harness.ssp_runners import run_ssp_libcosim
     rec, wall = _timed(run_ssp_libcosim, ssp, T_END)
     _check_host(capsys, "libcosim (libcosimpy)", rec, ssp, window, harness_jacobi, wall)
 
 
 def test_fmpy_simulate_ssp(ssp, harness_jacobi, window, capsys):
     """fmpy's SSP runner (``fmpy.ssp.simulation.simulate_ssp``, the SSP's step)."""
-    from harness.engines import run_ssp_fmpy
+    from harness.ssp_runners import run_ssp_fmpy
     rec, wall = _timed(run_ssp_fmpy, ssp, T_END)
     _check_host(capsys, "fmpy simulate_ssp", rec, ssp, window, harness_jacobi, wall)
 
