@@ -31,28 +31,32 @@ for d in (spec.submodule_search_locations if spec else []):
 PY
   touch "$stamp"
 fi
-# Debian packages of the interop tests: libtbb12 (ecospy's ecos CLI and libecosc.so), gcc-mingw-w64-x86-64
-# (the native FMUs' binaries/win64 and the win64 C hosts) and wine64 (runs them in the tests). Installed
-# only when running as root, only when missing, never fatal: without them the tests that need
-# them skip and say why. ATTRACTOR_DOB_NO_APT=1 leaves apt alone.
-if [ "$(id -u)" = 0 ] && [ -z "${ATTRACTOR_DOB_NO_APT:-}" ] \
-   && command -v apt-get >/dev/null 2>&1 && command -v dpkg >/dev/null 2>&1; then
-  _adob_missing=""
-  for _adob_pkg in libtbb12 gcc-mingw-w64-x86-64 wine64; do
-    case "$(dpkg -s "$_adob_pkg" 2>/dev/null || true)" in
+# adob_apt_install WHAT PKG...: apt-get install the Debian packages PKG that are missing, only when running
+# as root and never fatal (without them the build makes linux64-only FMUs and the tests that need them skip,
+# each saying why); one line when it installs, apt's and dpkg's output in $VENV/apt-install.log, shown
+# only when the install fails. ATTRACTOR_DOB_NO_APT=1 leaves apt alone. This file installs what the build
+# uses (MinGW-w64: the native FMUs' binaries/win64); test.sh what only the tests use.
+adob_apt_install() {
+  local what="$1" pkg missing="" log="$VENV/apt-install.log"
+  shift
+  [ "$(id -u)" = 0 ] && [ -z "${ATTRACTOR_DOB_NO_APT:-}" ] && command -v apt-get >/dev/null 2>&1 \
+    && command -v dpkg >/dev/null 2>&1 || return 0
+  for pkg in "$@"; do
+    case "$(dpkg -s "$pkg" 2>/dev/null || true)" in
       *"Status: install ok installed"*) ;;
-      *) _adob_missing="$_adob_missing $_adob_pkg" ;;
+      *) missing="$missing $pkg" ;;
     esac
   done
-  if [ -n "$_adob_missing" ]; then
-    echo "env.sh: apt-get install -y$_adob_missing" >&2
-    if ! { DEBIAN_FRONTEND=noninteractive apt-get update -qq \
-           && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq -o DPkg::Lock::Timeout=120 \
-                --no-install-recommends $_adob_missing; } </dev/null >&2; then
-      echo "env.sh: warning: could not install$_adob_missing; the tests that need it will skip" >&2
-    fi
+  [ -n "$missing" ] || return 0
+  echo "env.sh: apt-get install$missing ($what; log: $log)" >&2
+  if ! { DEBIAN_FRONTEND=noninteractive apt-get update -q \
+         && DEBIAN_FRONTEND=noninteractive apt-get install -y -q -o DPkg::Lock::Timeout=120 \
+              --no-install-recommends $missing; } </dev/null >>"$log" 2>&1; then
+    tail -20 "$log" >&2
+    echo "env.sh: warning: could not install$missing (full log: $log); what needs it will skip or say so" >&2
   fi
-  unset _adob_missing _adob_pkg
-fi
+  return 0
+}
+adob_apt_install "the build's win64 binaries" gcc-mingw-w64-x86-64
 export PATH="$VENV/bin:$PATH"
 cd "$ROOT"

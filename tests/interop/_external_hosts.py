@@ -6,7 +6,7 @@ harness's SSP engines return): ``time`` = k Ts, the plant's state at t_k, the co
 outputs of sample k, and ``d_true`` from the torque the plant received. Metrics are then
 :func:`harness.metrics.compute_metrics` on that record, as ``attractor-dob run`` computes them.
 
-Tools (pyproject extra ``interop``; ``libtbb12`` from apt through harness/scripts/env.sh):
+Tools (pyproject extra ``interop``; ``libtbb12`` from apt through harness/scripts/test.sh):
 
 ecos (PyPI ``ecospy``)
     The wheel ships the ``ecos`` CLI as ``ecospy/binaries/ecos`` without its executable bit
@@ -71,7 +71,7 @@ def ecospy_dir() -> Path:
     return Path(list(spec.submodule_search_locations)[0])
 
 
-TBB_HINT = ("libtbb.so.12 is missing: install Debian's libtbb12 (harness/scripts/env.sh does "
+TBB_HINT = ("libtbb.so.12 is missing: install Debian's libtbb12 (harness/scripts/test.sh does "
             "it when run as root: apt-get install -y libtbb12)")
 
 

@@ -1,8 +1,8 @@
 """What the win64 tests share: the MinGW-w64 cross compiler, Wine, and the C hosts compiled for win64.
 
 Each piece skips the test with the reason when the tool is missing (Debian packages gcc-mingw-w64-x86-64 and
-wine64; ``harness/scripts/env.sh`` installs them as root). Wine runs under ``env -i`` with only its own
-variables (a private ``WINEPREFIX`` made once per session, ``WINEDEBUG=-all``, ``HOME``).
+wine64; as root ``harness/scripts/env.sh`` installs the first, ``test.sh`` the second). Wine runs under
+``env -i`` with only its own variables (a private ``WINEPREFIX`` made once per session, ``WINEDEBUG=-all``, ``HOME``).
 """
 from __future__ import annotations
 
