@@ -25,7 +25,7 @@ The convention of the pages (every fenced block carries a language tag; a block 
 
 ``<!-- snippet: skip: REASON -->`` on the line before a fence: the block is not run and its test
 is reported as skipped with REASON; ``<!-- snippet: needs MODULE: REASON -->``: the same when
-Python module MODULE is not installed. Skipped today: the README's two commands (the main job and the
+Python module MODULE is not installed. A skipped python block is still compiled. Skipped today: the README's two commands (the main job and the
 whole test suite: minutes each; CI runs the second, ``.ci/run``) and the PyFMI snippet (PyFMI is not
 installable here: PyPI has only its source releases up to 2.5, of 2018).
 
@@ -113,6 +113,14 @@ def test_every_block_has_a_language_tag():
     bad = [f"{b.id} {b.lang!r}" for b in ALL if b.lang not in KNOWN]
     assert not bad, f"blocks without a known language tag ({', '.join(KNOWN)}): {bad}"
     assert len(RUNNABLE) >= 8, [b.id for b in RUNNABLE]  # the pages' snippets were all found
+
+
+def test_skipped_python_blocks_compile():
+    """A python block the tests cannot run (its tool is missing here) is at least valid Python."""
+    skipped = [b for b in RUNNABLE if b.lang == "python" and b.skip]
+    for b in skipped:
+        compile(b.code, b.id, "exec")  # a SyntaxError names the block
+    assert all(b.code.strip() for b in skipped)
 
 
 def _readme_output() -> str:
