@@ -20,6 +20,7 @@ SUBCOMMAND_MODULES = [
     "harness.cmd_validate",
     "harness.cmd_embed",
     "harness.cmd_sweep",
+    "harness.cmd_check",
 ]
 
 

@@ -148,6 +148,21 @@ def test_harness_jacobi_paper_ordering(harness_jacobi, capsys):
     assert not m["estimate"]["saturated"]
 
 
+def _check_reference(host: str, record: dict) -> None:
+    """The host's record of ClosedLoop.ssp as it is passes ``attractor-dob check`` against the
+    shipped ClosedLoop reference (harness/crosscheck/references)."""
+    import tempfile
+
+    from harness.crosscheck.check import check_result
+    from harness.crosscheck.models import model_named
+    from harness.crosscheck.table import write_table
+    signals = model_named("ClosedLoop").signals
+    with tempfile.TemporaryDirectory() as tmp:
+        path = write_table(Path(tmp) / "result.csv", record["time"], {n: record[n] for n in signals})
+        report = check_result(path, "ClosedLoop")
+    assert report.passed, (host, report.lines())
+
+
 def _check_host(capsys, host: str, record: dict, ssp: Path, window: float, harness_jacobi, wall: float,
                 mode: str = "attractor", trace_tol: float | None = 1e-9) -> dict:
     """Metrics of ``record`` (printed), within 1 % of the harness's for ``mode``; the attractor
@@ -160,6 +175,7 @@ def _check_host(capsys, host: str, record: dict, ssp: Path, window: float, harne
     _report(capsys, host, mode, m, wall, extra)
     if mode == "attractor":
         _check_attractor(host, m)
+        _check_reference(host, record)
     _agree(host, m, harness_jacobi["modes"][mode], mode)
     if gap is not None:
         assert gap < trace_tol, (host, gap)
