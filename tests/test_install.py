@@ -125,7 +125,9 @@ def test_wheel_holds_the_package_data(installed):
         names = set(z.namelist())
     for need in ("harness/fmu_src/attractor_dob_fmu.py", "harness/fmu_src/loader/attractor_dob_loader.c",
                  "harness/_cosim.c", "harness/scenario_files/paper.toml", "harness/sweeps/stability_band.toml",
-                 "dobcore/_ckernel.c", "dobcore/_ckernel.abi3.so", "plant_model/c/model.c"):
+                 "dobcore/_ckernel.c", "dobcore/_ckernel.abi3.so", "plant_model/c/model.c",
+                 "harness/crosscheck/references/ClosedLoop/ClosedLoop_ref.csv",
+                 "harness/crosscheck/references/AttractorDOB/AttractorDOB_ref.json"):
         assert need in names, need
     assert any(re.fullmatch(r"harness/_cosim\.cpython-.*\.so", n) for n in names)
     assert not [n for n in names if n.startswith("tests/") or "__pycache__" in n or n.endswith((".pyc", ".o"))]
