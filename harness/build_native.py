@@ -32,10 +32,11 @@ from plant_model.build import CFLAGS, C_DIR as PLANT_C_DIR, FMI_HEADERS, compile
 __all__ = ["build_native_fmu", "write_sources", "vars_header", "model_description_xml", "MODEL_IDENTIFIER",
            "FMU_NAME", "NATIVE_DIR"]
 
+from .connections import NATIVE_CONTROLLER_FMU
 from .resources import CORE_DIR as KERNEL_DIR, NATIVE_DIR
 
 MODEL_IDENTIFIER = "AttractorDOB_native"
-FMU_NAME = "AttractorDOB-native.fmu"
+FMU_NAME = NATIVE_CONTROLLER_FMU
 #: the glue (adob_fmu.c includes the other .c files: one translation unit, only fmi2* exported)
 GLUE = ("adob_fmu.c", "adob_params.c", "adob_clock.c", "adob_state.c", "adob_sha256.c", "adob_pyfmt.c")
 KERNEL = ("adob_kernel.c", "adob_kernel.h")  # + adob_config.h, generated (harness.kernel_header)
@@ -201,28 +202,3 @@ def build_native_fmu(dist_dir: Path, cc: str | None = None) -> Path:
         compile_win64(root / "sources", root / "binaries", MODEL_IDENTIFIER, files=ENTRY, what=what,
                       extra=NATIVE_WIN64_EXTRA)
         return zip_and_validate(root, dist_dir / FMU_NAME)
-
-
-def native_dist(dist: Path) -> Path:
-    """A folder with ``dist``'s plant and the native controller under the controller's file name
-    (``AttractorDOB.fmu``), for the engines that read a dist folder (``attractor-dob run --controller native``):
-    they find the model identifier in the modelDescription, so they run the native FMU as they run the other.
-    Links (copies where links fail); removed at exit. FileNotFoundError naming what to build when an FMU is
-    missing."""
-    import atexit
-    import os
-
-    from harness.connections import CONTROLLER, PLANT
-
-    dist = Path(dist).resolve()
-    for name in (FMU_NAME, PLANT.fmu):
-        if not (dist / name).is_file():
-            raise FileNotFoundError(f"{name} not in {dist}: run `attractor-dob build` first (or give --dist DIR)")
-    out = Path(tempfile.mkdtemp(prefix="adob-native-dist-"))
-    atexit.register(shutil.rmtree, out, True)
-    for src, name in ((dist / PLANT.fmu, PLANT.fmu), (dist / FMU_NAME, CONTROLLER.fmu)):
-        try:
-            os.symlink(src, out / name)
-        except OSError:
-            shutil.copy2(src, out / name)
-    return out

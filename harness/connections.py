@@ -25,7 +25,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-__all__ = ["Component", "Connection", "PLANT", "CONTROLLER", "COMPONENTS", "CONNECTIONS",
+__all__ = ["Component", "Connection", "PLANT", "CONTROLLER", "NATIVE_CONTROLLER_FMU", "COMPONENTS", "CONNECTIONS",
            "RECORDED", "inputs_of", "check_against_tables"]
 
 
@@ -59,6 +59,8 @@ class Connection:
 
 PLANT = Component("plant", "DoublePendulum.fmu")
 CONTROLLER = Component("controller", "AttractorDOB.fmu")
+#: the Python-free controller FMU (the same variables; ``run --controller native`` runs it as CONTROLLER)
+NATIVE_CONTROLLER_FMU = "AttractorDOB-native.fmu"
 #: In the order the SSP lists them.
 COMPONENTS: tuple[Component, ...] = (PLANT, CONTROLLER)
 

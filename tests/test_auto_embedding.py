@@ -13,7 +13,7 @@ import pytest
 from dobcore.fmu_variables import params_from_values
 from harness.embedding_selection import recommend
 from harness import auto_embedding
-from harness.cmd_run import run_scenario
+from harness.pipeline import run_scenario
 from harness.scenarios import ScenarioError, from_dict, load_scenario
 from support.engine_runs import engine_runs
 

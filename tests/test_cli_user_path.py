@@ -311,11 +311,11 @@ def test_main_sh_says_how_long_each_stage_took(tmp_path):
 # -- an unexpected error is one line too --------------------------------------------------------
 def test_an_unexpected_error_is_one_line(monkeypatch, capsys, tmp_path):
     import harness.cli
-    import harness.cmd_run
+    import harness.pipeline
 
     def broken(*a, **k):
         raise RuntimeError("something\nnobody expected")
-    monkeypatch.setattr(harness.cmd_run, "run_scenario", broken)
+    monkeypatch.setattr(harness.pipeline, "run_scenario", broken)
     monkeypatch.delenv("ATTRACTOR_DOB_TRACEBACK", raising=False)
     rc = harness.cli.main(["run", "paper", "--out", str(tmp_path / "o"), *SHORT])
     err = capsys.readouterr().err

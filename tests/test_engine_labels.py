@@ -64,7 +64,7 @@ def test_the_ssp_engines_refuse_a_gauss_seidel_scenario(dist):
 
 
 def test_metrics_json_and_report_name_the_master_that_ran(dist, tmp_path):
-    from harness.cmd_run import run_scenario
+    from harness.pipeline import run_scenario
     sc = _scenario("scenario.master=jacobi", "scenario.comm_divisor=10", 'scenario.modes=["attractor"]')
     doc = run_scenario(sc, tmp_path / "f", engine="fmpy-ssp", dist=dist, progress=False)
     on_disk = json.loads((tmp_path / "f" / "metrics.json").read_text())

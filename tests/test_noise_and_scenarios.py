@@ -300,7 +300,7 @@ def test_running_rms_and_helps_from():
 
 @pytest.mark.fmu
 def test_a_run_writes_the_window_metrics_to_metrics_json(dist, tmp_path):
-    from harness.cmd_run import run_scenario
+    from harness.pipeline import run_scenario
     from harness.metrics import WINDOW_KEYS
     sc = load_scenario("paper", ["scenario.t_end=12", "scenario.metrics_from=8",
                                  'scenario.modes=["estimate", "attractor"]'])

@@ -13,7 +13,7 @@ import zipfile
 import pytest
 
 from harness.cli import main as cli_main
-from harness.cmd_run import run_scenario
+from harness.pipeline import run_scenario
 from harness.cmd_validate import validate_dist
 from harness.scenarios import ScenarioError, load_scenario
 

@@ -28,13 +28,13 @@ def _one_line(exc) -> str:
 
 def _no_fmu(monkeypatch):
     """Fail the test if anything tries to load an FMU or a reference run."""
-    import harness.cmd_run
+    import harness.pipeline
     import harness.master
 
     def boom(*a, **k):
         raise AssertionError("an FMU session or a run started")
     monkeypatch.setattr(harness.master, "shared_session", boom)
-    monkeypatch.setattr(harness.cmd_run, "run_scenario", boom)
+    monkeypatch.setattr(harness.pipeline, "run_scenario", boom)
 
 
 # -- t_end -------------------------------------------------------------------------------------

@@ -240,7 +240,7 @@ def test_unreachable_scheduler_names_address():
 def test_harness_engine_points_equal_run_alone_through_the_fmus(tmp_path, client, dist):
     """The default engine: each point a co-simulation of the built FMUs on a worker; its
     metrics equal those of `attractor-dob run` on the same point in this process."""
-    from harness.cmd_run import run_scenario
+    from harness.pipeline import run_scenario
     spec = SPEC6.replace('engine = "reference"\n', "").replace("[2, 3, 4]", "[2, 4]")
     out = tmp_path / "out"
     s = run_sweep(_spec(tmp_path, spec), out, client=client, progress=False, plots=False,
@@ -265,7 +265,7 @@ def test_harness_engine_without_fmus_errors_before_running(tmp_path):
 
 def test_auto_mode_in_a_sweep_equals_run_alone(tmp_path, client):
     """A point of mode `auto` runs its warm-up and selection on the worker, as `run` does."""
-    from harness.cmd_run import run_scenario
+    from harness.pipeline import run_scenario
     spec = SPEC6.replace('modes = ["estimate", "attractor"]', 'modes = ["auto"]').replace(
         "t_end = 6.0", "t_end = 16.0").replace("metrics_from = 3.0", "metrics_from = 10.0").replace(
         '"controller.q" = [2, 3, 4]', '"controller.dob_cutoff" = [100.0]') + \

@@ -61,7 +61,7 @@ def test_libcosim_c_api(cosim_host, native, python):
 @pytest.fixture(scope="module")
 def ssps(dist, tmp_path_factory):
     """The paper's closed loop (attractor) as an SSP at Ts / 10, once with each controller."""
-    from harness.build_native import native_dist
+    from harness.engine.select import native_dist
 
     d = tmp_path_factory.mktemp("native_ssps")
     c, p, _ = paper_parameters("attractor")
