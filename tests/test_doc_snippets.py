@@ -144,10 +144,13 @@ def _workdir(tmp_path: Path, dist: Path) -> tuple[Path, dict]:
     return work, env
 
 
-@pytest.mark.parametrize("block", RUNNABLE, ids=[b.id for b in RUNNABLE])
+def _params(bs: list[Block]) -> list:
+    """One pytest parameter per block, a skipped one marked so (its fixtures are not set up)."""
+    return [pytest.param(b, id=b.id, marks=[pytest.mark.skip(reason=f"{b.id}: {b.skip}")] if b.skip else []) for b in bs]
+
+
+@pytest.mark.parametrize("block", _params(RUNNABLE))
 def test_snippet_runs_quietly_and_prints(block: Block, dist, tmp_path):
-    if block.skip:
-        pytest.skip(block.skip)
     work, env = _workdir(tmp_path, dist)
     before = {p for p in work.rglob("*")}
     script = tmp_path / ("snippet.py" if block.lang == "python" else "snippet.sh")
@@ -198,10 +201,8 @@ def _whole_spec(part: Block) -> str:
     return "\n".join(out) + "\n" + part.code
 
 
-@pytest.mark.parametrize("block", TOML, ids=[b.id for b in TOML])
+@pytest.mark.parametrize("block", _params(TOML))
 def test_toml_block_is_a_valid_sweep_spec(block: Block, tmp_path):
-    if block.skip:
-        pytest.skip(block.skip)
     from harness.sweep.expand import expand
     from harness.sweep.spec import load_spec
     path = tmp_path / "spec.toml"
