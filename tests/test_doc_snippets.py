@@ -25,9 +25,10 @@ The convention of the pages (every fenced block carries a language tag; a block 
 
 ``<!-- snippet: skip: REASON -->`` on the line before a fence: the block is not run and its test
 is reported as skipped with REASON; ``<!-- snippet: needs MODULE: REASON -->``: the same when
-Python module MODULE is not installed. A skipped python block is still compiled. Skipped today: the README's two commands (the main job and the
-whole test suite: minutes each; CI runs the second, ``.ci/run``) and the PyFMI snippet (PyFMI is not
-installable here: PyPI has only its source releases up to 2.5, of 2018).
+Python module MODULE is not installed. A skipped python block is still compiled. Skipped today:
+the README's two commands (the main job and the whole test suite: minutes each; CI runs the second,
+``.ci/run``) and the PyFMI snippet (PyFMI is not installable here: PyPI has only its source releases
+up to 2.5, of 2018).
 
 In the README's "Use the FMUs in your tool", the ``text`` block between the ``snippet-output``
 markers is what every ``python`` block of that section prints, exactly;
@@ -146,7 +147,8 @@ def _workdir(tmp_path: Path, dist: Path) -> tuple[Path, dict]:
 
 def _params(bs: list[Block]) -> list:
     """One pytest parameter per block, a skipped one marked so (its fixtures are not set up)."""
-    return [pytest.param(b, id=b.id, marks=[pytest.mark.skip(reason=f"{b.id}: {b.skip}")] if b.skip else []) for b in bs]
+    return [pytest.param(b, id=b.id, marks=[pytest.mark.skip(reason=f"{b.id}: {b.skip}")] if b.skip else [])
+            for b in bs]
 
 
 @pytest.mark.parametrize("block", _params(RUNNABLE))
