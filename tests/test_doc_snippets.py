@@ -177,7 +177,7 @@ def test_snippet_output_is_the_harness_figure(dist, tmp_path):
     """The README's snippet-output line is the harness's figure for the SSP's loop (Jacobi at Ts/10
     over 120 s, the command harness/scripts/readme_figures.sh runs), to the digits shown."""
     out = tmp_path / "ssp-figure"
-    cmd = [sys.executable, "-m", "harness.cli", "run", "paper", "--engine", "harness", "--master", "jacobi",
+    cmd = [str(Path(sys.executable).parent / "attractor-dob"), "run", "paper", "--engine", "harness", "--master", "jacobi",
            "--set", "scenario.comm_divisor=10", "--set", "scenario.t_end=120", "--modes", "attractor",
            "--out", str(out), "--dist", str(dist)]
     r = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
