@@ -9,8 +9,8 @@ Packages (where :mod:`harness.resources` finds them once installed):
   pythonfmu slave script, ``loader/`` (the native loader's C source) and ``native/`` when present.
 
 Extensions: the controller kernel ``dobcore._ckernel`` (stable ABI, ``_ckernel.abi3.so``) and the
-master's inner loop ``harness._cosim``, compiled when the wheel is built by the project's own
-functions (:func:`harness.build_extensions.compile_kernel` and ``compile_master_loop``: the flags
+master's inner loop ``harness.engine._cosim``, compiled when the wheel is built by the project's own
+functions (:func:`harness.build.extensions.compile_kernel` and ``compile_master_loop``: the flags
 ``attractor-dob build`` uses in a checkout), so that an installed package never writes into
 site-packages. An editable install (``pip install -e .``) compiles nothing: in a checkout,
 ``attractor-dob build`` compiles both beside their sources, as before.
@@ -28,7 +28,7 @@ ROOT = Path(__file__).resolve().parent
 
 
 class BuildProjectExtensions(build_ext):
-    """``build_ext`` that delegates the compilation to :mod:`harness.build_extensions`."""
+    """``build_ext`` that delegates the compilation to :mod:`harness.build.extensions`."""
 
     def run(self) -> None:
         if getattr(self, "editable_mode", False) or self.inplace:
@@ -40,10 +40,10 @@ class BuildProjectExtensions(build_ext):
         for path in (ROOT / "fmu_src", ROOT):  # dobcore, then harness, from this source tree
             if str(path) not in sys.path:
                 sys.path.insert(0, str(path))
-        from harness import build_extensions
+        from harness.build import extensions as build_extensions
 
         compile_ = {"dobcore._ckernel": build_extensions.compile_kernel,
-                    "harness._cosim": build_extensions.compile_master_loop}[ext.name]
+                    "harness.engine._cosim": build_extensions.compile_master_loop}[ext.name]
         built = compile_(sys.executable)
         dest = Path(self.get_ext_fullpath(ext.name))
         dest.parent.mkdir(parents=True, exist_ok=True)
@@ -68,9 +68,9 @@ setup(
     package_dir={"dobcore": "fmu_src/dobcore", "harness.fmu_src": "fmu_src"},
     packages=["dobcore", "plant_model.c", "harness.fmu_src", *DATA_PACKAGES,
               *find_packages(include=["harness", "harness.*", "plant_model", "plant_model.*"])],
-    package_data={"dobcore": ["*.c", "*.h"], "plant_model.c": ["*.c", "*.h"], "harness": ["_cosim.c"], **DATA},
+    package_data={"dobcore": ["*.c", "*.h"], "plant_model.c": ["*.c", "*.h"], "harness.engine": ["_cosim.c"], **DATA},
     exclude_package_data={"": ["*.so", "*.o", "*.pyc"]},
     ext_modules=[Extension("dobcore._ckernel", ["fmu_src/dobcore/_ckernel.c"], py_limited_api=True),
-                 Extension("harness._cosim", ["harness/_cosim.c"])],
+                 Extension("harness.engine._cosim", ["harness/engine/_cosim.c"])],
     cmdclass={"build_ext": BuildProjectExtensions},
 )

@@ -1,14 +1,14 @@
-"""The run pipeline, once: a :class:`~harness.runspec.RunSpec` on an engine -> its record and metrics.
+"""The run pipeline, once: a :class:`~harness.scenario.runspec.RunSpec` on an engine -> its record and metrics.
 
 ``attractor-dob run`` (:func:`run_scenario`) and ``attractor-dob sweep`` (one :func:`run_one` per
 point) both come through here, so that a sweep row carries the metrics a run reports.
 
     run_one(engine, spec) -> (LoopResult, metrics)
 
-``engine``: an :class:`harness.engines.Engine` that can run (:func:`harness.engines.make_engine`);
-``spec``: one :class:`harness.runspec.RunSpec` (e.g. an item of ``Scenario.runs()``). ``metrics``:
-the keys of :data:`harness.metrics.METRIC_KEYS`, ``auto_embedding`` for an ``auto`` run, and the
-learning-window keys :data:`harness.metrics.WINDOW_KEYS` of this run alone. A run alone has no
+``engine``: an :class:`harness.engine.Engine` that can run (:func:`harness.engine.make_engine`);
+``spec``: one :class:`harness.scenario.runspec.RunSpec` (e.g. an item of ``Scenario.runs()``). ``metrics``:
+the keys of :data:`harness.report.metrics.METRIC_KEYS`, ``auto_embedding`` for an ``auto`` run, and the
+learning-window keys :data:`harness.report.metrics.WINDOW_KEYS` of this run alone. A run alone has no
 baseline, so ``predictor_helps_from`` is NaN and ``predictor_baseline`` None there; only
 :func:`run_scenario`, which has the scenario's ``estimate`` run beside it, fills them.
 """
@@ -20,15 +20,15 @@ from pathlib import Path
 from tqdm import tqdm
 
 from harness.engine.record import LoopResult
-from harness.engines import make_engine
-from harness.metrics import compute_metrics, window_metrics
+from harness.engine import make_engine
+from harness.report.metrics import compute_metrics, window_metrics
 
 __all__ = ["run_one", "run_metrics", "run_scenario"]
 
 
 def run_metrics(res: LoopResult, spec) -> dict:
     """metrics.json's entry of one run without the learning window
-    (:func:`harness.metrics.compute_metrics`), from the spec that ran (an ``auto`` run's chosen
+    (:func:`harness.report.metrics.compute_metrics`), from the spec that ran (an ``auto`` run's chosen
     embedding, recorded under ``auto_embedding``)."""
     p = res.spec.params()
     m = compute_metrics(res.data, metrics_from=spec.metrics_from, t_end=spec.t_end,
@@ -52,10 +52,10 @@ def run_one(engine, spec) -> tuple[LoopResult, dict]:
 
 def run_scenario(scenario, out: Path, *, engine: str = "harness", dist: Path | None = None,
                  progress: bool = True, notes: list[str] | None = None) -> dict:
-    """Run every (variant, mode) of ``scenario`` (its :class:`harness.runspec.RunSpec`\\ s) on
+    """Run every (variant, mode) of ``scenario`` (its :class:`harness.scenario.runspec.RunSpec`\\ s) on
     ``make_engine(engine, dist)`` through :func:`run_one` and write the outputs; return metrics.json.
 
-    A run whose predictor is ``auto`` is first resolved by :mod:`harness.auto_embedding` on a
+    A run whose predictor is ``auto`` is first resolved by :mod:`harness.engine.auto` on a
     warm-up run through the same engine; ``doc["modes"][key]["auto_embedding"]`` records the
     choice, and the run's wall time includes the warm-up and the selection. ``notes``: lines
     the command printed (a fallback engine, ...), repeated in the report."""

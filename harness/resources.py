@@ -10,16 +10,16 @@ depends on the current directory.
 - the core ``dobcore`` with its kernel's C sources: ``fmu_src/dobcore/``, ``<site>/dobcore/``;
 - the plant's C sources: ``plant_model/c/``, ``<site>/plant_model/c/``;
 - the scenario files, the sweep specs and the master loop's C source: ``harness/scenario_files/``,
-  ``harness/sweeps/``, ``harness/_cosim.c``, the same under ``<site>/harness/``.
+  ``harness/sweeps/``, ``harness/engine/_cosim.c``, the same under ``<site>/harness/``.
 
 What a build writes, and where (see docs/layout.md):
 
 - the FMUs and the SSP: ``--dist``, default :data:`DIST`: the checkout's ``dist/``, or, for an
   installed package, ``dist/`` of the current directory (site-packages may be read-only);
-- the two compiled extensions (``dobcore/_ckernel.abi3.so``, ``harness/_cosim<EXT_SUFFIX>``): in a
+- the two compiled extensions (``dobcore/_ckernel.abi3.so``, ``harness/engine/_cosim<EXT_SUFFIX>``): in a
   checkout, ``attractor-dob build`` compiles them beside their sources (as before); an installed
   wheel carries them, compiled when the wheel was built (``setup.py``, with the same functions and
-  flags, :mod:`harness.build_extensions`), and ``attractor-dob build`` uses them as they are.
+  flags, :mod:`harness.build.extensions`), and ``attractor-dob build`` uses them as they are.
 """
 from __future__ import annotations
 
@@ -66,7 +66,7 @@ KERNEL_SOURCE = CORE_DIR / "_ckernel.c"
 PLANT_C_DIR = _package_dir("plant_model") / "c"
 SCENARIO_DIR = HARNESS_DIR / "scenario_files"
 SWEEP_DIR = HARNESS_DIR / "sweeps"
-MASTER_LOOP_SOURCE = HARNESS_DIR / "_cosim.c"
+MASTER_LOOP_SOURCE = HARNESS_DIR / "engine" / "_cosim.c"
 
 #: default output folder of ``attractor-dob build`` and input folder of ``run``/``validate``/``sweep``:
 #: the checkout's ``dist/``, or ``dist`` relative to the current directory for an installed package

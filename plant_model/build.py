@@ -48,12 +48,12 @@ MINGW_CC = "x86_64-w64-mingw32-gcc"
 class FmuBuildError(RuntimeError):
     """An FMU could not be built (compiler, builder or Python installation problem, or the built FMU did not
     validate); the message holds the details. The one definition for the plant and the controller
-    (``harness.build_controller`` re-exports it: harness may import plant_model, not the reverse)."""
+    (``harness.build.controller`` re-exports it: harness may import plant_model, not the reverse)."""
 
 
 def fmi2_include_dir() -> Path:
     """The FMI 2.0 headers (fmi2Functions.h & co.) as shipped with fmpy (2-clause BSD, Modelica
-    Association); the plant's sources and the controller's loader (harness.build_controller) both
+    Association); the plant's sources and the controller's loader (harness.build.controller) both
     compile against them."""
     import fmpy
 

@@ -1,5 +1,5 @@
-"""The scenario predictor setting ``auto`` (harness/auto_embedding.py) on the reference engine:
-it resolves to the attractor predictor with what harness.embedding_selection.recommend chooses on the
+"""The scenario predictor setting ``auto`` (harness/engine/auto.py) on the reference engine:
+it resolves to the attractor predictor with what harness.embedding.recommend chooses on the
 warm-up's d_est1, the choice lands in metrics.json and report.md, it beats the DOB estimate
 on the paper scenario, and bad settings fail in validation naming the key."""
 from __future__ import annotations
@@ -11,10 +11,10 @@ import numpy as np
 import pytest
 
 from dobcore.fmu_variables import params_from_values
-from harness.embedding_selection import recommend
-from harness import auto_embedding
+from harness.embedding import recommend
+from harness.engine import auto as auto_embedding
 from harness.pipeline import run_scenario
-from harness.scenarios import ScenarioError, from_dict, load_scenario
+from harness.scenario.scenarios import ScenarioError, from_dict, load_scenario
 from support.engine_runs import engine_runs
 
 SHORT = ["scenario.t_end=30", "scenario.metrics_from=15", "scenario.auto_warmup=15"]

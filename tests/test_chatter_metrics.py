@@ -1,4 +1,4 @@
-"""The chatter figures of harness/metrics.py (torque_step_rms in N m, torque_variation_rate in
+"""The chatter figures of harness/report/metrics.py (torque_step_rms in N m, torque_variation_rate in
 N m/s) against their closed forms on a sampled sine and an alternating torque, in both windows."""
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from harness.metrics import METRIC_KEYS, WINDOW_KEYS, chatter, compute_metrics, window_metrics
+from harness.report.metrics import METRIC_KEYS, WINDOW_KEYS, chatter, compute_metrics, window_metrics
 
 TS = 0.01
 

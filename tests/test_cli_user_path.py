@@ -200,7 +200,7 @@ def _csv(path, n, Ts=0.01, period=0.5):
 
 
 def test_embed_recommendation_is_a_scenario_and_the_printed_command_runs(tmp_path):
-    from harness.scenarios import load_scenario
+    from harness.scenario.scenarios import load_scenario
     csv_path = _csv(tmp_path / "run.csv", 1500)
     out = tmp_path / "embed"
     r = cli("embed", str(csv_path), "--column", "d_est1", "--out", str(out), "--max-dim", "4")
@@ -219,7 +219,7 @@ def test_embed_recommendation_is_a_scenario_and_the_printed_command_runs(tmp_pat
 
 
 def test_embed_length_rule_agrees_with_its_errors(tmp_path):
-    from harness.cmd_embed import min_samples
+    from harness.embedding.io import min_samples
     need = min_samples()
     r = cli("embed", str(_csv(tmp_path / "short.csv", 16)), "--column", "d_est1",
             "--out", str(tmp_path / "e16"))
@@ -237,7 +237,7 @@ def test_embed_length_rule_agrees_with_its_errors(tmp_path):
 
 # -- 8. the metrics window of a short run -------------------------------------------------------
 def test_metrics_from_defaults_to_half_of_t_end_or_names_the_fix(tmp_path):
-    from harness.scenarios import load_scenario
+    from harness.scenario.scenarios import load_scenario
     f = tmp_path / "own.toml"
     f.write_text('[scenario]\nname = "own"\nt_end = 8.0\nmodes = ["estimate"]\n')
     assert load_scenario(str(f)).metrics_from == 4.0

@@ -10,7 +10,8 @@ import pytest
 
 from dobcore.errors import ParameterError
 from dobcore.params import AttractorParams
-from harness import cmd_embed
+from harness.cli import embed as cmd_embed
+from harness.embedding.io import load_series
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 TS = 0.01
@@ -58,9 +59,9 @@ def test_embed_writes_figures_json_and_a_valid_toml(periodic_csv, tmp_path, caps
 
 
 def test_ts_option_overrides_the_time_column(periodic_csv, tmp_path):
-    x, ts = cmd_embed.load_series(periodic_csv, "d_est1", ts=0.02)
+    x, ts = load_series(periodic_csv, "d_est1", ts=0.02)
     assert ts == 0.02 and x.shape == (1500,)
-    assert cmd_embed.load_series(periodic_csv, "d_est1")[1] == pytest.approx(TS)
+    assert load_series(periodic_csv, "d_est1")[1] == pytest.approx(TS)
 
 
 def test_missing_column_is_named(periodic_csv, tmp_path, capsys):
@@ -77,22 +78,22 @@ def test_nan_in_the_file_is_named(tmp_path):
     d[42] = np.nan
     path = write_csv(tmp_path / "nan.csv", t, {"d_est1": d})
     with pytest.raises(ParameterError, match=r"column d_est1.*nan on line 44"):
-        cmd_embed.load_series(path, "d_est1")
+        load_series(path, "d_est1")
 
 
 def test_no_time_column_needs_ts(tmp_path):
     path = tmp_path / "bare.csv"
     np.savetxt(path, np.sin(np.arange(600) * 0.1), header="d", comments="")
     with pytest.raises(ParameterError, match="no time column"):
-        cmd_embed.load_series(path, "d")
-    assert cmd_embed.load_series(path, "d", ts=0.005)[1] == 0.005
+        load_series(path, "d")
+    assert load_series(path, "d", ts=0.005)[1] == 0.005
 
 
 def test_non_uniform_time_column_is_refused(tmp_path):
     t = np.cumsum(np.r_[0.0, np.full(299, 0.01), 0.02, np.full(299, 0.01)])
     path = write_csv(tmp_path / "jitter.csv", t, {"d": np.sin(t)})
     with pytest.raises(ParameterError, match="uniformly sampled"):
-        cmd_embed.load_series(path, "d")
+        load_series(path, "d")
 
 
 def test_constant_column_gives_exit_status_2(tmp_path, capsys):

@@ -116,7 +116,7 @@ def test_q1_agrees_until_rounding_is_amplified():
 
 @pytest.mark.parametrize("predictor", ["attractor", "estimate"])
 def test_closed_loop_reference_runs_agree(predictor):
-    from harness.reference_loop import run_reference_loop
+    from harness.engine.reference import run_reference_loop
 
     a = run_reference_loop(ControllerParams(predictor=predictor, backend="python"), t_end=20.0)
     b = run_reference_loop(ControllerParams(predictor=predictor, backend="compiled"), t_end=20.0)

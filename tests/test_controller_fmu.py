@@ -1,6 +1,6 @@
 """The controller FMU (issue 4): built by the project's build step into a temp dir, driven through fmpy.
 
-The FMU is built once per session with :func:`harness.cmd_build.build_controller` (the patched
+The FMU is built once per session with :func:`harness.build.build_controller` (the patched
 modelDescription, the native loader with the error_status check). Every run is compared with the
 core (:func:`dobcore.runtime.make_controller`, on the same backend as the FMU) or the reference loop;
 the closed-loop and sampling comparisons run once per backend (compiled C kernel, Python).
@@ -57,7 +57,7 @@ def controller(tmp_path_factory) -> BuiltFmu:
 
     if shutil.which("gcc") is None:
         pytest.skip("gcc not available")
-    from harness.cmd_build import build_controller
+    from harness.build import build_controller
 
     tmp = tmp_path_factory.mktemp("controller_fmu")
     path = build_controller(tmp / "dist")
@@ -235,7 +235,7 @@ BACKENDS = ("compiled", "python")
 
 @pytest.mark.parametrize("backend", BACKENDS)
 def test_cosim_with_python_plant_reproduces_reference_loop(controller, backend):
-    from harness.reference_loop import PlantIntegrator, run_reference_loop
+    from harness.engine.reference import PlantIntegrator, run_reference_loop
     from plant_model.reference import PlantParams
 
     t_end, solver_step = 10.0, 0.25e-3
@@ -393,7 +393,7 @@ def _python_view(s: Slave) -> np.ndarray:
 def test_loader_serves_inputs_and_outputs_from_the_slave_buffer(controller):
     from dobcore.exchange import EXCHANGE_INPUTS, EXCHANGE_OUTPUTS
 
-    # the FMU's private copy of dobcore.exchange (harness.build_controller.private_layout)
+    # the FMU's private copy of dobcore.exchange (harness.build.controller.private_layout)
     assert any(ln.startswith("exchange_module=adob_") and ln.endswith(".dobcore.exchange")
                for ln in controller.cfg.splitlines())
     names = EXCHANGE_INPUTS + EXCHANGE_OUTPUTS
@@ -582,7 +582,7 @@ def test_one_hour_at_10ms_memory_bounded_outputs_finite(controller):
 def test_resources_hold_exactly_the_runtime(controller):
     """What ships is what runs: the core in the FMU is the set the build declares (CORE_RUNTIME), no
     offline analysis (embedding_selection), no C source of the kernel, no byte-code."""
-    from harness.cmd_build import CORE_RUNTIME
+    from harness.build.core_files import CORE_RUNTIME
 
     with zipfile.ZipFile(controller.path) as z:
         names = [n for n in z.namelist() if n.startswith("resources/")]

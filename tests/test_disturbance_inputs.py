@@ -1,5 +1,5 @@
 """The plant's external disturbance inputs d_ext1, d_ext2 and the disturbance sources of
-harness/disturbances.py.
+harness/scenario/disturbances.py.
 
 Plant: joint i feels tau_i + d_ext_i. Checked against the Python reference (plant_model.reference,
 Model Exchange derivatives and Co-Simulation steps with a constant and a sinusoidal d_ext), and
@@ -18,7 +18,7 @@ import math
 import numpy as np
 import pytest
 
-from harness import disturbances as D
+from harness.scenario import disturbances as D
 from plant_model import reference as ref
 from plant_model.reference import PlantParams
 from support.plant_instance import PlantInstance

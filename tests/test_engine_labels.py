@@ -11,8 +11,8 @@ import zipfile
 import numpy as np
 import pytest
 
-from harness.engines import EngineError
-from harness.ssp import SSP_NAME, paper_parameters
+from harness.engine import EngineError
+from harness.engine.ssp import SSP_NAME, paper_parameters
 from support.engine_runs import engine_runs
 
 pytestmark = [pytest.mark.fmu, pytest.mark.interop]
@@ -21,7 +21,7 @@ SSD = "{http://ssp-standard.org/SSP1/SystemStructureDescription}"
 
 
 def _scenario(*sets):
-    from harness.scenarios import load_scenario
+    from harness.scenario.scenarios import load_scenario
     return load_scenario("paper", ["scenario.t_end=3.0", "scenario.metrics_from=1.0", *sets])
 
 
@@ -33,7 +33,7 @@ def _attractor(sc):
 # -- master: what each engine is, what it refuses, what the run records ------------------------------
 
 def test_each_engine_states_its_master_and_refuses_what_it_cannot_honour():
-    from harness.engines import ENGINES
+    from harness.engine import ENGINES
     assert ENGINES["fmpy-ssp"].masters == ENGINES["libcosim"].masters == ("jacobi",)
     for name in ("fmpy-ssp", "libcosim"):
         ENGINES[name].check_master("jacobi", 10)
@@ -85,9 +85,9 @@ def test_metrics_json_and_report_name_the_master_that_ran(dist, tmp_path):
 
 def test_libcosim_records_predictor_ready_as_a_boolean_and_does_not_diverge(dist):
     pytest.importorskip("libcosimpy")
-    from harness.ssp_runners import run_ssp_libcosim
-    from harness.master import CosimSession
-    from harness.metrics import compute_metrics
+    from harness.engine.ssp_runners import run_ssp_libcosim
+    from harness.engine.master import CosimSession
+    from harness.report.metrics import compute_metrics
     sc = _scenario("scenario.master=jacobi", "scenario.comm_divisor=2")
     c, p = _attractor(sc)
     r = engine_runs("libcosim", sc, dist)(c, p)
@@ -106,7 +106,7 @@ def test_libcosim_records_predictor_ready_as_a_boolean_and_does_not_diverge(dist
 
 def test_a_genuinely_diverged_libcosim_run_is_still_detected(dist):
     pytest.importorskip("libcosimpy")
-    from harness.metrics import compute_metrics
+    from harness.report.metrics import compute_metrics
     sc = _scenario("scenario.master=jacobi")
     c, p = _attractor(sc)
     bad = engine_runs("libcosim", sc, dist)(c, dict(p, omega_max=0.5))  # the plant blows up
@@ -146,7 +146,7 @@ def test_an_engine_run_leaves_no_temporary_folder(engine, dist, tmp_path, monkey
 # -- the SSP's communication step --------------------------------------------------------------------
 
 def test_the_ssp_carries_a_communication_step_of_Ts_over_10_and_says_why(dist):
-    from harness.ssp_runners import ssp_step
+    from harness.engine.ssp_runners import ssp_step
     c, _, _ = paper_parameters()
     Ts = c["Ts"]
     with zipfile.ZipFile(dist / SSP_NAME) as z:
@@ -162,8 +162,8 @@ def test_the_ssp_carries_a_communication_step_of_Ts_over_10_and_says_why(dist):
 def test_fmpy_ssp_at_the_ssps_step_does_not_saturate_the_torque(dist, tmp_path):
     """The paper loop through fmpy's SSP runner at the SSP's own step; at Ts it saturates."""
     from dobcore.fmu_variables import BY_NAME
-    from harness.ssp_runners import run_ssp_fmpy
-    from harness.ssp import write_ssp_for
+    from harness.engine.ssp_runners import run_ssp_fmpy
+    from harness.engine.ssp import write_ssp_for
     c, p, _ = paper_parameters()
     tau_max = float(c.get("tau_max1", BY_NAME["tau_max1"].start))
     r = run_ssp_fmpy(dist / SSP_NAME, 5.0)  # step: the SSP's (Ts / 10)

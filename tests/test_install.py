@@ -124,7 +124,7 @@ def test_wheel_holds_the_package_data(installed):
     with zipfile.ZipFile(wheel) as z:
         names = set(z.namelist())
     for need in ("harness/fmu_src/attractor_dob_fmu.py", "harness/fmu_src/loader/attractor_dob_loader.c",
-                 "harness/_cosim.c", "harness/scenario_files/paper.toml", "harness/sweeps/stability_band.toml",
+                 "harness/engine/_cosim.c", "harness/scenario_files/paper.toml", "harness/sweeps/stability_band.toml",
                  "dobcore/_ckernel.c", "dobcore/_ckernel.abi3.so", "plant_model/c/model.c"):
         assert need in names, need
     assert any(re.fullmatch(r"harness/_cosim\.cpython-.*\.so", n) for n in names)
@@ -156,7 +156,7 @@ def test_installed_cli_builds_validates_and_runs_paper(installed, dist, tmp_path
     assert _site_files(venv) == before, "the installed package wrote into site-packages"
 
     from harness.cli import main
-    from harness.cmd_build import CORE_RUNTIME
+    from harness.build.core_files import CORE_RUNTIME
 
     assert main(["run", "paper", "--dist", str(dist), "--out", str(tmp_path / "checkout"),
                  "--modes", "attractor"]) == 0

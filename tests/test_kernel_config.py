@@ -9,14 +9,14 @@ from dobcore import compiled
 from dobcore.exchange import EXCHANGE_INPUTS, EXCHANGE_OUTPUTS
 from dobcore.kernel_config import CONFIG_NAMES, KERNEL_CONFIG, kernel_config
 from dobcore.params import ControllerParams
-from harness.kernel_header import HEADER, header_text
+from harness.build.kernel_header import HEADER, header_text
 
 pytestmark = pytest.mark.skipif(not compiled.kernel_available(), reason="compiled kernel not built")
 
 
 def test_committed_header_is_the_generated_one():
     assert HEADER.read_text(encoding="utf-8") == header_text(), \
-        "fmu_src/dobcore/adob_config.h is stale: run python -m harness.kernel_header"
+        "fmu_src/dobcore/adob_config.h is stale: run python -m harness.build.kernel_header"
 
 
 def test_binding_names_are_the_tables():

@@ -1,4 +1,4 @@
-"""Co-simulation of the two FMUs by harness.master against the plain-Python reference loop.
+"""Co-simulation of the two FMUs by harness.engine.master against the plain-Python reference loop.
 
 Uses the FMUs built once per session (tests/conftest.py).
 """
@@ -8,11 +8,11 @@ import numpy as np
 import pytest
 
 from dobcore.fmu_variables import params_from_values
-from harness.connections import CONNECTIONS, check_against_tables, inputs_of
+from harness.engine.connections import CONNECTIONS, check_against_tables, inputs_of
 from harness.report import write_csv
 from harness.engine.record import COLUMNS
-from harness.reference_loop import run_reference_loop
-from harness.scenarios import plant_params
+from harness.engine.reference import run_reference_loop
+from harness.scenario.scenarios import plant_params
 
 pytestmark = [pytest.mark.fmu, pytest.mark.cosim]
 
@@ -144,7 +144,7 @@ def test_messages_still_reach_the_session_after_fmpy_registers_its_own_logger(se
 def test_discard_is_reported_with_the_last_successful_time():
     """fmi2Discard from doStep (FMI 2.0: the step was not completed): stop and report."""
     import ctypes
-    from harness.master import CosimError, _Fmu
+    from harness.engine.master import CosimError, _Fmu
 
     f = _Fmu.__new__(_Fmu)
     f.name, f.messages, f.seen, f.state = "plant", [(2, "cannot reach t + h")], 0, "running"
@@ -175,7 +175,7 @@ def test_the_plant_table_initial_state_wins_over_the_default_x0(session, paper):
 @pytest.mark.parametrize("master,M", [("gauss-seidel", 1), ("gauss-seidel", 3), ("jacobi", 1),
                                       ("jacobi", 2)])
 def test_the_c_inner_loop_makes_the_same_run_as_the_python_loop(session, paper, master, M):
-    """harness/_cosim.c and the Python loop of CosimSession.run: identical records, bit for bit."""
+    """harness/engine/_cosim.c and the Python loop of CosimSession.run: identical records, bit for bit."""
     sc, runs = paper
     c, p = runs["attractor"]
     a = session.run(c, p, t_end=8.0, x0=sc.x0, master=master, comm_divisor=M, loop="python")
@@ -203,10 +203,10 @@ def test_the_c_inner_loop_stops_at_a_failing_call_as_the_python_loop(session, pa
 
 
 def test_the_c_loop_names_its_phases_and_reads_the_plan_by_name(session, paper):
-    """harness._cosim exports its phases (no numbers in Python) and refuses a plan with a
+    """harness.engine._cosim exports its phases (no numbers in Python) and refuses a plan with a
     missing or short attribute, naming it, before any fmi2 call."""
-    import harness.master as hm
-    cosim = pytest.importorskip("harness._cosim")
+    import harness.engine.master as hm
+    cosim = pytest.importorskip("harness.engine._cosim")
     assert cosim.PHASES[cosim.PHASE_C_STEP] == ("controller", "fmi2DoStep", 0)
     assert cosim.PHASES[cosim.PHASE_P_GET] == ("plant", "fmi2GetReal", 1)
     assert cosim.PHASES[cosim.PHASE_RECORD_PLANT] is None

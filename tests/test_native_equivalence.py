@@ -1,7 +1,7 @@
 """Faithful: the closed loop with AttractorDOB-native.fmu equals the loop with AttractorDOB.fmu, bit for bit.
 
 Both controllers run the same kernel source with the same configuration, so every record of the harness engine
-(:class:`harness.master.CosimSession`: theta, omega, torques, estimates, fed-back values, predictor_ready, d_true)
+(:class:`harness.engine.master.CosimSession`: theta, omega, torques, estimates, fed-back values, predictor_ready, d_true)
 must be identical, for every predictor mode, on the ``paper`` and ``friction`` scenarios and the 20 ms variant of
 ``ts-sweep``, over 60 s. The native FMU runs in the same engine by standing in a dist folder under the
 controller's file name (the engine finds the model identifier in the modelDescription). A state serialized by
@@ -17,7 +17,7 @@ import pytest
 from fmpy import extract, read_model_description
 from fmpy.fmi2 import FMU2Slave
 
-from harness.connections import CONTROLLER, PLANT
+from harness.engine.connections import CONTROLLER, PLANT
 
 MODES = ("none", "estimate", "linear", "attractor", "attractor_literal")
 T_END = 60.0
@@ -34,14 +34,14 @@ def native_dist(dist, tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def sessions(dist, native_dist):
-    from harness.master import CosimSession
+    from harness.engine.master import CosimSession
     with CosimSession(dist) as py, CosimSession(native_dist) as nat:
         assert nat.controller.md.coSimulation.modelIdentifier == "AttractorDOB_native"
         yield py, nat
 
 
 def _specs():
-    from harness.scenarios import load_scenario
+    from harness.scenario.scenarios import load_scenario
 
     out = []
     for name, label in (("paper", ""), ("friction", ""), ("ts-sweep", "Ts=20ms")):
@@ -70,7 +70,7 @@ def test_closed_loop_bit_for_bit(sessions, spec):
 
 def test_jacobi_with_output_delay_bit_for_bit(sessions):
     """The Jacobi master at h = Ts with output_delay = 1 (the kernel's two-step fit)."""
-    from harness.scenarios import load_scenario
+    from harness.scenario.scenarios import load_scenario
     spec = next(s for s in load_scenario("paper").runs() if s.mode == "attractor")
     spec = spec.replace(master="jacobi", controller={**spec.controller, "output_delay": 1}, t_end=30.0)
     py, nat = sessions

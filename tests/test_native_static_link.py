@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 from fmpy import extract, read_model_description
 
-from harness.connections import PLANT
+from harness.engine.connections import PLANT
 
 pytestmark = pytest.mark.fmu
 

@@ -22,10 +22,10 @@ import numpy as np
 import pytest
 
 from dobcore.fmu_variables import params_from_values
-from harness import disturbances as D
+from harness.scenario import disturbances as D
 from harness.engine.record import COLUMNS, DISTURBANCE_COLUMNS, NOISE_COLUMNS
-from harness.reference_loop import run_reference_loop
-from harness.scenarios import ScenarioError, load_scenario, plant_params
+from harness.engine.reference import run_reference_loop
+from harness.scenario.scenarios import ScenarioError, load_scenario, plant_params
 
 NOISE = D.MeasurementNoise(theta_sigma=2e-4, omega_sigma=0.01, seed=5)
 T = 10.0
@@ -149,7 +149,7 @@ def test_a_disturbance_that_does_not_cover_the_run_or_an_old_plant_is_refused_be
 @pytest.mark.parametrize("name, what", [("noise", "measurement noise"),
                                         ("external", "an external disturbance")])
 def test_the_ssp_engines_refuse_noise_and_a_disturbance(engine, name, what, tmp_path):
-    from harness.engines import ENGINES, EngineError, make_engine
+    from harness.engine import ENGINES, EngineError, make_engine
     sc = load_scenario(name, ["scenario.master=jacobi"])
     with pytest.raises(EngineError, match=f"engine '{engine}' cannot apply {what}.*--engine harness"):
         ENGINES[engine].check_inputs(sc)
@@ -254,7 +254,7 @@ def _record(t, err, tau=None, ready_from=0.0):
 
 
 def test_the_window_metrics_on_constructed_records():
-    from harness.metrics import WINDOW_KEYS, window_metrics
+    from harness.report.metrics import WINDOW_KEYS, window_metrics
     t = np.arange(6000) * 0.01                              # 60 s at Ts = 10 ms
     ctrl = {"Ts": 0.01, "ref_freq1": 0.7, "ref_ramp": 3.0}
     attr = np.where(t < 20.0, 2e-3, 0.5e-3)
@@ -289,7 +289,7 @@ def test_the_window_metrics_on_constructed_records():
 
 
 def test_running_rms_and_helps_from():
-    from harness.metrics import helps_from, running_rms
+    from harness.report.metrics import helps_from, running_rms
     r = running_rms([3.0, 4.0, 0.0, 0.0], 2)
     assert math.isnan(r[0]) and r[1] == pytest.approx(math.sqrt(12.5)) and r[3] == 0.0
     t = np.arange(5.0)
@@ -301,7 +301,7 @@ def test_running_rms_and_helps_from():
 @pytest.mark.fmu
 def test_a_run_writes_the_window_metrics_to_metrics_json(dist, tmp_path):
     from harness.pipeline import run_scenario
-    from harness.metrics import WINDOW_KEYS
+    from harness.report.metrics import WINDOW_KEYS
     sc = load_scenario("paper", ["scenario.t_end=12", "scenario.metrics_from=8",
                                  'scenario.modes=["estimate", "attractor"]'])
     doc = run_scenario(sc, tmp_path / "out", engine="harness", dist=dist, progress=False)

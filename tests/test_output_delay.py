@@ -81,7 +81,7 @@ def test_validation_normalises_and_needs_a_theiler_window_for_the_two_step_fit()
 
 
 def test_a_scenario_override_reaches_the_controller():
-    from harness.scenarios import load_scenario
+    from harness.scenario.scenarios import load_scenario
     sc = load_scenario("paper", ["controller.output_delay=1"])
     assert all(params_from_values(ctrl).validate().output_delay == 1 for _, _, ctrl, _ in sc.runs())
 
@@ -162,7 +162,7 @@ def delayed_plant_loop(ctrl, n: int, *, delayed: bool = True):
     """The paper's plant (Python RK4) under ``ctrl``; with ``delayed`` the plant holds the
     previous sample's torque (the FMU's initial output 0 over the first interval), as a Jacobi
     master at h = Ts does. Returns theta1 and tau1 per sample."""
-    from harness.reference_loop import PlantIntegrator
+    from harness.engine.reference import PlantIntegrator
     from plant_model.reference import PlantParams
 
     integ = PlantIntegrator(PlantParams(Jm1=0.5, b1=0.01, b2=0.1))
@@ -334,9 +334,9 @@ def test_the_fmu_state_format_carries_the_delay():
 # -- the paper's closed loop through the FMUs, Jacobi at h = Ts ---------------------------------
 
 def jacobi_runs(dist, modes, output_delay):
-    from harness.master import CosimSession
-    from harness.metrics import compute_metrics
-    from harness.ssp import paper_parameters
+    from harness.engine.master import CosimSession
+    from harness.report.metrics import compute_metrics
+    from harness.engine.ssp import paper_parameters
 
     out = {}
     with CosimSession(dist) as s:
@@ -385,9 +385,9 @@ def test_the_goal_for_the_attractor_holds_for_every_start(dist, k):
     """The compensated attractor within 2x of its own Gauss-Seidel run, whatever the start (before
     the evidence blend it met that only unperturbed: 0.70..1.86 mrad for k = 1..7). theta1(0) =
     k 1e-12 rad; measured 0.534, 0.449, 0.442 mrad against 0.282 (docs/delay-compensation.md)."""
-    from harness.master import CosimSession
-    from harness.metrics import compute_metrics
-    from harness.ssp import paper_parameters
+    from harness.engine.master import CosimSession
+    from harness.report.metrics import compute_metrics
+    from harness.engine.ssp import paper_parameters
 
     c, p, exp = paper_parameters("attractor")
     p = dict(p, theta1_0=k * 1e-12)

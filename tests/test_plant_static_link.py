@@ -69,8 +69,8 @@ def _cc() -> str:
 @pytest.fixture(scope="module")
 def plant_fmu(tmp_path_factory) -> Path:
     """``DoublePendulum.fmu`` as the build step writes it into dist/ (``attractor-dob build``)."""
-    from harness.build_plant import build_plant_fmu
-    return build_plant_fmu(tmp_path_factory.mktemp("dist"))
+    from plant_model.build import build_fmu
+    return build_fmu(tmp_path_factory.mktemp("dist"))
 
 
 @pytest.fixture(scope="module")

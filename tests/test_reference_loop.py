@@ -5,8 +5,8 @@ import numpy as np
 import pytest
 
 from dobcore.fmu_variables import params_from_values
-from harness.metrics import compute_metrics
-from harness.reference_loop import PlantIntegrator, run_reference_loop, substeps
+from harness.report.metrics import compute_metrics
+from harness.engine.reference import PlantIntegrator, run_reference_loop, substeps
 from plant_model.reference import PlantParams, rk4_step
 
 

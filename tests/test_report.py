@@ -1,4 +1,4 @@
-"""The report of a run (harness/report.py, harness/plots.py) and of a sweep (harness/sweep_plots.py),
+"""The report of a run (harness/report/__init__.py, harness/report/plots.py) and of a sweep (harness/sweep/report.py),
 on synthetic records (no co-simulation): the first paragraph made from the metrics, the
 definitions, the figures drawn with each variant's own settings and with their units and shared
 scales, report.html self-contained, a diverged run reported instead of crashing, and an
@@ -13,10 +13,15 @@ import re
 import numpy as np
 import pytest
 
-from harness import plots, report
-from harness.metrics import METRIC_KEYS, compute_metrics, metric_definitions
+from harness import report
+from harness.report import plots
+from harness.report.document import html_image_problems
+from harness.report.figures import _figure_jobs
+from harness.report.outputs import previous_outputs
+from harness.report.summary import FIGURE_STEMS, run_settings, run_specs
+from harness.report.metrics import METRIC_KEYS, compute_metrics, metric_definitions
 from harness.engine.record import COLUMNS
-from harness.scenarios import load_scenario
+from harness.scenario.scenarios import load_scenario
 
 PNG = b"\x89PNG\r\n\x1a\n"
 
@@ -96,7 +101,7 @@ def test_report_defines_every_metric_and_cites_the_paper(paper_out):
 def test_every_figure_has_a_caption_with_units(paper_out):
     _, out, doc = paper_out
     text = (out / "report.md").read_text()
-    for stem in report.FIGURE_STEMS:
+    for stem in FIGURE_STEMS:
         assert f"![{stem}]({stem}.png)" in text, stem
         i = text.index(f"![{stem}]({stem}.png)")
         caption = text[i:].split("\n\n", 2)[1]
@@ -110,8 +115,8 @@ def test_report_html_is_self_contained(paper_out):
     """Every <img> of report.html is a data: URI that decodes to a PNG; nothing external."""
     _, out, _ = paper_out
     html = (out / "report.html").read_text()
-    n, problems = report.html_image_problems(html)
-    assert n == len(report.FIGURE_STEMS) and problems == []
+    n, problems = html_image_problems(html)
+    assert n == len(FIGURE_STEMS) and problems == []
     srcs = re.findall(r'<img src="([^"]+)"', html)
     assert len(srcs) == n
     for src in srcs:
@@ -120,9 +125,9 @@ def test_report_html_is_self_contained(paper_out):
         assert base64.b64decode(data, validate=True)[:8] == PNG
     assert "<link" not in html and "<script" not in html and "http" not in html.split("<body>")[0]
     # the checker itself catches what the test guards against
-    assert report.html_image_problems('<img src="tracking_error.png">')[1]
-    assert report.html_image_problems('<img src="data:image/png;base64,AAAA">')[1]
-    assert report.html_image_problems('<img src="https://example.org/x.png">')[1]
+    assert html_image_problems('<img src="tracking_error.png">')[1]
+    assert html_image_problems('<img src="data:image/png;base64,AAAA">')[1]
+    assert html_image_problems('<img src="https://example.org/x.png">')[1]
 
 
 def test_attractor_of_each_variant_uses_its_own_sample_time(tmp_path):
@@ -135,7 +140,7 @@ def test_attractor_of_each_variant_uses_its_own_sample_time(tmp_path):
     sc = load_scenario("ts-sweep", ["scenario.t_end=4.0", "scenario.metrics_from=2.0"])
     recs = {k: v for k, v in recs.items()}
     ms = {k: metrics_of(v, sc) for k, v in recs.items()}
-    params = report.run_settings(sc)
+    params = run_settings(sc)
     assert params["Ts=1ms/attractor"].Ts == 0.001 and params["Ts=10ms/attractor"].Ts == 0.01
     report.write_outputs(tmp_path, sc, recs, ms, {}, engine="reference", timings={})
     text = (tmp_path / "report.md").read_text()
@@ -166,10 +171,10 @@ def test_each_variant_attractor_figure_records_and_uses_its_own_lag(tmp_path):
     on_disk = json.loads((tmp_path / "metrics.json").read_text())["figures"]
     assert [f["lag"] for f in on_disk if f["figure"] == "attractor"] == \
         [drawn[v.label]["lag"] for v in sc.variants]
-    specs = report.run_specs(sc)
+    specs = run_specs(sc)
     for v in sc.variants:
         group = {k: r for k, r in recs.items() if k.startswith(v.label + "/")}
-        jobs = report._figure_jobs(tmp_path, v.label, group, ms, specs, (2.0, 4.0))
+        jobs = _figure_jobs(tmp_path, v.label, group, ms, specs, (2.0, 4.0))
         (fn, args, _), = [job for stem, job, _, _ in jobs if stem == "attractor"]
         assert fn is plots.plot_attractor and args[1] == want[v.label]
 
@@ -225,7 +230,7 @@ def test_a_diverged_run_is_reported_with_its_message(tmp_path):
     first = text.splitlines()[2]
     assert first.startswith("No run finished its metrics window (1..3 s)") and msg in first
     assert "## Errors" in text and msg in text
-    assert report.html_image_problems((tmp_path / "report.html").read_text())[1] == []
+    assert html_image_problems((tmp_path / "report.html").read_text())[1] == []
     assert json.loads((tmp_path / "metrics.json").read_text())["modes"]["none"]["diverged"]
     assert doc["summary"] == first
 
@@ -281,14 +286,14 @@ def test_a_folder_of_an_older_version_is_cleared_of_its_run_files(tmp_path):
     (tmp_path / "metrics.json").write_text(json.dumps({"modes": {"linear": {}, "none": {}}}))
     for name in ("linear.csv", "none.csv", "angles.png", "report.md", "keep.csv"):
         (tmp_path / name).write_text("old")
-    gone = {p.name for p in report.previous_outputs(tmp_path)}
+    gone = {p.name for p in previous_outputs(tmp_path)}
     assert gone == {"linear.csv", "none.csv", "angles.png", "report.md", "metrics.json"}
 
 
 # -- sweeps -------------------------------------------------------------------------------------
 def test_band_heat_maps_share_one_colour_scale_in_mrad(monkeypatch, tmp_path):
     pd = pytest.importorskip("pandas")
-    from harness import sweep_plots
+    from harness.sweep import report as sweep_plots
     from harness.sweep import load_spec
     figs = []
 

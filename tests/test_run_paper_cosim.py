@@ -14,8 +14,8 @@ import pytest
 
 from harness.cli import main as cli_main
 from harness.pipeline import run_scenario
-from harness.cmd_validate import validate_dist
-from harness.scenarios import ScenarioError, load_scenario
+from harness.build.validate import validate_dist
+from harness.scenario.scenarios import ScenarioError, load_scenario
 
 pytestmark = [pytest.mark.fmu, pytest.mark.cosim]
 

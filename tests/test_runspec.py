@@ -1,4 +1,4 @@
-"""One run object and one engine interface (harness/runspec.py, harness/engines.py): what
+"""One run object and one engine interface (harness/scenario/runspec.py, harness/engine/__init__.py): what
 ``Scenario.runs()`` yields, the one place x0 and solver_step meet the plant table, and
 ``make_engine(name, dist).run(spec)`` for the four engines, cross-checked against the loops they
 wrap."""
@@ -10,11 +10,11 @@ import numpy as np
 import pytest
 
 from dobcore.fmu_variables import params_from_values
-from harness.engines import ENGINES, EngineError, make_engine
+from harness.engine import ENGINES, EngineError, make_engine
 from harness.engine.record import COLUMNS
-from harness.reference_loop import run_reference_loop
-from harness.runspec import RunSpec, fold_plant, spec_of
-from harness.scenarios import load_scenario, plant_params
+from harness.engine.reference import run_reference_loop
+from harness.scenario.runspec import RunSpec, fold_plant, spec_of
+from harness.scenario.scenarios import load_scenario, plant_params
 
 SHORT = ["scenario.t_end=2.0", "scenario.metrics_from=1.0"]
 
@@ -90,7 +90,7 @@ def test_the_reference_engine_runs_the_reference_loop_with_the_spec_values():
 def test_the_harness_engine_matches_the_session_and_the_reference_loop(dist):
     """make_engine("harness") on the FMUs gives the session's record (same calls), and at
     Gauss-Seidel, one step per sample, the reference loop's within the FMU's solver tolerance."""
-    from harness.master import CosimSession
+    from harness.engine.master import CosimSession
     sc = load_scenario("paper", SHORT)
     spec = next(s for s in sc.runs() if s.mode == "attractor")
     h = make_engine("harness", dist).run(spec)
@@ -115,5 +115,5 @@ def test_the_ssp_engines_refuse_a_spec_they_cannot_run(dist):
 
 
 def test_runspec_is_importable_from_scenarios():
-    from harness import scenarios
+    from harness.scenario import scenarios
     assert scenarios.RunSpec is RunSpec

@@ -14,7 +14,7 @@ from __future__ import annotations
 import pytest
 
 from harness.cli import main
-from harness.scenarios import ScenarioError, load_scenario
+from harness.scenario.scenarios import ScenarioError, load_scenario
 from harness.sweep import SweepError, expand, load_spec
 
 LONG = "m" * 300
@@ -29,11 +29,11 @@ def _one_line(exc) -> str:
 def _no_fmu(monkeypatch):
     """Fail the test if anything tries to load an FMU or a reference run."""
     import harness.pipeline
-    import harness.master
+    import harness.engine.master
 
     def boom(*a, **k):
         raise AssertionError("an FMU session or a run started")
-    monkeypatch.setattr(harness.master, "shared_session", boom)
+    monkeypatch.setattr(harness.engine.master, "shared_session", boom)
     monkeypatch.setattr(harness.pipeline, "run_scenario", boom)
 
 
@@ -114,7 +114,7 @@ def test_bad_mode_name_with_its_own_table_is_refused(tmp_path, name):
 
 def test_bad_mode_name_in_overrides_only_is_refused():
     """A [modes.<name>] table that no run uses is still checked (its name is a TOML key)."""
-    from harness.scenarios import from_dict
+    from harness.scenario.scenarios import from_dict
     data = {"scenario": {"name": "x", "modes": ["estimate"]},
             "modes": {"a\x00b": {"predictor": "attractor"}}}
     with pytest.raises(ScenarioError, match=r"\[modes\] key = 'a\\x00b'.*mode name") as exc:
@@ -132,7 +132,7 @@ def test_good_mode_names_still_work():
 
 @pytest.mark.parametrize("label", ["x" * 65, "Ts\x00=1ms", "a\nb"])
 def test_bad_variant_label_is_refused(label):
-    import harness.scenarios as sc_mod
+    import harness.scenario.scenarios as sc_mod
     data = {"scenario": {"name": "v", "t_end": 6.0, "metrics_from": 3.0,
                          "modes": ["estimate"]},
             "variants": [{"label": label, "controller": {"Ts": 0.005}}]}

@@ -1,4 +1,4 @@
-"""Fast analytic tests of harness.embedding_selection: known answers, not snapshots of its output."""
+"""Fast analytic tests of harness.embedding: known answers, not snapshots of its output."""
 from __future__ import annotations
 
 import tomllib
@@ -8,9 +8,14 @@ import pytest
 
 from dobcore.errors import ParameterError
 from dobcore.params import AttractorParams
-from harness.embedding_selection import (autocorrelation_delay, average_mutual_information,
-                               cao_embedding, false_nearest_neighbours, recommend,
-                               validate_predictor)
+from harness.embedding import (
+    autocorrelation_delay,
+    average_mutual_information,
+    cao_embedding,
+    false_nearest_neighbours,
+    recommend,
+    validate_predictor,
+)
 
 
 def sine(n: int, period: float, phase: float = 0.0) -> np.ndarray:
@@ -144,12 +149,12 @@ def test_validation_tie_break_toward_the_preferred_q():
 
 # --- goals on chaotic series generated here (issue 14: embedding selection that holds) --------
 def lorenz_x(n: int, dt: float = 0.01) -> np.ndarray:
-    from harness.disturbances import lorenz
+    from harness.scenario.disturbances import lorenz
     return lorenz(n + 2000, dt=dt)[2000:, 0]          # 20 time units of transient dropped
 
 
 def mackey_glass_x(n: int, step: float = 1.0) -> np.ndarray:
-    from harness.disturbances import mackey_glass
+    from harness.scenario.disturbances import mackey_glass
     k = int(round(step / 0.1))
     return mackey_glass((n + 500) * k, dt=0.1)[::k][500:500 + n]
 

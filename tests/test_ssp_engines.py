@@ -1,4 +1,4 @@
-"""ClosedLoop.ssp: its structure against harness.connections, and the same closed loop run in
+"""ClosedLoop.ssp: its structure against harness.engine.connections, and the same closed loop run in
 Jacobi order by the harness, by fmpy's SSP runner and by OSP libcosim."""
 from __future__ import annotations
 
@@ -8,9 +8,9 @@ import zipfile
 import numpy as np
 import pytest
 
-from harness.connections import COMPONENTS, CONNECTIONS, RECORDED
-from harness.master import CosimSession
-from harness.ssp import SSP_NAME, paper_parameters
+from harness.engine.connections import COMPONENTS, CONNECTIONS, RECORDED
+from harness.engine.master import CosimSession
+from harness.engine.ssp import SSP_NAME, paper_parameters
 from support.engine_runs import engine_runs
 
 pytestmark = [pytest.mark.fmu, pytest.mark.interop]
@@ -86,7 +86,7 @@ def _agree(name, got, want, columns):
 
 
 def test_fmpy_ssp_runner_agrees_with_the_harness_jacobi(dist, harness_jacobi):
-    from harness.ssp_runners import run_ssp_fmpy
+    from harness.engine.ssp_runners import run_ssp_fmpy
     _, _, exp = paper_parameters()
     r = run_ssp_fmpy(dist / SSP_NAME, T_END, exp["step"])
     _agree("fmpy", r, harness_jacobi, list(r))
@@ -95,7 +95,7 @@ def test_fmpy_ssp_runner_agrees_with_the_harness_jacobi(dist, harness_jacobi):
 
 def test_libcosim_agrees_with_the_harness_jacobi(dist, harness_jacobi):
     pytest.importorskip("libcosimpy")
-    from harness.ssp_runners import run_ssp_libcosim
+    from harness.engine.ssp_runners import run_ssp_libcosim
     _, _, exp = paper_parameters()
     r = run_ssp_libcosim(dist / SSP_NAME, T_END, exp["step"])
     _agree("libcosim", r, harness_jacobi, list(r))
@@ -123,7 +123,7 @@ def test_libcosim_takes_the_step_from_the_ssd(dist):
 
 def test_engines_agree_at_a_communication_step_of_half_Ts(dist):
     pytest.importorskip("libcosimpy")
-    from harness.ssp_runners import run_ssp_fmpy, run_ssp_libcosim
+    from harness.engine.ssp_runners import run_ssp_fmpy, run_ssp_libcosim
     c, p, _ = paper_parameters()
     T = 5.0
     with CosimSession(dist) as s:
@@ -143,9 +143,9 @@ def test_engines_agree_at_a_communication_step_of_half_Ts(dist):
 def test_an_ssp_engine_runs_each_mode_with_its_values(dist, tmp_path):
     """`run --engine fmpy-ssp|libcosim`: one SSP per run with that run's values."""
     pytest.importorskip("libcosimpy")
-    from harness.ssp_runners import EngineError, run_ssp_fmpy
-    from harness.scenarios import load_scenario
-    from harness.ssp import write_ssp_for
+    from harness.engine.ssp_runners import EngineError, run_ssp_fmpy
+    from harness.scenario.scenarios import load_scenario
+    from harness.engine.ssp import write_ssp_for
     sc = load_scenario("paper", ["scenario.t_end=3.0", "scenario.metrics_from=1.0",
                                  "scenario.master=jacobi"])  # both tools refuse gauss-seidel
     runs = {m: (c, p) for _, m, c, p in sc.runs()}

@@ -10,9 +10,9 @@ import pytest
 
 pytest.importorskip("distributed")
 
-from harness.engines import make_engine  # noqa: E402
-from harness.metrics import METRIC_KEYS, compute_metrics  # noqa: E402
-from harness.scenarios import load_scenario  # noqa: E402
+from harness.engine import make_engine  # noqa: E402
+from harness.report.metrics import METRIC_KEYS, compute_metrics  # noqa: E402
+from harness.scenario.scenarios import load_scenario  # noqa: E402
 from harness.sweep import SweepError, expand, load_spec, make_client, run_sweep  # noqa: E402
 
 pytestmark = pytest.mark.dask
@@ -284,7 +284,7 @@ def test_a_task_carries_the_scenario_its_worker_would_load(tmp_path):
     one that base + assignments + that mode give."""
     import dataclasses
 
-    from harness.scenarios import load_scenario
+    from harness.scenario.scenarios import load_scenario
     from harness.sweep import _toml_value, expand, load_spec
 
     tasks = expand(load_spec(_spec(tmp_path, SPEC6)))

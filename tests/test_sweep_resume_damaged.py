@@ -21,7 +21,7 @@ import pytest
 
 pytest.importorskip("distributed")
 
-from harness.metrics import METRIC_KEYS  # noqa: E402
+from harness.report.metrics import METRIC_KEYS  # noqa: E402
 from harness.sweep import _Table, _load_existing, run_sweep  # noqa: E402
 # tests/ is on sys.path (no package): the 3-point x 2-mode reference spec and the module's
 # LocalCluster of 2 process workers

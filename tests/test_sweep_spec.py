@@ -79,7 +79,7 @@ def test_window_from_the_base_when_the_spec_gives_none(tmp_path):
     """Without a window the tasks carry the base scenario's (paper: 30..60 s)."""
     text = GOOD.replace("t_end = 6.0\nmetrics_from = 3.0\n", "")
     tasks = expand(load_spec(_spec(tmp_path, text)))
-    from harness.scenarios import load_scenario
+    from harness.scenario.scenarios import load_scenario
     sc = load_scenario("paper")
     assert {t.window for t in tasks} == {(sc.metrics_from, sc.t_end)}
 
@@ -128,7 +128,7 @@ def test_a_point_that_raises_is_a_failed_row(tmp_path):
     import dataclasses
     import math
 
-    from harness.metrics import METRIC_KEYS
+    from harness.report.metrics import METRIC_KEYS
     from harness.sweep.worker import run_point_here
     task = expand(load_spec(_spec(tmp_path, GOOD)))[0]
     gone = dataclasses.replace(task, scenario=None, base=str(tmp_path / "gone.toml"))

@@ -4,7 +4,7 @@
  * A CPython extension module (dobcore._ckernel) with one type, Kernel, wrapping an AdobKernel (adob_kernel.h: the
  * algorithm in plain C, also compiled into the native FMU). This file holds no algorithm: it converts arguments,
  * reaches the exchange buffer and maps the kernel's codes and messages to Python exceptions. adob_kernel.c is
- * included below, so the extension stays one translation unit (harness/build_extensions.py compiles this file
+ * included below, so the extension stays one translation unit (harness/build/extensions.py compiles this file
  * alone).
  *
  * Kernel(**config): the names of dobcore.kernel_config.KERNEL_CONFIG (the fields of AdobConfig, generated into
@@ -24,7 +24,7 @@
  *       (adob_state_read); a refused image raises ValueError naming the field and changes nothing.
  *   attributes k, predictor_ready; library_count(axis)
  *
- * The binding uses the limited API of Python 3.9 only: harness/build_extensions.py compiles this file with
+ * The binding uses the limited API of Python 3.9 only: harness/build/extensions.py compiles this file with
  * Py_LIMITED_API=0x03090000 into _ckernel.abi3.so, one binary for every CPython 3.9 and later. Kernel is a heap type
  * (PyType_Spec), its methods take METH_VARARGS, and run() reaches the float64 exchange buffer without Py_buffer (in
  * the limited API only from 3.11): see exchange_buffer. It compiles unchanged against the full API too (the

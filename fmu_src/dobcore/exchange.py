@@ -34,7 +34,7 @@ __all__ = ["publish", "take", "new_block", "block_entries", "EXCHANGE_INPUTS", "
 
 #: Layout of the exchange values (FMU variable names): the inputs of a sample, then its outputs
 #: (``predictor_ready`` as 0.0/1.0). The C kernel takes counts and names from ``adob_config.h``,
-#: generated from these tuples (``harness/kernel_header.py``); :mod:`dobcore.compiled` checks the
+#: generated from these tuples (``harness/build/kernel_header.py``); :mod:`dobcore.compiled` checks the
 #: compiled names against them when it imports the kernel.
 EXCHANGE_INPUTS = ("theta1", "theta2", "omega1", "omega2", "theta1_ref", "theta2_ref")
 EXCHANGE_OUTPUTS = ("tau1", "tau2", "d_est1", "d_est2", "d_fb1", "d_fb2", "ref1", "ref2",

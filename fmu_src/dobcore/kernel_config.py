@@ -2,7 +2,7 @@
 
 :data:`KERNEL_CONFIG` lists every field of the C struct ``AdobConfig`` (``adob_config.h``, which
 ``attractor-dob build`` generates from this table and :mod:`dobcore.exchange`, see
-``harness/kernel_header.py``), in struct order, with its C type and meaning. :func:`kernel_config`
+``harness/build/kernel_header.py``), in struct order, with its C type and meaning. :func:`kernel_config`
 maps validated :class:`~dobcore.params.ControllerParams` to a dict of exactly these names; the
 binding (``_ckernel.Kernel(**config)``) takes keywords only, refuses a missing or unknown name, and
 exports the names it was compiled with as ``CONFIG_NAMES``, which :mod:`dobcore.compiled` compares

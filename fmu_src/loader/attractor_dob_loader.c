@@ -61,7 +61,7 @@
  * fmi2GetTypesPlatform and fmi2GetVersion answer without Python. When Python cannot be found or started,
  * fmi2Instantiate returns NULL after logging (fmi2Error) what was looked for and how to point the FMU elsewhere.
  *
- * Build (done by harness/build_controller.py; no Python headers):
+ * Build (done by harness/build/controller.py; no Python headers):
  *   gcc -shared -fPIC -O2 -fvisibility=hidden -I<fmpy>/c-code attractor_dob_loader.c -o <id>.so -ldl -lpthread
  */
 
@@ -1013,7 +1013,7 @@ static int adob_take_block(uint64_t *addr, uint64_t *len) {
  * it published and check it. Any failure leaves r->x NULL, i.e. every call is forwarded to pythonfmu; a block that
  * was offered but refused is reported to the owner as a warning (the FMU works, slower). With logging on, the owner
  * is told which files the slave's code was imported from (the FMU's private modules, see
- * harness/build_controller.py private_layout), e.g. "Python code: adob_<tag>.dobcore.exchange from
+ * harness/build/controller.py private_layout), e.g. "Python code: adob_<tag>.dobcore.exchange from
  * <resources>/adob_<tag>/dobcore/exchange.py". */
 static void adob_take_exchange(adob_real *r) {
     r->x = NULL;

@@ -2,7 +2,7 @@
  *
  * The per-sample algorithm is the kernel of the pythonfmu FMU's compiled backend (adob_kernel.c, compiled into
  * this translation unit); the variable table, exchange layout and constants come from adob_vars.h, generated from
- * the Python tables by harness/build_native.py. This file does what the pythonfmu FMU's loader
+ * the Python tables by harness/build/native.py. This file does what the pythonfmu FMU's loader
  * (fmu_src/loader/attractor_dob_loader.c) and slave (fmu_src/attractor_dob_fmu.py) do, with the same FMI state
  * machine and the same messages: mode checks, value-reference and type checks, bounds, parameters fixed after
  * initialisation, validation at fmi2ExitInitializationMode ("invalid parameter: ..."), the sampling clock, the

@@ -5,12 +5,12 @@
 
 For each row (a scenario with ``--set`` overrides and a metrics window, the rows of
 :data:`harness.bench.bench_method.ROWS`), runs the DOB estimate alone and the ``auto`` mode
-(:func:`harness.auto_embedding.run_auto`: a warm-up with the estimate, the embedding chosen on its
+(:func:`harness.engine.auto.run_auto`: a warm-up with the estimate, the embedding chosen on its
 d_est1, then the run), and prints theta1 RMS error over the row's learning and steady windows
 (mrad, one run each), auto / estimate
 (<= 1: auto is not worse), what auto ran (attractor or estimate) with its q, tau, delay rule, and
 the validation's one-step NRMSE as it runs over persistence's (the figure
-:data:`harness.auto_embedding.HELPS_BELOW` is compared with). ``--helps-below inf`` turns the
+:data:`harness.engine.auto.HELPS_BELOW` is compared with). ``--helps-below inf`` turns the
 rule off (auto always runs the attractor predictor): the measurement the rule was chosen from.
 
 A benchmark script, not a test: it prints the table (and ``--json FILE`` writes it).
@@ -29,8 +29,8 @@ from harness.bench.bench_method import ROWS, _runner, _window_rms
 
 def run_row(row, engine: str, dist: Path | None, helps_below: float) -> dict:
     """estimate and auto on one row: errors (rad) over its window and auto's choice."""
-    from harness import auto_embedding
-    from harness.scenarios import load_scenario
+    from harness.engine import auto as auto_embedding
+    from harness.scenario.scenarios import load_scenario
 
     sc = load_scenario(row.scenario, list(row.sets) + ['scenario.modes=["estimate"]'])
     (_, _, ctrl, plant), = list(sc.runs())
@@ -69,7 +69,7 @@ def table(results) -> str:
 
 
 def main(argv=None) -> int:
-    from harness.auto_embedding import HELPS_BELOW
+    from harness.engine.auto import HELPS_BELOW
     ap = argparse.ArgumentParser(description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--engine", choices=("reference", "harness"), default="reference")

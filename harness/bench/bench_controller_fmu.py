@@ -3,7 +3,7 @@
     python -m harness.bench.bench_controller_fmu [--steps 3000] [--keep DIR]
 
 Builds, into a temp dir:
-  - the controller FMU with the project's build step (harness.cmd_build.build_controller: loader with the
+  - the controller FMU with the project's build step (harness.build.build_controller: loader with the
     error_status check),
   - the same controller FMU without the check (build_controller_fmu(..., error_status_vr=None), with the
     loader's exchange buffer as built),
@@ -79,10 +79,10 @@ def main(argv=None) -> int:
     ap.add_argument("--keep", type=Path, default=None, help="build into this dir instead of a temp dir")
     a = ap.parse_args(argv)
 
-    from harness.build_controller import build_controller_fmu
-    from harness.cmd_build import build_controller
+    from harness.build.controller import build_controller_fmu
+    from harness.build import build_controller
     from harness.resources import CONTROLLER_SCRIPT, CORE_DIR as CORE_PACKAGE
-    from harness.controller_description import patch_model_description
+    from harness.build.description import patch_model_description
     from dobcore.fmu_variables import value_reference
     from dobcore.params import ControllerParams
 

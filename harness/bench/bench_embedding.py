@@ -1,4 +1,4 @@
-"""What the embedding selection (harness.embedding_selection.recommend) chooses on three chaotic
+"""What the embedding selection (harness.embedding.recommend) chooses on three chaotic
 series generated here, over several starting points, beside pyEDM's EmbedDimension.
 
     python -m harness.bench.bench_embedding [--starts N] [--no-delay-fallback] [--json FILE]
@@ -26,7 +26,7 @@ import numpy as np
 
 
 def lorenz_x(k: int, n: int = 3000) -> np.ndarray:
-    from harness.disturbances import lorenz
+    from harness.scenario.disturbances import lorenz
     x0 = np.ones(3) + (np.random.default_rng(k).uniform(-1, 1, 3) if k else 0.0)
     return lorenz(n + 2000, dt=0.01, x0=tuple(x0))[2000:, 0]
 
@@ -41,7 +41,7 @@ def henon_x(k: int, n: int = 1500) -> np.ndarray:
 
 
 def mackey_glass_x(k: int, n: int = 1500) -> np.ndarray:
-    from harness.disturbances import mackey_glass
+    from harness.scenario.disturbances import mackey_glass
     h = 1.2 + (np.random.default_rng(k).uniform(-0.1, 0.1) if k else 0.0)
     return mackey_glass((n + 500) * 10, dt=0.1, history=h)[::10][500:500 + n]
 
@@ -67,7 +67,7 @@ def pyedm_best_e(x: np.ndarray, lag: int, max_e: int = 8) -> int | None:
 
 
 def run(starts: int, fallback: bool) -> list[dict]:
-    from harness.embedding_selection import recommend
+    from harness.embedding import recommend
     out = []
     for name, make, Ts in SERIES:
         for k in range(starts):

@@ -24,10 +24,11 @@ from harness.bench.bench_controller_fmu import _meas, _open
 
 
 def _build(tmp: Path) -> dict[str, Path]:
-    from harness.build_controller import build_controller_fmu
-    from harness.cmd_build import build_controller, stage_core
+    from harness.build.controller import build_controller_fmu
+    from harness.build import build_controller
+    from harness.build.core_files import stage_core
     from harness.resources import CONTROLLER_SCRIPT
-    from harness.controller_description import patch_model_description
+    from harness.build.description import patch_model_description
 
     fast = build_controller(tmp / "fast")
     core = stage_core(tmp / "core")

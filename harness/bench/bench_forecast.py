@@ -9,7 +9,7 @@ three chaotic series, the first 70 % being the library:
 - held out (first run after the defaults were chosen on the three above): Mackey-Glass with
   tau = 30, every 1 time unit, delay 8 samples, and the Henon map x (a = 1.4, b = 0.3), delay 1.
 
-(Integrated with the generators of :mod:`harness.disturbances`, after a transient.) The
+(Integrated with the generators of :mod:`harness.scenario.disturbances`, after a transient.) The
 embedding dimension E is pyEDM's ``EmbedDimension`` choice (best rho, E = 1..8) at that delay,
 N = max(16, E + 1) neighbours (16 is the production default). Columns: pyEDM
 ``SMap(knn = N, theta = 0)`` batch (library = the first 70 %, fixed), persistence, and this
@@ -35,7 +35,7 @@ import numpy as np
 
 from dobcore.params import AttractorParams
 from dobcore.predictors import AttractorPredictor, predict_series
-from harness.disturbances import lorenz, mackey_glass, rossler
+from harness.scenario.disturbances import lorenz, mackey_glass, rossler
 
 __all__ = ["SERIES", "CHOSEN_ON", "HELD_OUT", "Series", "series", "embed_dimension", "pyedm_smap", "project_nrmse",
            "nrmse", "LIBRARY_FRACTION", "GOAL"]

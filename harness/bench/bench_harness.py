@@ -25,9 +25,9 @@ import time
 from pathlib import Path
 
 from dobcore.fmu_variables import params_from_values
-from harness.master import CosimSession
-from harness.reference_loop import run_reference_loop
-from harness.scenarios import load_scenario, plant_params
+from harness.engine.master import CosimSession
+from harness.engine.reference import run_reference_loop
+from harness.scenario.scenarios import load_scenario, plant_params
 
 
 def overhead(session, ctrl, plant, sc, t_end):
@@ -144,7 +144,7 @@ def main(argv=None) -> int:
     with tempfile.TemporaryDirectory(prefix="adob-bench-") as tmp:
         dist = Path(args.dist) if args.dist else Path(tmp)
         if not args.dist:
-            from harness.cmd_build import build_all
+            from harness.build import build_all
             build_all(dist, quiet=True)
         sc = load_scenario("paper")
         runs = [(m, c, p) for _, m, c, p in sc.runs() if not args.modes or m in args.modes]

@@ -101,8 +101,8 @@ SPREADS = (
 
 def _runner(engine: str, scenario, dist: Path):
     """``run(ctrl, plant)`` of runs of ``scenario`` on ``engine`` (reference or harness on ``dist``)."""
-    from harness.engines import make_engine
-    from harness.runspec import spec_of
+    from harness.engine import make_engine
+    from harness.scenario.runspec import spec_of
     eng = make_engine(engine, dist)
     return lambda ctrl, plant: eng.run(spec_of(scenario, ctrl, plant))
 
@@ -119,9 +119,9 @@ def run_rows(rows, engine: str = "harness", dist: Path | None = None, progress=N
     """Run every row (shared runs once), with ``extra_sets`` (``--set`` overrides) after each
     row's own; return one dict per row: name, steady and learning window, theta1 RMS error
     (rad) per mode in each, ratios, predictor_helps_from (s), reviewer's (est, attr) mrad."""
-    from harness.engines import ENGINES
-    from harness.metrics import window_metrics
-    from harness.scenarios import load_scenario
+    from harness.engine import ENGINES
+    from harness.report.metrics import window_metrics
+    from harness.scenario.scenarios import load_scenario
 
     cache: dict = {}
     out = []
@@ -247,7 +247,7 @@ def main(argv=None) -> int:
     dist = Path(args.dist or "dist")
     if args.engine == "harness" and not all((dist / f).is_file() for f in
                                             ("AttractorDOB.fmu", "DoublePendulum.fmu")):
-        from harness.cmd_build import build_all
+        from harness.build import build_all
         tmp = tempfile.TemporaryDirectory(prefix="adob-bench-method-")
         dist = Path(tmp.name)
         build_all(dist, quiet=True)

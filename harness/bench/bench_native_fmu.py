@@ -3,7 +3,7 @@ trivial C FMU and against the pythonfmu controller, in one run.
 
     python -m harness.bench.bench_native_fmu [--steps 3000] [--library 10000]
 
-Builds, into a temp dir: ``AttractorDOB-native.fmu`` (harness.build_native), ``AttractorDOB.fmu`` (the project's
+Builds, into a temp dir: ``AttractorDOB-native.fmu`` (harness.build.native), ``AttractorDOB.fmu`` (the project's
 build step: pythonfmu + loader + compiled kernel), and a trivial C FMU (one Real input, one Real output, doStep
 copies it; compiled here from the string below with the plant's flags) as the floor: what an fmi2DoStep through
 fmpy's ctypes layer costs when the FMU does nothing. The controllers run the attractor predictor (library_size
@@ -108,8 +108,8 @@ def build_trivial(dest: Path) -> Path:
 
 
 def _instances(tmp: Path, library: int) -> dict:
-    from harness.build_native import build_native_fmu
-    from harness.cmd_build import build_controller
+    from harness.build.native import build_native_fmu
+    from harness.build import build_controller
 
     t0 = time.perf_counter()
     native = build_native_fmu(tmp / "native")

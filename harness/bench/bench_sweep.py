@@ -41,8 +41,8 @@ import tempfile
 import time
 from pathlib import Path
 
-from harness.master import CosimSession
-from harness.scenarios import load_scenario
+from harness.engine.master import CosimSession
+from harness.scenario.scenarios import load_scenario
 from harness.sweep import make_client, run_sweep
 
 
@@ -114,7 +114,7 @@ def main(argv=None) -> int:
     root = Path(tmp.name)
     dist = Path(args.dist) if args.dist else root / "dist"
     if not args.dist:
-        from harness.cmd_build import build_all
+        from harness.build import build_all
         build_all(dist, quiet=True)
     spec = root / "spec.toml"
     spec.write_text(_spec_text(args.points, args.t_end, timeout=args.timeout))

@@ -31,10 +31,10 @@ class LoopResult:
 
     data: dict
     error: str | None = None
-    #: the :class:`harness.runspec.RunSpec` that ran (an ``auto`` one with its chosen
+    #: the :class:`harness.scenario.runspec.RunSpec` that ran (an ``auto`` one with its chosen
     #: embedding), set by ``Engine.run``
     spec: object = None
-    #: what an ``auto`` predictor chose (:func:`harness.auto_embedding.resolve_auto`), else None
+    #: what an ``auto`` predictor chose (:func:`harness.engine.auto.resolve_auto`), else None
     auto_embedding: dict | None = None
 
     def __getitem__(self, name):

@@ -4,7 +4,7 @@
 archives with a modelDescription.xml whose members pass their CRC check), :func:`resolve_engine`
 (the engine given, or the default with its fallback), :func:`engine_defaults` (what the Jacobi SSP
 engines run when not told) and :func:`native_dist` (``--controller native``). Every refusal is an
-:class:`~harness.ssp_runners.EngineError` whose message names the value and what to do.
+:class:`~harness.engine.ssp_runners.EngineError` whose message names the value and what to do.
 """
 from __future__ import annotations
 
@@ -15,15 +15,15 @@ import tempfile
 import zipfile
 from pathlib import Path
 
-from harness.connections import CONTROLLER, NATIVE_CONTROLLER_FMU, PLANT
-from harness.engines import ENGINES
-from harness.ssp import SSP_COMM_DIVISOR
-from harness.ssp_runners import EngineError
+from harness.engine.connections import CONTROLLER, NATIVE_CONTROLLER_FMU, PLANT
+from harness.engine import ENGINES
+from harness.engine.ssp import SSP_COMM_DIVISOR
+from harness.engine.ssp_runners import EngineError
 
 __all__ = ["ENGINE_NAMES", "DEFAULT_ENGINE", "FMU_NAMES", "check_fmus", "resolve_engine",
            "engine_defaults", "native_dist", "CLI_HINT"]
 
-#: every engine's name, in the order ``--engine`` lists them (from :data:`harness.engines.ENGINES`)
+#: every engine's name, in the order ``--engine`` lists them (from :data:`harness.engine.ENGINES`)
 ENGINE_NAMES = tuple(ENGINES)
 DEFAULT_ENGINE = "harness"
 #: the FMUs every engine but ``reference`` needs in its dist folder
@@ -78,7 +78,7 @@ def resolve_engine(engine: str | None, dist: Path, notes: list[str]) -> str:
 def engine_defaults(engine: str, master_given: bool, sets: list[str], notes: list[str]) -> list[str]:
     """``sets`` plus what an SSP engine (a Jacobi master) runs when not told: master = jacobi
     (unless ``master_given`` or a ``scenario.master`` set) at the SSP's step, comm_divisor =
-    :data:`harness.ssp.SSP_COMM_DIVISOR` (Ts/10); said in ``notes``. An explicit master or
+    :data:`harness.engine.ssp.SSP_COMM_DIVISOR` (Ts/10); said in ``notes``. An explicit master or
     comm_divisor is left to the engine to honour or refuse."""
     if engine not in ("fmpy-ssp", "libcosim"):
         return sets

@@ -2,7 +2,7 @@
 # Render a run's report.html in headless Chromium (Debian's package) and take a screenshot:
 #   bash harness/scripts/check_report_html.sh [out/paper/report.html] [SCREENSHOT.png]
 # First checks that the file is self-contained (every <img> an embedded PNG, no external
-# resource: harness.report.html_image_problems), then installs chromium with apt-get when it
+# resource: harness.report.document.html_image_problems), then installs chromium with apt-get when it
 # is missing (as root), renders the page once with a fresh profile, no network services and
 # no GPU, and writes the screenshot (default: report_screenshot.png beside the report).
 # Exits 1 when the file is not self-contained or Chromium wrote no screenshot.
@@ -15,7 +15,7 @@ SHOT="$(realpath -m "${2:-$(dirname "$HTML")/report_screenshot.png}")"
 python - "$HTML" <<'EOF'
 import sys
 from pathlib import Path
-from harness.report import html_image_problems
+from harness.report.document import html_image_problems
 n, problems = html_image_problems(Path(sys.argv[1]).read_text())
 for p in problems:
     print(f"FAIL {p}")

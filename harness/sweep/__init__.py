@@ -12,7 +12,7 @@ One concept a module:
 - :mod:`.run`: the Dask client and :func:`run_sweep`.
 
 The spec format, with a spec to copy: docs/sweeps.md. Rows (one per point and mode) hold the
-settings, every metric of ``harness.metrics``, the scored window (``window_from``,
+settings, every metric of ``harness.report.metrics``, the scored window (``window_from``,
 ``window_to``), the wall time, the worker address, a status (ok | diverged | failed | timeout)
 and the error message.
 """

@@ -22,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..scenarios import ScenarioError, load_scenario
+from harness.scenario.scenarios import ScenarioError, load_scenario
 from .spec import DEFAULT_MAX_POINTS, SweepError, SweepSpec, toml_value
 
 __all__ = ["Task", "expand", "count_runs", "point_key", "draw"]

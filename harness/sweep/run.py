@@ -16,7 +16,7 @@ import uuid
 from dataclasses import dataclass
 from pathlib import Path
 
-from ..metrics import METRIC_KEYS
+from harness.report.metrics import METRIC_KEYS
 from .expand import count_runs, expand
 from .spec import DEFAULT_MAX_POINTS, SweepError, load_spec
 from .table import ResultsTable, load_existing
@@ -288,6 +288,6 @@ def run_sweep(spec_path, out, options: SweepOptions | None = None, **keywords) -
                        opts.max_points, out)
     summary["notes"] = notes
     if opts.plots and not prog.interrupted:
-        from ..sweep_plots import write_plots_and_report
+        from harness.sweep.report import write_plots_and_report
         summary["figures"] = write_plots_and_report(spec, table.frame(), out, summary)
     return summary

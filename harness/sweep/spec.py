@@ -3,7 +3,7 @@
 A spec is a TOML file (the reference with a spec to copy: docs/sweeps.md)::
 
     [sweep]
-    base = "paper"                 # a scenario name or TOML path (harness/scenarios.py)
+    base = "paper"                 # a scenario name or TOML path (harness/scenario/scenarios.py)
     modes = ["estimate", "attractor"]   # default: the base scenario's modes
     engine = "harness"             # "harness" (default: the FMUs in dist/) | "reference" (plain Python)
     dist = "dist"                  # folder with the FMUs (default: the repo's dist/; or --dist)
@@ -38,7 +38,7 @@ import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from ..scenarios import ScenarioError, check_mode_name, load_scenario
+from harness.scenario.scenarios import ScenarioError, check_mode_name, load_scenario
 
 __all__ = ["SweepError", "SweepSpec", "load_spec", "toml_value", "DEFAULT_MAX_POINTS",
            "ENGINES", "STATUSES"]

@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..metrics import METRIC_KEYS
+from harness.report.metrics import METRIC_KEYS
 from .spec import STATUSES
 
 __all__ = ["ResultsTable", "read_results_csv", "load_existing", "valid_csv_row"]

@@ -133,8 +133,8 @@ def run_with_time_limit(task: Task) -> dict:
 
 
 #: what a point imports on its first run (the loops, the metrics, the FMU master)
-_WARM = ("dobcore.fmu_variables", "harness.metrics", "harness.reference_loop", "harness.master",
-         "harness.auto_embedding", "harness.engines", "harness.runspec")
+_WARM = ("dobcore.fmu_variables", "harness.report.metrics", "harness.engine.reference", "harness.engine.master",
+         "harness.engine.auto", "harness.engine", "harness.scenario.runspec")
 
 
 def _watch_parent(parent: int) -> None:

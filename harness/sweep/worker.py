@@ -1,6 +1,6 @@
 """Running one point on a worker: its scenario, its engine, its metrics, its row.
 
-A row (one per point and mode) holds the settings, every metric of :mod:`harness.metrics`, the
+A row (one per point and mode) holds the settings, every metric of :mod:`harness.report.metrics`, the
 scored window (``window_from``, ``window_to``, s), the wall time, the time inside the
 co-simulation, the worker address, a status (ok | diverged | failed | timeout) and the error.
 
@@ -18,8 +18,8 @@ import math
 import os
 import time
 
-from ..metrics import METRIC_KEYS
-from ..scenarios import load_scenario
+from harness.report.metrics import METRIC_KEYS
+from harness.scenario.scenarios import load_scenario
 from .expand import Task
 from .spec import SweepError, toml_value
 
@@ -72,7 +72,7 @@ def _scenario(task: Task):
 
 
 def _one_run(scenario):
-    """The only run (a :class:`harness.runspec.RunSpec`) of a point's scenario."""
+    """The only run (a :class:`harness.scenario.runspec.RunSpec`) of a point's scenario."""
     runs = list(scenario.runs())
     if len(runs) != 1:
         raise SweepError(f"a sweep point must be one run, its scenario gives {len(runs)} "
@@ -84,13 +84,13 @@ def _simulate(task: Task, spec):
     """Run one point on its engine: the one call site (an ``auto`` mode runs its warm-up and
     selection first, on the same engine; the result's ``spec`` is what ran). The harness
     engine keeps one session per worker process: the FMUs are extracted once."""
-    from ..engines import make_engine
+    from harness.engine import make_engine
     return make_engine(task.engine, task.dist).run(spec)
 
 
 def _score(task: Task, row: dict) -> None:
     """Run ``task`` and fill ``row`` with its metrics, status and co-simulation time."""
-    from ..metrics import compute_metrics
+    from harness.report.metrics import compute_metrics
     spec = _one_run(_scenario(task))
     row["window_from"], row["window_to"] = float(spec.metrics_from), float(spec.t_end)
     t_cosim = time.perf_counter()

@@ -1,10 +1,10 @@
 """Other vendors' hosts for the closed loop: finding the tools, running ``ClosedLoop.ssp`` in each,
 and turning what each recorded into the harness's per-sample record.
 
-Every runner returns the record of :func:`harness.engines._record_from_grid` (the one the
+Every runner returns the record of :func:`harness.engine._record_from_grid` (the one the
 harness's SSP engines return): ``time`` = k Ts, the plant's state at t_k, the controller's
 outputs of sample k, and ``d_true`` from the torque the plant received. Metrics are then
-:func:`harness.metrics.compute_metrics` on that record, as ``attractor-dob run`` computes them.
+:func:`harness.report.metrics.compute_metrics` on that record, as ``attractor-dob run`` computes them.
 
 Tools (pyproject extra ``interop``; ``libtbb12`` from apt through harness/scripts/env.sh):
 
@@ -41,8 +41,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from harness.connections import CONNECTIONS, CONTROLLER, PLANT, RECORDED
-from harness.ssp_runners import _record_from_grid, ssp_parameters, ssp_step
+from harness.engine.connections import CONNECTIONS, CONTROLLER, PLANT, RECORDED
+from harness.engine.ssp_runners import _record_from_grid, ssp_parameters, ssp_step
 
 SSV = "{http://ssp-standard.org/SSP1/SystemStructureParameterValues}"
 STATE = ("theta1", "theta2", "omega1", "omega2")
@@ -171,10 +171,10 @@ def grid_record(ssp: Path, rows: dict[str, np.ndarray], *, applied_from: str = "
 
 
 def metrics_of(record: dict, ssp: Path, metrics_from: float, t_end: float, error: str | None = None) -> dict:
-    """:func:`harness.metrics.compute_metrics` with the controller's reference frequency and
+    """:func:`harness.report.metrics.compute_metrics` with the controller's reference frequency and
     torque limit, as ``attractor-dob run`` calls it."""
     from dobcore.fmu_variables import params_from_values
-    from harness.metrics import compute_metrics
+    from harness.report.metrics import compute_metrics
     p = params_from_values(controller_values(ssp))
     return compute_metrics(record, metrics_from=metrics_from, t_end=t_end, ref_freq=p.ref_freq1,
                            tau_max=p.tau_max1, error=error)

@@ -18,7 +18,7 @@ C_HOST_DIR = HERE / "c_host"
 if str(REPO) not in sys.path:
     sys.path.insert(0, str(REPO))
 
-from harness.build_controller import build_controller_fmu, fmi2_include_dir  # noqa: E402,F401
+from harness.build.controller import build_controller_fmu, fmi2_include_dir  # noqa: E402,F401
 
 CONTROLLER_SCRIPT = REPO / "fmu_src" / "attractor_dob_fmu.py"
 CONTROLLER_CORE = REPO / "fmu_src" / "dobcore"

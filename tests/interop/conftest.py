@@ -48,7 +48,7 @@ def controller_fmu(build_dir) -> Fmu:
     if not CONTROLLER_SCRIPT.is_file():
         pytest.skip(f"{CONTROLLER_SCRIPT.relative_to(REPO)} not written yet")
     need_gcc()
-    from harness.cmd_build import build_controller
+    from harness.build import build_controller
 
     # the project's build step: patched modelDescription, error_status checked by the loader
     path = build_controller(build_dir / "controller")

@@ -3,7 +3,7 @@ ecos (CLI and Python API), OSP libcosim (libcosimpy), fmpy's SSP runner and a co
 by fmucontainer and run in fmpy, against the harness's own Jacobi master.
 
 Every host runs 120 s at the SSP's default communication step (Ts / 10 = 1 ms); metrics are
-the harness's (:func:`harness.metrics.compute_metrics`, window from the paper scenario's
+the harness's (:func:`harness.report.metrics.compute_metrics`, window from the paper scenario's
 ``metrics_from`` = 30 s) on the signals each host recorded. The figures each host gave are
 printed (``HOSTS`` lines) whether the tests pass or not.
 
@@ -21,8 +21,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from harness.connections import COMPONENTS
-from harness.ssp import SSP_COMM_DIVISOR, SSP_NAME, paper_parameters, write_ssp_for
+from harness.engine.connections import COMPONENTS
+from harness.engine.ssp import SSP_COMM_DIVISOR, SSP_NAME, paper_parameters, write_ssp_for
 
 from . import _external_hosts as xh
 
@@ -38,7 +38,7 @@ FIGURES: dict[str, dict[str, dict]] = {}
 
 
 def _metrics_from() -> float:
-    from harness.scenarios import load_scenario
+    from harness.scenario.scenarios import load_scenario
     return float(load_scenario("paper").metrics_from)
 
 
@@ -205,14 +205,14 @@ def _timed(fn, *args):
 def test_libcosim(ssp, harness_jacobi, window, capsys):
     """OSP libcosim through libcosimpy (``CosimExecution.from_ssp_file``, the SSP's step)."""
     pytest.importorskip("libcosimpy")
-    from harness.ssp_runners import run_ssp_libcosim
+    from harness.engine.ssp_runners import run_ssp_libcosim
     rec, wall = _timed(run_ssp_libcosim, ssp, T_END)
     _check_host(capsys, "libcosim (libcosimpy)", rec, ssp, window, harness_jacobi, wall)
 
 
 def test_fmpy_simulate_ssp(ssp, harness_jacobi, window, capsys):
     """fmpy's SSP runner (``fmpy.ssp.simulation.simulate_ssp``, the SSP's step)."""
-    from harness.ssp_runners import run_ssp_fmpy
+    from harness.engine.ssp_runners import run_ssp_fmpy
     rec, wall = _timed(run_ssp_fmpy, ssp, T_END)
     _check_host(capsys, "fmpy simulate_ssp", rec, ssp, window, harness_jacobi, wall)
 

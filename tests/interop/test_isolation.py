@@ -1,4 +1,4 @@
-"""The controller FMU's Python code runs under names unique to its build (harness.build_controller.private_layout).
+"""The controller FMU's Python code runs under names unique to its build (harness.build.controller.private_layout).
 
 pythonfmu's binary imports the slave module by name (PyImport_ImportModule), which returns a module of that name
 already imported in the process -- another FMU's, or the host's. So every FMU here is run in one process with
@@ -26,7 +26,7 @@ from pathlib import Path
 
 import pytest
 
-from harness.build_controller import private_layout, rewrite_imports
+from harness.build.controller import private_layout, rewrite_imports
 
 from ._pythons import CONTROLLER_OUT, CONTROLLER_START, fmu_spec, host_args, pythonfmu_env, run_fmpy
 from ._support import CONTROLLER_CORE, CONTROLLER_SCRIPT, FIXTURES, REPO, build_controller_fmu, describe, \
@@ -58,7 +58,7 @@ AttractorDOB.do_step = _adob_b
 @pytest.fixture(scope="module")
 def build_b(controller_fmu, tmp_path_factory):
     """A second build of the controller from a patched copy of the sources (same file and package names)."""
-    from harness.controller_description import patch_model_description
+    from harness.build.description import patch_model_description
 
     src = tmp_path_factory.mktemp("isolation_src_b")
     shutil.copytree(CONTROLLER_CORE, src / "dobcore", ignore=shutil.ignore_patterns("__pycache__", "*.pyc",
@@ -173,7 +173,7 @@ def test_rewrite_imports_keeps_lines_and_relative_imports():
 
 
 def test_private_layout_refuses_a_version_specific_extension():
-    from harness.build_controller import FmuBuildError
+    from harness.build.controller import FmuBuildError
 
     entries = {"resources/s.py": b"import pkg\n", "resources/slavemodule.txt": b"s",
                "resources/pkg/__init__.py": b"", "resources/pkg/_x.cpython-311-x86_64-linux-gnu.so": b"\x7fELF"}

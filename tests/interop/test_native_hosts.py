@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from harness.ssp import paper_parameters, write_ssp_for
+from harness.engine.ssp import paper_parameters, write_ssp_for
 
 from . import _external_hosts as xh
 from ._pythons import CONTROLLER_OUT, CONTROLLER_START, host_args
@@ -79,12 +79,12 @@ def _same(a: dict, b: dict, columns=("theta1", "theta2", "tau1", "d_est1", "d_fb
 
 def test_libcosim_ssp(ssps):
     pytest.importorskip("libcosimpy")
-    from harness.ssp_runners import run_ssp_libcosim
+    from harness.engine.ssp_runners import run_ssp_libcosim
     _same(run_ssp_libcosim(ssps["native"], T_END), run_ssp_libcosim(ssps["python"], T_END))
 
 
 def test_fmpy_simulate_ssp(ssps):
-    from harness.ssp_runners import run_ssp_fmpy
+    from harness.engine.ssp_runners import run_ssp_fmpy
     _same(run_ssp_fmpy(ssps["native"], T_END), run_ssp_fmpy(ssps["python"], T_END))
 
 

@@ -28,7 +28,7 @@ CTRL_OUT = ("tau1", "d_est1", "d_fb1")
 
 @pytest.fixture(scope="module")
 def fmus(tmp_path_factory):
-    from harness.build_native import build_native_fmu
+    from harness.build.native import build_native_fmu
     from plant_model.build import build_fmu, mingw_cc
 
     if mingw_cc() is None:

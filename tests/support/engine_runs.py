@@ -1,8 +1,8 @@
 """Runs of a scenario on one engine, through the public engine seam (``make_engine`` + ``spec_of``)."""
 from __future__ import annotations
 
-from harness.engines import make_engine
-from harness.runspec import spec_of
+from harness.engine import make_engine
+from harness.scenario.runspec import spec_of
 
 
 def engine_runs(engine: str, scenario, dist=None):

@@ -19,7 +19,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from .scenarios import ScenarioError
+from harness.scenario.scenarios import ScenarioError
 
 __all__ = ["register"]
 
@@ -32,7 +32,7 @@ def _whole(option: str, value, low: int = 1) -> str | None:
 
 def _check_size(spec, limit: bool, max_points: int) -> None:
     """Say when --max-points limits the sweep; refuse a spec over the default limit."""
-    from .sweep import SweepError, count_runs
+    from harness.sweep import SweepError, count_runs
     n_points, n_runs = count_runs(spec)
     if n_runs <= max_points:
         return
@@ -50,8 +50,8 @@ def _check_size(spec, limit: bool, max_points: int) -> None:
 
 
 def _run(args) -> int:
-    from .sweep import DEFAULT_MAX_POINTS, SweepError, load_spec, run_sweep
-    from .cmd_run import UsageError, check_out_dir
+    from harness.sweep import DEFAULT_MAX_POINTS, SweepError, load_spec, run_sweep
+    from harness.cli.common import UsageError, check_out_dir
     for problem in (_whole("--workers", args.workers), _whole("--max-points", args.max_points),
                     _whole("--batch", args.batch)):
         if problem:
@@ -111,7 +111,7 @@ def _not_ok_line(n: dict | None, label: str) -> str | None:
 
 
 def register(sub) -> None:
-    from .sweep import DEFAULT_MAX_POINTS
+    from harness.sweep import DEFAULT_MAX_POINTS
     p = sub.add_parser("sweep", help="grid / Monte Carlo study of a scenario on Dask",
                        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("spec", help="sweep spec TOML (e.g. harness/sweeps/stability_band.toml)")

@@ -15,11 +15,11 @@ __all__ = ["main", "build_parser"]
 
 #: Modules that provide subcommands, in the order ``--help`` lists them.
 SUBCOMMAND_MODULES = [
-    "harness.cmd_build",
-    "harness.cmd_run",
-    "harness.cmd_validate",
-    "harness.cmd_embed",
-    "harness.cmd_sweep",
+    "harness.cli.build",
+    "harness.cli.run",
+    "harness.cli.validate",
+    "harness.cli.embed",
+    "harness.cli.sweep",
 ]
 
 

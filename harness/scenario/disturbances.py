@@ -8,9 +8,9 @@ External disturbance (the plant's inputs ``d_ext1``, ``d_ext2``, N m)
     series (t [s], d [N m] per joint) read linearly interpolated; it comes from a CSV file
     (:func:`read_csv`) or is generated from a chaotic system (:func:`chaotic_series`: Lorenz x,
     Mackey-Glass with delay 17, Rossler x, scaled to a given RMS and time scale). The master
-    (:meth:`harness.master.CosimSession.run`) sets the plant's ``d_ext`` inputs at every
+    (:meth:`harness.engine.master.CosimSession.run`) sets the plant's ``d_ext`` inputs at every
     communication point t_i = i h (h = Ts / comm_divisor) to the series' value at t_i, held
-    over [t_i, t_i + h); the reference loop (:func:`harness.reference_loop.run_reference_loop`)
+    over [t_i, t_i + h); the reference loop (:func:`harness.engine.reference.run_reference_loop`)
     does the same at its one communication point per sample.
 
 Measurement noise (:class:`MeasurementNoise`)
@@ -22,7 +22,7 @@ Measurement noise (:class:`MeasurementNoise`)
     omega1, omega2, times the sigmas: the same numbers whatever the engine, the master ordering or
     the communication step. Zero sigmas are no noise at all (nothing is added).
 
-A scenario asks for them with two tables (:mod:`harness.scenarios`)::
+A scenario asks for them with two tables (:mod:`harness.scenario.scenarios`)::
 
     [noise]
     theta_sigma = 0.0     # rad
@@ -39,7 +39,7 @@ A scenario asks for them with two tables (:mod:`harness.scenarios`)::
 
 :func:`loop_inputs` turns a scenario into the ``noise`` and ``disturbance`` arguments of the
 two loops. Engines that run an SSP (fmpy-ssp, libcosim) cannot feed either and refuse such a
-scenario (:meth:`harness.engines.Engine.check_inputs`).
+scenario (:meth:`harness.engine.Engine.check_inputs`).
 """
 from __future__ import annotations
 
@@ -523,6 +523,6 @@ def has_inputs(scenario) -> bool:
 
 def loop_inputs(scenario) -> dict:
     """``{"noise": MeasurementNoise | None, "disturbance": DisturbanceSeries | None}`` for
-    :meth:`harness.master.CosimSession.run` and
-    :func:`harness.reference_loop.run_reference_loop`."""
+    :meth:`harness.engine.master.CosimSession.run` and
+    :func:`harness.engine.reference.run_reference_loop`."""
     return {"noise": noise_of(scenario), "disturbance": disturbance_of(scenario)}

@@ -1,4 +1,4 @@
-"""``dist/ClosedLoop.ssp``: the closed loop as an SSP 1.0 archive, written from :mod:`harness.connections`.
+"""``dist/ClosedLoop.ssp``: the closed loop as an SSP 1.0 archive, written from :mod:`harness.engine.connections`.
 
 The archive holds::
 
@@ -18,14 +18,14 @@ the values exchanged at the last communication point, so the plant receives the 
 torque one communication step late. At a step of Ts that is a whole controller sample of delay
 on top of the sampling, and the paper's loop (DOB cutoff g = 100 rad/s, g Ts = 1) saturates its
 torque; at Ts / 10 the delay is a tenth of a sample and the loop stays close to the sampled
-(Gauss-Seidel) loop of :mod:`harness.master`. ``write_ssp(dist, step=...)`` writes another step
+(Gauss-Seidel) loop of :mod:`harness.engine.master`. ``write_ssp(dist, step=...)`` writes another step
 (a divisor of Ts); :func:`write_ssp_for` (one SSP per run of ``run --engine fmpy-ssp|libcosim``)
 takes the step the scenario asks for (Ts / comm_divisor).
 
 Parameter names in a component's binding are its FMU variable names (SSP 1.0, TParameterBindings).
 :func:`write_ssp` validates the .ssd against the SSP 1.0 schema that fmpy ships before it
 writes the archive. Tools run the loop as Jacobi (both FMUs step from the values exchanged at
-the last communication point); see :mod:`harness.master`.
+the last communication point); see :mod:`harness.engine.master`.
 """
 from __future__ import annotations
 
@@ -33,7 +33,7 @@ import zipfile
 from pathlib import Path
 from xml.sax.saxutils import quoteattr
 
-from harness.connections import COMPONENTS, CONNECTIONS, CONTROLLER, PLANT, RECORDED
+from harness.engine.connections import COMPONENTS, CONNECTIONS, CONTROLLER, PLANT, RECORDED
 
 __all__ = ["write_ssp", "write_ssp_for", "ssd_xml", "paper_parameters", "SSP_NAME", "SYSTEM_NAME",
            "SSP_COMM_DIVISOR", "STEP_ANNOTATION"]
@@ -56,7 +56,7 @@ _NS = {
 
 _STEP_REASON = ("SSP hosts are Jacobi masters: the plant receives the controller's torque one "
                 "communication step, 1/stepsPerSample of a controller sample, late. At a step of Ts "
-                "the paper's loop saturates its torque; harness.ssp.write_ssp writes Ts/10 by default "
+                "the paper's loop saturates its torque; harness.engine.ssp.write_ssp writes Ts/10 by default "
                 "(a tenth of a sample).")
 
 
@@ -66,7 +66,7 @@ def paper_parameters(mode: str = SSP_MODE) -> tuple[dict, dict, dict]:
     Plant values include the initial state (theta1_0 ..) and solver_step from the scenario;
     ``experiment`` is ``{"t_end": s, "step": s}`` with step = Ts / comm_divisor.
     """
-    from harness.scenarios import load_scenario
+    from harness.scenario.scenarios import load_scenario
 
     sc = load_scenario("paper")
     spec = next((s for s in sc.runs() if s.mode == mode), None)
@@ -144,7 +144,7 @@ def ssd_xml(controller_values: dict, plant_values: dict, *, t_end: float, step: 
     ns = " ".join(f'xmlns:{k}="{v}"' for k, v in _NS.items())
     out = ['<?xml version="1.0" encoding="UTF-8"?>',
            f'<ssd:SystemStructureDescription {ns} version="1.0" name="{SYSTEM_NAME}" '
-           'generationTool="attractor-dob harness.ssp">',
+           'generationTool="attractor-dob harness.engine.ssp">',
            f'  <ssd:System name="{SYSTEM_NAME}" description="double pendulum (plant) in closed loop with the '
            f'attractor-predictor DOB controller; parameter set {set_name}; communication step '
            f'{step!r} s = Ts/{per_sample:.6g} (see the DefaultExperiment annotation {STEP_ANNOTATION})">',
@@ -205,7 +205,7 @@ def write_ssp(dist: Path, step: float | None = None) -> Path:
 def write_ssp_for(path: Path, dist: Path, controller_values: dict, plant_values: dict, *,
                   t_end: float, step: float, set_name: str = "paper") -> Path:
     """Write an SSP at ``path`` for these parameter values, with the FMUs of ``dist``
-    (what the SSP engines of :mod:`harness.engines` do for every run)."""
+    (what the SSP engines of :mod:`harness.engine` do for every run)."""
     path, dist = Path(path), Path(dist)
     for comp in COMPONENTS:
         if not (dist / comp.fmu).is_file():

@@ -8,8 +8,8 @@
   FMU with the rest of the core (:func:`compile_kernel`), so the FMU runs on any CPython 3.9+
   without a rebuild. A version-specific build of it left beside it (``_ckernel.cpython-3XY-*.so``,
   which that version would import first) is removed;
-- the master's inner loop ``harness/_cosim.c`` into ``harness/_cosim<EXT_SUFFIX>``, used by
-  :class:`harness.master.CosimSession` (:func:`compile_master_loop`); it never leaves the
+- the master's inner loop ``harness/engine/_cosim.c`` into ``harness/engine/_cosim<EXT_SUFFIX>``, used by
+  :class:`harness.engine.master.CosimSession` (:func:`compile_master_loop`); it never leaves the
   harness's own Python, so it keeps the full API of that version.
 
 ``attractor-dob build`` calls both before it builds the FMUs; an extension is rebuilt only when
@@ -31,8 +31,8 @@ import subprocess
 import sys
 from pathlib import Path
 
-from . import resources
-from .kernel_header import write_header
+from harness import resources
+from harness.build.kernel_header import write_header
 
 __all__ = ["KERNEL_SOURCE", "MASTER_LOOP_SOURCE", "LIMITED_API", "compile_extension", "compile_kernel",
            "compile_master_loop", "installed_extension", "KernelBuildError"]

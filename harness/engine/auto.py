@@ -8,7 +8,7 @@ is not a predictor of the controller FMU. Before such a run, :func:`resolve_auto
    the run itself: on the harness engine a co-simulation of the FMUs);
 2. takes the DOB estimate ``d_est1`` of the samples ``ref_ramp <= t < auto_warmup`` (the
    reference ramp is start-up, not the steady disturbance);
-3. calls :func:`harness.embedding_selection.recommend` on it with its defaults (the same choice as
+3. calls :func:`harness.embedding.recommend` on it with its defaults (the same choice as
    ``attractor-dob embed`` makes on that series) and, as ``base``, the run's own attractor
    settings (library_size, theiler, gate, ...), which the online validation then uses;
 4. returns the run's controller values with ``predictor = "attractor"`` and the chosen
@@ -19,7 +19,7 @@ is not a predictor of the controller FMU. Before such a run, :func:`resolve_auto
    :data:`HELPS_BELOW` times that of persistence (feeding back the estimate itself), the run
    is ``predictor = "estimate"`` instead and the record says so (``predictor``, ``reason``).
 
-The segment must hold at least :data:`MIN_SAMPLES` samples; :class:`harness.scenarios.Scenario`
+The segment must hold at least :data:`MIN_SAMPLES` samples; :class:`harness.scenario.scenarios.Scenario`
 checks that, and ``ref_ramp < auto_warmup <= t_end``, before any FMU is loaded. The cost is one
 warm-up run plus the selection (about 5..15 s for the 1,700 samples of the default 20 s warm-up
 of the paper scenario, roughly linear in the samples).
@@ -57,7 +57,7 @@ HELPS_BELOW = 0.95
 
 
 def predictor_helps(rec, helps_below: float = HELPS_BELOW) -> tuple[bool, str]:
-    """Whether a :class:`harness.embedding_selection.Recommendation` says the attractor
+    """Whether a :class:`harness.embedding.Recommendation` says the attractor
     predictor helps: (``rec.nrmse < helps_below * rec.persistence``, the reason in words).
     Without a validation (NaN) it is taken to help, as before this rule. ``helps_below`` must
     be a number > 0 (``math.inf``: always helps)."""
@@ -109,7 +109,7 @@ def resolve_auto(runner, scenario, ctrl: dict, plant: dict,
         ``runner(controller_values, plant_values) -> LoopResult``, run for at least
         ``scenario.auto_warmup`` s (a longer record is cut there, so the scenario's own
         runner works too, at the cost of a longer warm-up run).
-    scenario : harness.scenarios.Scenario
+    scenario : harness.scenario.scenarios.Scenario
         Gives ``auto_warmup`` (s).
     ctrl, plant : dict
         The run's controller values (``predictor = "auto"``) and plant values.
@@ -133,7 +133,7 @@ def resolve_auto(runner, scenario, ctrl: dict, plant: dict,
     """
     from dobcore.errors import DobError
     from dobcore.fmu_variables import params_from_values
-    from harness.embedding_selection import recommend
+    from harness.embedding import recommend
 
     params = params_from_values(dict(ctrl, predictor="attractor")).validate()
     Ts, warmup = params.Ts, float(scenario.auto_warmup)
@@ -182,7 +182,7 @@ def run_auto(runner, warmup_runner, scenario, ctrl: dict, plant: dict,
     the controller values are the run's with ``predictor = "attractor"`` (so that metrics can
     read Ts, ref_freq1 and tau_max1), and the choice record is ``{"warmup_s", "error"}``.
     """
-    from .engine.record import COLUMNS, LoopResult
+    from harness.engine.record import COLUMNS, LoopResult
 
     try:
         resolved, info = resolve_auto(warmup_runner, scenario, ctrl, plant, helps_below)

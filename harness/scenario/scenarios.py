@@ -18,10 +18,10 @@ A scenario file has these tables (every key optional except ``scenario.name``)::
     [disturbance]         external disturbance torque on the plant's d_ext inputs: source
                           (none | file | lorenz | mackey-glass | rossler), file (CSV t, d1[, d2]),
                           rms (N m), time_scale (s), joint (1 | 2), seed; see
-                          ``harness.disturbances`` (the SSP engines refuse both tables)
+                          ``harness.scenario.disturbances`` (the SSP engines refuse both tables)
 
 ``predictor = "auto"`` (any controller table; the bare mode name ``auto`` means the same) is
-a scenario-level setting, not a controller FMU predictor: ``harness.auto_embedding`` resolves
+a scenario-level setting, not a controller FMU predictor: ``harness.engine.auto`` resolves
 it before the run to ``attractor`` with q, tau, N and ridge chosen on a warm-up run of
 ``auto_warmup`` s. It is validated as ``attractor`` with the run's other values, and needs
 ``ref_ramp < auto_warmup <= t_end`` with at least ``auto_embedding.MIN_SAMPLES`` samples after
@@ -52,11 +52,16 @@ from dobcore.fmu_variables import PARAMETERS
 from dobcore.params import PREDICTOR_KINDS
 from plant_model.reference import PlantParams
 
-from . import resources
-from .auto_embedding import AUTO, MIN_SAMPLES, warmup_segment
-from .disturbances import DisturbanceError, check_disturbance_table, check_noise_table, disturbance_of
-from .engine.record import COLUMNS
-from .runspec import X0_NAMES, RunSpec, spec_of
+from harness import resources
+from harness.engine.auto import AUTO, MIN_SAMPLES, warmup_segment
+from harness.scenario.disturbances import (
+    DisturbanceError,
+    check_disturbance_table,
+    check_noise_table,
+    disturbance_of,
+)
+from harness.engine.record import COLUMNS
+from harness.scenario.runspec import X0_NAMES, RunSpec, spec_of
 
 __all__ = ["Scenario", "ScenarioError", "load_scenario", "builtin_scenarios", "apply_set",
            "SCENARIO_DIR", "MAX_RECORD_BYTES", "MODE_NAME_PATTERN", "check_mode_name", "RunSpec"]
@@ -139,7 +144,7 @@ class Scenario:
     plant: dict = field(default_factory=dict)
     mode_overrides: dict = field(default_factory=dict)
     variants: tuple = ()
-    #: the [noise] and [disturbance] tables, checked (harness.disturbances)
+    #: the [noise] and [disturbance] tables, checked (harness.scenario.disturbances)
     noise: dict = field(default_factory=dict)
     disturbance: dict = field(default_factory=dict)
 
@@ -150,11 +155,11 @@ class Scenario:
 
     # -- what a run needs ---------------------------------------------------------------
     def runs(self):
-        """Yield a :class:`harness.runspec.RunSpec` for every (variant, mode), variants outer;
+        """Yield a :class:`harness.scenario.runspec.RunSpec` for every (variant, mode), variants outer;
         the label is "" when the scenario has no variants. A mode's ``predictor`` is its own
         name when that is a predictor kind; the controller values are the scenario's, then the
         variant's, then the mode's overrides; the plant's are the scenario's, then the
-        variant's, with x0 and solver_step folded in (:func:`harness.runspec.fold_plant`).
+        variant's, with x0 and solver_step folded in (:func:`harness.scenario.runspec.fold_plant`).
         A spec unpacks as ``(label, mode, controller, plant)``."""
         for var in self.variants or (Variant(""),):
             for mode in self.modes:

@@ -38,7 +38,7 @@ diverged
     The run stopped early (an FMU error, a state out of bounds) or produced a non-finite value
     in any column, Booleans (``predictor_ready``, 0.0 / 1.0) included: an engine records every
     column or fails the run with an error saying which it cannot record
-    (the SSP engines of :mod:`harness.engines`), it never fills one with NaN.
+    (the SSP engines of :mod:`harness.engine`), it never fills one with NaN.
 
 Beside them, :func:`window_metrics` gives each run of a scenario the keys :data:`WINDOW_KEYS`
 (metrics.json; not sweep columns), so that the steady window is not the only one reported:

@@ -1,7 +1,7 @@
 """One run of a scenario as one object: :class:`RunSpec`.
 
-:meth:`harness.scenarios.Scenario.runs` yields one :class:`RunSpec` per (variant, mode); an
-engine (:func:`harness.engines.make_engine`) runs it with ``Engine.run(spec)``; the report
+:meth:`harness.scenario.scenarios.Scenario.runs` yields one :class:`RunSpec` per (variant, mode); an
+engine (:func:`harness.engine.make_engine`) runs it with ``Engine.run(spec)``; the report
 draws each run's figures from its own spec. Everything a run needs is in it: the controller's
 FMU parameter values, the plant's FMU parameter values with the initial state and the solver
 step folded in (:func:`fold_plant`, the one place where the scenario's ``x0`` and
@@ -45,7 +45,7 @@ def fold_plant(plant: dict, x0=None, solver_step: float | None = None) -> dict:
 
 def _controller_params(controller: dict):
     """ControllerParams of these values; an ``auto`` predictor read as ``attractor`` (its
-    embedding is chosen before the run, :mod:`harness.auto_embedding`)."""
+    embedding is chosen before the run, :mod:`harness.engine.auto`)."""
     from dobcore.fmu_variables import params_from_values
     values = dict(controller)
     if values.get("predictor") == "auto":
@@ -61,7 +61,7 @@ class RunSpec:
     ``controller`` and ``plant`` are FMU parameter values by name (``plant`` holds
     theta1_0..omega2_0 and solver_step); ``t_end`` and ``metrics_from`` in s; ``master``
     "gauss-seidel" | "jacobi"; ``comm_divisor`` communication steps per controller sample;
-    ``noise`` and ``disturbance`` the scenario's checked tables (:mod:`harness.disturbances`);
+    ``noise`` and ``disturbance`` the scenario's checked tables (:mod:`harness.scenario.disturbances`);
     ``auto_warmup`` (s) the warm-up of an ``auto`` predictor. ``Ts`` (s), ``tau`` (s) and
     ``q`` are derived from ``controller`` (the FMU's defaults where it is silent), so
     ``dataclasses.replace(spec, controller=...)`` keeps them true.

@@ -39,14 +39,14 @@ Finding Python at run time (see ``fmu_src/loader/attractor_dob_loader.c``):
 
 The Python must be a shared-library build (``--enable-shared``), as pyenv/python.org/distribution builds are.
 
-What the controller FMU ships of its core is declared in ``harness.cmd_build.CORE_RUNTIME`` (and staged from
+What the controller FMU ships of its core is declared in ``harness.build.core_files.CORE_RUNTIME`` (and staged from
 ``fmu_src/dobcore`` by ``stage_core``), not the whole folder: the run-time path of ``backend = compiled``
 (standard library plus ``_ckernel.abi3.so``) and the numpy reference of ``backend = python`` (``controller``,
 ``predictors``, ``embedding``). The reference stays in the FMU because ``backend = python`` is a documented
 parameter value: it is the readable statement of the algorithm the kernel is checked against, and it makes
 ``backend = python`` work in the FMU wherever the host's Python has numpy (without numpy it fails at
 initialisation with the import error; the compiled default never imports it). Not shipped: the offline
-embedding analysis (``harness/embedding_selection.py``, numpy/scipy, used by ``attractor-dob embed``), the
+embedding analysis (``harness/embedding/__init__.py``, numpy/scipy, used by ``attractor-dob embed``), the
 kernel's C source (``fmu_src/dobcore/_ckernel.c``; the loader's C source is shipped, ``resources/loader/``),
 byte-code and tests.
 """
@@ -67,7 +67,7 @@ from typing import Callable, Iterable, Mapping, NamedTuple, Sequence
 # one definition of each, shared with the plant's build (harness -> plant_model, never the reverse)
 from plant_model.build import FmuBuildError, fmi2_include_dir  # noqa: F401  (re-exported)
 
-from .resources import DIST, LOADER_DIR  # the checkout's or the installed package's (harness.resources)
+from harness.resources import DIST, LOADER_DIR  # the checkout's or the installed package's (harness.resources)
 
 LOADER_SOURCE = LOADER_DIR / "attractor_dob_loader.c"
 CFG_NAME = "attractor_dob_python.cfg"
@@ -159,7 +159,7 @@ def loader_cfg_text(info: Mapping, require: Iterable[str], error_status_vr: int 
                     exchange_module: str | None = None, xml: str | None = None, state_module: str | None = None,
                     layout: PrivateLayout | None = None) -> str:
     lines = [
-        "# Python recorded by harness/build_controller.py for the FMU's native loader: the default in hosts that do",
+        "# Python recorded by harness/build/controller.py for the FMU's native loader: the default in hosts that do",
         f"# not run Python. Override at run time with {ENV_PYTHON}=/path/to/python (and optionally {ENV_LIBPYTHON});",
         "# any CPython 3.9+ shared build runs the FMU. A host that runs Python uses its own interpreter.",
         f"python_executable={info['executable']}",
@@ -397,7 +397,7 @@ def _package_init(guid: str, layout: PrivateLayout) -> bytes:
     bundled, slave_module = layout.bundled, layout.slave_module
     return (f'"""The Python code of the FMU with GUID {guid}, under names unique to its build: the bundled '
             f'packages {", ".join(bundled) or "(none)"} and the slave module {slave_module} '
-            '(harness/build_controller.py, private_layout)."""\n'
+            '(harness/build/controller.py, private_layout)."""\n'
             f"GUID = {guid!r}\nBUNDLED = {bundled!r}\nSLAVE_MODULE = {slave_module!r}\n").encode("utf-8")
 
 

@@ -3,7 +3,7 @@
 A :class:`CosimSession` extracts both FMUs once, resolves every value reference once and keeps
 the loaded libraries; each :meth:`CosimSession.run` instantiates fresh FMU instances (the
 previous ones are freed, the libraries stay loaded), sets the parameters, initialises and
-steps the closed loop wired by :mod:`harness.connections`. Sweeps reuse one session per worker.
+steps the closed loop wired by :mod:`harness.engine.connections`. Sweeps reuse one session per worker.
 
 Time is an integer count of communication steps: t_i = i * h with h = Ts / comm_divisor.
 
@@ -13,7 +13,7 @@ Orderings (``master=``):
     At each communication point t_i the controller is stepped first, with the plant's outputs
     at t_i; its outputs are then set on the plant, which steps over [t_i, t_i + h). With
     ``comm_divisor = 1`` this is the sampled-control loop of the paper and of
-    :func:`harness.reference_loop.run_reference_loop`: u(k) from x(t_k) acts on [t_k, t_k+Ts).
+    :func:`harness.engine.reference.run_reference_loop`: u(k) from x(t_k) acts on [t_k, t_k+Ts).
 ``"jacobi"``
     Both FMUs step from the values exchanged at t_i (what libcosim and fmpy's SSP runner do):
     the plant sees the controller's output one communication step later.
@@ -33,7 +33,7 @@ fmi2OK but logs a message with status fmi2Error also stops the run: the controll
 loader is meant to turn the slave's logged errors into fmi2Error, and until it does (its
 build config lacks ``error_status_vr``) this is how a bad controller parameter is caught.
 
-Exogenous inputs (:mod:`harness.disturbances`): ``disturbance`` sets the plant's ``d_ext1``,
+Exogenous inputs (:mod:`harness.scenario.disturbances`): ``disturbance`` sets the plant's ``d_ext1``,
 ``d_ext2`` at every communication point t_i to the series' value there (a second plant
 fmi2SetReal after the torques, before the plant's doStep; Jacobi too, d_ext being known at t_i);
 ``noise`` adds its draw of sample k to the plant's outputs on their way to the controller at every
@@ -44,7 +44,7 @@ before they existed.
 Inner loop: one :class:`_LoopPlan` per run (the wiring's value references and buffers, the
 exogenous inputs, the records), run by one of two runners that make the same fmi2 calls in the
 same order and fill the same records: ``loop="compiled"`` (the default when
-``harness/_cosim.c`` is built, as ``attractor-dob build`` does; :func:`_run_compiled`) makes
+``harness/engine/_cosim.c`` is built, as ``attractor-dob build`` does; :func:`_run_compiled`) makes
 them from C through the function pointers fmpy loaded, ``loop="python"`` (:func:`_run_python`)
 from Python with ctypes. The two give identical records (``tests/test_master.py``); the C one
 is 2-4x faster per run (``harness/bench/bench_harness.py --loops-only``,
@@ -67,20 +67,20 @@ from pathlib import Path
 
 import numpy as np
 
-from harness.connections import CONNECTIONS, CONTROLLER, PLANT, RECORDED
-from harness.disturbances import communication_times
+from harness.engine.connections import CONNECTIONS, CONTROLLER, PLANT, RECORDED
+from harness.scenario.disturbances import communication_times
 from harness.engine.record import COLUMNS, DISTURBANCE_COLUMNS, LoopResult
-from harness.runspec import fold_plant
+from harness.scenario.runspec import fold_plant
 
 try:
-    from harness import _cosim
+    from harness.engine import _cosim
 except ImportError:  # not built: the Python loop runs the same calls
     _cosim = None
 
 __all__ = ["CosimSession", "CosimError", "MASTERS", "LOOPS", "shared_session"]
 
 MASTERS = ("gauss-seidel", "jacobi")
-#: implementations of the inner loop: the C one (``harness/_cosim.c``) and the Python one; they
+#: implementations of the inner loop: the C one (``harness/engine/_cosim.c``) and the Python one; they
 #: make the same fmi2 calls in the same order and give the same record
 LOOPS = ("auto", "compiled", "python")
 #: samples per call of the C loop (the progress callback runs between calls)
@@ -311,7 +311,7 @@ class CosimSession:
         self._wire()
 
     def _wire(self) -> None:
-        """The value references and exchange buffers of the wiring of harness.connections."""
+        """The value references and exchange buffers of the wiring of harness.engine.connections."""
         p, c = self.plant, self.controller
         (self._p_out_names, self._c_in_names, self._c_out_names, self._p_in_names,
          self._c_bool_names) = _wiring_names(p.name, c.name)
@@ -348,9 +348,9 @@ class CosimSession:
         return float(fmu.variables[name].start)
 
     def run_spec(self, spec, *, loop: str = "auto") -> LoopResult:
-        """Run a :class:`harness.runspec.RunSpec` (its values, experiment and exogenous
+        """Run a :class:`harness.scenario.runspec.RunSpec` (its values, experiment and exogenous
         inputs); see :meth:`run`."""
-        from harness.disturbances import loop_inputs
+        from harness.scenario.disturbances import loop_inputs
         return self.run(spec.controller, spec.plant, t_end=spec.t_end, master=spec.master,
                         comm_divisor=spec.comm_divisor, loop=loop, **loop_inputs(spec))
 
@@ -368,8 +368,8 @@ class CosimSession:
         ``plant.theta1_0`` takes effect with the scenario's x0 passed as well). The run
         stops at the first failed FMU call; then ``error`` says why and the record holds the
         samples completed before it. ``loop`` picks the inner loop (:data:`LOOPS`; ``"auto"``:
-        the C one when it is built). ``noise`` (:class:`harness.disturbances.MeasurementNoise`)
-        and ``disturbance`` (:class:`harness.disturbances.DisturbanceSeries`, covering the
+        the C one when it is built). ``noise`` (:class:`harness.scenario.disturbances.MeasurementNoise`)
+        and ``disturbance`` (:class:`harness.scenario.disturbances.DisturbanceSeries`, covering the
         run): see the module docstring; both loops apply them identically.
         """
         compiled = self._check_options(loop, master, comm_divisor)
@@ -405,7 +405,7 @@ class CosimSession:
         if loop not in LOOPS:
             raise ValueError(f"loop = {loop!r}: allowed {', '.join(LOOPS)}")
         if loop == "compiled" and _cosim is None:
-            raise ValueError("loop = 'compiled' but harness/_cosim.c is not built: run `attractor-dob build`")
+            raise ValueError("loop = 'compiled' but harness/engine/_cosim.c is not built: run `attractor-dob build`")
         if master not in MASTERS:
             raise ValueError(f"master = {master!r}: allowed {', '.join(MASTERS)}")
         if isinstance(comm_divisor, bool) or not isinstance(comm_divisor, int) or comm_divisor < 1:
@@ -470,7 +470,7 @@ class CosimSession:
 
 
 def _wiring_names(plant: str, controller: str) -> tuple[list, list, list, list, list]:
-    """From harness.connections, the names of: the plant's outputs and the controller's inputs
+    """From harness.engine.connections, the names of: the plant's outputs and the controller's inputs
     they feed; the controller's Real outputs (the connected ones first, in connection order,
     then the other recorded ones) and the plant's inputs; the controller's recorded Booleans.
     Each direction goes through one shared buffer."""
@@ -492,7 +492,7 @@ class _LoopPlan:
     read; d_ext averaged over the sample), one row per sample, NaN where not reached.
     ``recorded``: samples with the controller's outputs recorded; ``done``: samples completed.
 
-    ``harness._cosim.advance`` reads the attributes by name (see ``harness/_cosim.c``).
+    ``harness.engine._cosim.advance`` reads the attributes by name (see ``harness/engine/_cosim.c``).
     """
 
     def __init__(self, session: CosimSession, n: int, M: int, h: float, jacobi: bool, exo: dict):
@@ -540,7 +540,7 @@ class _LoopPlan:
 
 
 def _run_compiled(plan: _LoopPlan, warnings: list) -> None:
-    """The C runner: ``harness._cosim.advance`` in chunks of :data:`_CHUNK` samples; an event
+    """The C runner: ``harness.engine._cosim.advance`` in chunks of :data:`_CHUNK` samples; an event
     it returns is handled as the Python runner handles a failed call (raise
     :class:`CosimError`, or keep a warning and go on)."""
     try:
@@ -568,7 +568,7 @@ def _event(plan: _LoopPlan, phase: int, status: int, warnings: list) -> None:
 
 
 def _run_python(plan: _LoopPlan, warnings: list) -> None:
-    """The Python runner: the same calls as ``harness/_cosim.c`` through ctypes."""
+    """The Python runner: the same calls as ``harness/engine/_cosim.c`` through ctypes."""
     try:
         for k in range(plan.n):
             plan.k = k
@@ -587,7 +587,7 @@ def _run_python(plan: _LoopPlan, warnings: list) -> None:
 
 
 def _python_step(plan: _LoopPlan, k: int, j: int, t: float, warnings: list, sums: list) -> None:
-    """Communication step j of sample k at t (the phases of ``harness/_cosim.c`` in order);
+    """Communication step j of sample k at t (the phases of ``harness/engine/_cosim.c`` in order);
     ``sums`` accumulates the torques the plant got, then d_ext."""
     p, c, h, fn = plan.p, plan.c, plan.h, plan.fn
     pc, cc, cbuf, npi = plan.pc, plan.cc, plan.cbuf, len(plan.p_in_vr)

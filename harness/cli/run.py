@@ -3,7 +3,7 @@
 SCENARIO is a built-in name (paper, friction, ts-sweep) or a TOML file; ``--set
 section.key=value`` overrides any setting (e.g. ``--set controller.q=4``). Engines:
 
-harness    (default) the two FMUs in dist/ on the fmpy master of ``harness/master.py``;
+harness    (default) the two FMUs in dist/ on the fmpy master of ``harness/engine/master.py``;
            when --engine is not given and dist/ holds no FMUs, the reference engine, with a note
 reference  the plain-Python reference loop (no FMU; the ground truth of the harness)
 fmpy-ssp   an SSP of the FMUs in dist/ through fmpy's SSP runner (Jacobi order)
@@ -20,46 +20,18 @@ a run failed or diverged.
 from __future__ import annotations
 
 import argparse
-import os
 import sys
 from pathlib import Path
 
-from . import pipeline
-from .engine.select import DEFAULT_ENGINE, ENGINE_NAMES, engine_defaults, native_dist, resolve_engine
-from .connections import NATIVE_CONTROLLER_FMU
-from .engines import ENGINES, EngineError
-from .scenario.overrides import literal_notes, shadowed_sets
-from .scenarios import ScenarioError, load_scenario
+from harness import pipeline
+from harness.cli.common import UsageError, check_out_dir, say
+from harness.engine.select import DEFAULT_ENGINE, ENGINE_NAMES, engine_defaults, native_dist, resolve_engine
+from harness.engine.connections import NATIVE_CONTROLLER_FMU
+from harness.engine import ENGINES, EngineError
+from harness.scenario.overrides import literal_notes, shadowed_sets
+from harness.scenario.scenarios import ScenarioError, load_scenario
 
-__all__ = ["register", "check_out_dir", "UsageError"]
-
-
-class UsageError(ValueError):
-    """A bad option, --out or FMU: one line, exit 2, before any work."""
-
-
-def check_out_dir(out: Path, option: str = "--out") -> None:
-    """UsageError unless ``out`` is a folder that exists or can be made, and can be written:
-    an existing file, a path through a file or a folder without write permission is refused
-    (before any work, rather than when the results are written)."""
-    out = Path(out)
-    if out.exists() and not out.is_dir():
-        raise UsageError(f"{option} {out}: is a file, not a folder; give a folder (it is made "
-                         f"if it does not exist)")
-    probe = out
-    while not probe.exists():
-        if probe.parent == probe:
-            break
-        probe = probe.parent
-    if probe.exists() and not probe.is_dir():
-        raise UsageError(f"{option} {out}: {probe} is a file, so the folder cannot be made")
-    if probe.exists() and not os.access(probe, os.W_OK | os.X_OK):
-        raise UsageError(f"{option} {out}: {probe} is not writable")
-
-
-def say(line: str) -> None:
-    """Print ``line`` as a note on stderr (what a command chose or assumed)."""
-    print(f"note: {line}", file=sys.stderr)
+__all__ = ["register"]
 
 
 def _choose_controller(args, notes: list[str]) -> None:
@@ -130,7 +102,7 @@ def _run(args) -> int:
 
 
 def register(sub) -> None:
-    from .resources import DIST
+    from harness.resources import DIST
     p = sub.add_parser("run", help="co-simulate a scenario and write metrics, figures, report",
                        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("scenario", help="paper | friction | ts-sweep | path/to/scenario.toml")

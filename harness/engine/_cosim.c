@@ -1,11 +1,11 @@
 /*
- * _cosim.c -- the master's inner loop in C (harness._cosim.advance), the compiled runner of harness.master.
+ * _cosim.c -- the master's inner loop in C (harness.engine._cosim.advance), the compiled runner of harness.engine.master.
  *
  * It makes exactly the fmi2 calls of the Python runner in master.py (same order, same arguments, same records)
  * through the FMUs' own function pointers as fmpy loaded them, without a Python statement per call. It runs
  * with the GIL held: the FMUs' callbacks (the logger, pythonfmu's slave) take it again in this thread.
  *
- * advance(plan, k_stop) reads what it needs from the loop plan (harness.master._LoopPlan) BY ATTRIBUTE NAME
+ * advance(plan, k_stop) reads what it needs from the loop plan (harness.engine.master._LoopPlan) BY ATTRIBUTE NAME
  * (table PLAN_* below): the function pointers and instances as integers, the value references, exchange buffers
  * and records as buffers (their lengths give the counts and are checked against the run's samples), and its
  * position plan.k, plan.j, plan.phase. A missing or mistyped attribute is a TypeError naming it.
@@ -56,7 +56,7 @@ enum phase {
     PHASE_END = 9           /* end of step (end of sample when j == M - 1) */
 };
 
-/* The plan: what advance reads from harness.master._LoopPlan, by name. */
+/* The plan: what advance reads from harness.engine.master._LoopPlan, by name. */
 typedef struct {
     set_real_t C_set, P_set;
     get_real_t C_get, P_get;
@@ -392,7 +392,7 @@ static PyMethodDef methods[] = {
 };
 
 static struct PyModuleDef cosim_module = {
-    PyModuleDef_HEAD_INIT, "_cosim", "the co-simulation master's inner loop (see harness.master)", -1, methods,
+    PyModuleDef_HEAD_INIT, "_cosim", "the co-simulation master's inner loop (see harness.engine.master)", -1, methods,
     NULL, NULL, NULL, NULL,
 };
 

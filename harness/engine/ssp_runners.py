@@ -1,8 +1,8 @@
-"""The two SSP tools behind the engines ``fmpy-ssp`` and ``libcosim`` (:mod:`harness.engines`):
+"""The two SSP tools behind the engines ``fmpy-ssp`` and ``libcosim`` (:mod:`harness.engine`):
 fmpy's SSP runner and OSP libcosim (libcosimpy).
 
 Both run the SSP as it is (its parameter bindings, its connections, by default its
-communication step) and return the same per-controller-sample record as :mod:`harness.master`
+communication step) and return the same per-controller-sample record as :mod:`harness.engine.master`
 (``time``, theta/omega at t_k, the controller's outputs of sample k, ``predictor_ready``,
 d_true from the plant's omega at consecutive samples and the torque the plant actually
 received). Both are Jacobi masters: at every communication point all FMUs step from the values
@@ -40,7 +40,7 @@ from pathlib import Path
 
 import numpy as np
 
-from harness.connections import CONNECTIONS, CONTROLLER, PLANT, RECORDED
+from harness.engine.connections import CONNECTIONS, CONTROLLER, PLANT, RECORDED
 from harness.engine.record import COLUMNS
 
 __all__ = ["run_ssp_fmpy", "run_ssp_libcosim", "EngineError", "ssp_parameters", "ssp_step",
@@ -55,7 +55,7 @@ class EngineError(RuntimeError):
 
 def ssp_step(ssp_path) -> float:
     """The communication step [s] the SSP carries (its DefaultExperiment's OSP
-    FixedStepAlgorithm baseStepSize, see :mod:`harness.ssp`)."""
+    FixedStepAlgorithm baseStepSize, see :mod:`harness.engine.ssp`)."""
     import xml.etree.ElementTree as ET
     import zipfile
     with zipfile.ZipFile(ssp_path) as z:

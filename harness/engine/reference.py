@@ -10,7 +10,7 @@ that starts at t_k.
 The RK4 here works on plain floats for speed (a numpy call per stage would cost ~100 us per
 step); ``tests/test_reference_loop.py`` checks it against ``plant_model.reference.rk4_step``.
 
-Exogenous inputs (:mod:`harness.disturbances`), as the harness master applies them: an external
+Exogenous inputs (:mod:`harness.scenario.disturbances`), as the harness master applies them: an external
 disturbance torque ``d_ext`` (the plant feels tau + d_ext; its value at t_k held over the sample)
 and measurement noise added to theta and omega before the controller reads them (the draw of
 sample k). The record then has the extra columns :data:`~harness.engine.record.DISTURBANCE_COLUMNS` /
@@ -107,9 +107,9 @@ def run_reference_loop(ctrl: ControllerParams, plant: PlantParams | None = None,
     """Run the closed loop for ``t_end`` s (whole samples); return the per-sample record.
 
     A state with |omega| > ``omega_limit`` rad/s stops the run; the record is truncated
-    there and ``error`` says why. ``noise`` (:class:`harness.disturbances.MeasurementNoise`)
+    there and ``error`` says why. ``noise`` (:class:`harness.scenario.disturbances.MeasurementNoise`)
     adds its draw of sample k to (theta1, theta2, omega1, omega2) before the controller reads
-    them; ``disturbance`` (:class:`harness.disturbances.DisturbanceSeries`) is the plant's
+    them; ``disturbance`` (:class:`harness.scenario.disturbances.DisturbanceSeries`) is the plant's
     d_ext over [t_k, t_k+1), its value at t_k (both as the harness master applies them).
     """
     plant = plant or PlantParams()
@@ -140,10 +140,10 @@ def _exogenous(noise, disturbance, n: int, Ts: float):
     noisy = noise is not None and noise.active
     draws = dext = None
     if noisy:
-        from harness.disturbances import MEASURED
+        from harness.scenario.disturbances import MEASURED
         draws = noise.for_outputs(n, MEASURED).tolist()
     if disturbance is not None:
-        from harness.disturbances import communication_times
+        from harness.scenario.disturbances import communication_times
         dext = disturbance.at(communication_times(n, 1, Ts)).tolist()
     extra = (DISTURBANCE_COLUMNS if disturbance is not None else ()) + \
         (NOISE_COLUMNS if noisy else ())
