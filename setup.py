@@ -66,7 +66,7 @@ DATA_PACKAGES, DATA = _data_packages()
 
 setup(
     package_dir={"dobcore": "fmu_src/dobcore", "harness.fmu_src": "fmu_src"},
-    packages=["dobcore", "plant_model.c", "harness.fmu_src", *DATA_PACKAGES,
+    packages=["dobcore", "dobcore.kernel", "dobcore.fmu", "plant_model.c", "harness.fmu_src", *DATA_PACKAGES,
               *find_packages(include=["harness", "harness.*", "plant_model", "plant_model.*"])],
     package_data={"dobcore": ["*.c", "*.h"], "plant_model.c": ["*.c", "*.h"], "harness.engine": ["_cosim.c"], **DATA},
     exclude_package_data={"": ["*.so", "*.o", "*.pyc"]},

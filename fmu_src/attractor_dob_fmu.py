@@ -1,14 +1,14 @@
 """pythonfmu adapter of the controller: the FMU ``AttractorDOB`` (FMI 2.0 Co-Simulation).
 
-A variable table (:mod:`dobcore.fmu_variables`) plus ``do_step`` delegating to the controller
+A variable table (:mod:`dobcore.fmu.variables`) plus ``do_step`` delegating to the controller
 core. The script's file name is unique to this project (pythonfmu FMUs whose scripts share a
 file name break each other in one process).
 
-Sampling: :mod:`dobcore.clock` (samples at k*Ts from the start time, for any sequence of
+Sampling: :mod:`dobcore.fmu.clock` (samples at k*Ts from the start time, for any sequence of
 communication points; the count is computed from the times, with a tolerance of min(Ts, h)/4).
 
 Exchange buffer: the inputs and outputs live in one float64 ``array.array`` (``self._x``, the
-block of :mod:`dobcore.exchange`: the values, then a header describing them; never resized, so
+block of :mod:`dobcore.fmu.exchange`: the values, then a header describing them; never resized, so
 its address is fixed); their attributes are properties on it. The controller runs all the
 samples of a step in one call on that array (``run``), and the FMU's native loader, once it has
 checked the header, answers fmi2SetReal of inputs and fmi2GetReal/GetBoolean of inputs and
@@ -23,10 +23,10 @@ non-finite output), which the loader turns into the FMI error state (fmi2Reset o
 fmi2SetFMUstate recover). The FMI state machine itself is enforced by the loader; the slave
 keeps its own phase for the FMU state it saves.
 
-FMU state: bytes in the format of :mod:`dobcore.state_format` (no pickle).
+FMU state: bytes in the format of :mod:`dobcore.fmu.state_format` (no pickle).
 
 Run-time needs: with ``backend = compiled`` (the default) this script and what it imports use the
-Python standard library only (no numpy, scipy or python-control): :mod:`dobcore.runtime`.
+Python standard library only (no numpy, scipy or python-control): :mod:`dobcore.fmu.runtime`.
 """
 from __future__ import annotations
 
@@ -36,12 +36,19 @@ import math
 from pythonfmu import Boolean, DefaultExperiment, Fmi2Causality, Fmi2Slave, Fmi2Variability, Integer, Real, String
 from pythonfmu.enums import Fmi2Initial, Fmi2Status
 
-from dobcore import exchange, state_format
-from dobcore.clock import check_start, samples_in_step
-from dobcore.runtime import make_controller
+from dobcore.fmu import exchange, state_format
+from dobcore.fmu.clock import check_start, samples_in_step
+from dobcore.fmu.runtime import make_controller
 from dobcore.errors import DobError
-from dobcore.exchange import EXCHANGE_INPUTS, EXCHANGE_OUTPUTS, EXCHANGE_SIZE
-from dobcore.fmu_variables import OUTPUTS, PARAMETERS, VARIABLES, check_value, params_from_values, value_reference
+from dobcore.signals import EXCHANGE_INPUTS, EXCHANGE_OUTPUTS, EXCHANGE_SIZE
+from dobcore.fmu.variables import (
+    OUTPUTS,
+    PARAMETERS,
+    VARIABLES,
+    check_value,
+    params_from_values,
+    value_reference,
+)
 from dobcore.params import literal_overrides
 
 _TYPES = {"Real": Real, "Integer": Integer, "Boolean": Boolean, "String": String}
@@ -249,7 +256,7 @@ class AttractorDOB(Fmi2Slave):
         self._time = current_time + step_size
         return True
 
-    # -- full state, as data (dobcore.state_format) ----------------------------------------
+    # -- full state, as data (dobcore.fmu.state_format) ----------------------------------------
     @_guarded()
     def _get_fmu_state(self):
         ctrl = self._controller

@@ -10,7 +10,7 @@ import math
 import numpy as np
 import pytest
 
-from dobcore.fmu_variables import params_from_values
+from dobcore.fmu.variables import params_from_values
 from harness.embedding import recommend
 from harness.engine import auto as auto_embedding
 from harness.pipeline import run_scenario

@@ -1,4 +1,4 @@
-"""The sampling clock (dobcore.clock): the samples a step runs, for the communication points real hosts make."""
+"""The sampling clock (dobcore.fmu.clock): the samples a step runs, for the communication points real hosts make."""
 from __future__ import annotations
 
 import math
@@ -6,7 +6,7 @@ import math
 import numpy as np
 import pytest
 
-from dobcore.clock import MAX_SAMPLES_PER_STEP, ClockError, check_start, samples_in_step, tolerance
+from dobcore.fmu.clock import MAX_SAMPLES_PER_STEP, ClockError, check_start, samples_in_step, tolerance
 
 
 def exact_counts(Ts: float, ratio: int, steps: int) -> np.ndarray:

@@ -1,4 +1,4 @@
-"""The compiled kernel (dobcore._ckernel via dobcore.compiled, the fast implementation)
+"""The compiled kernel (dobcore._ckernel via dobcore.kernel.compiled, the fast implementation)
 against the specification (dobcore.controller.Controller on dobcore.predictors, plain numpy).
 
 Tolerances, per quantity (over 3000 samples of a quasi-periodic measurement, both axes):
@@ -27,9 +27,9 @@ import pickle
 import numpy as np
 import pytest
 
-from dobcore.compiled import EXCHANGE_SIZE, CompiledController, kernel_available
+from dobcore.kernel.compiled import EXCHANGE_SIZE, CompiledController, kernel_available
 from dobcore.controller import Controller
-from dobcore.runtime import make_controller
+from dobcore.fmu.runtime import make_controller
 from dobcore.errors import InputError, ParameterError
 from dobcore.params import AttractorParams, ControllerParams
 
@@ -183,7 +183,7 @@ def test_kernel_limits_and_backend_choice():
 def test_a_missing_kernel_is_a_parameter_error_that_names_the_way_out(monkeypatch):
     """What the FMU reports at fmi2ExitInitializationMode when its kernel does not import (e.g.
     another Python version than the one it was built with)."""
-    import dobcore.compiled as compiled
+    import dobcore.kernel.compiled as compiled
 
     monkeypatch.setattr(compiled, "_ckernel", None)
     monkeypatch.setattr(compiled, "_IMPORT_ERROR", "No module named 'dobcore._ckernel'")
@@ -196,10 +196,10 @@ def test_a_missing_kernel_is_a_parameter_error_that_names_the_way_out(monkeypatc
 
 
 def test_one_exchange_layout_for_both_controllers_and_the_fmu():
-    from dobcore.compiled import _ckernel
+    from dobcore.kernel.compiled import _ckernel
     from dobcore.controller import ControllerOutput
-    from dobcore.exchange import EXCHANGE_INPUTS, EXCHANGE_OUTPUTS
-    from dobcore.fmu_variables import INPUTS, OUTPUTS
+    from dobcore.signals import EXCHANGE_INPUTS, EXCHANGE_OUTPUTS
+    from dobcore.fmu.variables import INPUTS, OUTPUTS
 
     assert [f.name for f in dataclasses.fields(ControllerOutput)] == list(EXCHANGE_OUTPUTS)
     assert [v.name for v in INPUTS] == list(EXCHANGE_INPUTS)

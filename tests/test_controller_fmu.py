@@ -2,7 +2,7 @@
 
 The FMU is built once per session with :func:`harness.build.build_controller` (the patched
 modelDescription, the native loader with the error_status check). Every run is compared with the
-core (:func:`dobcore.runtime.make_controller`, on the same backend as the FMU) or the reference loop;
+core (:func:`dobcore.fmu.runtime.make_controller`, on the same backend as the FMU) or the reference loop;
 the closed-loop and sampling comparisons run once per backend (compiled C kernel, Python).
 """
 from __future__ import annotations
@@ -23,8 +23,8 @@ from fmpy.fmi1 import FMICallException  # noqa: E402
 from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,  # noqa: E402
                        fmi2CallbackFunctions, fmi2CallbackLoggerTYPE, fmi2Error)
 
-from dobcore.runtime import make_controller  # noqa: E402
-from dobcore.fmu_variables import OUTPUTS, PARAMETERS, VARIABLES, value_reference  # noqa: E402
+from dobcore.fmu.runtime import make_controller  # noqa: E402
+from dobcore.fmu.variables import OUTPUTS, PARAMETERS, VARIABLES, value_reference  # noqa: E402
 from dobcore.params import ControllerParams  # noqa: E402
 
 TS = ControllerParams().Ts
@@ -381,8 +381,8 @@ def test_two_instances_are_independent(controller):
 # ---------------------------------------------------------------------------------------------------------------
 
 def _python_view(s: Slave) -> np.ndarray:
-    """The slave's exchange buffer as Python sees it, read through the FMU state (dobcore.state_format)."""
-    from dobcore.state_format import decode
+    """The slave's exchange buffer as Python sees it, read through the FMU state (dobcore.fmu.state_format)."""
+    from dobcore.fmu.state_format import decode
 
     st = s.s.getFMUstate()
     state = decode(bytes(s.s.serializeFMUstate(st)))
@@ -391,10 +391,10 @@ def _python_view(s: Slave) -> np.ndarray:
 
 
 def test_loader_serves_inputs_and_outputs_from_the_slave_buffer(controller):
-    from dobcore.exchange import EXCHANGE_INPUTS, EXCHANGE_OUTPUTS
+    from dobcore.signals import EXCHANGE_INPUTS, EXCHANGE_OUTPUTS
 
-    # the FMU's private copy of dobcore.exchange (harness.build.controller.private_layout)
-    assert any(ln.startswith("exchange_module=adob_") and ln.endswith(".dobcore.exchange")
+    # the FMU's private copy of dobcore.fmu.exchange (harness.build.controller.private_layout)
+    assert any(ln.startswith("exchange_module=adob_") and ln.endswith(".dobcore.fmu.exchange")
                for ln in controller.cfg.splitlines())
     names = EXCHANGE_INPUTS + EXCHANGE_OUTPUTS
     s = Slave(controller, "exchange")
@@ -559,9 +559,9 @@ def test_one_hour_at_10ms_memory_bounded_outputs_finite(controller):
             if i in (10 * lib, n // 2, n - 1):  # library full long before the first mark
                 rss[i] = rss_kib()
         assert not s.errors()
-        # the library cap, read from the full FMU state (dobcore.state_format: the kernel image)
-        from dobcore.fmu_variables import params_from_values
-        from dobcore.state_format import decode
+        # the library cap, read from the full FMU state (dobcore.fmu.state_format: the kernel image)
+        from dobcore.fmu.variables import params_from_values
+        from dobcore.fmu.state_format import decode
 
         st = s.s.getFMUstate()
         state = decode(bytes(s.s.serializeFMUstate(st)))

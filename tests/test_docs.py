@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from dobcore.fmu_variables import VARIABLES
+from dobcore.fmu.variables import VARIABLES
 from harness.docs_tables import BEGIN, BEGIN_ALL, END, END_ALL, controller_table
 
 REPO = Path(__file__).resolve().parents[1]

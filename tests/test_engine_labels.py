@@ -161,7 +161,7 @@ def test_the_ssp_carries_a_communication_step_of_Ts_over_10_and_says_why(dist):
 
 def test_fmpy_ssp_at_the_ssps_step_does_not_saturate_the_torque(dist, tmp_path):
     """The paper loop through fmpy's SSP runner at the SSP's own step; at Ts it saturates."""
-    from dobcore.fmu_variables import BY_NAME
+    from dobcore.fmu.variables import BY_NAME
     from harness.engine.ssp_runners import run_ssp_fmpy
     from harness.engine.ssp import write_ssp_for
     c, p, _ = paper_parameters()

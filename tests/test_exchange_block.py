@@ -1,4 +1,4 @@
-"""The one fast path around pythonfmu: the slave's exchange block (dobcore.exchange) and the loader's check
+"""The one fast path around pythonfmu: the slave's exchange block (dobcore.fmu.exchange) and the loader's check
 of its header (fmu_src/loader/attractor_dob_loader.c, adob_check_exchange).
 
 The block's header is checked against the loader's own variable table before the loader serves any call from
@@ -13,9 +13,10 @@ from pathlib import Path
 
 import pytest
 
-from dobcore import exchange
-from dobcore.exchange import EXCHANGE_INPUTS, EXCHANGE_OUTPUTS, EXCHANGE_SIZE, KIND_BOOLEAN, KIND_REAL
-from dobcore.fmu_variables import VARIABLES, value_reference
+from dobcore.fmu import exchange
+from dobcore.signals import EXCHANGE_INPUTS, EXCHANGE_OUTPUTS, EXCHANGE_SIZE
+from dobcore.fmu.exchange import KIND_BOOLEAN, KIND_REAL
+from dobcore.fmu.variables import VARIABLES, value_reference
 
 REPO = Path(__file__).resolve().parents[1]
 CASES = REPO / "tests" / "support" / "exchange_block_cases.py"

@@ -1,13 +1,13 @@
-"""The named configuration between Python and the compiled kernel (dobcore.kernel_config,
+"""The named configuration between Python and the compiled kernel (dobcore.kernel.config,
 adob_config.h): the committed header is the generated one, the kernel takes every field by name
 and refuses a missing, unknown or mistyped one naming it, and the binding's names are the table's."""
 from __future__ import annotations
 
 import pytest
 
-from dobcore import compiled
-from dobcore.exchange import EXCHANGE_INPUTS, EXCHANGE_OUTPUTS
-from dobcore.kernel_config import CONFIG_NAMES, KERNEL_CONFIG, kernel_config
+from dobcore.kernel import compiled
+from dobcore.signals import EXCHANGE_INPUTS, EXCHANGE_OUTPUTS
+from dobcore.kernel.config import CONFIG_NAMES, KERNEL_CONFIG, kernel_config
 from dobcore.params import ControllerParams
 from harness.build.kernel_header import HEADER, header_text
 

@@ -1,4 +1,4 @@
-"""The compiled kernel's one-step predictions of a recorded series (dobcore.compiled.predict_series, what the
+"""The compiled kernel's one-step predictions of a recorded series (dobcore.kernel.compiled.predict_series, what the
 offline embedding validation runs) against the specification's (dobcore.predictors.predict_series), on series
 generated here: a Hénon map and a Lorenz x, several settings. Tolerance stated: 1e-9 of the series' range (the
 closed-loop comparison of tests/test_compiled_kernel.py measures ~1e-12 for the same arithmetic); fallbacks and
@@ -10,7 +10,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from dobcore import compiled
+from dobcore.kernel import compiled
 from dobcore.params import AttractorParams
 from dobcore.predictors import AttractorPredictor, predict_series
 

@@ -68,7 +68,7 @@ def test_kernel_is_clean_under_asan_and_ubsan(tmp_path):
 _IMAGE_SCRIPT = """
 import hashlib, math, sys
 sys.path.insert(0, sys.argv[1])
-from dobcore.compiled import CompiledController
+from dobcore.kernel.compiled import CompiledController
 from dobcore.params import AttractorParams, ControllerParams
 p = ControllerParams(actuated2=True, output_delay=1, attractor=AttractorParams(library_size=300, min_library=50))
 c = CompiledController(p)
@@ -87,7 +87,7 @@ def test_the_byte_by_byte_path_of_a_big_endian_machine_writes_and_reads_the_same
     """The kernel built with -DADOB_LITTLE_ENDIAN=0 (each 8-byte field assembled byte by byte, what a big-endian
     machine compiles) writes the same image as the build in use (the bytes of the values as they are) after the
     same samples, and reads that build's image back into the same bytes."""
-    from dobcore.compiled import kernel_available
+    from dobcore.kernel.compiled import kernel_available
 
     if shutil.which("gcc") is None or not kernel_available():
         pytest.skip("gcc or the kernel build (attractor-dob build) not available")

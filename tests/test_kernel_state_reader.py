@@ -22,10 +22,10 @@ import struct
 import numpy as np
 import pytest
 
-from dobcore.compiled import EXCHANGE_SIZE, CompiledController, kernel_available
+from dobcore.kernel.compiled import EXCHANGE_SIZE, CompiledController, kernel_available
 from dobcore.controller import Controller
 from dobcore.errors import NumericalError
-from dobcore.exchange import EXCHANGE_INPUTS, EXCHANGE_OUTPUTS
+from dobcore.signals import EXCHANGE_INPUTS, EXCHANGE_OUTPUTS
 from dobcore.params import AttractorParams, ControllerParams
 
 pytestmark = pytest.mark.skipif(not kernel_available(), reason="kernel not built (attractor-dob build)")
@@ -399,7 +399,7 @@ def test_undoing_a_sample_that_compacted_the_library():
 
 
 def test_the_kernel_names_its_outputs_as_the_exchange_layout():
-    from dobcore.compiled import _ckernel
+    from dobcore.kernel.compiled import _ckernel
 
     assert _ckernel.OUTPUT_NAMES == EXCHANGE_OUTPUTS
     assert issubclass(_ckernel.SampleError, ValueError)

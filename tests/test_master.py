@@ -7,7 +7,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from dobcore.fmu_variables import params_from_values
+from dobcore.fmu.variables import params_from_values
 from harness.engine.connections import CONNECTIONS, check_against_tables, inputs_of
 from harness.report import write_csv
 from harness.engine.record import COLUMNS

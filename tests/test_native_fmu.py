@@ -17,7 +17,7 @@ from fmpy import fmi2
 from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import FMU2Slave
 
-from dobcore.fmu_variables import VARIABLES
+from dobcore.fmu.variables import VARIABLES
 
 NATIVE, PYTHON = "AttractorDOB-native.fmu", "AttractorDOB.fmu"
 
@@ -250,8 +250,8 @@ def _crafted(blob: bytes) -> dict:
     import struct
     from dataclasses import replace
 
-    from dobcore import state_format as sf
-    from dobcore.fmu_variables import PARAMETERS
+    from dobcore.fmu import state_format as sf
+    from dobcore.fmu.variables import PARAMETERS
 
     s = sf.decode(blob)
     head, payload = blob[:sf.HEADER_SIZE], blob[sf.HEADER_SIZE:]
@@ -306,7 +306,7 @@ def _random_sets(n: int, seed: int = 16) -> list[dict]:
     multiples, q and N around N = q + 1, libraries around N + Theiler + 1, words right and wrong."""
     import random
 
-    from dobcore.fmu_variables import BY_NAME
+    from dobcore.fmu.variables import BY_NAME
 
     rng = random.Random(seed)
     out = []

@@ -21,7 +21,7 @@ import math
 import numpy as np
 import pytest
 
-from dobcore.fmu_variables import params_from_values
+from dobcore.fmu.variables import params_from_values
 from harness.scenario import disturbances as D
 from harness.engine.record import COLUMNS, DISTURBANCE_COLUMNS, NOISE_COLUMNS
 from harness.engine.reference import run_reference_loop

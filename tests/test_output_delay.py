@@ -19,10 +19,10 @@ import struct
 import numpy as np
 import pytest
 
-from dobcore.compiled import CompiledController, kernel_available
+from dobcore.kernel.compiled import CompiledController, kernel_available
 from dobcore.controller import Controller
 from dobcore.errors import ParameterError
-from dobcore.fmu_variables import BY_NAME, VARIABLES, check_value, params_from_values, value_reference
+from dobcore.fmu.variables import BY_NAME, VARIABLES, check_value, params_from_values, value_reference
 from dobcore.params import AttractorParams, ControllerParams
 
 needs_kernel = pytest.mark.skipif(not kernel_available(), reason="kernel not built (attractor-dob build)")
@@ -308,9 +308,9 @@ def test_a_delay_line_before_the_first_sample_must_be_zero():
 
 @needs_kernel
 def test_the_fmu_state_format_carries_the_delay():
-    from dobcore import state_format as sf
-    from dobcore.exchange import EXCHANGE_SIZE
-    from dobcore.fmu_variables import PARAMETERS
+    from dobcore.fmu import state_format as sf
+    from dobcore.signals import EXCHANGE_SIZE
+    from dobcore.fmu.variables import PARAMETERS
 
     values = {v.name: v.start for v in PARAMETERS}
     values["output_delay"] = 1

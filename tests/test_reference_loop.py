@@ -4,7 +4,7 @@ paper's ordering (attractor < estimate < linear on theta1 tracking error at Ts =
 import numpy as np
 import pytest
 
-from dobcore.fmu_variables import params_from_values
+from dobcore.fmu.variables import params_from_values
 from harness.report.metrics import compute_metrics
 from harness.engine.reference import PlantIntegrator, run_reference_loop, substeps
 from plant_model.reference import PlantParams, rk4_step

@@ -9,7 +9,7 @@ import dataclasses
 import numpy as np
 import pytest
 
-from dobcore.fmu_variables import params_from_values
+from dobcore.fmu.variables import params_from_values
 from harness.engine import ENGINES, EngineError, make_engine
 from harness.engine.record import COLUMNS
 from harness.engine.reference import run_reference_loop

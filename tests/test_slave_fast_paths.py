@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 from pythonfmu import Fmi2Slave
 
-from dobcore.fmu_variables import value_reference
+from dobcore.fmu.variables import value_reference
 
 SCRIPT = Path(__file__).resolve().parents[1] / "fmu_src" / "attractor_dob_fmu.py"
 

@@ -1,4 +1,4 @@
-"""The controller FMU's state format (dobcore.state_format): data only, every field checked."""
+"""The controller FMU's state format (dobcore.fmu.state_format): data only, every field checked."""
 from __future__ import annotations
 
 import hashlib
@@ -8,10 +8,10 @@ import struct
 import numpy as np
 import pytest
 
-from dobcore import state_format as sf
-from dobcore.runtime import make_controller
-from dobcore.exchange import EXCHANGE_SIZE
-from dobcore.fmu_variables import PARAMETERS, params_from_values
+from dobcore.fmu import state_format as sf
+from dobcore.fmu.runtime import make_controller
+from dobcore.signals import EXCHANGE_SIZE
+from dobcore.fmu.variables import PARAMETERS, params_from_values
 from dobcore.params import ControllerParams
 
 pytest.importorskip("dobcore._ckernel")

@@ -7,10 +7,10 @@
  * included below, so the extension stays one translation unit (harness/build/extensions.py compiles this file
  * alone).
  *
- * Kernel(**config): the names of dobcore.kernel_config.KERNEL_CONFIG (the fields of AdobConfig, generated into
+ * Kernel(**config): the names of dobcore.kernel.config.KERNEL_CONFIG (the fields of AdobConfig, generated into
  * adob_config.h), keywords only, every one given; a missing or unknown name is a TypeError naming it. The module
  * exports CONFIG_NAMES (the names it was compiled with), INPUT_NAMES, OUTPUT_NAMES, N_INPUTS, N_OUTPUTS and MAX_Q;
- * dobcore.compiled compares them with the Python tables when it imports the module.
+ * dobcore.kernel.compiled compares them with the Python tables when it imports the module.
  *
  * Kernel methods
  *   sample(theta1, theta2, omega1, omega2, ref1_in, ref2_in) -> (tau1, tau2, d_est1, d_est2, d_fb1, d_fb2, ref1,
@@ -123,7 +123,7 @@ static int read_config(PyObject *kwds, AdobConfig *out) {
 
 static int Kernel_init(Kernel *K, PyObject *args, PyObject *kwds) {
     if (PyTuple_Size(args) != 0 || kwds == NULL) {
-        PyErr_SetString(PyExc_TypeError, "Kernel takes the configuration as keywords only (dobcore.kernel_config)");
+        PyErr_SetString(PyExc_TypeError, "Kernel takes the configuration as keywords only (dobcore.kernel.config)");
         return -1;
     }
     AdobConfig c;
@@ -356,7 +356,7 @@ static PyGetSetDef Kernel_getset[] = {
 };
 
 static PyType_Slot Kernel_slots[] = {
-    {Py_tp_doc, (void *)"compiled per-sample path of dobcore.controller.Controller (see dobcore.compiled)"},
+    {Py_tp_doc, (void *)"compiled per-sample path of dobcore.controller.Controller (see dobcore.kernel.compiled)"},
     {Py_tp_new, (void *)PyType_GenericNew},
     {Py_tp_init, (void *)Kernel_init},
     {Py_tp_dealloc, (void *)Kernel_dealloc},
@@ -417,7 +417,7 @@ static PyMethodDef module_methods[] = {
 };
 
 static struct PyModuleDef kernel_module = {
-    PyModuleDef_HEAD_INIT, "_ckernel", "compiled per-sample path of the controller (see dobcore.compiled)", -1,
+    PyModuleDef_HEAD_INIT, "_ckernel", "compiled per-sample path of the controller (see dobcore.kernel.compiled)", -1,
     module_methods, NULL, NULL, NULL, NULL,
 };
 

@@ -1383,7 +1383,7 @@ static void write_f64s(unsigned char **p, const double *src, long n) {
 /* the kernel's interface (adob_kernel.h)                                                                      */
 /* ---------------------------------------------------------------------------------------------------------- */
 
-/* names of the outputs in exchange order (dobcore.exchange.EXCHANGE_OUTPUTS, through adob_config.h) */
+/* names of the outputs in exchange order (dobcore.signals.EXCHANGE_OUTPUTS, through adob_config.h) */
 const char *const ADOB_OUTPUT_NAMES[ADOB_N_OUT] = ADOB_OUTPUT_NAME_LIST;
 const char *const ADOB_CONFIG_NAMES[] = {
 #define ADOB_NAME(type, name) #name,

@@ -41,9 +41,9 @@ from __future__ import annotations
 import math
 
 from .control_law import SineReference, pd_torque
-from .output import ControllerOutput
+from dobcore.signals import ControllerOutput
 from .errors import InputError
-from .exchange import EXCHANGE_INPUTS
+from dobcore.signals import EXCHANGE_INPUTS
 from .observer import DisturbanceObserver
 from .params import ControllerParams
 from .predictors import EvidenceBlend, make_predictor
@@ -171,9 +171,9 @@ class Controller:
 
     def run(self, buffer, n: int) -> int:
         """Run ``n`` samples on an exchange buffer (float64, the layout of
-        :mod:`dobcore.exchange`: the inputs of :meth:`sample`, then the outputs in
+        :mod:`dobcore.fmu.exchange`: the inputs of :meth:`sample`, then the outputs in
         :class:`ControllerOutput` order, ``predictor_ready`` as 0/1), the
-        same inputs for each; the interface of :meth:`dobcore.compiled.CompiledController.run`.
+        same inputs for each; the interface of :meth:`dobcore.kernel.compiled.CompiledController.run`.
         Returns ``n``; a non-finite input raises :class:`~dobcore.errors.InputError`."""
         n_in = len(EXCHANGE_INPUTS)
         for _ in range(n):

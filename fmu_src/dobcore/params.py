@@ -260,7 +260,7 @@ class ControllerParams:
     0.5 m, motor inertia 0.5 kg m^2 on axis 1): Jn1 = 1.25, Jn1_cos = 0.5, Jn2 = 0.25.
     The PD law is at acceleration level: a_ref = ref'' + kp e + kd e', u = Jn a_ref + d_fb.
 
-    ``backend`` chooses the implementation of the per-sample path (:func:`dobcore.runtime.
+    ``backend`` chooses the implementation of the per-sample path (:func:`dobcore.fmu.runtime.
     make_controller`): ``"compiled"`` (the C kernel ``dobcore._ckernel``, default) or
     ``"python"`` (:class:`dobcore.controller.Controller`, the readable reference). Both compute
     the same algorithm; they differ at rounding level (``tests/test_compiled_kernel.py``).

@@ -49,10 +49,10 @@
  * format, serialized by the loader and validated by <state_module>.check(blob) at fmi2DeSerializeFMUstate; the
  * host holds the loader's own small handle around it (adob_state).
  *
- * Exchange buffer: when the cfg has exchange_module=<module> (the controller: dobcore.exchange), right after
+ * Exchange buffer: when the cfg has exchange_module=<module> (the controller: dobcore.fmu.exchange), right after
  * fmi2Instantiate and fmi2Reset the loader calls <module>.take() in the same thread, which gives the address and
  * length of the float64 block the new slave published there (its inputs and outputs, then a versioned header with
- * the value reference -> slot table; see dobcore/exchange.py). The loader checks the header against its own
+ * the value reference -> slot table; see dobcore/fmu/exchange.py). The loader checks the header against its own
  * variable table (adob_check_exchange); fmi2SetReal of inputs only and fmi2GetReal/GetBoolean of the described
  * variables only are then answered from that memory without entering Python; any other call is forwarded as
  * before. The component the
@@ -805,7 +805,7 @@ typedef struct adob_inst_s {
 #define ADOB_INST_MAGIC 0xAD0B1257u
 #define ADOB_STATE_MAGIC 0xAD0B57A7u
 
-/* an FMU state handed to the host: the slave's state object (bytes of dobcore.state_format for the controller) */
+/* an FMU state handed to the host: the slave's state object (bytes of dobcore.fmu.state_format for the controller) */
 typedef struct {
     unsigned magic;
     PyObj obj;
@@ -853,9 +853,9 @@ static void adob_trampoline(fmi2ComponentEnvironment env, fmi2String name, fmi2S
     adob_emit(w, status, category, message ? message : "");
 }
 
-/* ---------------------------------------------------------------- exchange buffer (dobcore/exchange.py) */
+/* ---------------------------------------------------------------- exchange buffer (dobcore/fmu/exchange.py) */
 
-/* The exchange block (dobcore/exchange.py, "Block layout"): n_doubles float64 at base: the values, a header
+/* The exchange block (dobcore/fmu/exchange.py, "Block layout"): n_doubles float64 at base: the values, a header
  * describing them, a trailer (u64 header offset, magic). Checked against the loader's own variable table before
  * any of it is used: magic, version, sizes, and each entry's value reference (a variable of the table, of the
  * entry's type; writable only for an input), slot (inside the values) and uniqueness. 0, and r set up; or -1 with
@@ -911,7 +911,7 @@ static int adob_check_block_head(uintptr_t base, uint64_t n_doubles, uint64_t *o
     uint64_t off;
     memcpy(&off, p + size - trailer, sizeof off);
     if (memcmp(p + size - 8, ADOB_EX_MAGIC, 8) != 0) {
-        snprintf(why, n, "no %s trailer (another version of dobcore.exchange)", ADOB_EX_MAGIC);
+        snprintf(why, n, "no %s trailer (another version of dobcore.fmu.exchange)", ADOB_EX_MAGIC);
         return -1;
     }
     adob_ex_head h;
@@ -1013,8 +1013,8 @@ static int adob_take_block(uint64_t *addr, uint64_t *len) {
  * it published and check it. Any failure leaves r->x NULL, i.e. every call is forwarded to pythonfmu; a block that
  * was offered but refused is reported to the owner as a warning (the FMU works, slower). With logging on, the owner
  * is told which files the slave's code was imported from (the FMU's private modules, see
- * harness/build/controller.py private_layout), e.g. "Python code: adob_<tag>.dobcore.exchange from
- * <resources>/adob_<tag>/dobcore/exchange.py". */
+ * harness/build/controller.py private_layout), e.g. "Python code: adob_<tag>.dobcore.fmu.exchange from
+ * <resources>/adob_<tag>/dobcore/fmu/exchange.py". */
 static void adob_take_exchange(adob_real *r) {
     r->x = NULL;
     if (g_cfg.exchange_module[0] == '\0') return;
@@ -1588,7 +1588,7 @@ fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *s) {
     return st;
 }
 
-/* the phase byte of a dobcore.state_format blob -> the FMI state it was saved in */
+/* the phase byte of a dobcore.fmu.state_format blob -> the FMI state it was saved in */
 static int adob_mode_of_blob(PyObj obj) {
     static const int modes[] = {0, S_INSTANTIATED, S_INIT, S_STEP_COMPLETE, S_TERMINATED};
     char *p = NULL;
@@ -1673,8 +1673,8 @@ fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate s, fmi2Byte bytes
     return fmi2OK;
 }
 
-/* dobcore.state_format's header: magic "ADOBSTAT", version (u16 LE) ADOB_BLOB_VERSION, payload length (u64 LE at 16) */
-#define ADOB_BLOB_VERSION 3 /* dobcore.state_format.FORMAT_VERSION (3: the portable kernel image; 2, 1 refused) */
+/* dobcore.fmu.state_format's header: magic "ADOBSTAT", version (u16 LE) ADOB_BLOB_VERSION, payload length (u64 LE at 16) */
+#define ADOB_BLOB_VERSION 3 /* dobcore.fmu.state_format.FORMAT_VERSION (3: the portable kernel image; 2, 1 refused) */
 static int adob_blob_envelope(adob_inst *w, const fmi2Byte bytes[], size_t size) {
     if (size < 72 || memcmp(bytes, "ADOBSTAT", 8) != 0) {
         adob_errorf(w, "fmi2DeSerializeFMUstate: %zu bytes are not a serialized AttractorDOB state (no ADOBSTAT "

@@ -1,11 +1,11 @@
-/* adob_clock.c -- dobcore.clock in C: which samples t0 + k Ts a communication step [t, t + h) runs, with the
- * tolerance eps = min(Ts, h) / 4 and the same refusals and messages (see dobcore/clock.py for the reasoning).
+/* adob_clock.c -- dobcore.fmu.clock in C: which samples t0 + k Ts a communication step [t, t + h) runs, with the
+ * tolerance eps = min(Ts, h) / 4 and the same refusals and messages (see dobcore/fmu/clock.py for the reasoning).
  * Part of adob_fmu.c's translation unit (after adob_vars.h and adob_pyfmt.c). */
 
 /* math.ulp(x) of a finite x >= 0 */
 static double ulp_of(double x) { return nextafter(x, HUGE_VAL) - x; }
 
-/* dobcore.clock.check_start: 0, or -1 with the message */
+/* dobcore.fmu.clock.check_start: 0, or -1 with the message */
 static int clock_check_start(double start, char *err, size_t n) {
     if (isfinite(start) && fabs(start) <= ADOB_MAX_TIME) return 0;
     char r[48];
@@ -14,7 +14,7 @@ static int clock_check_start(double start, char *err, size_t n) {
     return -1;
 }
 
-/* dobcore.clock._refuse: the message saying why doStep(t, h) cannot be run */
+/* dobcore.fmu.clock._refuse: the message saying why doStep(t, h) cannot be run */
 static void clock_refuse(double Ts, double now, double t, double h, char *err, size_t n) {
     char rt[48], rh[48], rn[48];
     py_repr_double(t, rt, sizeof rt), py_repr_double(h, rh, sizeof rh), py_repr_double(now, rn, sizeof rn);
@@ -50,9 +50,9 @@ static long long clock_too_many(double h, double Ts, double count, int about, ch
     return -1;
 }
 
-/* dobcore.clock.samples_in_step: the number of samples from sample k on that doStep(t, h) runs, the controller
+/* dobcore.fmu.clock.samples_in_step: the number of samples from sample k on that doStep(t, h) runs, the controller
  * being at time now; -1 with the message for a step it cannot run */
-/* shape: dobcore.clock.samples_in_step line for line (its one chained test of the usual case) */
+/* shape: dobcore.fmu.clock.samples_in_step line for line (its one chained test of the usual case) */
 static long long clock_samples_in_step(double t0, double Ts, long long k, double now, double t, double h, char *err,
                                        size_t n) {
     double eps = 0.25 * (Ts < h ? Ts : h);

@@ -450,7 +450,7 @@ fmi2Status fmi2SetString(fmi2Component comp, const fmi2ValueReference vr[], size
 
 /* ---------------------------------------------------------------- stepping */
 
-/* the message of the kernel's negative code rc for a sample (dobcore.compiled.CompiledController.sample_error) */
+/* the message of the kernel's negative code rc for a sample (dobcore.kernel.compiled.CompiledController.sample_error) */
 static void sample_message(const Inst *c, int rc, char *msg, size_t n) {
     static const char *const inputs[] = ADOB_INPUT_NAME_LIST;
     static const char *const outputs[] = ADOB_OUTPUT_NAME_LIST;

@@ -1,7 +1,7 @@
 /* adob_params.c -- the parameter checks of dobcore.params (ControllerParams.validate, AttractorParams.validate,
- * seconds_to_samples, literal_attractor_params) and dobcore.kernel_config.kernel_config in C, with the same order
+ * seconds_to_samples, literal_attractor_params) and dobcore.kernel.config.kernel_config in C, with the same order
  * and the same messages, and the DOB filter design of dobcore.observer.discretise_lowpass (ZOH of g/(s+g):
- * pole = exp(-g Ts), gain = 1 - pole). The per-variable checks of dobcore.fmu_variables.check_value (type,
+ * pole = exp(-g Ts), gain = 1 - pole). The per-variable checks of dobcore.fmu.variables.check_value (type,
  * finiteness, the table's min/max, strings) are check_value below, driven by the generated table (adob_vars.h).
  *
  * Part of adob_fmu.c's translation unit (included there after adob_vars.h, adob_config.h and adob_pyfmt.c). */
@@ -206,7 +206,7 @@ static void attractor_from(const AdobValue *v, int literal, Attractor *a) {
     }
 }
 
-/* dobcore.kernel_config.kernel_config for validated settings */
+/* dobcore.kernel.config.kernel_config for validated settings */
 static void fill_config(const AdobValue *v, int kind, const Attractor *a, AdobConfig *c) {
     memset(c, 0, sizeof *c);
     c->Ts = PR(Ts);
@@ -275,7 +275,7 @@ static int adob_validate_params(const AdobValue *v, AdobConfig *c, char *err, si
     return 0;
 }
 
-/* dobcore.fmu_variables.check_value for a Real or Integer value x of variable var: finite, within min/max */
+/* dobcore.fmu.variables.check_value for a Real or Integer value x of variable var: finite, within min/max */
 static int check_number(const AdobVar *var, double x, long long ix, char *err, size_t n) {
     char allowed[160];
     if (var->type == 'R' && !isfinite(x)) return err_real(err, n, var->name, x, "a finite number", "");

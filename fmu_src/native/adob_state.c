@@ -1,7 +1,7 @@
-/* adob_state.c -- dobcore.state_format in C: the ADOBSTAT blob (72-byte header with the payload's SHA-256, then
+/* adob_state.c -- dobcore.fmu.state_format in C: the ADOBSTAT blob (72-byte header with the payload's SHA-256, then
  * little-endian numbers: start time, time, the exchange buffer, every parameter in table order, the kernel's state
  * image), written and read with the same checks and messages, so that a blob of either controller FMU restores in
- * the other. Layout: see fmu_src/dobcore/state_format.py. Part of adob_fmu.c's translation unit. */
+ * the other. Layout: see fmu_src/dobcore/fmu/state_format.py. Part of adob_fmu.c's translation unit. */
 
 static const char *const PHASE_NAMES[] = {"", "instantiated", "initialisation mode", "step complete", "terminated"};
 

@@ -83,7 +83,7 @@ def main(argv=None) -> int:
     from harness.build import build_controller
     from harness.resources import CONTROLLER_SCRIPT, CORE_DIR as CORE_PACKAGE
     from harness.build.description import patch_model_description
-    from dobcore.fmu_variables import value_reference
+    from dobcore.fmu.variables import value_reference
     from dobcore.params import ControllerParams
 
     Ts = ControllerParams().Ts
@@ -95,7 +95,7 @@ def main(argv=None) -> int:
         checked = build_controller(tmp / "checked")
         unchecked = build_controller_fmu(CONTROLLER_SCRIPT, [CORE_PACKAGE], tmp / "unchecked",
                                          model_description_patch=patch_model_description, error_status_vr=None,
-                                         exchange_module="dobcore.exchange")
+                                         exchange_module="dobcore.fmu.exchange")
         script = tmp / "adob_bench_trivial_slave.py"
         script.write_text(TRIVIAL_SRC)
         (tmp / "trivial").mkdir(exist_ok=True)

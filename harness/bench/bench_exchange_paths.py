@@ -34,7 +34,7 @@ def _build(tmp: Path) -> dict[str, Path]:
     core = stage_core(tmp / "core")
     slow = build_controller_fmu(CONTROLLER_SCRIPT, [core], tmp / "slow",
                                 model_description_patch=patch_model_description,
-                                exchange_module=None, state_module="dobcore.state_format", require=())
+                                exchange_module=None, state_module="dobcore.fmu.state_format", require=())
     return {"loader fast path (as built)": fast, "through pythonfmu (no fast path)": slow}
 
 
@@ -50,7 +50,7 @@ def main(argv=None) -> int:
     ap.add_argument("--steps", type=int, default=3000, help="timed steps per instance and repeat")
     ap.add_argument("--repeats", type=int, default=5, help="repeats (default 5)")
     a = ap.parse_args(argv)
-    from dobcore.exchange import EXCHANGE_OUTPUTS
+    from dobcore.signals import EXCHANGE_OUTPUTS
     from dobcore.params import ControllerParams
 
     Ts = ControllerParams().Ts

@@ -24,7 +24,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from dobcore.fmu_variables import params_from_values
+from dobcore.fmu.variables import params_from_values
 from harness.engine.master import CosimSession
 from harness.engine.reference import run_reference_loop
 from harness.scenario.scenarios import load_scenario, plant_params

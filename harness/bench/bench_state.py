@@ -6,7 +6,7 @@ For each controller FMU of ``--dist`` (``AttractorDOB-native.fmu``, ``AttractorD
 one instance runs the attractor predictor (q 3, N 16) on a periodic synthetic measurement until its library is
 full, then ``--repeats`` times: fmi2GetFMUstate, fmi2SerializeFMUstate, fmi2DeSerializeFMUstate, fmi2SetFMUstate
 (and the two fmi2FreeFMUstate), each call timed through fmpy's FMU2Slave. Also the kernel alone in Python
-(``dobcore.compiled``: ``Kernel.state()`` + ``Kernel.set_state``, no FMU). Prints the blob size (bytes), the size
+(``dobcore.kernel.compiled``: ``Kernel.state()`` + ``Kernel.set_state``, no FMU). Prints the blob size (bytes), the size
 of the kernel's state image inside it, and the median of each phase in microseconds.
 """
 from __future__ import annotations
@@ -65,7 +65,7 @@ def _time_fmu(s, repeats: int) -> tuple[dict, int]:
 
 def _time_kernel(library: int, Ts: float, lag: int, repeats: int) -> tuple[dict, int]:
     """The kernel alone: state() (get + serialize) and set_state (deserialize + set)."""
-    from dobcore.compiled import CompiledController
+    from dobcore.kernel.compiled import CompiledController
     from dobcore.params import AttractorParams, ControllerParams
 
     c = CompiledController(ControllerParams(attractor=AttractorParams(q=Q, N=N, library_size=library)))

@@ -31,8 +31,8 @@ def build_controller(dist: Path) -> Path:
         # the modules are named as in the repo; the cfg gets their private names in the FMU (adob_<tag>.dobcore...)
         return build_controller_fmu(resources.CONTROLLER_SCRIPT, [core], dist,
                                     model_description_patch=patch_model_description,
-                                    exchange_module="dobcore.exchange", state_module="dobcore.state_format",
-                                    require=())  # the run-time path is standard library only (dobcore.runtime)
+                                    exchange_module="dobcore.fmu.exchange", state_module="dobcore.fmu.state_format",
+                                    require=())  # the run-time path is standard library only (dobcore.fmu.runtime)
 
 
 def build_plant(dist: Path) -> Path:

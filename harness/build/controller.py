@@ -8,7 +8,7 @@ builder and then rewrites the FMU:
   no Python), and pythonfmu's library moves beside it as ``binaries/linux64/<id>_pythonfmu.so``;
 - ``resources/attractor_dob_python.cfg`` records the Python the FMU was built with (interpreter, libpython,
   version, site directories, modules that must import) and, for the controller, ``error_status_vr``: the value
-  reference of the slave's Integer error flag, taken from ``dobcore.fmu_variables`` (the loader reads it after
+  reference of the slave's Integer error flag, taken from ``dobcore.fmu.variables`` (the loader reads it after
   fmi2SetupExperiment/EnterInitializationMode/ExitInitializationMode/DoStep/Set* and returns fmi2Error when it
   is nonzero; pythonfmu itself only knows fmi2OK and fmi2Fatal);
 - ``resources/loader/`` carries the loader's C source, for rebuilding on another Linux;
@@ -172,7 +172,7 @@ def loader_cfg_text(info: Mapping, require: Iterable[str], error_status_vr: int 
                   f"slave_module={layout.slave_module}"]
     lines += [f"require={m}" for m in require]
     if error_status_vr is not None:
-        lines += ["# value reference of the slave's Integer error flag (dobcore.fmu_variables): after a call that",
+        lines += ["# value reference of the slave's Integer error flag (dobcore.fmu.variables): after a call that",
                   "# logged an error, 2 means the instance's state is damaged (the FMI error state)",
                   f"error_status_vr={int(error_status_vr)}"]
     if exchange_module:
@@ -192,7 +192,7 @@ def loader_cfg_text(info: Mapping, require: Iterable[str], error_status_vr: int 
 
 
 class _FromTable:
-    """Default of ``error_status_vr``: take it from :mod:`dobcore.fmu_variables` (see :func:`resolve_error_status_vr`)."""
+    """Default of ``error_status_vr``: take it from :mod:`dobcore.fmu.variables` (see :func:`resolve_error_status_vr`)."""
 
     def __repr__(self) -> str:
         return "FROM_TABLE"
@@ -203,7 +203,7 @@ FROM_TABLE = _FromTable()
 
 
 def _status_variable_from_table() -> tuple[str, int]:
-    from dobcore import fmu_variables
+    from dobcore.fmu import variables as fmu_variables
 
     name = fmu_variables.STATUS_VARIABLE.name
     return name, fmu_variables.value_reference(name)
@@ -220,7 +220,7 @@ def _integer_variables(xml: str) -> dict[str, int]:
 def resolve_error_status_vr(xml: str, error_status_vr: "int | None | _FromTable" = FROM_TABLE) -> int | None:
     """The value reference the loader checks after each fallible call, or None (no check).
 
-    ``FROM_TABLE``: the variable ``dobcore.fmu_variables.STATUS_VARIABLE`` at its table position, when the
+    ``FROM_TABLE``: the variable ``dobcore.fmu.variables.STATUS_VARIABLE`` at its table position, when the
     modelDescription has a variable of that name (the controller); None for other slaves (fixtures, trivial
     FMUs). A name found at another value reference, or an explicit ``int`` that is not an Integer variable of
     the modelDescription, is a :class:`FmuBuildError` (the table and the FMU disagree).
@@ -234,7 +234,7 @@ def resolve_error_status_vr(xml: str, error_status_vr: "int | None | _FromTable"
             return None
         if ints[name] != vr:
             raise FmuBuildError(f"{name} has value reference {ints[name]} in the modelDescription but {vr} in "
-                                "dobcore.fmu_variables")
+                                "dobcore.fmu.variables")
         return vr
     vr = int(error_status_vr)
     if vr not in ints.values():
@@ -252,7 +252,7 @@ class PrivateLayout(NamedTuple):
     entries: dict       #: the FMU's zip entries, rearranged
 
     def module(self, name: str | None) -> str | None:
-        """The private name of module ``name`` (``dobcore.exchange`` -> ``adob_<tag>.dobcore.exchange``);
+        """The private name of module ``name`` (``dobcore.fmu.exchange`` -> ``adob_<tag>.dobcore.fmu.exchange``);
         a name outside the bundled packages is returned as it is."""
         if not name:
             return name
@@ -448,13 +448,13 @@ def build_controller_fmu(
         builder_options: keyword options of ``FmuBuilder.build_FMU`` (e.g. ``canGetAndSetFMUstate=True``).
         error_status_vr: value reference of the slave's Integer error flag, written into the loader's cfg; the
             loader returns fmi2Error after a fallible call that left it nonzero. Default ``FROM_TABLE``: the
-            ``error_status`` of ``dobcore.fmu_variables`` when the FMU has that variable, else no check; None: no
+            ``error_status`` of ``dobcore.fmu.variables`` when the FMU has that variable, else no check; None: no
             check (see :func:`resolve_error_status_vr`).
         exchange_module: module whose ``take()`` hands the loader the slave's exchange buffer after
-            fmi2Instantiate/fmi2Reset (the controller: ``dobcore.exchange``); None: every call is forwarded. A
+            fmi2Instantiate/fmi2Reset (the controller: ``dobcore.fmu.exchange``); None: every call is forwarded. A
             module of a bundled package is written into the cfg under its private name (as is ``state_module``).
         state_module: module whose ``check(blob)`` validates a serialized state, when the slave's FMU states are
-            bytes of a documented format (the controller: ``dobcore.state_format``); the loader then serializes
+            bytes of a documented format (the controller: ``dobcore.fmu.state_format``); the loader then serializes
             and deserializes them itself. None: pythonfmu's own (pickle-based) state path.
 
     Returns the path of the FMU.

@@ -6,32 +6,36 @@ from pathlib import Path
 
 from harness import resources
 
-__all__ = ["CORE_RUNTIME", "stage_core"]
+__all__ = ["CORE_RUNTIME", "KERNEL_BINARY", "core_runtime", "stage_core"]
 
-#: What the controller FMU ships of the core, and nothing else (``resources/adob_<tag>/dobcore/``):
-#: the run-time path (standard library + the compiled kernel, ``backend = compiled``) and the readable
-#: numpy reference that ``backend = python`` imports (controller, predictors, embedding; see
-#: :mod:`harness.build.controller`). Not shipped: the kernel's C source (the README documents the
-#: abi3 binary in the FMU, not its source), byte-code, tests; the offline embedding analysis lives in
-#: the harness (:mod:`harness.embedding`).
-CORE_RUNTIME = (
-    "__init__.py", "clock.py", "compiled.py", "control_law.py", "errors.py", "exchange.py",
-    "fmu_variables.py", "kernel_config.py", "observer.py", "output.py", "params.py", "runtime.py",
-    "state_format.py",
-    "_ckernel.abi3.so",
-    # backend = python (the numpy reference)
-    "controller.py", "embedding.py", "predictors.py",
-)
+#: the compiled kernel (``dobcore._ckernel``, stable ABI): the one binary the FMU ships of the core
+KERNEL_BINARY = "_ckernel.abi3.so"
+
+
+def core_runtime(core_dir: Path | None = None) -> tuple[str, ...]:
+    """What the controller FMU ships of the core (``resources/adob_<tag>/dobcore/``), derived, not
+    listed: every ``.py`` file of the package ``dobcore`` (the specification that ``backend = python``
+    imports, ``kernel/`` and ``fmu/``, the run-time path of ``backend = compiled``) and
+    :data:`KERNEL_BINARY`, as paths relative to the package, sorted. Not shipped: the C sources
+    (the README documents the abi3 binary in the FMU, not its source), byte-code, tests; the offline
+    embedding analysis lives in the harness (:mod:`harness.embedding`)."""
+    root = Path(core_dir or resources.CORE_DIR)
+    names = {p.relative_to(root).as_posix() for p in root.rglob("*.py") if "__pycache__" not in p.parts}
+    return tuple(sorted(names | {KERNEL_BINARY}))
+
+
+#: :func:`core_runtime` of this checkout's (or installed package's) ``dobcore``
+CORE_RUNTIME = core_runtime()
 
 
 def stage_core(dest: Path) -> Path:
     """Copy the :data:`CORE_RUNTIME` files of ``fmu_src/dobcore`` into ``dest/dobcore`` (what the FMU
-    ships); a declared file that is missing is an error (run the kernel's compilation first)."""
+    ships); a missing file (the kernel not compiled yet) is an error."""
     out = Path(dest) / resources.CORE_DIR.name
-    out.mkdir(parents=True, exist_ok=True)
     for name in CORE_RUNTIME:
         src = resources.CORE_DIR / name
         if not src.is_file():
-            raise FileNotFoundError(f"{src}: declared in CORE_RUNTIME but missing")
+            raise FileNotFoundError(f"{src}: part of the core the FMU ships, but missing (run `attractor-dob build`)")
+        (out / name).parent.mkdir(parents=True, exist_ok=True)
         shutil.copy2(src, out / name)
     return out

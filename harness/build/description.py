@@ -9,7 +9,7 @@ FMU just contains the communication to this tool" (tool coupling). This FMU cont
 itself -- its Python code, the compiled kernel and the loader -- and runs it inside the host's
 process; the Python runtime it starts is a shared library dependency of that code, like a C
 runtime, not a tool it talks to. So false, which also lets PyFMI load it (PyFMI refuses FMUs that
-declare the flag). The table is :data:`dobcore.fmu_variables.VARIABLES`, the same one
+declare the flag). The table is :data:`dobcore.fmu.variables.VARIABLES`, the same one
 the slave registers from, so the XML cannot drift from the code.
 
 ModelStructure: outputs change only inside fmi2DoStep (a sampled controller has no direct
@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import xml.etree.ElementTree as ET
 
-from dobcore.fmu_variables import VARIABLES, value_reference
+from dobcore.fmu.variables import VARIABLES, value_reference
 
 __all__ = ["patch_model_description", "UNITS"]
 

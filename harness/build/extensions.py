@@ -4,7 +4,7 @@
   plain-C algorithm ``adob_kernel.c`` and its generated configuration header ``adob_config.h``) into
   ``fmu_src/dobcore/_ckernel.abi3.so``, against the stable ABI (``Py_LIMITED_API`` of Python
   3.9): one binary that every CPython 3.9 and later imports, whichever Python built it. It is
-  imported by :mod:`dobcore.compiled` in the harness's process and copied into the controller
+  imported by :mod:`dobcore.kernel.compiled` in the harness's process and copied into the controller
   FMU with the rest of the core (:func:`compile_kernel`), so the FMU runs on any CPython 3.9+
   without a rebuild. A version-specific build of it left beside it (``_ckernel.cpython-3XY-*.so``,
   which that version would import first) is removed;

@@ -62,6 +62,3 @@ def main(argv: list[str] | None = None) -> int:
               f"{msg[:400]}{at}; {TRACEBACK_ENV}=1 shows the traceback", file=sys.stderr)
         return 1
 
-
-if __name__ == "__main__":
-    sys.exit(main())

@@ -11,7 +11,7 @@ analysis returns its curve as well as its choice so that a user can see why:
   and Abarbanel 1992) and from Cao's E1/E2 (:func:`cao_embedding`, Cao 1997);
 - ``q``, ``N`` and the ridge by rolling-origin one-step prediction on the series itself
   (:func:`validate_predictor`): the predictor runs online through the series exactly as it
-  would in the controller (the compiled kernel, :func:`dobcore.compiled.predict_series`; the
+  would in the controller (the compiled kernel, :func:`dobcore.kernel.compiled.predict_series`; the
   specification :func:`dobcore.predictors.predict_series` where the kernel is not built), every
   prediction uses only the past, and the predictions after a warm-up are scored;
 - :func:`recommend` chains them and returns a :class:`Recommendation` whose ``to_toml()``

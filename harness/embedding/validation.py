@@ -11,8 +11,8 @@ import numpy as np
 
 from dobcore.errors import ParameterError
 from dobcore.params import AttractorParams
-from dobcore.compiled import kernel_max_q
-from dobcore.compiled import predict_series as compiled_predict_series
+from dobcore.kernel.compiled import kernel_max_q
+from dobcore.kernel.compiled import predict_series as compiled_predict_series
 from dobcore.predictors import AttractorPredictor, predict_series
 from harness.embedding.series import whole, check_series
 
@@ -189,7 +189,7 @@ def _warmup_split(x, Ts, tau, qs, Ns, base, warmup, n_blocks) -> tuple[int, int]
 
 def _one_step_predictions(params, Ts: float, x: np.ndarray) -> np.ndarray:
     """``out[k]`` predicts ``x[k + 1]``: through the compiled kernel, the one fast implementation
-    the controller runs (:func:`dobcore.compiled.predict_series`), when it is built and takes this
+    the controller runs (:func:`dobcore.kernel.compiled.predict_series`), when it is built and takes this
     q; else through the specification (:func:`dobcore.predictors.predict_series`; equal within
     rounding, tests/test_kernel_predict_series.py)."""
     if params.q <= kernel_max_q():

@@ -132,7 +132,7 @@ def resolve_auto(runner, scenario, ctrl: dict, plant: dict,
         The warm-up failed or diverged, or the selection refused the series.
     """
     from dobcore.errors import DobError
-    from dobcore.fmu_variables import params_from_values
+    from dobcore.fmu.variables import params_from_values
     from harness.embedding import recommend
 
     params = params_from_values(dict(ctrl, predictor="attractor")).validate()

@@ -14,7 +14,7 @@ other (plant.theta1 -> controller.theta1, ..., controller.tau1 -> plant.tau1, ..
 :data:`RECORDED` lists, per component, the outputs the harness records (connected or not);
 they become the SSP connectors too, so that SSP runners that record connectors (fmpy's) see
 them. Names are those of the FMU variable tables (:mod:`plant_model.variables`,
-:mod:`dobcore.fmu_variables`); :func:`check_against_tables` checks that they agree.
+:mod:`dobcore.fmu.variables`); :func:`check_against_tables` checks that they agree.
 
 Examples
 --------
@@ -106,7 +106,7 @@ def check_against_tables() -> list[str]:
 def _causality_tables() -> dict[str, dict[str, tuple[str, str]]]:
     """Per component, variable name -> (causality, FMU type), from the two variable tables (the
     plant's states count as outputs; all its variables are Real)."""
-    from dobcore import fmu_variables as cv
+    from dobcore.fmu import variables as cv
     from plant_model import variables as pv
 
     return {

@@ -1,7 +1,7 @@
 """The whole paper loop in plain Python: the ground truth of the FMU co-simulation.
 
 The plant (``plant_model.reference``) is integrated with fixed-step RK4 at ``solver_step``; the
-controller (``dobcore.runtime.make_controller``: the C kernel or the Python controller, as
+controller (``dobcore.fmu.runtime.make_controller``: the C kernel or the Python controller, as
 ``ctrl.backend`` says) samples at k*Ts and its torques are held over
 [k*Ts, (k+1)*Ts) (zero-order hold). This is the Gauss-Seidel semantics the harness's default
 master reproduces with the FMUs: u(k) is computed from theta(t_k) and acts on the interval
@@ -21,7 +21,7 @@ from __future__ import annotations
 import math
 import numpy as np
 
-from dobcore.runtime import make_controller
+from dobcore.fmu.runtime import make_controller
 from dobcore.params import ControllerParams
 from harness.engine.record import COLUMNS, DISTURBANCE_COLUMNS, NOISE_COLUMNS, LoopResult
 from plant_model.reference import PlantParams

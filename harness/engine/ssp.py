@@ -80,7 +80,7 @@ def _types(component: str) -> dict:
     if component == PLANT.name:
         from plant_model.variables import VARIABLES
         return {v.name: "Real" for v in VARIABLES}
-    from dobcore.fmu_variables import VARIABLES
+    from dobcore.fmu.variables import VARIABLES
     return {v.name: v.type for v in VARIABLES}
 
 
@@ -183,7 +183,7 @@ def _validate(text: str) -> None:
 
 
 def _controller_Ts(controller_values: dict) -> float:
-    from dobcore.fmu_variables import BY_NAME
+    from dobcore.fmu.variables import BY_NAME
     return float(controller_values.get("Ts", BY_NAME["Ts"].start))
 
 

@@ -206,7 +206,7 @@ def window_metrics(records: dict, controls: dict, *, metrics_from: float) -> dic
     """:data:`WINDOW_KEYS` for every run of a scenario: ``records`` and ``controls`` map a run
     key (``mode`` or ``label/mode``) to its record (LoopResult.data) and controller values
     (ref_ramp, ref_freq1 and Ts from them, defaults where absent); returns key -> dict."""
-    from dobcore.fmu_variables import params_from_values
+    from dobcore.fmu.variables import params_from_values
 
     def params(ctrl):
         ctrl = dict(ctrl)

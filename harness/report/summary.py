@@ -120,7 +120,7 @@ def run_specs(scenario, controls: dict | None = None, specs: dict | None = None)
 def run_settings(scenario, controls: dict | None = None, specs: dict | None = None) -> dict:
     """``{run key: ControllerParams}`` of :func:`run_specs` (an ``auto`` predictor read as
     ``attractor``)."""
-    from dobcore.fmu_variables import params_from_values
+    from dobcore.fmu.variables import params_from_values
     out = {}
     for key, spec in run_specs(scenario, controls, specs).items():
         try:

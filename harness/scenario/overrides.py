@@ -45,7 +45,7 @@ def literal_notes(scenario) -> list[str]:
     """A note for each setting that ``predictor = attractor_literal`` replaces in a run although
     the scenario or ``--set`` gave it away from its default (the FMUs log the same as a
     warning): an override is said, never silent."""
-    from dobcore.fmu_variables import params_from_values
+    from dobcore.fmu.variables import params_from_values
     from dobcore.params import literal_overrides
 
     out = []

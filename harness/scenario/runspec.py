@@ -46,7 +46,7 @@ def fold_plant(plant: dict, x0=None, solver_step: float | None = None) -> dict:
 def _controller_params(controller: dict):
     """ControllerParams of these values; an ``auto`` predictor read as ``attractor`` (its
     embedding is chosen before the run, :mod:`harness.engine.auto`)."""
-    from dobcore.fmu_variables import params_from_values
+    from dobcore.fmu.variables import params_from_values
     values = dict(controller)
     if values.get("predictor") == "auto":
         values["predictor"] = "attractor"

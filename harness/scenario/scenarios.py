@@ -48,7 +48,7 @@ from dataclasses import dataclass, field, fields
 from pathlib import Path
 
 from dobcore.errors import DobError
-from dobcore.fmu_variables import PARAMETERS
+from dobcore.fmu.variables import PARAMETERS
 from dobcore.params import PREDICTOR_KINDS
 from plant_model.reference import PlantParams
 

@@ -26,7 +26,7 @@ def _axis_label(key: str) -> str:
     unit = None
     try:
         if section == "controller":
-            from dobcore.fmu_variables import BY_NAME
+            from dobcore.fmu.variables import BY_NAME
             unit = getattr(BY_NAME.get(name), "unit", None)
         elif section == "plant":
             from plant_model.variables import VARIABLES

@@ -133,7 +133,7 @@ def run_with_time_limit(task: Task) -> dict:
 
 
 #: what a point imports on its first run (the loops, the metrics, the FMU master)
-_WARM = ("dobcore.fmu_variables", "harness.report.metrics", "harness.engine.reference", "harness.engine.master",
+_WARM = ("dobcore.fmu.variables", "harness.report.metrics", "harness.engine.reference", "harness.engine.master",
          "harness.engine.auto", "harness.engine", "harness.scenario.runspec")
 
 

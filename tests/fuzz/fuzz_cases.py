@@ -554,7 +554,7 @@ def lengthish_offsets(blob: bytes) -> list[tuple[int, int]]:
     return out
 
 
-#: The controller's state layout (dobcore/state_format.py, when the blob starts with its magic): a 72-byte header
+#: The controller's state layout (dobcore/fmu/state_format.py, when the blob starts with its magic): a 72-byte header
 #: with the payload length (u64 at 16) and a SHA-256 of the payload (at 40). A mutated payload is refused by the
 #: checksum alone; "resealing" recomputes it (and sometimes the length), so the mutation reaches the parser.
 _SEALED_MAGIC, _SEALED_HEADER = b"ADOBSTAT", 72

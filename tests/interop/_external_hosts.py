@@ -134,7 +134,7 @@ def parameter_set_name(ssp: Path) -> str:
 
 def controller_values(ssp: Path) -> dict:
     """The controller's parameters as the SSP binds them, FMU defaults for the rest (Python values)."""
-    from dobcore.fmu_variables import BY_NAME
+    from dobcore.fmu.variables import BY_NAME
     out = {n: v.start for n, v in BY_NAME.items() if v.field is not None}  # the parameters
     for name, (typ, text) in ssp_parameters(ssp).get(CONTROLLER.name, {}).items():
         out[name] = (float(text) if typ == "Real" else int(text) if typ == "Integer"
@@ -173,7 +173,7 @@ def grid_record(ssp: Path, rows: dict[str, np.ndarray], *, applied_from: str = "
 def metrics_of(record: dict, ssp: Path, metrics_from: float, t_end: float, error: str | None = None) -> dict:
     """:func:`harness.report.metrics.compute_metrics` with the controller's reference frequency and
     torque limit, as ``attractor-dob run`` calls it."""
-    from dobcore.fmu_variables import params_from_values
+    from dobcore.fmu.variables import params_from_values
     from harness.report.metrics import compute_metrics
     p = params_from_values(controller_values(ssp))
     return compute_metrics(record, metrics_from=metrics_from, t_end=t_end, ref_freq=p.ref_freq1,

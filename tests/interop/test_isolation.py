@@ -67,7 +67,7 @@ def build_b(controller_fmu, tmp_path_factory):
     script.write_text(CONTROLLER_SCRIPT.read_text() + PATCH_B)
     dest = tmp_path_factory.mktemp("isolation_b")
     path = build_controller_fmu(script, [src / "dobcore"], dest, model_description_patch=patch_model_description,
-                                exchange_module="dobcore.exchange", state_module="dobcore.state_format", require=())
+                                exchange_module="dobcore.fmu.exchange", state_module="dobcore.fmu.state_format", require=())
     return describe(path, dest / "unzipped")
 
 
@@ -115,13 +115,13 @@ def _code_log(res: dict, name: str) -> str:
 
 
 def _assert_runs_own_code(line: str, fmu) -> None:
-    """The instantiate log names the FMU's own private slave module and dobcore.exchange, from its own folder."""
+    """The instantiate log names the FMU's own private slave module and dobcore.fmu.exchange, from its own folder."""
     slave = re.search(r"(attractor_dob_fmu_[0-9a-f]+) from ([^;\s]+)", line)
-    exchange = re.search(r"(adob_[0-9a-f]+)\.dobcore\.exchange from ([^;\s]+)", line)
+    exchange = re.search(r"(adob_[0-9a-f]+)\.dobcore\.fmu\.exchange from ([^;\s]+)", line)
     assert slave and exchange, line
     res = fmu.unzipped / "resources"
     assert slave.group(2) == f"{res}/{slave.group(1)}.py"
-    assert exchange.group(2) == f"{res}/{exchange.group(1)}/dobcore/exchange.py"
+    assert exchange.group(2) == f"{res}/{exchange.group(1)}/dobcore/fmu/exchange.py"
     assert (res / "slavemodule.txt").read_text() == slave.group(1)
 
 
@@ -139,7 +139,7 @@ def test_two_builds_have_different_private_names(controller_fmu, build_b):
         assert not (res / "dobcore").exists() and not (res / "pythonfmu").exists()
         assert not (res / "attractor_dob_fmu.py").exists()
         cfg = (res / "attractor_dob_python.cfg").read_text().splitlines()
-        assert f"exchange_module={pkg}.dobcore.exchange" in cfg and f"state_module={pkg}.dobcore.state_format" in cfg
+        assert f"exchange_module={pkg}.dobcore.fmu.exchange" in cfg and f"state_module={pkg}.dobcore.fmu.state_format" in cfg
         assert f"slave_module={slave}" in cfg
         names.append((pkg, slave))
     assert names[0][0] != names[1][0] and names[0][1] != names[1][1]
@@ -147,27 +147,27 @@ def test_two_builds_have_different_private_names(controller_fmu, build_b):
 
 def test_rewrite_imports_keeps_lines_and_relative_imports():
     src = ("from __future__ import annotations\n"
-           "import os, dobcore.exchange\n"
+           "import os, dobcore.fmu.exchange\n"
            "import dobcore\n"
-           "import dobcore.clock as clk\n"
+           "import dobcore.fmu.clock as clk\n"
            "from dobcore import (\n    exchange,\n    clock,  # comment\n)\n"
            "from .errors import DobError\n"
            "from pythonfmu.enums import Fmi2Status\n"
            "import importlib\n"
-           "m = importlib.import_module('dobcore.runtime')\n"
+           "m = importlib.import_module('dobcore.fmu.runtime')\n"
            "s = 'from dobcore import x'\n"
            "def f():\n    import pythonfmu\n    return pythonfmu\n"
            "x = 1  # last\n")
     out = rewrite_imports(src, {"dobcore", "pythonfmu"}, "adob_t")
     lines = out.splitlines()
     assert len(lines) == len(src.splitlines()) and lines[-1] == "x = 1  # last"
-    assert lines[1] == "import os; import adob_t.dobcore.exchange; from adob_t import dobcore"
+    assert lines[1] == "import os; import adob_t.dobcore.fmu.exchange; from adob_t import dobcore"
     assert lines[2] == "from adob_t import dobcore"
-    assert lines[3] == "import adob_t.dobcore.clock as clk"
+    assert lines[3] == "import adob_t.dobcore.fmu.clock as clk"
     assert lines[4] == "from adob_t.dobcore import exchange, clock" and lines[5:8] == ["", "", ""]
     assert lines[8] == "from .errors import DobError"
     assert lines[9] == "from adob_t.pythonfmu.enums import Fmi2Status"
-    assert lines[11] == "m = importlib.import_module('adob_t.dobcore.runtime')"
+    assert lines[11] == "m = importlib.import_module('adob_t.dobcore.fmu.runtime')"
     assert lines[12] == "s = 'from dobcore import x'"  # a string is not an import
     assert lines[14] == "    from adob_t import pythonfmu"
 

@@ -83,7 +83,7 @@ def test_c_host_runs_on_every_version(minor, kind, c_host, controller_fmu, refer
     assert "not set" not in started  # every isolation flag exists in this version
     (code,) = [ln for ln in out["log"] if "Python code:" in ln]
     assert f"from {controller_fmu.unzipped}/resources/attractor_dob_fmu_" in code
-    assert f"{controller_fmu.unzipped}/resources/adob_" in code and "/dobcore/exchange.py" in code
+    assert f"{controller_fmu.unzipped}/resources/adob_" in code and "/dobcore/fmu/exchange.py" in code
     assert not [ln for ln in r.stdout.splitlines() if "status=3" in ln or "status=4" in ln]
 
 

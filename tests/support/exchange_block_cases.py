@@ -1,6 +1,6 @@
 """Cases of tests/test_exchange_block.py, one process: ``python exchange_block_cases.py FMU TMPDIR``.
 
-Runs the controller FMU in fmpy's process, then replaces the FMU's private ``dobcore.exchange.new_block``
+Runs the controller FMU in fmpy's process, then replaces the FMU's private ``dobcore.fmu.exchange.new_block``
 (the one the slave calls when fmi2Instantiate or fmi2Reset makes it) by one that damages the block's header
 in one way per case, and records for each: what the loader logged at fmi2Instantiate (logging on), and
 whether the instance still computes what an undamaged one does (every call then goes through Python).
@@ -17,7 +17,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from hardening_cases import OK, Host  # noqa: E402
 
-N_VALUES = 15  # dobcore.exchange.EXCHANGE_SIZE, checked below
+N_VALUES = 15  # dobcore.signals.EXCHANGE_SIZE, checked below
 HEAD = 8 * N_VALUES
 
 
@@ -57,7 +57,7 @@ def main(argv: list[str]) -> int:
     fmu, tmp = Path(argv[1]), Path(argv[2])
     h = Host(fmu, tmp)
     reference = h.fresh_reference()  # imports the FMU's private modules into this process
-    (name,) = [n for n in sys.modules if n.endswith(".dobcore.exchange") and n.startswith("adob_")]
+    (name,) = [n for n in sys.modules if n.endswith(".dobcore.fmu.exchange") and n.startswith("adob_")]
     exchange = sys.modules[name]
     assert exchange.EXCHANGE_SIZE == N_VALUES
     original = exchange.new_block

@@ -148,7 +148,7 @@ def case_pickle_blob(h: Host, tmp: Path) -> dict:
 def case_bad_kernel_image(h: Host, tmp: Path) -> dict:
     """A valid envelope (checksum recomputed) around kernel images with fields overwritten."""
     sys.path.insert(0, str(h.dir / "resources"))
-    from dobcore import state_format
+    from dobcore.fmu import state_format
 
     c = running(h, 300)
     blob = h.state_blob(c)

@@ -17,7 +17,7 @@ import time
 sys.path.insert(0, sys.argv[1])
 import numpy as np  # noqa: E402
 
-import dobcore.compiled as C  # noqa: E402
+import dobcore.kernel.compiled as C  # noqa: E402
 from dobcore.errors import NumericalError  # noqa: E402
 from dobcore.params import AttractorParams, ControllerParams  # noqa: E402
 

@@ -1,8 +1,8 @@
 """The controller instance's exchange buffer and its hand-over to the FMU's native loader.
 
 The slave keeps its inputs and outputs in one float64 ``array.array`` made by :func:`new_block`:
-the values first (layout :data:`EXCHANGE_INPUTS` then :data:`EXCHANGE_OUTPUTS`, the one layout the
-controllers' ``run`` and the C kernel use), then a header that describes them, so that the loader
+the values first (layout :data:`dobcore.signals.EXCHANGE_INPUTS` then
+:data:`dobcore.signals.EXCHANGE_OUTPUTS`, the one layout the controllers' ``run`` and the C kernel use), then a header that describes them, so that the loader
 never has to trust a description it cannot check. While the slave's ``__init__`` runs inside
 fmi2Instantiate (or fmi2Reset, which makes a new slave), it :func:`publish`-es the block; right
 after the call returns, the loader, in the same thread, calls :func:`take`, which gives two
@@ -29,17 +29,10 @@ import struct
 import threading
 from array import array
 
-__all__ = ["publish", "take", "new_block", "block_entries", "EXCHANGE_INPUTS", "EXCHANGE_OUTPUTS",
-           "EXCHANGE_SIZE", "EXCHANGE_MAGIC", "EXCHANGE_VERSION", "KIND_REAL", "KIND_BOOLEAN"]
+from dobcore.signals import EXCHANGE_SIZE
 
-#: Layout of the exchange values (FMU variable names): the inputs of a sample, then its outputs
-#: (``predictor_ready`` as 0.0/1.0). The C kernel takes counts and names from ``adob_config.h``,
-#: generated from these tuples (``harness/build/kernel_header.py``); :mod:`dobcore.compiled` checks the
-#: compiled names against them when it imports the kernel.
-EXCHANGE_INPUTS = ("theta1", "theta2", "omega1", "omega2", "theta1_ref", "theta2_ref")
-EXCHANGE_OUTPUTS = ("tau1", "tau2", "d_est1", "d_est2", "d_fb1", "d_fb2", "ref1", "ref2",
-                    "predictor_ready")
-EXCHANGE_SIZE = len(EXCHANGE_INPUTS) + len(EXCHANGE_OUTPUTS)
+__all__ = ["publish", "take", "new_block", "block_entries", "EXCHANGE_MAGIC", "EXCHANGE_VERSION",
+           "KIND_REAL", "KIND_BOOLEAN"]
 
 EXCHANGE_MAGIC = b"ADOBXCH1"
 EXCHANGE_VERSION = 1

@@ -19,8 +19,8 @@ from dataclasses import dataclass
 
 import math
 
-from .errors import ParameterError
-from .params import AttractorParams, ControllerParams
+from dobcore.errors import ParameterError
+from dobcore.params import AttractorParams, ControllerParams
 
 __all__ = ["FmuVariable", "VARIABLES", "BY_NAME", "INPUTS", "OUTPUTS", "PARAMETERS",
            "STATUS_VARIABLE", "value_reference", "params_from_values", "check_value", "ANGLE_MAX",

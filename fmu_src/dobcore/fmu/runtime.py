@@ -7,18 +7,18 @@ target Python with no packages installed. ``backend = "python"`` imports the rea
 """
 from __future__ import annotations
 
-from .params import ControllerParams
+from dobcore.params import ControllerParams
 
 __all__ = ["make_controller"]
 
 
 def make_controller(params: ControllerParams | None = None):
     """The controller of ``params.backend``: :class:`dobcore.controller.Controller` (``"python"``)
-    or :class:`dobcore.compiled.CompiledController` (``"compiled"``, the default); both have the
+    or :class:`dobcore.kernel.compiled.CompiledController` (``"compiled"``, the default); both have the
     same interface."""
     p = (params or ControllerParams()).validate()
     if p.backend == "python":
-        from .controller import Controller
+        from dobcore.controller import Controller
         return Controller(p)
-    from .compiled import CompiledController
+    from dobcore.kernel.compiled import CompiledController
     return CompiledController(p)

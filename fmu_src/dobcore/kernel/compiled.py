@@ -6,27 +6,27 @@ algorithm in C (``adob_kernel.c`` beside this file, bound to Python by ``_ckerne
 by ``attractor-dob build`` against the stable ABI into ``dobcore/_ckernel.abi3.so``, one binary
 for CPython 3.9 and later). Parameters are validated here, in Python, and the observer's filter is
 designed in closed form as for the Python controller (:func:`dobcore.observer.discretise_lowpass`);
-the kernel receives them by name (:func:`dobcore.kernel_config.kernel_config`: the fields of its C
+the kernel receives them by name (:func:`dobcore.kernel.config.kernel_config`: the fields of its C
 struct ``AdobConfig``). Nothing here needs numpy.
 
 The FMU uses :meth:`CompiledController.run` on its exchange buffer (the layout of
-:mod:`dobcore.exchange`), so that one call runs every sample of a communication step without
+:mod:`dobcore.fmu.exchange`), so that one call runs every sample of a communication step without
 building Python objects.
 """
 from __future__ import annotations
 
-from .output import ControllerOutput
-from .errors import DobError, InputError, NumericalError, ParameterError
-from .exchange import EXCHANGE_INPUTS, EXCHANGE_OUTPUTS, EXCHANGE_SIZE
-from .kernel_config import CONFIG_NAMES, kernel_config
-from .params import ControllerParams
+from dobcore.signals import ControllerOutput
+from dobcore.errors import DobError, InputError, NumericalError, ParameterError
+from dobcore.signals import EXCHANGE_INPUTS, EXCHANGE_OUTPUTS, EXCHANGE_SIZE
+from dobcore.kernel.config import CONFIG_NAMES, kernel_config
+from dobcore.params import ControllerParams
 
 __all__ = ["CompiledController", "kernel_available", "kernel_max_q", "predict_series", "EXCHANGE_INPUTS",
            "EXCHANGE_OUTPUTS", "EXCHANGE_SIZE"]
 
 
 try:
-    from . import _ckernel
+    from dobcore import _ckernel
 except ImportError as exc:  # not built yet
     _ckernel = None
     _IMPORT_ERROR = str(exc)
@@ -36,7 +36,7 @@ else:
                        for name in ("INPUT_NAMES", "OUTPUT_NAMES", "CONFIG_NAMES"))
     if _BUILT_FOR != (EXCHANGE_INPUTS, EXCHANGE_OUTPUTS, CONFIG_NAMES):
         raise ImportError(f"dobcore._ckernel was built for inputs, outputs and configuration "
-                          f"{_BUILT_FOR}, not dobcore.exchange's and dobcore.kernel_config's "
+                          f"{_BUILT_FOR}, not dobcore.fmu.exchange's and dobcore.kernel.config's "
                           f"{(EXCHANGE_INPUTS, EXCHANGE_OUTPUTS, CONFIG_NAMES)}: rebuild it "
                           "(attractor-dob build)")
 

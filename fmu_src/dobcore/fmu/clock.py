@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import math
 
-from .errors import DobError
+from dobcore.errors import DobError
 
 __all__ = ["ClockError", "MAX_SAMPLES_PER_STEP", "tolerance", "check_start", "samples_in_step"]
 

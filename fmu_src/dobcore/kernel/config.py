@@ -1,17 +1,17 @@
 """The compiled kernel's configuration, by name: the one table both sides are built from.
 
 :data:`KERNEL_CONFIG` lists every field of the C struct ``AdobConfig`` (``adob_config.h``, which
-``attractor-dob build`` generates from this table and :mod:`dobcore.exchange`, see
+``attractor-dob build`` generates from this table and :mod:`dobcore.fmu.exchange`, see
 ``harness/build/kernel_header.py``), in struct order, with its C type and meaning. :func:`kernel_config`
 maps validated :class:`~dobcore.params.ControllerParams` to a dict of exactly these names; the
 binding (``_ckernel.Kernel(**config)``) takes keywords only, refuses a missing or unknown name, and
-exports the names it was compiled with as ``CONFIG_NAMES``, which :mod:`dobcore.compiled` compares
+exports the names it was compiled with as ``CONFIG_NAMES``, which :mod:`dobcore.kernel.compiled` compares
 with this table when it imports the kernel. Units: s, rad, rad/s, kg m^2, N m.
 """
 from __future__ import annotations
 
-from .observer import discretise_lowpass
-from .params import ControllerParams
+from dobcore.observer import discretise_lowpass
+from dobcore.params import ControllerParams
 
 __all__ = ["KERNEL_CONFIG", "KIND_CODES", "CONFIG_NAMES", "kernel_config"]
 

@@ -20,8 +20,8 @@ Layout (little-endian; offsets in bytes)::
      40  32   checksum           SHA-256 of the payload
     payload
       start time  f64, current time  f64 (s)
-      exchange buffer            EXCHANGE_SIZE x f64 (inputs, then outputs; dobcore.exchange)
-      parameters, in the order of dobcore.fmu_variables.PARAMETERS:
+      exchange buffer            EXCHANGE_SIZE x f64 (inputs, then outputs; dobcore.fmu.exchange)
+      parameters, in the order of dobcore.fmu.variables.PARAMETERS:
         Real f64 | Integer i64 | Boolean u8 (0/1) | String u16 length + UTF-8 bytes (<= 64)
       kernel image               u64 length + bytes (0 when no controller): the C kernel's own
                                  state() image, checked field by field by Kernel.set_state; since
@@ -40,9 +40,9 @@ import math
 import struct
 from dataclasses import dataclass
 
-from .errors import DobError
-from .exchange import EXCHANGE_INPUTS, EXCHANGE_OUTPUTS, EXCHANGE_SIZE
-from .fmu_variables import PARAMETERS, VARIABLES, check_value
+from dobcore.errors import DobError
+from dobcore.signals import EXCHANGE_INPUTS, EXCHANGE_OUTPUTS, EXCHANGE_SIZE
+from dobcore.fmu.variables import PARAMETERS, VARIABLES, check_value
 
 __all__ = ["MAGIC", "FORMAT_VERSION", "HEADER_SIZE", "PHASES", "StateFormatError", "FmuState",
            "encode", "decode", "check", "LAYOUT"]
@@ -218,8 +218,8 @@ VARIABLES_BY_NAME = {v.name: v for v in VARIABLES}
 def check(data: bytes) -> str:
     """"" when ``data`` is a state this FMU can restore, else the reason. Restores the kernel
     image into a throw-away controller, so that the kernel's own checks run too."""
-    from .fmu_variables import params_from_values
-    from .runtime import make_controller  # standard library only (dobcore.controller imports numpy)
+    from dobcore.fmu.variables import params_from_values
+    from dobcore.fmu.runtime import make_controller  # standard library only (dobcore.controller imports numpy)
 
     try:
         s = decode(data)
