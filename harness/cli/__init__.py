@@ -20,6 +20,7 @@ SUBCOMMAND_MODULES = [
     "harness.cli.validate",
     "harness.cli.embed",
     "harness.cli.sweep",
+    "harness.cli.check",
 ]
 
 
