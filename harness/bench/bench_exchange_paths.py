@@ -24,16 +24,17 @@ from harness.bench.bench_controller_fmu import _meas, _open
 
 
 def _build(tmp: Path) -> dict[str, Path]:
-    from harness.build_controller import build_controller_fmu
-    from harness.cmd_build import build_controller, stage_core
+    from harness.build.controller import build_controller_fmu
+    from harness.build import build_controller
+    from harness.build.core_files import stage_core
     from harness.resources import CONTROLLER_SCRIPT
-    from harness.controller_description import patch_model_description
+    from harness.build.description import patch_model_description
 
     fast = build_controller(tmp / "fast")
     core = stage_core(tmp / "core")
     slow = build_controller_fmu(CONTROLLER_SCRIPT, [core], tmp / "slow",
                                 model_description_patch=patch_model_description,
-                                exchange_module=None, state_module="dobcore.state_format", require=())
+                                exchange_module=None, state_module="dobcore.fmu.state_format", require=())
     return {"loader fast path (as built)": fast, "through pythonfmu (no fast path)": slow}
 
 
@@ -49,7 +50,7 @@ def main(argv=None) -> int:
     ap.add_argument("--steps", type=int, default=3000, help="timed steps per instance and repeat")
     ap.add_argument("--repeats", type=int, default=5, help="repeats (default 5)")
     a = ap.parse_args(argv)
-    from dobcore.exchange import EXCHANGE_OUTPUTS
+    from dobcore.signals import EXCHANGE_OUTPUTS
     from dobcore.params import ControllerParams
 
     Ts = ControllerParams().Ts

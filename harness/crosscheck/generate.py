@@ -32,9 +32,9 @@ DEFAULT_TOLERANCE = Tolerance(rel_tol=1e-3, abs_tol=1e-9)
 def closed_loop_record(dist: Path) -> dict:
     """The per-sample record of ``ClosedLoop.ssp`` as built: the paper scenario's SSP run
     (its mode, Jacobi, communication step Ts / SSP_COMM_DIVISOR) on the harness's master."""
-    from harness.engines import make_engine
-    from harness.scenarios import load_scenario
-    from harness.ssp import SSP_COMM_DIVISOR, SSP_MODE
+    from harness.engine import make_engine
+    from harness.scenario.scenarios import load_scenario
+    from harness.engine.ssp import SSP_COMM_DIVISOR, SSP_MODE
 
     spec = next(s for s in load_scenario("paper").runs() if s.mode == SSP_MODE)
     spec = spec.replace(master="jacobi", comm_divisor=SSP_COMM_DIVISOR)
