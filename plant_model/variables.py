@@ -135,9 +135,20 @@ UNITS: dict[str, dict[str, int]] = {
 #: C source files of the FMU, in compile order (relative to ``sources/``).
 C_SOURCES = ("variables.c", "model.c", "fmi2_glue.c")
 
-#: Log categories the FMU declares.
-LOG_CATEGORIES = (("logStatusError", "errors: bad input, bad calls, blow-up (always logged)"),
-                  ("logInfo", "sub-stepping and initialisation details (only with debug logging on)"))
+#: Log categories the FMU declares (the same meanings in the three FMUs). Errors and warnings reach the host's
+#: logger whatever is enabled. fmi2SetDebugLogging(true) without a list enables ``logAll``; with a list, exactly
+#: the categories named (fmi2_glue.c, CATEGORIES).
+LOG_CATEGORIES = (
+    ("logEvents", "one-time information: initialised at which time (on with logging on and no category list)"),
+    ("logSteps", "one line per fmi2DoStep: its time, step and RK4 sub-steps (only when named in "
+                 "fmi2SetDebugLogging)"),
+    ("logAll", "every category except logSteps"),
+    ("logStatusWarning", "warnings (always delivered; the plant issues none)"),
+    ("logStatusDiscard", "discarded steps (always delivered; the plant discards none)"),
+    ("logStatusError", "errors: bad input, bad calls, blow-up (always delivered)"),
+    ("logStatusFatal", "fatal errors (always delivered; the plant has none)"),
+    ("logInfo", "the former name of logEvents, still accepted"),
+)
 
 _CAUSALITY = {"state": ("output", "continuous", "calculated"),
               "output": ("output", "continuous", "calculated"),

@@ -230,16 +230,69 @@ def test_a_variable_missing_from_the_c_switches_fails_the_build(tmp_path):
     assert (tmp_path / "x.so").is_file()
 
 
-def test_debug_logging_reports_the_sub_steps(fmu_path):
+def test_debug_logging_reports_the_sub_steps_under_log_steps(fmu_path):
     with PlantInstance("CoSimulation", fmu_path) as fmu:
         fmu.initialize()
         fmu.do_step(0.0, 0.0101)
         assert fmu.messages == []  # silent by default
-        fmu.fmu.setDebugLogging(True, ["logInfo"])
+        fmu.fmu.setDebugLogging(True, ["logSteps"])
         fmu.do_step(0.0101, 0.0101)
     (status, category, message), = fmu.messages
-    assert status == 0 and category == "logInfo"
-    assert "40 RK4 steps of 0.00025 s + 0.0001 s" in message
+    assert status == 0 and category == "logSteps"
+    assert "40 RK4 steps of 0.00025 s + 0.0001 s" in message  # 0.0101 = 40 x 0.00025 + 0.0001
+
+
+def _steps_logged(fmu_path, categories, steps=10):
+    """(category, message) of every message of an instance with fmi2SetDebugLogging(true, categories) before
+    initialisation, 10 steps and one refused step (a step that does not start at the current time)."""
+    from fmpy.fmi1 import FMICallException
+
+    with PlantInstance("CoSimulation", fmu_path) as fmu:
+        fmu.fmu.setDebugLogging(True, categories)
+        fmu.initialize()
+        for k in range(steps):
+            fmu.do_step(k * 0.01, 0.01)
+        with pytest.raises(FMICallException):
+            fmu.do_step(5.0, 0.01)
+    return [(c, m) for _, c, m in fmu.messages]
+
+
+def test_the_log_categories_are_declared_in_the_model_description(fmu_path):
+    from fmpy import read_model_description
+
+    declared = read_model_description(str(fmu_path)).logCategories
+    names = [c.name if hasattr(c, "name") else c for c in declared]
+    assert names[:3] == ["logEvents", "logSteps", "logAll"]
+    assert {"logStatusWarning", "logStatusDiscard", "logStatusError", "logStatusFatal", "logInfo"} <= set(names)
+
+
+@pytest.mark.parametrize("categories", [[], ["logAll"], ["logEvents"], ["logInfo"]])
+def test_logging_on_writes_events_and_errors_but_no_step(fmu_path, categories):
+    got = _steps_logged(fmu_path, categories)
+    assert [c for c, _ in got] == ["logEvents", "logStatusError"]
+    assert got[0][1] == "initialised at t = 0 s" and "must start at the current time" in got[1][1]
+
+
+def test_log_steps_by_name_writes_one_line_per_step_and_nothing_else_asked_for(fmu_path):
+    got = _steps_logged(fmu_path, ["logSteps"])
+    assert [c for c, _ in got] == ["logSteps"] * 10 + ["logStatusError"]  # no logEvents: not named
+    assert got[3][1].startswith(f"fmi2DoStep: t = {3 * 0.01:.17g} s, h = 0.01 s")
+    both = _steps_logged(fmu_path, ["logSteps", "logEvents"])
+    assert [c for c, _ in both] == ["logEvents"] + ["logSteps"] * 10 + ["logStatusError"]
+
+
+def test_errors_reach_the_logger_with_only_warnings_enabled_or_logging_off(fmu_path):
+    assert [c for c, _ in _steps_logged(fmu_path, ["logStatusWarning"])] == ["logStatusError"]
+    from fmpy.fmi1 import FMICallException
+
+    with PlantInstance("CoSimulation", fmu_path) as fmu:
+        fmu.fmu.setDebugLogging(False, ["logSteps"])
+        fmu.initialize()
+        fmu.do_step(0.0, 0.01)
+        with pytest.raises(FMICallException):
+            fmu.fmu.setDebugLogging(True, ["logEverything"])
+    (status, category, message), = fmu.messages
+    assert status == 3 and "unknown log category \"logEverything\"" in message and "logSteps" in message
 
 
 def test_fmpy_simulate_fmu_runs_both_interfaces_to_the_same_answer(fmu_path):

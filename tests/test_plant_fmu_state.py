@@ -50,7 +50,7 @@ def test_serialized_state_survives_bytes_and_a_new_instance():
         blob = bytes(fmu.fmu.serializeFMUstate(state))
         fmu.fmu.freeFMUstate(state)
         first = run(fmu, 100, 200)
-    assert blob[:7] == b"DPENDv1"
+    assert blob[:7] == b"DPENDv2"
     with PlantInstance("CoSimulation", instance_name="other") as fmu:
         fmu.initialize()  # defaults: everything must come from the blob
         restored = fmu.fmu.deSerializeFMUstate(blob)

@@ -34,6 +34,10 @@ static int model_get_real(const ModelData *md, ValueReference vr, double *value)
 /* Store value for a parameter or input (range already checked by the glue). 0 if vr cannot be set. */
 static int model_set_real(ModelData *md, ValueReference vr, double value);
 
+/* Every parameter and input allowed by the variable table (finite, lower bounds), the state finite; on
+ * failure writes a message naming the variable and returns 0. */
+static int model_check_values(const ModelData *md, char *msg, size_t len);
+
 /* Checks that involve several parameters; on failure writes a message and returns 0. */
 static int model_check_parameters(const ModelData *md, char *msg, size_t len);
 

@@ -5,7 +5,17 @@
  * logStatusError, whatever the debug-logging setting), a message naming the call, the variable, the
  * value and what is allowed. A rejected call changes nothing. Only a blow-up (a state outside
  * model_check_state) puts the instance into the error mode, from which fmi2Reset, fmi2SetFMUstate and
- * fmi2FreeInstance recover. */
+ * fmi2FreeInstance recover.
+ *
+ * Hosts are untrusted: an FMU-state handle is used only when this instance made it and has not freed it
+ * (the instance keeps a list of its states and compares pointers: a foreign or freed handle is never read),
+ * a serialized state is checked whole (size, magic, checksum, interface type, mode, every value) before it
+ * is used, communication points are compared with a tolerance that does not grow with |t|, and no call
+ * returns fmi2OK with a non-finite derivative or output.
+ *
+ * Logging (categories declared in modelDescription.xml): errors always reach the host's logger;
+ * logEvents (one-time information, alias logInfo) with logging on; logSteps (one line per fmi2DoStep)
+ * only when a host names it in fmi2SetDebugLogging, whose list enables exactly the categories named. */
 #include <math.h>
 #include <stdarg.h>
 #include <stdint.h>
@@ -34,25 +44,44 @@ typedef enum {
 #define M_ANY (M_INSTANTIATED | M_INIT | M_EVENT | M_CONTINUOUS | M_STEP_COMPLETE | M_TERMINATED | M_ERROR)
 #define M_RUNNING (M_EVENT | M_CONTINUOUS | M_STEP_COMPLETE)
 
-/* What an FMU state holds: a byte copy of this (no padding: two int32 then doubles). */
+/* What an FMU state holds: a byte copy of this (no padding: two int32 then doubles). type is the
+ * interface (fmi2ModelExchange or fmi2CoSimulation) of the instance it was taken from. */
 typedef struct {
     int32_t mode;
-    int32_t reserved;
+    int32_t type;
     double time;
     ModelData md;
 } Snapshot;
+
+/* One FMU state; the handle given to the host is a pointer to it. */
+typedef struct StateNode {
+    struct StateNode *next;
+    Snapshot s;
+} StateNode;
+
+/* Log categories, one bit each. */
+enum { LOG_EVENTS = 1 << 0, LOG_STEPS = 1 << 1, LOG_WARNING = 1 << 2, LOG_DISCARD = 1 << 3, LOG_ERROR_CAT = 1 << 4,
+       LOG_FATAL = 1 << 5 };
+#define LOG_ALL (LOG_EVENTS | LOG_WARNING | LOG_DISCARD | LOG_ERROR_CAT | LOG_FATAL)
 
 typedef struct {
     Snapshot s;
     fmi2Type type;
     int logging_on;
+    unsigned log_mask; /* the categories enabled (with logging_on) */
     char *name;
     fmi2CallbackFunctions cb;
+    StateNode *states; /* the FMU states this instance made and has not freed */
 } Instance;
 
-static const char SERIAL_MAGIC[8] = {'D', 'P', 'E', 'N', 'D', 'v', '1', '\0'};
+static const char SERIAL_MAGIC[8] = {'D', 'P', 'E', 'N', 'D', 'v', '2', '\0'};
+/* blob: magic, uint64 payload size, the Snapshot, uint64 FNV-1a checksum of everything before it */
 #define SERIAL_HEADER (sizeof(SERIAL_MAGIC) + sizeof(uint64_t))
+#define SERIAL_SIZE (SERIAL_HEADER + sizeof(Snapshot) + sizeof(uint64_t))
 #define MAX_SUBSTEPS 1e9
+/* Largest |time| [s] accepted (start time, communication points, fmi2SetTime, a restored state): the
+ * controllers' bound. */
+#define MAX_TIME 1e12
 #define MSG_LEN 512
 
 static const char *mode_name(int mode) {
@@ -73,7 +102,10 @@ static void log_message(const Instance *c, fmi2Status status, const char *catego
     char buf[MSG_LEN], esc[2 * MSG_LEN];
     va_list ap;
     if (!c || !c->cb.logger) return;
-    if (status == fmi2OK && !c->logging_on) return;
+    if (status == fmi2OK) {
+        const unsigned bit = strcmp(category, "logSteps") == 0 ? LOG_STEPS : LOG_EVENTS;
+        if (!c->logging_on || !(c->log_mask & bit)) return;
+    }
     va_start(ap, fmt);
     vsnprintf(buf, sizeof buf, fmt, ap);
     va_end(ap);
@@ -114,15 +146,32 @@ static int null_args(Instance *c, const char *f, const void *a, size_t n) {
 const char *fmi2GetTypesPlatform(void) { return fmi2TypesPlatform; }
 const char *fmi2GetVersion(void) { return fmi2Version; }
 
+/* The log categories of modelDescription.xml (plant_model/variables.py LOG_CATEGORIES) and their bits. */
+static const struct { const char *name; unsigned bits; } CATEGORIES[] = {
+    {"logEvents", LOG_EVENTS}, {"logSteps", LOG_STEPS}, {"logAll", LOG_ALL},
+    {"logStatusWarning", LOG_WARNING}, {"logStatusDiscard", LOG_DISCARD}, {"logStatusError", LOG_ERROR_CAT},
+    {"logStatusFatal", LOG_FATAL}, {"logInfo", LOG_EVENTS}};
+#define N_CATEGORIES (sizeof CATEGORIES / sizeof CATEGORIES[0])
+#define CATEGORY_LIST "logEvents, logSteps, logAll, logStatusWarning, logStatusDiscard, logStatusError, " \
+                      "logStatusFatal, logInfo"
+
+/* Without a list, logging on enables everything but logSteps; with a list, exactly the categories named.
+ * Errors and warnings reach the logger whatever is enabled. */
 fmi2Status fmi2SetDebugLogging(fmi2Component comp, fmi2Boolean loggingOn, size_t n, const fmi2String cats[]) {
     Instance *c = (Instance *)comp;
+    unsigned mask = n == 0 ? LOG_ALL : 0;
     CHECK(c, "fmi2SetDebugLogging", M_ANY);
+    if (n > 0 && !cats) return LOG_ERROR(c, "fmi2SetDebugLogging: NULL category array for %u categories", (unsigned)n);
     for (size_t i = 0; i < n; i++) {
-        if (!cats || !cats[i] || (strcmp(cats[i], "logStatusError") && strcmp(cats[i], "logInfo")))
-            return LOG_ERROR(c, "fmi2SetDebugLogging: unknown log category \"%s\"; allowed: logStatusError, logInfo",
-                         cats && cats[i] ? cats[i] : "(null)");
+        size_t k = 0;
+        while (k < N_CATEGORIES && !(cats[i] && strcmp(cats[i], CATEGORIES[k].name) == 0)) k++;
+        if (k == N_CATEGORIES)
+            return LOG_ERROR(c, "fmi2SetDebugLogging: unknown log category \"%.64s\"; allowed: " CATEGORY_LIST,
+                             cats[i] ? cats[i] : "(null)");
+        mask |= CATEGORIES[k].bits;
     }
     c->logging_on = loggingOn ? 1 : 0;
+    c->log_mask = mask;
     return fmi2OK;
 }
 
@@ -163,7 +212,9 @@ fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid, f
     c->name = copy;
     c->type = type;
     c->logging_on = loggingOn ? 1 : 0;
+    c->log_mask = LOG_ALL;
     c->s.mode = M_INSTANTIATED;
+    c->s.type = (int32_t)type;
     c->s.time = 0.0;
     model_set_start_values(&c->s.md);
     return c;
@@ -180,6 +231,11 @@ static void *allocate(const Instance *c, size_t size) {
 void fmi2FreeInstance(fmi2Component comp) {
     Instance *c = (Instance *)comp;
     if (!c) return;
+    while (c->states) {
+        StateNode *next = c->states->next;
+        release(c, c->states);
+        c->states = next;
+    }
     release(c, c->name);
     release(c, c);
 }
@@ -190,8 +246,9 @@ fmi2Status fmi2SetupExperiment(fmi2Component comp, fmi2Boolean toleranceDefined,
     (void)toleranceDefined;
     (void)tolerance;
     CHECK(c, "fmi2SetupExperiment", M_INSTANTIATED);
-    if (!isfinite(startTime))
-        return LOG_ERROR(c, "fmi2SetupExperiment: startTime = %g is not allowed: it must be finite", startTime);
+    if (!(fabs(startTime) <= MAX_TIME))
+        return LOG_ERROR(c, "fmi2SetupExperiment: startTime = %.17g s is not allowed: a finite time with |t| <= %g s",
+                         startTime, MAX_TIME);
     if (stopTimeDefined && !(stopTime >= startTime))
         return LOG_ERROR(c, "fmi2SetupExperiment: stopTime = %g is not allowed: it must be >= startTime = %g",
                      stopTime, startTime);
@@ -215,7 +272,7 @@ fmi2Status fmi2ExitInitializationMode(fmi2Component comp) {
     if (!model_check_outputs(&c->s.md, c->s.md.x, msg, sizeof msg))
         return LOG_ERROR(c, "fmi2ExitInitializationMode: %s", msg);
     c->s.mode = c->type == fmi2ModelExchange ? M_EVENT : M_STEP_COMPLETE;
-    log_message(c, fmi2OK, "logInfo", "initialised at t = %.17g s", c->s.time);
+    log_message(c, fmi2OK, "logEvents", "initialised at t = %.17g s", c->s.time);
     return fmi2OK;
 }
 
@@ -231,6 +288,7 @@ fmi2Status fmi2Reset(fmi2Component comp) {
     CHECK(c, "fmi2Reset", M_ANY);
     memset(&c->s, 0, sizeof c->s);
     c->s.mode = M_INSTANTIATED;
+    c->s.type = (int32_t)c->type;
     model_set_start_values(&c->s.md);
     return fmi2OK;
 }
@@ -261,6 +319,7 @@ fmi2Status fmi2GetReal(fmi2Component comp, const fmi2ValueReference vr[], size_t
 
 fmi2Status fmi2SetReal(fmi2Component comp, const fmi2ValueReference vr[], size_t nvr, const fmi2Real value[]) {
     Instance *c = (Instance *)comp;
+    char msg[MSG_LEN];
     CHECK(c, "fmi2SetReal", M_INSTANTIATED | M_INIT | M_RUNNING);
     if (null_args(c, "fmi2SetReal", vr, nvr) || null_args(c, "fmi2SetReal", value, nvr)) return fmi2Error;
     /* validate everything first, so that a rejected call changes nothing */
@@ -278,11 +337,7 @@ fmi2Status fmi2SetReal(fmi2Component comp, const fmi2ValueReference vr[], size_t
         if (v->kind == KIND_PARAMETER && !(c->s.mode & (M_INSTANTIATED | M_INIT)))
             return LOG_ERROR(c, "fmi2SetReal: %s = %.15g rejected: %s is a fixed parameter and can only be set before "
                          "fmi2ExitInitializationMode (the instance is in %s)", v->name, x, v->name, mode_name(c->s.mode));
-        if (!isfinite(x))
-            return LOG_ERROR(c, "fmi2SetReal: %s = %g is not allowed: it must be finite [%s]", v->name, x, v->unit);
-        if (v->has_lower && (v->strict ? !(x > v->lower) : !(x >= v->lower)))
-            return LOG_ERROR(c, "fmi2SetReal: %s = %.15g is not allowed: it must be %s %g [%s]", v->name, x,
-                         v->strict ? ">" : ">=", v->lower, v->unit);
+        if (!model_check_value(v, x, msg, sizeof msg)) return LOG_ERROR(c, "fmi2SetReal: %s", msg);
     }
     for (size_t i = 0; i < nvr; i++) model_set_real(&c->s.md, (ValueReference)vr[i], value[i]);
     return fmi2OK;
@@ -321,75 +376,170 @@ fmi2Status fmi2SetString(fmi2Component c, const fmi2ValueReference vr[], size_t 
 
 /* ---------------------------------------------------------------- FMU state */
 
+static const char *type_name(int type) {
+    return type == fmi2ModelExchange ? "Model Exchange" : type == fmi2CoSimulation ? "Co-Simulation" : "unknown";
+}
+
+/* The node of handle h when this instance made it and has not freed it, else NULL (and a message naming f).
+ * Only this instance's own nodes are read: a foreign or freed handle is compared, never dereferenced. */
+static StateNode *own_state(Instance *c, const char *f, fmi2FMUstate h) {
+    for (StateNode *n = c->states; n; n = n->next)
+        if ((void *)n == h) return n;
+    log_message(c, fmi2Error, "logStatusError", "%s: %p is not an FMU state of this instance (%s); use a state this "
+                "instance returned from fmi2GetFMUstate or fmi2DeSerializeFMUstate and has not freed", f, h,
+                h ? "another instance's or FMU's, or already freed" : "NULL");
+    return NULL;
+}
+
+/* *state when it is this instance's own (to be overwritten), a new node when *state is NULL; NULL after a
+ * logged error. */
+static StateNode *state_to_fill(Instance *c, const char *f, fmi2FMUstate *state) {
+    if (*state) return own_state(c, f, *state);
+    StateNode *n = (StateNode *)allocate(c, sizeof(StateNode));
+    if (!n) {
+        log_message(c, fmi2Error, "logStatusError", "%s: out of memory", f);
+        return NULL;
+    }
+    n->next = c->states;
+    c->states = n;
+    *state = n;
+    return n;
+}
+
 fmi2Status fmi2GetFMUstate(fmi2Component comp, fmi2FMUstate *state) {
     Instance *c = (Instance *)comp;
     CHECK(c, "fmi2GetFMUstate", M_ANY);
     if (!state) return LOG_ERROR(c, "fmi2GetFMUstate: NULL state pointer");
-    if (!*state) *state = allocate(c, sizeof(Snapshot));
-    if (!*state) return LOG_ERROR(c, "fmi2GetFMUstate: out of memory");
-    memcpy(*state, &c->s, sizeof(Snapshot));
+    StateNode *n = state_to_fill(c, "fmi2GetFMUstate", state);
+    if (!n) return fmi2Error;
+    n->s = c->s;
     return fmi2OK;
 }
 
 fmi2Status fmi2SetFMUstate(fmi2Component comp, fmi2FMUstate state) {
     Instance *c = (Instance *)comp;
     CHECK(c, "fmi2SetFMUstate", M_ANY);
-    if (!state) return LOG_ERROR(c, "fmi2SetFMUstate: NULL state");
-    memcpy(&c->s, state, sizeof(Snapshot));
+    StateNode *n = own_state(c, "fmi2SetFMUstate", state);
+    if (!n) return fmi2Error;
+    if (n->s.type != (int32_t)c->type)
+        return LOG_ERROR(c, "fmi2SetFMUstate: the state is of a %s instance; this instance is %s",
+                         type_name(n->s.type), type_name(c->type));
+    c->s = n->s;
     return fmi2OK;
 }
 
 fmi2Status fmi2FreeFMUstate(fmi2Component comp, fmi2FMUstate *state) {
     Instance *c = (Instance *)comp;
     CHECK(c, "fmi2FreeFMUstate", M_ANY);
-    if (state && *state) {
-        release(c, *state);
-        *state = NULL;
+    if (!state || !*state) return fmi2OK;
+    for (StateNode **p = &c->states; *p; p = &(*p)->next) {
+        if ((void *)*p == *state) {
+            StateNode *n = *p;
+            *p = n->next;
+            release(c, n);
+            *state = NULL;
+            return fmi2OK;
+        }
     }
-    return fmi2OK;
+    own_state(c, "fmi2FreeFMUstate", *state); /* logs why */
+    return fmi2Error;
 }
 
 fmi2Status fmi2SerializedFMUstateSize(fmi2Component comp, fmi2FMUstate state, size_t *size) {
     Instance *c = (Instance *)comp;
     CHECK(c, "fmi2SerializedFMUstateSize", M_ANY);
-    (void)state;
+    if (!own_state(c, "fmi2SerializedFMUstateSize", state)) return fmi2Error;
     if (!size) return LOG_ERROR(c, "fmi2SerializedFMUstateSize: NULL size pointer");
-    *size = SERIAL_HEADER + sizeof(Snapshot);
+    *size = SERIAL_SIZE;
     return fmi2OK;
+}
+
+/* FNV-1a, 64 bits, of n bytes. */
+static uint64_t checksum(const unsigned char *p, size_t n) {
+    uint64_t h = 0xcbf29ce484222325u;
+    for (size_t i = 0; i < n; i++) h = (h ^ p[i]) * 0x100000001b3u;
+    return h;
 }
 
 fmi2Status fmi2SerializeFMUstate(fmi2Component comp, fmi2FMUstate state, fmi2Byte bytes[], size_t size) {
     Instance *c = (Instance *)comp;
     const uint64_t n = sizeof(Snapshot);
     CHECK(c, "fmi2SerializeFMUstate", M_ANY);
-    if (!state || !bytes) return LOG_ERROR(c, "fmi2SerializeFMUstate: NULL state or buffer");
-    if (size < SERIAL_HEADER + n)
+    const StateNode *node = own_state(c, "fmi2SerializeFMUstate", state);
+    if (!node) return fmi2Error;
+    if (!bytes) return LOG_ERROR(c, "fmi2SerializeFMUstate: NULL buffer");
+    if (size < SERIAL_SIZE)
         return LOG_ERROR(c, "fmi2SerializeFMUstate: buffer of %u bytes is too small: %u bytes are needed",
-                     (unsigned)size, (unsigned)(SERIAL_HEADER + n));
+                         (unsigned)size, (unsigned)SERIAL_SIZE);
     memcpy(bytes, SERIAL_MAGIC, sizeof SERIAL_MAGIC);
     memcpy(bytes + sizeof SERIAL_MAGIC, &n, sizeof n);
-    memcpy(bytes + SERIAL_HEADER, state, sizeof(Snapshot));
+    memcpy(bytes + SERIAL_HEADER, &node->s, sizeof(Snapshot));
+    const uint64_t sum = checksum((const unsigned char *)bytes, SERIAL_SIZE - sizeof sum);
+    memcpy(bytes + SERIAL_SIZE - sizeof sum, &sum, sizeof sum);
     return fmi2OK;
+}
+
+/* The modes an instance of interface type can be in. */
+static int modes_of(int type) {
+    return type == fmi2ModelExchange ? M_INSTANTIATED | M_INIT | M_EVENT | M_CONTINUOUS | M_TERMINATED | M_ERROR
+                                     : M_INSTANTIATED | M_INIT | M_STEP_COMPLETE | M_TERMINATED | M_ERROR;
+}
+
+/* Checks a restored snapshot for an instance of interface type as a whole: interface, mode, time, every
+ * parameter and input as fmi2SetReal would, the parameters together and the state (as
+ * fmi2ExitInitializationMode would, once past initialisation). On failure writes a message, returns 0. */
+static int check_snapshot(const Snapshot *s, int type, char *msg, size_t len) {
+    char why[MSG_LEN];
+    if (s->type != type) {
+        snprintf(msg, len, "the state is of a %s instance; this instance is %s", type_name(s->type), type_name(type));
+        return 0;
+    }
+    if (!(s->mode & modes_of(type)) || (s->mode & (s->mode - 1)) != 0) {
+        snprintf(msg, len, "mode %d is not a mode of a %s instance", (int)s->mode, type_name(type));
+        return 0;
+    }
+    if (!(fabs(s->time) <= MAX_TIME)) {
+        snprintf(msg, len, "time = %.17g s is not allowed: a finite time with |t| <= %g s", s->time, MAX_TIME);
+        return 0;
+    }
+    if (!model_check_values(&s->md, why, sizeof why)) {
+        snprintf(msg, len, "%s", why);
+        return 0;
+    }
+    if (s->mode & (M_INSTANTIATED | M_INIT)) return 1;
+    if (!model_check_parameters(&s->md, why, sizeof why) ||
+        !(type == fmi2ModelExchange ? model_check_outputs(&s->md, s->md.x, why, sizeof why)
+                                    : model_check_state(&s->md, s->md.x, why, sizeof why))) {
+        snprintf(msg, len, "%s", why);
+        return 0;
+    }
+    return 1;
 }
 
 fmi2Status fmi2DeSerializeFMUstate(fmi2Component comp, const fmi2Byte bytes[], size_t size, fmi2FMUstate *state) {
     Instance *c = (Instance *)comp;
-    uint64_t n = 0;
+    uint64_t n = 0, sum = 0;
     Snapshot s;
+    char msg[MSG_LEN];
     CHECK(c, "fmi2DeSerializeFMUstate", M_ANY);
     if (!bytes || !state) return LOG_ERROR(c, "fmi2DeSerializeFMUstate: NULL buffer or state pointer");
+    if (*state && !own_state(c, "fmi2DeSerializeFMUstate", *state)) return fmi2Error;
+    if (size >= sizeof SERIAL_MAGIC && memcmp(bytes, "DPENDv1", 8) == 0)
+        return LOG_ERROR(c, "fmi2DeSerializeFMUstate: state format DPENDv1 (an older build of this FMU, without "
+                         "checksum and interface type) is not supported: this FMU reads DPENDv2");
     if (size >= SERIAL_HEADER) memcpy(&n, bytes + sizeof SERIAL_MAGIC, sizeof n);
-    if (size != SERIAL_HEADER + sizeof(Snapshot) || memcmp(bytes, SERIAL_MAGIC, sizeof SERIAL_MAGIC) != 0 ||
-        n != sizeof(Snapshot))
+    if (size != SERIAL_SIZE || memcmp(bytes, SERIAL_MAGIC, sizeof SERIAL_MAGIC) != 0 || n != sizeof(Snapshot))
         return LOG_ERROR(c, "fmi2DeSerializeFMUstate: %u bytes are not a serialized DoublePendulum state "
-                     "(expected %u bytes starting with \"DPENDv1\")", (unsigned)size,
-                     (unsigned)(SERIAL_HEADER + sizeof(Snapshot)));
+                         "(expected %u bytes starting with \"DPENDv2\")", (unsigned)size, (unsigned)SERIAL_SIZE);
+    memcpy(&sum, bytes + SERIAL_SIZE - sizeof sum, sizeof sum);
+    if (sum != checksum((const unsigned char *)bytes, SERIAL_SIZE - sizeof sum))
+        return LOG_ERROR(c, "fmi2DeSerializeFMUstate: the checksum does not match: the state is corrupted");
     memcpy(&s, bytes + SERIAL_HEADER, sizeof s);
-    if (!(s.mode & M_ANY) || (s.mode & (s.mode - 1)) != 0)
-        return LOG_ERROR(c, "fmi2DeSerializeFMUstate: corrupt state (mode %d)", (int)s.mode);
-    if (!*state) *state = allocate(c, sizeof(Snapshot));
-    if (!*state) return LOG_ERROR(c, "fmi2DeSerializeFMUstate: out of memory");
-    memcpy(*state, &s, sizeof s);
+    if (!check_snapshot(&s, (int)c->type, msg, sizeof msg))
+        return LOG_ERROR(c, "fmi2DeSerializeFMUstate: refused: %s", msg);
+    StateNode *node = state_to_fill(c, "fmi2DeSerializeFMUstate", state);
+    if (!node) return fmi2Error;
+    node->s = s;
     return fmi2OK;
 }
 
@@ -444,7 +594,8 @@ fmi2Status fmi2CompletedIntegratorStep(fmi2Component comp, fmi2Boolean noSetFMUS
 fmi2Status fmi2SetTime(fmi2Component comp, fmi2Real time) {
     Instance *c = (Instance *)comp;
     CHECK(c, "fmi2SetTime", M_EVENT | M_CONTINUOUS);
-    if (!isfinite(time)) return LOG_ERROR(c, "fmi2SetTime: time = %g is not allowed: it must be finite", time);
+    if (!(fabs(time) <= MAX_TIME))
+        return LOG_ERROR(c, "fmi2SetTime: time = %.17g s is not allowed: a finite time with |t| <= %g s", time, MAX_TIME);
     c->s.time = time;
     return fmi2OK;
 }
@@ -484,9 +635,16 @@ fmi2Status fmi2GetDerivatives(fmi2Component comp, fmi2Real dx[], size_t nx) {
     CHECK(c, "fmi2GetDerivatives", M_INIT | M_EVENT | M_CONTINUOUS | M_TERMINATED);
     if (bad_state_count(c, "fmi2GetDerivatives", nx) || null_args(c, "fmi2GetDerivatives", dx, nx))
         return fmi2Error;
+    double d[N_STATES];
     if (!model_check_state(&c->s.md, c->s.md.x, msg, sizeof msg))
         return LOG_ERROR(c, "fmi2GetDerivatives at t = %.17g s: %s", c->s.time, msg);
-    model_derivatives(&c->s.md, c->s.md.x, dx);
+    model_derivatives(&c->s.md, c->s.md.x, d);
+    if (!isfinite(d[2]) || !isfinite(d[3]))
+        return LOG_ERROR(c, "fmi2GetDerivatives at t = %.17g s: the dynamics overflow: der(omega1) = %g, der(omega2) "
+                         "= %g are not both finite (parameters or inputs too large for double precision%s)", c->s.time,
+                         d[2], d[3], c->s.mode == M_INIT ? ", or a singular mass matrix before "
+                         "fmi2ExitInitializationMode checks the parameters" : "");
+    memcpy(dx, d, sizeof d);
     return fmi2OK;
 }
 
@@ -523,8 +681,26 @@ static void rk4(const ModelData *md, double x[N_STATES], double h) {
     for (i = 0; i < N_STATES; i++) x[i] = x[i] + (h / 6.0) * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
 }
 
-/* Time tolerance [s] for comparing communication points with the instance's time. */
-static double time_tolerance(double t) { return 1e-9 * (fabs(t) > 1.0 ? fabs(t) : 1.0); }
+/* Whether doStep(t, h) may start from the instance's time now: t and t + h within MAX_TIME, t within
+ * eps = min(h, solver_step) / 4 of now (a tolerance that does not grow with |t|: a step that skips or
+ * repeats a step is refused at any time), and t + h resolved there (64 ulp <= eps, so that time advances
+ * by h to within eps). On failure writes the message and returns 0. */
+static int step_time_ok(double now, double t, double h, double hs, char *msg, size_t len) {
+    const double eps = 0.25 * (h < hs ? h : hs);
+    const double ulp = nextafter(fabs(t) + h, HUGE_VAL) - (fabs(t) + h);
+    if (!(fabs(t) <= MAX_TIME) || !(fabs(t + h) <= MAX_TIME))
+        snprintf(msg, len, "currentCommunicationPoint = %.17g s, communicationStepSize = %g s are not allowed: the "
+                 "step must lie within |t| <= %g s", t, h, MAX_TIME);
+    else if (!(fabs(t - now) <= eps))
+        snprintf(msg, len, "currentCommunicationPoint = %.17g s is not allowed: the step must start at the current "
+                 "time %.17g s (tolerance %.3g s)", t, now, eps);
+    else if (!(64.0 * ulp <= eps))
+        snprintf(msg, len, "communicationStepSize = %g s at t = %.17g s is below the time resolution there "
+                 "(%.3g s); use a longer step or an earlier start time", h, t, ulp);
+    else
+        return 1;
+    return 0;
+}
 
 fmi2Status fmi2DoStep(fmi2Component comp, fmi2Real t, fmi2Real h, fmi2Boolean noSetFMUStatePriorToCurrentPoint) {
     Instance *c = (Instance *)comp;
@@ -534,10 +710,8 @@ fmi2Status fmi2DoStep(fmi2Component comp, fmi2Real t, fmi2Real h, fmi2Boolean no
     CHECK(c, "fmi2DoStep", M_STEP_COMPLETE);
     if (!isfinite(h) || !(h > 0.0))
         return LOG_ERROR(c, "fmi2DoStep: communicationStepSize = %g is not allowed: it must be finite and > 0", h);
-    if (!isfinite(t) || fabs(t - c->s.time) > time_tolerance(c->s.time))
-        return LOG_ERROR(c, "fmi2DoStep: currentCommunicationPoint = %.17g s is not allowed: the step must start at "
-                     "the current time %.17g s (tolerance %g s)", t, c->s.time, time_tolerance(c->s.time));
     const double hs = c->s.md.solver_step;
+    if (!step_time_ok(c->s.time, t, h, hs, msg, sizeof msg)) return LOG_ERROR(c, "fmi2DoStep: %s", msg);
     /* Whole sub-steps by an integer count (tolerant of rounding in h / hs), then one shorter step to
      * end exactly at t + h when h is not a whole multiple of solver_step. */
     const double ratio = h / hs;
@@ -566,7 +740,7 @@ fmi2Status fmi2DoStep(fmi2Component comp, fmi2Real t, fmi2Real h, fmi2Boolean no
     }
     memcpy(c->s.md.x, x, sizeof x);
     c->s.time = t + h;
-    log_message(c, fmi2OK, "logInfo", "fmi2DoStep: t = %.17g s, h = %.17g s: %ld RK4 steps of %g s + %.3g s",
+    log_message(c, fmi2OK, "logSteps", "fmi2DoStep: t = %.17g s, h = %.17g s: %ld RK4 steps of %g s + %.3g s",
                 t, h, n, hs, rest);
     return fmi2OK;
 }

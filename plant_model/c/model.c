@@ -129,6 +129,32 @@ static int model_check_state(const ModelData *md, const double x[N_STATES], char
     return 1;
 }
 
+/* Whether x is an allowed value of variable v (finite, and above its lower bound); else a message. */
+static int model_check_value(const VariableInfo *v, double x, char *msg, size_t len) {
+    if (!isfinite(x)) {
+        snprintf(msg, len, "%s = %g is not allowed: it must be finite [%s]", v->name, x, v->unit);
+        return 0;
+    }
+    if (v->has_lower && (v->strict ? !(x > v->lower) : !(x >= v->lower))) {
+        snprintf(msg, len, "%s = %.15g is not allowed: it must be %s %g [%s]", v->name, x, v->strict ? ">" : ">=",
+                 v->lower, v->unit);
+        return 0;
+    }
+    return 1;
+}
+
+/* Every parameter and input of md allowed as fmi2SetReal allows it, and the state finite. */
+static int model_check_values(const ModelData *md, char *msg, size_t len) {
+    for (int vr = 0; vr < N_VARIABLES; vr++) {
+        const VariableInfo *v = &VARIABLE_INFO[vr];
+        double x = 0.0;
+        if (v->kind != KIND_PARAMETER && v->kind != KIND_INPUT && v->kind != KIND_STATE) continue;
+        model_get_real(md, (ValueReference)vr, &x);
+        if (!model_check_value(v, x, msg, len)) return 0;
+    }
+    return 1;
+}
+
 /* model_check_state, and the outputs derived from the state finite: with extreme parameters (m1 = 1e308, ...)
  * alpha and the energy overflow although the state is finite. Once per doStep (not per RK4 substep). */
 static int model_check_outputs(const ModelData *md, const double x[N_STATES], char *msg, size_t len) {
