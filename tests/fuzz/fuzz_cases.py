@@ -32,6 +32,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+import fuzz_plant
 from fuzz_host import DISCARD, ERROR, FATAL, FMI2_CS, FMI2_ME, NOT_CALLED, OK, WARNING, Instance
 
 KINDS = ("sequence", "state", "extreme")
@@ -280,6 +281,8 @@ def choose_op(c: Case):
         weights.update(step=14, set=6, get=5, terminate=2, state=4)
     elif ph in ("terminated", "error"):
         weights.update(reset=4, step=4, state=3)
+    if c.profile.key == "plant":
+        weights["plant"] = 2  # foreign and freed handles, Model Exchange, teardown orders (fuzz_plant.py)
     names = list(weights)
     p = np.array([weights[n] for n in names], dtype=float)
     name = names[int(c.rng.choice(len(names), p=p / p.sum()))]
@@ -473,7 +476,7 @@ SEQ_OPS = {"setup": op_setup, "enter": op_enter, "exit": op_exit, "init_macro": 
            "set": op_set, "get": op_get, "terminate": op_terminate, "reset": op_reset, "state": op_state,
            "debug_logging": op_debug_logging, "status": op_status, "cancel": op_cancel,
            "derivatives": op_derivatives, "free_instance": op_free_instance, "extra_instance": op_extra_instance,
-           "version": op_version}
+           "version": op_version, "plant": fuzz_plant.op_plant}
 SEQ_OPS_BASE = {"setup": 2, "enter": 2, "exit": 2, "init_macro": 1, "step": 4, "set": 4, "get": 3, "terminate": 1,
                 "reset": 1, "state": 2, "debug_logging": 1, "status": 1, "cancel": 0.5, "derivatives": 0.7,
                 "free_instance": 0.3, "extra_instance": 0.5, "version": 0.3}
@@ -561,6 +564,9 @@ _SEALED_MAGIC, _SEALED_HEADER = b"ADOBSTAT", 72
 
 
 def reseal(c: Case, blob: bytes) -> tuple[str, bytes]:
+    if blob.startswith(fuzz_plant.PLANT_MAGIC):
+        sealed = fuzz_plant.reseal(blob)
+        return ("_resealed", sealed) if sealed is not None and c.chance(0.6) else ("", blob)
     if not (blob.startswith(_SEALED_MAGIC) and len(blob) >= _SEALED_HEADER) or not c.chance(0.6):
         return "", blob
     b = bytearray(blob)
