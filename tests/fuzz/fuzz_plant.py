@@ -75,19 +75,20 @@ def _use(c, handle: c_void_p, what: str) -> None:
                  f"fmi2DeSerializeFMUstate(into {what})")
 
 
-def _other_instance(c, fmu_type: int):
+def _other_instance(c, fmu_type: int, init_p: float = 0.0):
+    """A second instance of the FMU, initialised with probability init_p."""
     other = c.host.instantiate(name=b"other", fmu_type=fmu_type, logging_on=int(c.chance(0.5)))
     if other is None:
         c.host.recorder.fail("not_usable", detail=f"fmi2Instantiate(type {fmu_type}) of a second instance refused")
+    elif c.chance(init_p):
+        other.setup(0.0), other.enter(), other.exit()
     return other
 
 
 def _foreign_instance(c) -> None:
-    other = _other_instance(c, c.pick((FMI2_CS, FMI2_ME)))
+    other = _other_instance(c, c.pick((FMI2_CS, FMI2_ME)), 0.6)
     if other is None:
         return
-    if c.chance(0.6):
-        other.setup(0.0), other.enter(), other.exit()
     r, st = other.get_state()
     if r in (OK, WARNING):
         for _ in range(int(c.rng.integers(1, 4))):
@@ -118,11 +119,9 @@ def _freed(c) -> None:
 
 
 def _teardown(c) -> None:
-    other = _other_instance(c, c.pick((FMI2_CS, FMI2_ME)))
+    other = _other_instance(c, c.pick((FMI2_CS, FMI2_ME)), 0.5)
     if other is None:
         return
-    if c.chance(0.5):
-        other.setup(0.0), other.enter(), other.exit()
     for _ in range(int(c.rng.integers(1, 5))):
         other.get_state()
     order = c.pick(("reverse", "reset_first", "none"))
