@@ -347,6 +347,7 @@ static void scenario_large_time(void) {
                 }
             }
             if (starts[i] == 1e9) EXPECT(!refused, "1 ms steps from 1e9 s work");
+            if (starts[i] == 1e11) EXPECT(refused, "1 ms steps from 1e11 s are refused (64 ulp > 62.5 us)");
         }
         fmi2FreeInstance(c);
     }
