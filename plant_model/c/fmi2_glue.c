@@ -102,10 +102,9 @@ static void log_message(const Instance *c, fmi2Status status, const char *catego
     char buf[MSG_LEN], esc[2 * MSG_LEN];
     va_list ap;
     if (!c || !c->cb.logger) return;
-    if (status == fmi2OK) {
-        const unsigned bit = strcmp(category, "logSteps") == 0 ? LOG_STEPS : LOG_EVENTS;
-        if (!c->logging_on || !(c->log_mask & bit)) return;
-    }
+    if (status == fmi2OK &&
+        (!c->logging_on || !(c->log_mask & (strcmp(category, "logSteps") ? LOG_EVENTS : LOG_STEPS))))
+        return;
     va_start(ap, fmt);
     vsnprintf(buf, sizeof buf, fmt, ap);
     va_end(ap);
@@ -595,7 +594,8 @@ fmi2Status fmi2SetTime(fmi2Component comp, fmi2Real time) {
     Instance *c = (Instance *)comp;
     CHECK(c, "fmi2SetTime", M_EVENT | M_CONTINUOUS);
     if (!(fabs(time) <= MAX_TIME))
-        return LOG_ERROR(c, "fmi2SetTime: time = %.17g s is not allowed: a finite time with |t| <= %g s", time, MAX_TIME);
+        return LOG_ERROR(c, "fmi2SetTime: time = %.17g s is not allowed: a finite time with |t| <= %g s", time,
+                         MAX_TIME);
     c->s.time = time;
     return fmi2OK;
 }
