@@ -56,6 +56,43 @@ def step_after_blow_up(fmu):
     fmu.do_step(0.01, 0.01)
 
 
+#: payload offsets [bytes] of the DPENDv2 blob: 16-byte header, then mode, type (int32), time, ModelData (doubles)
+_MODEL_DATA = ("m1 m2 l1 l2 lc1 lc2 I1 I2 Jm1 Jm2 b1 b2 fc1 fc2 g coulomb_width theta1_0 theta2_0 omega1_0 omega2_0 "
+               "solver_step omega_max tau1 tau2 d_ext1 d_ext2 theta1 theta2 omega1 omega2").split()
+
+
+def _fnv1a(data: bytes) -> int:
+    h = 0xcbf29ce484222325
+    for b in data:
+        h = ((h ^ b) * 0x100000001b3) & 0xFFFFFFFFFFFFFFFF
+    return h
+
+
+def crafted(fmu, name: str, value: float) -> bytes:
+    """The instance's own serialized state with ``name`` set to ``value``, resealed (this file's FNV-1a)."""
+    import struct
+
+    st = fmu.fmu.getFMUstate()
+    blob = bytearray(fmu.fmu.serializeFMUstate(st))
+    fmu.fmu.freeFMUstate(st)
+    assert blob[:8] == b"DPENDv2\0" and len(blob) == 16 + 16 + 8 * len(_MODEL_DATA) + 8
+    struct.pack_into("<d", blob, 32 + 8 * _MODEL_DATA.index(name), value)
+    struct.pack_into("<Q", blob, len(blob) - 8, _fnv1a(bytes(blob[:-8])))
+    return bytes(blob)
+
+
+def fast_and_viscous(fmu):
+    """b1 omega1 = 1e306 x 999 overflows although b1 and omega1 are allowed."""
+    fmu.initialize(b1=1e306)
+    fmu.enter_continuous_time_mode()
+    fmu.set_states([0, 0, 999.0, 0])
+    fmu.derivatives()
+
+
+def restore(fmu, blob: bytes) -> None:
+    fmu.fmu.setFMUstate(fmu.fmu.deSerializeFMUstate(blob))
+
+
 def deserialize_garbage(fmu):
     fmu.fmu.deSerializeFMUstate(b"\x00" * 17)
 
@@ -119,6 +156,17 @@ CASES = [
      ["17 bytes are not a serialized DoublePendulum state"]),
     ("unknown log category", "CS", lambda f: f.fmu.setDebugLogging(True, ["logEverything"]),
      ["unknown log category \"logEverything\""]),
+    ("derivatives overflow", "ME",
+     me_after_init(lambda f: (f.set(tau1=1e308, d_ext1=1e308), f.derivatives())), ["der(omega1) = inf", "finite"]),
+    ("derivatives overflow at a fast state", "ME", fast_and_viscous, ["der(omega1) = -inf", "not both finite"]),
+    ("start time beyond 1e12 s", "CS", lambda f: f.fmu.setupExperiment(startTime=1e15),
+     ["startTime = 1000000000000000 s is not allowed", "|t| <= 1e+12 s"]),
+    ("a step skipped at 1e7 s", "CS", lambda f: (f.initialize(start_time=1e7), f.do_step(1e7 + 0.002, 0.001)),
+     ["currentCommunicationPoint = 10000000.002", "tolerance 6.25e-05 s"]),
+    ("a NaN in a resealed state", "CS", after_init(lambda f: restore(f, crafted(f, "theta1", NAN))),
+     ["refused: theta1 = nan is not allowed"]),
+    ("solver_step -1 in a resealed state", "CS", after_init(lambda f: restore(f, crafted(f, "solver_step", -1.0))),
+     ["refused: solver_step = -1 is not allowed", "> 0"]),
     ("directional derivative", "ME", me_after_init(lambda f: f.fmu.getDirectionalDerivative([0], [4], [1.0])),
      ["not provided"]),
 ]
@@ -166,3 +214,23 @@ def test_a_rejected_set_changes_nothing():
         with pytest.raises(FMICallException):
             fmu.fmu.setReal(fmu.vr("m1", "m2"), [2.0, -1.0])  # second value bad: the first is not applied
         assert fmu.get("m1", "m2") == [1.0, 1.0]
+
+
+@pytest.mark.parametrize("source, target", [("CoSimulation", "ModelExchange"), ("ModelExchange", "CoSimulation")])
+def test_a_state_does_not_move_between_the_two_interfaces(source, target):
+    """A serialized state records its interface; the other interface refuses it (else an ME instance would
+    accept fmi2DoStep, a CS instance fmi2SetContinuousStates)."""
+    with PlantInstance(source, instance_name="from") as src:  # closed before the target: fmpy's logger proxy is global
+        src.initialize()
+        blob = bytes(src.fmu.serializeFMUstate(src.fmu.getFMUstate()))
+    with PlantInstance(target) as fmu:
+        fmu.initialize()
+        with pytest.raises(FMICallException):
+            restore(fmu, blob)
+        names = {"CoSimulation": "Co-Simulation", "ModelExchange": "Model Exchange"}
+        assert fmu.last_error().endswith(f"the state is of a {names[source]} instance; this instance is "
+                                         f"{names[target]}")
+        if target == "CoSimulation":
+            fmu.do_step(0.0, 0.01)  # still a Co-Simulation instance at t = 0
+        else:
+            assert fmu.derivatives()[0] == 0.0
