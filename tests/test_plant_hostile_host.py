@@ -1,13 +1,14 @@
 """The plant FMU against a hostile C host (tests/support/plant_hostile_host.c, compiled with the FMU's own
 sources): other instances' and freed FMU-state handles, a double free, states left at fmi2FreeInstance,
 crafted state blobs, steps at large t, Model Exchange derivatives that overflow, and a state moved between
-the ME and CS instances. Each scenario checks every answer in C (fmi2Error with a message naming the
+the ME and CS instances, two threads on one instance's states. Each scenario checks every answer in C (fmi2Error with a message naming the
 problem; the instance usable afterwards) and prints PASS; the same program under AddressSanitizer and
 UBSan (with LeakSanitizer: states left at fmi2FreeInstance are freed with it) must be clean.
 
 Before the state handles were checked, the same program corrupted the heap (foreign_handles, double_free:
 glibc aborts), accepted crafted blobs, skipped steps at t = 1e7 s and returned infinite derivatives with
-fmi2OK (issue 23, findings 1, 4, 8, 9, 16)."""
+fmi2OK (issue 23, findings 1, 4, 8, 9, 16). two_threads guards what the plant survived before (finding 12).
+"""
 from __future__ import annotations
 
 import os
@@ -23,7 +24,7 @@ pytestmark = pytest.mark.fmu
 
 HOST = Path(__file__).with_name("support") / "plant_hostile_host.c"
 SCENARIOS = ("foreign_handles", "double_free", "teardown", "me_derivatives", "crafted_blobs", "me_cs_move",
-             "large_time")
+             "large_time", "two_threads")
 SANITIZE = ("-fsanitize=address,undefined", "-fno-sanitize-recover=all", "-fno-omit-frame-pointer")
 
 
@@ -35,7 +36,7 @@ def _compile(tmp: Path, name: str, *flags: str) -> Path:
         write_sources(sources)  # the FMU's sources/, as attractor-dob build writes them
     exe = tmp / name
     r = subprocess.run(["gcc", "-std=c99", "-g", "-D_DEFAULT_SOURCE", "-Wall", "-Wextra", *flags, f"-I{sources}",
-                        str(HOST), "-o", str(exe), "-lm"], capture_output=True, text=True)
+                        str(HOST), "-o", str(exe), "-lm", "-lpthread"], capture_output=True, text=True)
     if r.returncode != 0 and "-fsanitize" in " ".join(flags) and "sanitize" in r.stderr:
         pytest.skip(f"gcc cannot build with the sanitizers here: {r.stderr[-300:]}")
     assert r.returncode == 0, r.stderr

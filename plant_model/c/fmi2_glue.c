@@ -72,6 +72,7 @@ typedef struct {
     char *name;
     fmi2CallbackFunctions cb;
     StateNode *states; /* the FMU states this instance made and has not freed */
+    volatile int states_busy; /* a state function runs (see lock_states) */
 } Instance;
 
 static const char SERIAL_MAGIC[8] = {'D', 'P', 'E', 'N', 'D', 'v', '2', '\0'};
@@ -379,75 +380,116 @@ static const char *type_name(int type) {
     return type == fmi2ModelExchange ? "Model Exchange" : type == fmi2CoSimulation ? "Co-Simulation" : "unknown";
 }
 
-/* The node of handle h when this instance made it and has not freed it, else NULL (and a message naming f).
- * Only this instance's own nodes are read: a foreign or freed handle is compared, never dereferenced. */
-static StateNode *own_state(Instance *c, const char *f, fmi2FMUstate h) {
-    for (StateNode *n = c->states; n; n = n->next)
-        if ((void *)n == h) return n;
-    log_message(c, fmi2Error, "logStatusError", "%s: %p is not an FMU state of this instance (%s); use a state this "
-                "instance returned from fmi2GetFMUstate or fmi2DeSerializeFMUstate and has not freed", f, h,
-                h ? "another instance's or FMU's, or already freed" : "NULL");
-    return NULL;
+/* One state function at a time per instance: the list of states is changed only under this flag, so that
+ * two threads on one instance (which FMI 2.0 forbids) get fmi2Error, not a corrupted list. Nothing is
+ * logged while it is held. Where the compiler has no atomic test-and-set, a plain flag catches most
+ * overlaps. */
+#if defined(__GNUC__) || defined(__clang__)
+#define STATES_TRY_LOCK(c) (__sync_lock_test_and_set(&(c)->states_busy, 1) == 0)
+#define STATES_UNLOCK(c) __sync_lock_release(&(c)->states_busy)
+#else
+#define STATES_TRY_LOCK(c) ((c)->states_busy ? 0 : ((c)->states_busy = 1))
+#define STATES_UNLOCK(c) ((c)->states_busy = 0)
+#endif
+
+static int lock_states(Instance *c, const char *f) {
+    if (STATES_TRY_LOCK(c)) return 1;
+    log_message(c, fmi2Error, "logStatusError", "%s: called while another FMU-state function of this instance runs "
+                "(in another thread); FMI 2.0 allows one call at a time per instance", f);
+    return 0;
 }
 
-/* *state when it is this instance's own (to be overwritten), a new node when *state is NULL; NULL after a
- * logged error. */
-static StateNode *state_to_fill(Instance *c, const char *f, fmi2FMUstate *state) {
-    if (*state) return own_state(c, f, *state);
-    StateNode *n = (StateNode *)allocate(c, sizeof(StateNode));
-    if (!n) {
-        log_message(c, fmi2Error, "logStatusError", "%s: out of memory", f);
-        return NULL;
-    }
-    n->next = c->states;
-    c->states = n;
-    *state = n;
+/* The node of handle h when this instance made it and has not freed it, else NULL. Only this instance's own
+ * nodes are read: a foreign or freed handle is compared, never dereferenced. Called with the lock held. */
+static StateNode *find_state(const Instance *c, fmi2FMUstate h) {
+    StateNode *n = c->states;
+    while (n && (void *)n != h) n = n->next;
     return n;
+}
+
+/* A new node at the head of the list (NULL when out of memory). Called with the lock held. */
+static StateNode *push_state(Instance *c) {
+    StateNode *n = (StateNode *)allocate(c, sizeof(StateNode));
+    if (n) {
+        n->next = c->states;
+        c->states = n;
+    }
+    return n;
+}
+
+static fmi2Status not_own(Instance *c, const char *f, fmi2FMUstate h) {
+    return LOG_ERROR(c, "%s: %p is not an FMU state of this instance (%s); use a state this instance returned "
+                     "from fmi2GetFMUstate or fmi2DeSerializeFMUstate and has not freed", f, h,
+                     h ? "another instance's or FMU's, or already freed" : "NULL");
+}
+
+/* Stores s into *state: the instance's own node *state, or a new one when *state is NULL. */
+static fmi2Status store_state(Instance *c, const char *f, fmi2FMUstate *state, const Snapshot *s) {
+    if (!lock_states(c, f)) return fmi2Error;
+    fmi2FMUstate given = *state;
+    StateNode *n = given ? find_state(c, given) : push_state(c);
+    if (n) {
+        n->s = *s;
+        *state = n;
+    }
+    STATES_UNLOCK(c);
+    if (n) return fmi2OK;
+    return given ? not_own(c, f, given) : LOG_ERROR(c, "%s: out of memory", f);
+}
+
+/* Copies the snapshot of the instance's own state h into *s; fmi2Error (logged) for any other handle. */
+static fmi2Status load_state(Instance *c, const char *f, fmi2FMUstate h, Snapshot *s) {
+    if (!lock_states(c, f)) return fmi2Error;
+    const StateNode *n = find_state(c, h);
+    if (n) *s = n->s;
+    STATES_UNLOCK(c);
+    return n ? fmi2OK : not_own(c, f, h);
 }
 
 fmi2Status fmi2GetFMUstate(fmi2Component comp, fmi2FMUstate *state) {
     Instance *c = (Instance *)comp;
     CHECK(c, "fmi2GetFMUstate", M_ANY);
     if (!state) return LOG_ERROR(c, "fmi2GetFMUstate: NULL state pointer");
-    StateNode *n = state_to_fill(c, "fmi2GetFMUstate", state);
-    if (!n) return fmi2Error;
-    n->s = c->s;
-    return fmi2OK;
+    const Snapshot now = c->s;
+    return store_state(c, "fmi2GetFMUstate", state, &now);
 }
 
 fmi2Status fmi2SetFMUstate(fmi2Component comp, fmi2FMUstate state) {
     Instance *c = (Instance *)comp;
+    Snapshot s;
     CHECK(c, "fmi2SetFMUstate", M_ANY);
-    StateNode *n = own_state(c, "fmi2SetFMUstate", state);
-    if (!n) return fmi2Error;
-    if (n->s.type != (int32_t)c->type)
-        return LOG_ERROR(c, "fmi2SetFMUstate: the state is of a %s instance; this instance is %s",
-                         type_name(n->s.type), type_name(c->type));
-    c->s = n->s;
+    if (load_state(c, "fmi2SetFMUstate", state, &s) != fmi2OK) return fmi2Error;
+    if (s.type != (int32_t)c->type)
+        return LOG_ERROR(c, "fmi2SetFMUstate: the state is of a %s instance; this instance is %s", type_name(s.type),
+                         type_name(c->type));
+    c->s = s;
     return fmi2OK;
 }
 
 fmi2Status fmi2FreeFMUstate(fmi2Component comp, fmi2FMUstate *state) {
     Instance *c = (Instance *)comp;
+    StateNode *n = NULL;
     CHECK(c, "fmi2FreeFMUstate", M_ANY);
     if (!state || !*state) return fmi2OK;
-    for (StateNode **p = &c->states; *p; p = &(*p)->next) {
-        if ((void *)*p == *state) {
-            StateNode *n = *p;
-            *p = n->next;
-            release(c, n);
-            *state = NULL;
-            return fmi2OK;
-        }
+    if (!lock_states(c, "fmi2FreeFMUstate")) return fmi2Error;
+    StateNode **p = &c->states;
+    while (*p && (void *)*p != *state) p = &(*p)->next;
+    if (*p) {
+        n = *p;
+        *p = n->next;
     }
-    own_state(c, "fmi2FreeFMUstate", *state); /* logs why */
-    return fmi2Error;
+    STATES_UNLOCK(c);
+    if (!n) return not_own(c, "fmi2FreeFMUstate", *state);
+    release(c, n);
+    *state = NULL;
+    return fmi2OK;
 }
 
 fmi2Status fmi2SerializedFMUstateSize(fmi2Component comp, fmi2FMUstate state, size_t *size) {
     Instance *c = (Instance *)comp;
+    Snapshot s;
     CHECK(c, "fmi2SerializedFMUstateSize", M_ANY);
-    if (!own_state(c, "fmi2SerializedFMUstateSize", state)) return fmi2Error;
+    if (load_state(c, "fmi2SerializedFMUstateSize", state, &s) != fmi2OK) return fmi2Error;
     if (!size) return LOG_ERROR(c, "fmi2SerializedFMUstateSize: NULL size pointer");
     *size = SERIAL_SIZE;
     return fmi2OK;
@@ -463,16 +505,16 @@ static uint64_t checksum(const unsigned char *p, size_t n) {
 fmi2Status fmi2SerializeFMUstate(fmi2Component comp, fmi2FMUstate state, fmi2Byte bytes[], size_t size) {
     Instance *c = (Instance *)comp;
     const uint64_t n = sizeof(Snapshot);
+    Snapshot snap;
     CHECK(c, "fmi2SerializeFMUstate", M_ANY);
-    const StateNode *node = own_state(c, "fmi2SerializeFMUstate", state);
-    if (!node) return fmi2Error;
+    if (load_state(c, "fmi2SerializeFMUstate", state, &snap) != fmi2OK) return fmi2Error;
     if (!bytes) return LOG_ERROR(c, "fmi2SerializeFMUstate: NULL buffer");
     if (size < SERIAL_SIZE)
         return LOG_ERROR(c, "fmi2SerializeFMUstate: buffer of %u bytes is too small: %u bytes are needed",
                          (unsigned)size, (unsigned)SERIAL_SIZE);
     memcpy(bytes, SERIAL_MAGIC, sizeof SERIAL_MAGIC);
     memcpy(bytes + sizeof SERIAL_MAGIC, &n, sizeof n);
-    memcpy(bytes + SERIAL_HEADER, &node->s, sizeof(Snapshot));
+    memcpy(bytes + SERIAL_HEADER, &snap, sizeof(Snapshot));
     const uint64_t sum = checksum((const unsigned char *)bytes, SERIAL_SIZE - sizeof sum);
     memcpy(bytes + SERIAL_SIZE - sizeof sum, &sum, sizeof sum);
     return fmi2OK;
@@ -522,7 +564,6 @@ fmi2Status fmi2DeSerializeFMUstate(fmi2Component comp, const fmi2Byte bytes[], s
     char msg[MSG_LEN];
     CHECK(c, "fmi2DeSerializeFMUstate", M_ANY);
     if (!bytes || !state) return LOG_ERROR(c, "fmi2DeSerializeFMUstate: NULL buffer or state pointer");
-    if (*state && !own_state(c, "fmi2DeSerializeFMUstate", *state)) return fmi2Error;
     if (size >= sizeof SERIAL_MAGIC && memcmp(bytes, "DPENDv1", 8) == 0)
         return LOG_ERROR(c, "fmi2DeSerializeFMUstate: state format DPENDv1 (an older build of this FMU, without "
                          "checksum and interface type) is not supported: this FMU reads DPENDv2");
@@ -536,10 +577,7 @@ fmi2Status fmi2DeSerializeFMUstate(fmi2Component comp, const fmi2Byte bytes[], s
     memcpy(&s, bytes + SERIAL_HEADER, sizeof s);
     if (!check_snapshot(&s, (int)c->type, msg, sizeof msg))
         return LOG_ERROR(c, "fmi2DeSerializeFMUstate: refused: %s", msg);
-    StateNode *node = state_to_fill(c, "fmi2DeSerializeFMUstate", state);
-    if (!node) return fmi2Error;
-    node->s = s;
-    return fmi2OK;
+    return store_state(c, "fmi2DeSerializeFMUstate", state, &s);
 }
 
 fmi2Status fmi2GetDirectionalDerivative(fmi2Component comp, const fmi2ValueReference u[], size_t nu,

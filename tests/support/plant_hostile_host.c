@@ -11,6 +11,7 @@
  * SERIAL_HEADER of fmi2_glue.c are used (they exist in every build since the state format v1), so the
  * same program runs against an older build and shows its defects. */
 #include "fmi2_glue.c"
+#include <pthread.h>
 
 static int failures = 0;
 static char last_message[2048];
@@ -353,12 +354,48 @@ static void scenario_large_time(void) {
     }
 }
 
+/* ---------------------------------------------------------------- threads */
+
+/* Two threads on one instance (FMI 2.0 forbids it; hosts do it): each takes, sets and frees its own states
+ * while the other does. Calls may be refused ("called while another FMU-state function ... runs"), but
+ * nothing crashes, leaks or corrupts the list of states. */
+static fmi2Component shared;
+static int thread_bad_status = 0;
+
+static void *state_churn(void *arg) {
+    (void)arg;
+    for (int i = 0; i < 20000; i++) {
+        fmi2FMUstate s = NULL;
+        fmi2Status r = fmi2GetFMUstate(shared, &s);
+        if (r != fmi2OK && r != fmi2Error) thread_bad_status = 1;
+        if (r == fmi2OK) {
+            fmi2SetFMUstate(shared, s);
+            while (fmi2FreeFMUstate(shared, &s) != fmi2OK) continue; /* refused while the other thread is in */
+        }
+    }
+    return NULL;
+}
+
+static void scenario_two_threads(void) {
+    shared = stepped("shared", 3);
+    pthread_t a, b;
+    pthread_create(&a, NULL, state_churn, NULL);
+    pthread_create(&b, NULL, state_churn, NULL);
+    pthread_join(a, NULL);
+    pthread_join(b, NULL);
+    EXPECT(!thread_bad_status, "only fmi2OK or fmi2Error");
+    fmi2FMUstate s = NULL;
+    EXPECT(fmi2GetFMUstate(shared, &s) == fmi2OK && fmi2FreeFMUstate(shared, &s) == fmi2OK, "states work after");
+    EXPECT(fmi2DoStep(shared, 0.03, 0.01, fmi2True) == fmi2OK, "the instance steps after");
+    fmi2FreeInstance(shared);
+}
+
 int main(int argc, char **argv) {
     static const struct { const char *name; void (*run)(void); } SCENARIOS[] = {
         {"foreign_handles", scenario_foreign_handles}, {"double_free", scenario_double_free},
         {"teardown", scenario_teardown}, {"me_derivatives", scenario_me_derivatives},
         {"crafted_blobs", scenario_crafted_blobs}, {"me_cs_move", scenario_me_cs_move},
-        {"large_time", scenario_large_time}};
+        {"large_time", scenario_large_time}, {"two_threads", scenario_two_threads}};
     for (size_t i = 0; i < sizeof SCENARIOS / sizeof SCENARIOS[0]; i++) {
         if (argc > 1 && strcmp(argv[1], "all") != 0 && strcmp(argv[1], SCENARIOS[i].name) != 0) continue;
         SCENARIOS[i].run();
