@@ -11,7 +11,7 @@ a short ReadMe), made by the harness and kept in the repo (:data:`REFERENCE_DIR`
 - :mod:`harness.crosscheck.models`: the three models and how each reference is made;
 - :mod:`harness.crosscheck.generate`: writes the folders (``attractor-dob reference``).
 
-``attractor-dob check RESULT.csv --model NAME`` (:mod:`harness.cmd_check`) prints the signals
+``attractor-dob check RESULT.csv --model NAME`` (:mod:`harness.cli.check`) prints the signals
 that leave the band and where, and exits 1 when one does.
 """
 from __future__ import annotations
