@@ -52,9 +52,9 @@ class BuildProjectExtensions(build_ext):
 
 def _data_packages() -> tuple[list[str], dict[str, list[str]]]:
     """The data folders as packages (setuptools treats every folder as one): the scenario files, the
-    sweep specs, the loader's C source and each folder of ``fmu_src/native`` when it exists."""
+    sweep specs, the loader's and the gate's C sources and each folder of ``fmu_src/native`` when it exists."""
     data = {"harness.scenario_files": ["*.toml"], "harness.sweeps": ["*.toml"],
-            "harness.fmu_src.loader": ["*.c", "*.h"]}
+            "harness.fmu_src.loader": ["*.c", "*.h"], "harness.fmu_src.fmi2": ["*.c", "*.h"]}
     native = ROOT / "fmu_src" / "native"
     for folder in [native, *sorted(native.rglob("*"))] if native.is_dir() else []:
         if folder.is_dir() and folder.name != "__pycache__":

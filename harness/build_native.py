@@ -29,15 +29,17 @@ from pathlib import Path
 from plant_model.build import CFLAGS, C_DIR as PLANT_C_DIR, FMI_HEADERS, compile_binary, compile_win64, \
     fmi2_include_dir, zip_and_validate
 
-__all__ = ["build_native_fmu", "write_sources", "vars_header", "model_description_xml", "MODEL_IDENTIFIER",
+__all__ = ["build_native_fmu", "write_sources", "vars_header", "VAR_TYPEDEF", "model_description_xml", "MODEL_IDENTIFIER",
            "FMU_NAME", "NATIVE_DIR"]
 
-from .resources import CORE_DIR as KERNEL_DIR, NATIVE_DIR
+from .resources import CORE_DIR as KERNEL_DIR, GATE_DIR, NATIVE_DIR
 
 MODEL_IDENTIFIER = "AttractorDOB_native"
 FMU_NAME = "AttractorDOB-native.fmu"
 #: the glue (adob_fmu.c includes the other .c files: one translation unit, only fmi2* exported)
 GLUE = ("adob_fmu.c", "adob_params.c", "adob_clock.c", "adob_state.c", "adob_sha256.c", "adob_pyfmt.c")
+#: the FMI 2.0 gate (fmu_src/fmi2/), which adob_fmu.c includes: the same as the pythonfmu FMU's loader compiles
+GATE = ("adob_gate.h", "adob_gate.c")
 KERNEL = ("adob_kernel.c", "adob_kernel.h")  # + adob_config.h, generated (harness.kernel_header)
 ENTRY = ("adob_fmu.c",)
 #: C99 and the plant's warnings; the kernel's code needs M_PI & co. from math.h
@@ -46,6 +48,15 @@ NATIVE_CFLAGS = (*CFLAGS, "-D_DEFAULT_SOURCE")
 #: check mistakes for msvcrt's
 NATIVE_WIN64_EXTRA = ("-Wno-format",)
 _CAUSALITY = {"input": "i", "output": "o", "parameter": "p", "local": "l"}
+
+
+#: the C type of one row of ADOB_VARS (the gate's variable table; harness.build_controller writes the same rows)
+VAR_TYPEDEF = ("/* one variable of the table (type 0: no variable has this value reference); slot: its place in the "
+               "exchange buffer, -1 if none */",
+               "typedef struct {", "    const char *name;", "    char type;      /* R I B S */",
+               "    char causality; /* i o p l */", "    double min, max;", "    const char *unit;",
+               "    double start_r;", "    long long start_i;", "    const char *start_s;", "    int slot;",
+               "} AdobVar;")
 
 
 def _c_double(x) -> str:
@@ -103,10 +114,7 @@ def vars_header(guid: str) -> str:
         f"#define ADOB_STATE_MAX_PAYLOAD {state_format.MAX_PAYLOAD}ULL",
         f"#define ADOB_STATE_MAX_STRING {state_format.MAX_STRING}",
         "static const unsigned char ADOB_STATE_LAYOUT[16] = {" + ", ".join(str(b) for b in state_format.LAYOUT) + "};",
-        "", "/* one variable of the table; slot: its place in the exchange buffer, -1 if none */",
-        "typedef struct {", "    const char *name;", "    char type;      /* R I B S */",
-        "    char causality; /* i o p l */", "    double min, max;", "    const char *unit;", "    double start_r;",
-        "    long long start_i;", "    const char *start_s;", "    int slot;", "} AdobVar;", "",
+        "", *VAR_TYPEDEF, "",
         "static const AdobVar ADOB_VARS[ADOB_N_VARS] = {", *_var_rows(), "};", "",
         "/* value references */",
         *[f"#define VR_{v.name} {value_reference(v.name)}" for v in VARIABLES], "",
@@ -133,9 +141,6 @@ def _skeleton_xml(guid: str) -> str:
                       author="attractor-dob")
     ET.SubElement(root, "CoSimulation", modelIdentifier=MODEL_IDENTIFIER, canInterpolateInputs="false",
                   canBeInstantiatedOnlyOncePerProcess="false", canNotUseMemoryManagementFunctions="true")
-    cats = ET.SubElement(root, "LogCategories")
-    for name in ("logStatusWarning", "logStatusDiscard", "logStatusError", "logStatusFatal", "logAll"):
-        ET.SubElement(cats, "Category", name=name)
     ET.SubElement(root, "DefaultExperiment", startTime="0.0", stopTime="60.0", stepSize="0.01")
     mv = ET.SubElement(root, "ModelVariables")
     for vr, v in enumerate(VARIABLES):
@@ -164,13 +169,13 @@ def _guid() -> str:
     from harness.kernel_header import header_text
 
     h = hashlib.sha256(repr(VARIABLES).encode() + header_text().encode())
-    for path in [NATIVE_DIR / f for f in GLUE] + [KERNEL_DIR / f for f in KERNEL]:
+    for path in [NATIVE_DIR / f for f in GLUE] + [GATE_DIR / f for f in GATE] + [KERNEL_DIR / f for f in KERNEL]:
         h.update(path.read_bytes())
     return "{" + str(uuid.uuid5(uuid.NAMESPACE_URL, "attractor-dob-native:" + h.hexdigest())) + "}"
 
 
 def write_sources(sources: Path, guid: str) -> None:
-    """Everything ``sources/`` of the FMU holds: the glue, the kernel, the generated headers (``adob_vars.h``, and
+    """Everything ``sources/`` of the FMU holds: the glue, the gate, the kernel, the generated headers (``adob_vars.h``, and
     ``adob_config.h`` as :mod:`harness.kernel_header` generates it for the tables as they are), the FMI headers."""
     from harness.kernel_header import header_text
 
@@ -178,6 +183,8 @@ def write_sources(sources: Path, guid: str) -> None:
     (sources / "adob_config.h").write_text(header_text(), encoding="utf-8")
     for name in GLUE:
         shutil.copyfile(NATIVE_DIR / name, sources / name)
+    for name in GATE:
+        shutil.copyfile(GATE_DIR / name, sources / name)
     for name in KERNEL:
         shutil.copyfile(KERNEL_DIR / name, sources / name)
     shutil.copyfile(PLANT_C_DIR / "fmi2Functions.h", sources / "fmi2Functions.h")  # honours FMI2_FUNCTION_PREFIX

@@ -1,7 +1,7 @@
 """Completes the controller FMU's modelDescription.xml from the variable table.
 
 pythonfmu writes names, causalities and start values; this adds what a host needs beyond that:
-units (with a UnitDefinitions block), min/max, the FMU-state capabilities,
+units (with a UnitDefinitions block), the log categories, min/max, the FMU-state capabilities,
 ``needsExecutionTool="false"``, and a complete ModelStructure.
 
 ``needsExecutionTool``: FMI 2.0 sets it true when "a tool is needed to execute the model and the
@@ -24,7 +24,20 @@ import xml.etree.ElementTree as ET
 
 from dobcore.fmu_variables import VARIABLES, value_reference
 
-__all__ = ["patch_model_description", "UNITS"]
+__all__ = ["patch_model_description", "UNITS", "LOG_CATEGORIES"]
+
+#: The log categories of both controller FMUs (fmu_src/fmi2/adob_gate.c answers them): warnings and errors reach
+#: the host whatever is enabled; fmi2SetDebugLogging with a list enables exactly the categories named.
+LOG_CATEGORIES = {
+    "logEvents": "one-time information: initialised, the Python used, chosen settings (on with logging on and no "
+                 "category list)",
+    "logSteps": "per-step tracing, one line per fmi2DoStep (only when named in fmi2SetDebugLogging)",
+    "logAll": "every category except logSteps",
+    "logStatusWarning": "warnings (always delivered)",
+    "logStatusDiscard": "discards (always delivered)",
+    "logStatusError": "errors (always delivered)",
+    "logStatusFatal": "fatal errors (always delivered)",
+}
 
 #: SI base-unit exponents of every unit the controller uses.
 UNITS = {
@@ -49,6 +62,7 @@ def patch_model_description(xml_text: str) -> str:
     root = ET.fromstring(xml_text)
     _set_capabilities(root)
     _replace_unit_definitions(root)
+    _replace_log_categories(root)
     _complete_variables(root)
     _replace_model_structure(root)
     ET.indent(root)
@@ -79,6 +93,20 @@ def _replace_unit_definitions(root: ET.Element) -> None:
     children = list(root)
     first = next(i for i, c in enumerate(children) if c.tag not in ("CoSimulation", "ModelExchange"))
     root.insert(first, units)
+
+
+def _replace_log_categories(root: ET.Element) -> None:
+    """The LogCategories block of :data:`LOG_CATEGORIES`, in place of pythonfmu's (after the type and unit
+    definitions, before DefaultExperiment: the schema's order)."""
+    for old in root.findall("LogCategories"):
+        root.remove(old)
+    cats = ET.Element("LogCategories")
+    for name, description in LOG_CATEGORIES.items():
+        ET.SubElement(cats, "Category", name=name, description=description)
+    children = list(root)
+    after = ("CoSimulation", "ModelExchange", "UnitDefinitions", "TypeDefinitions")
+    first = next((i for i, c in enumerate(children) if c.tag not in after), len(children))
+    root.insert(first, cats)
 
 
 def _complete_variables(root: ET.Element) -> None:

@@ -26,7 +26,7 @@ from __future__ import annotations
 import importlib.util
 from pathlib import Path
 
-__all__ = ["CHECKOUT", "IS_CHECKOUT", "HARNESS_DIR", "FMU_SRC", "CONTROLLER_SCRIPT", "LOADER_DIR",
+__all__ = ["CHECKOUT", "IS_CHECKOUT", "HARNESS_DIR", "FMU_SRC", "CONTROLLER_SCRIPT", "LOADER_DIR", "GATE_DIR",
            "NATIVE_DIR", "CORE_DIR", "KERNEL_SOURCE", "PLANT_C_DIR", "SCENARIO_DIR", "SWEEP_DIR",
            "MASTER_LOOP_SOURCE", "DIST", "DIST_HELP", "STAMP_DIR", "NotACheckoutError", "find_checkout",
            "checkout_file", "missing"]
@@ -55,11 +55,13 @@ def _package_dir(name: str) -> Path:
 CHECKOUT: Path | None = find_checkout(HARNESS_DIR)
 IS_CHECKOUT = CHECKOUT is not None
 
-#: the controller's FMU sources: the slave script, ``loader/``, and ``native/`` when present
+#: the controller's FMU sources: the slave script, ``fmi2/`` (the gate), ``loader/``, and ``native/`` when present
 FMU_SRC = CHECKOUT / "fmu_src" if CHECKOUT else HARNESS_DIR / "fmu_src"
 CONTROLLER_SCRIPT = FMU_SRC / "attractor_dob_fmu.py"
 LOADER_DIR = FMU_SRC / "loader"
 NATIVE_DIR = FMU_SRC / "native"
+#: the FMI 2.0 gate both controller FMUs compile in front of their backend
+GATE_DIR = FMU_SRC / "fmi2"
 #: the core package ``dobcore`` (its C kernel sources and, once built, ``_ckernel.abi3.so``)
 CORE_DIR = _package_dir("dobcore")
 KERNEL_SOURCE = CORE_DIR / "_ckernel.c"
@@ -94,6 +96,6 @@ def checkout_file(relative: str, purpose: str) -> Path:
 def missing() -> list[Path]:
     """The resource files a build needs that are not where this module says (empty when complete):
     what an installed package lacks if its wheel was built without its package data."""
-    need = [CONTROLLER_SCRIPT, LOADER_DIR / "attractor_dob_loader.c", KERNEL_SOURCE, MASTER_LOOP_SOURCE,
+    need = [CONTROLLER_SCRIPT, LOADER_DIR / "attractor_dob_loader.c", GATE_DIR / "adob_gate.c", KERNEL_SOURCE, MASTER_LOOP_SOURCE,
             PLANT_C_DIR / "model.c", SCENARIO_DIR / "paper.toml", SWEEP_DIR]
     return [p for p in need if not p.exists()]

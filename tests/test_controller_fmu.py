@@ -155,17 +155,23 @@ def test_validate_fmu_clean(controller):
     assert validate_fmu(str(controller.path)) == []
 
 
-def test_loader_cfg_has_error_status_vr_and_the_variable_table(controller):
+def test_loader_has_error_status_vr_and_the_generated_variable_table(controller):
+    """The cfg names the error flag; the loader was compiled with the native FMU's generated variable table (the
+    same header but for the GUID), which it ships with its sources and the gate's."""
+    import zipfile
+
+    from harness.build_native import vars_header
+
     lines = controller.cfg.splitlines()
     assert f"error_status_vr={value_reference('error_status')}" in lines
-    assert f"guid={controller.guid}" in lines
-    table = [ln for ln in lines if ln.startswith("var=")]
-    assert len(table) == len(VARIABLES)
-    for v in VARIABLES:  # the loader's table: value reference, type, causality, bounds, name
-        vr, t, caus, lo, hi, name = next(ln for ln in table if ln.endswith(" " + v.name))[4:].split()
-        assert (int(vr), t, caus, name) == (value_reference(v.name), v.type[0], v.causality[0], v.name)
-        if v.type == "Real" and v.min is not None:
-            assert float(lo) == v.min and float(hi) == v.max
+    assert not [ln for ln in lines if ln.startswith(("var=", "guid="))]  # no table parsed at run time
+    with zipfile.ZipFile(controller.path) as z:
+        shipped = z.read("resources/loader/adob_vars.h").decode()
+        names = set(z.namelist())
+    assert shipped == vars_header(controller.guid)
+    assert f'#define ADOB_GUID "{controller.guid}"' in shipped
+    assert {"resources/loader/adob_gate.c", "resources/loader/adob_gate.h", "resources/loader/python_boot.c",
+            "resources/loader/exchange_block.c"} <= names
 
 
 def test_model_description_matches_table(controller):

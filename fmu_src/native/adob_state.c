@@ -139,30 +139,6 @@ static int blob_header(const unsigned char *d, size_t len, int *phase, int *flag
     return -1;
 }
 
-/* the length of the UTF-8 sequence that lead byte c starts (RFC 3629), 0 if c cannot start one */
-static size_t utf8_len(unsigned c) {
-    if (c < 0x80) return 1;
-    if (c >= 0xC2 && c <= 0xDF) return 2;
-    if (c >= 0xE0 && c <= 0xEF) return 3;
-    return c >= 0xF0 && c <= 0xF4 ? 4 : 0;
-}
-
-/* the reason the k bytes at s are not well-formed UTF-8 (Python's decoder's words), or NULL when they are */
-static const char *utf8_problem(const unsigned char *s, size_t k) {
-    for (size_t i = 0; i < k;) {
-        unsigned c = s[i];
-        size_t m = utf8_len(c);
-        if (m == 0) return "invalid start byte";
-        if (i + m > k) return "unexpected end of data";
-        /* the second byte's range excludes overlong forms, surrogates and code points above U+10FFFF */
-        unsigned lo = c == 0xE0 ? 0xA0 : c == 0xF0 ? 0x90 : 0x80, hi = c == 0xED ? 0x9F : c == 0xF4 ? 0x8F : 0xBF;
-        for (size_t j = 1; j < m; ++j)
-            if (j == 1 ? (s[i + 1] < lo || s[i + 1] > hi) : (s[i + j] & 0xC0) != 0x80) return "invalid continuation byte";
-        i += m;
-    }
-    return NULL;
-}
-
 /* one parameter (state_format._parameter), checked with check_value */
 static int state_parameter(BlobIn *r, const AdobVar *var, AdobValue *val) {
     char what[64], msg[480];
@@ -191,7 +167,7 @@ static int state_parameter(BlobIn *r, const AdobVar *var, AdobValue *val) {
             return -1;
         }
         if ((p = blob_take(r, k, what)) == NULL) return -1;
-        const char *why = utf8_problem(p, k);
+        const char *why = adob_utf8_problem(p, k);
         if (why != NULL) {
             snprintf(r->err, r->err_n, "%s: not UTF-8 (%s)", what, why);
             return -1;
