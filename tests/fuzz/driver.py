@@ -46,8 +46,8 @@ import numpy as np  # noqa: E402
 from fuzz_cases import CASE_FUNCTIONS, CLEAN_H, CLEAN_STEPS, KINDS, PROFILES, Case, marker_pickles  # noqa: E402
 from fuzz_host import OK, WARNING, Host, Recorder, extract, read_model_description  # noqa: E402
 
-FMU_IDS = {"plant": 1, "controller": 2}
-IDENT_TO_KEY = {"DoublePendulum": "plant", "AttractorDOB": "controller"}
+FMU_IDS = {"plant": 1, "controller": 2, "native": 3}
+IDENT_TO_KEY = {"DoublePendulum": "plant", "AttractorDOB": "controller", "AttractorDOB_native": "native"}
 
 
 def emit(obj) -> None:

@@ -28,6 +28,7 @@ import os
 import pickle
 import struct
 from ctypes import byref, c_char_p, c_double, c_int, c_size_t, c_uint, c_void_p
+import dataclasses
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -57,7 +58,7 @@ EXTREME_TIMES = (NAN, INF, -INF, 1e308, -1e308, 1e15, -1e15, 5e-324, -0.0, -1.0,
 
 @dataclass
 class Profile:
-    key: str                      # "plant" | "controller"
+    key: str                      # "plant" | "controller" | "native"
     clean_inputs: dict            # fixed inputs of the clean run
     valid_strings: dict = field(default_factory=dict)   # String parameter -> the values it allows
     huge_params: tuple = ()       # parameters where 1e308 is the interesting extreme
@@ -81,6 +82,8 @@ PROFILES = {
                      "ridge", "gate"),
         int_params=("q", "N", "library_size", "min_library", "reseed_every")),
 }
+# the Python-free controller: the same variables, values and cases
+PROFILES["native"] = dataclasses.replace(PROFILES["controller"], key="native")
 
 CLEAN_STEPS, CLEAN_H = 50, 0.01
 

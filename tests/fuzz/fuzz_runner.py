@@ -31,11 +31,11 @@ HERE = Path(__file__).resolve().parent
 REPO = HERE.parents[1]
 DRIVER = HERE / "driver.py"
 KINDS = ("sequence", "state", "extreme")
-FMU_FILES = {"plant": "DoublePendulum.fmu", "controller": "AttractorDOB.fmu"}
+FMU_FILES = {"plant": "DoublePendulum.fmu", "controller": "AttractorDOB.fmu", "native": "AttractorDOB-native.fmu"}
 
 #: Default cases per FMU, split evenly over the three kinds (3000 in all; a few seconds per FMU when nothing
 #: crashes -- each crash or hang costs the per-call limit and a new driver process).
-DEFAULT_CASES = {"plant": 1500, "controller": 1500}
+DEFAULT_CASES = {"plant": 1500, "controller": 1500, "native": 1500}
 DEFAULT_SEED = 20240607
 
 
@@ -50,7 +50,7 @@ class Settings:
     max_restarts: int = 10             # per chunk
     chunk: int = 1000                  # cases per chunk
     workdir: Path = Path("/tmp")
-    fmus: tuple = ("plant", "controller")
+    fmus: tuple = ("plant", "controller", "native")
     kinds: tuple = KINDS
 
     @classmethod
@@ -311,7 +311,7 @@ def run_all(s: Settings) -> Result:
     t0 = time.monotonic()
     s.workdir.mkdir(parents=True, exist_ok=True)
     # the other FMU's real state, for the 'foreign' blobs of the state cases
-    foreign_of = {"plant": "controller", "controller": "plant"}
+    foreign_of = {"plant": "controller", "controller": "plant", "native": "plant"}
     blobs = {}
     with ThreadPoolExecutor(max_workers=2) as ex:
         futs = {f: ex.submit(export_blob, s, f) for f in s.fmu_files}

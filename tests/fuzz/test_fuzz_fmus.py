@@ -1,4 +1,5 @@
-"""Fuzz suite of both FMUs (plant DoublePendulum.fmu, controller AttractorDOB.fmu) through fmpy's low-level API.
+"""Fuzz suite of the three FMUs (plant DoublePendulum.fmu, controllers AttractorDOB.fmu and
+AttractorDOB-native.fmu) through fmpy's low-level API.
 
 What is checked, for every case (see tests/fuzz/README.md and fuzz_host.Recorder / driver.usability):
 no crash, no hang (per-call limit), never fmi2Fatal, fmi2Discard only where FMI 2.0 allows it, every refused
@@ -7,7 +8,7 @@ with loggingOn = False --, no marker file from a crafted pickle, finite outputs 
 afterwards fmi2Reset (or a new instance) + a clean run reproduces a fresh instance's outputs bit for bit.
 
 The cases run in driver.py subprocesses (fuzz_runner), restarted after a crash or hang from the next case.
-Default: 1500 cases per FMU (a third per kind). Longer: ATTRACTOR_DOB_FUZZ_CASES=100000
+Default: 1500 cases per FMU (a third per kind), the same for both controllers. Longer: ATTRACTOR_DOB_FUZZ_CASES=100000
 (cases per FMU). Other knobs:
 ATTRACTOR_DOB_FUZZ_SEED, ATTRACTOR_DOB_FUZZ_JOBS, ATTRACTOR_DOB_FUZZ_CALL_LIMIT (s), ATTRACTOR_DOB_FUZZ_MAX_RESTARTS,
 ATTRACTOR_DOB_FUZZ_FMU_DIR (use the FMUs in that folder, e.g. dist, instead of building them for the session),
@@ -31,7 +32,7 @@ import fuzz_runner  # noqa: E402
 pytestmark = pytest.mark.fmu
 pytest.importorskip("fmpy")
 
-FMUS = ("plant", "controller")
+FMUS = ("plant", "controller", "native")
 
 
 @pytest.fixture(scope="session")
