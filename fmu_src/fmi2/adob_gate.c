@@ -344,7 +344,12 @@ fmi2Status fmi2EnterInitializationMode(fmi2Component c) {
 }
 
 fmi2Status fmi2ExitInitializationMode(fmi2Component c) {
-    return adob_transition(c, "fmi2ExitInitializationMode", S_INIT, ADOB_BACKEND.exit_init, S_STEP_COMPLETE);
+    fmi2Status st = adob_transition(c, "fmi2ExitInitializationMode", S_INIT, ADOB_BACKEND.exit_init,
+                                    S_STEP_COMPLETE);
+    if (st <= fmi2Warning)
+        adob_gate_log((AdobGate *)c, fmi2OK, "logEvents", "fmi2ExitInitializationMode: initialised; the parameters "
+                      "are fixed until fmi2Reset");
+    return st;
 }
 
 fmi2Status fmi2Terminate(fmi2Component c) {
