@@ -440,11 +440,36 @@ static int adob_load_real(const char *self, char *err, size_t n) {
     return 0;
 }
 
+/* The oldest CPython the FMU runs on (its code and the stable-ABI kernel need 3.9); newer ones are tried. */
+#define ADOB_MIN_PY_MAJOR 3
+#define ADOB_MIN_PY_MINOR 9
+#define ADOB_SUPPORTED "CPython 3.9 or newer (tested with 3.9 to 3.13)"
+
+/* 0 when the Python whose Py_GetVersion() is ver is supported, else -1 with "Python X.Y.Z ... is not supported"
+ * in err (what names it: where) */
+static int adob_check_version(const char *ver, const char *where, char *err, size_t n) {
+    int major = 0, minor = 0;
+    if (ver != NULL && sscanf(ver, "%d.%d", &major, &minor) == 2 &&
+        (major > ADOB_MIN_PY_MAJOR || (major == ADOB_MIN_PY_MAJOR && minor >= ADOB_MIN_PY_MINOR)))
+        return 0;
+    char v[32];
+    size_t k = 0;
+    while (ver != NULL && ver[k] != '\0' && ver[k] != ' ' && k + 1 < sizeof v) v[k] = ver[k], ++k;
+    v[k] = '\0';
+    snprintf(err, n, "attractor-dob loader: Python %s (%s) is not supported: this FMU runs on " ADOB_SUPPORTED
+             "; nothing was started.", k ? v : "of unknown version", where);
+    return -1;
+}
+
 /* 1. Python already runs in the host process: bootstrap in it. 0 on success, else fills err. */
 static int adob_use_host_python(char *err, size_t n) {
     char e[ADOB_MSG] = "";
     if (adob_resolve_python(RTLD_DEFAULT, e, sizeof e) != 0) {
         snprintf(err, n, "attractor-dob loader: the host runs Python but %s.", e);
+        g_failure_is_final = 1;
+        return -1;
+    }
+    if (adob_check_version(py.GetVersion(), "the host process's Python", err, n) != 0) {
         g_failure_is_final = 1;
         return -1;
     }
@@ -577,7 +602,16 @@ static int adob_use_own_python(char *err, size_t n) {
     static adob_python_choice c; /* static: called under g_lock; keep host stacks small */
     memset(&c, 0, sizeof c);
     adob_choose_lib(&c, adob_choose_exe(&c));
-    if (adob_load_python(&c, err, n) != 0 || adob_start_loaded_python(&c, err, n) != 0) return -1;
+    if (adob_load_python(&c, err, n) != 0) return -1;
+    char where[2 * PATH_MAX + 160];
+    snprintf(where, sizeof where, "interpreter %s, %s; libpython %s, %s", c.exe, c.exe_src, c.lib, c.lib_src);
+    if (adob_check_version(py.GetVersion(), where, err, n) != 0) {
+        adob_hint(err, n);
+        dlclose(g_libpython); /* loaded, never initialised: another Python may be chosen by the next attempt */
+        g_libpython = NULL;
+        return -1;
+    }
+    if (adob_start_loaded_python(&c, err, n) != 0) return -1;
     char info[ADOB_MSG];
     snprintf(info, sizeof info, "started %s (interpreter %s, %s; libpython %s, %s)", g_info, c.exe, c.exe_src, c.lib,
              c.lib_src);

@@ -4,6 +4,7 @@
 - a C host under ``env -i`` with ``ATTRACTOR_DOB_PYTHON`` naming the version's interpreter, or a venv of it with
   no packages at all, runs the FMU bit for bit as fmpy does in this process (the loader's one, version-independent
   initialisation), FMU states included;
+- an older CPython (3.8) is refused at fmi2Instantiate with its version and the supported range, not started;
 - a Python host (fmpy) in a venv of that version with only fmpy and numpy runs it the same, in its own
   interpreter, and logs that an ``ATTRACTOR_DOB_PYTHON`` of its environment is ignored.
 
@@ -85,6 +86,24 @@ def test_c_host_runs_on_every_version(minor, kind, c_host, controller_fmu, refer
     assert f"from {controller_fmu.unzipped}/resources/attractor_dob_fmu_" in code
     assert f"{controller_fmu.unzipped}/resources/adob_" in code and "/dobcore/exchange.py" in code
     assert not [ln for ln in r.stdout.splitlines() if "status=3" in ln or "status=4" in ln]
+
+
+@pytest.mark.parametrize("kind", ["bare venv", "interpreter"])
+def test_c_host_refuses_an_older_python_at_instantiate(kind, c_host, controller_fmu):
+    """CPython 3.8 (older than the FMU's code and kernel support): fmi2Instantiate returns NULL with fmi2Error naming
+    the version and the supported range, before that Python is initialised: on main it was started and the
+    refusal (a failed bootstrap import) came from inside it."""
+    py = find_python(8)
+    exe = bare_env(py) if kind == "bare venv" else py.exe
+    r = run_clean([c_host, *host_args(controller_fmu, 3, H, CONTROLLER_START, CONTROLLER_OUT, "--logging")],
+                  env={"ATTRACTOR_DOB_PYTHON": str(exe)}, timeout=120)
+    assert r.returncode == 2, r.stdout[-3000:] + r.stderr[-3000:]  # NULL, the host alive
+    assert "instantiate returned NULL" in r.stdout
+    (msg,) = [ln for ln in r.stdout.splitlines() if ln.startswith("LOG")]
+    assert "status=3" in msg  # fmi2Error
+    assert f"Python {py.version} (interpreter {exe}, from ATTRACTOR_DOB_PYTHON" in msg
+    assert "is not supported: this FMU runs on CPython 3.9 or newer" in msg and "nothing was started" in msg
+    assert "started Python" not in r.stdout and "bootstrap" not in r.stdout and "Traceback" not in r.stderr
 
 
 def test_bare_venv_has_no_packages():
