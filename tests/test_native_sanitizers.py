@@ -2,7 +2,8 @@
 FMU's own sources (sources/adob_fmu.c of the built FMU, -fsanitize=address,undefined) runs the life cycle, every
 predictor, the error paths of the setters and the clock, FMU states, and feeds fmi2DeSerializeFMUstate thousands
 of mutated blobs of a real state, re-sealed with the FMU's own SHA-256 so that they reach the payload checks and
-the kernel's image reader (bytes overwritten, truncated, extended). A buffer overrun, a use after free, a leak or
+the kernel's image reader (bytes overwritten, truncated, extended), and hands the gate a freed and a foreign
+state handle and a logger that frees the instance it is told about. A buffer overrun, a use after free, a leak or
 undefined behaviour fails the program."""
 from __future__ import annotations
 
@@ -18,6 +19,14 @@ DRIVER = r'''
 
 static void quiet(fmi2ComponentEnvironment e, fmi2String n, fmi2Status s, fmi2String c, fmi2String m, ...) {
     (void)e, (void)n, (void)s, (void)c, (void)m;
+}
+
+static fmi2Component g_self = NULL;
+static void freeing(fmi2ComponentEnvironment e, fmi2String n, fmi2Status s, fmi2String c, fmi2String m, ...) {
+    (void)e, (void)n, (void)s, (void)c, (void)m;
+    fmi2Component x = g_self;
+    g_self = NULL;
+    if (x != NULL) fmi2FreeInstance(x);
 }
 
 static unsigned long long rng = 88172645463325252ULL;
@@ -87,6 +96,29 @@ int main(void) {
             fmi2FreeFMUstate(c, &d);
             fmi2SetFMUstate(c, s);
         }
+    }
+    /* a freed handle and another instance's handle: refused, nothing read from them */
+    fmi2FMUstate tmp = NULL, stale, theirs = NULL;
+    fmi2GetFMUstate(c, &tmp);
+    stale = tmp;
+    fmi2FreeFMUstate(c, &tmp);
+    if (fmi2SetFMUstate(c, stale) != fmi2Error || fmi2FreeFMUstate(c, &stale) != fmi2Error) {
+        printf("a freed state handle was accepted\n");
+        return 2;
+    }
+    fmi2Component other = init("estimate", &cb);
+    fmi2GetFMUstate(other, &theirs);
+    if (fmi2SetFMUstate(c, theirs) != fmi2Error) { printf("another instance's state handle was accepted\n"); return 2; }
+    fmi2FreeFMUstate(other, &theirs);
+    fmi2FreeInstance(other);
+    /* the logger frees the instance whose refused call it is told about: freed when that call returns */
+    fmi2CallbackFunctions fcb = {freeing, calloc, free, NULL, NULL};
+    g_self = fmi2Instantiate("self-free", fmi2CoSimulation, ADOB_GUID, NULL, &fcb, fmi2False, fmi2True);
+    fmi2ValueReference unknown = 9999;
+    double one = 1.0;
+    if (fmi2SetReal(g_self, &unknown, 1, &one) != fmi2Error || g_self != NULL) {
+        printf("the self-freeing logger was not called\n");
+        return 2;
     }
     fmi2FreeFMUstate(c, &s);
     fmi2Terminate(c);

@@ -43,11 +43,47 @@ static const char *adob_category(fmi2Status status, const char *category) {
     return category != NULL && strcmp(category, "logSteps") == 0 ? "logSteps" : "logEvents";
 }
 
+/* a message kept while the backend holds a lock */
+typedef struct AdobDeferred {
+    fmi2Status status;
+    const char *category; /* a static string of adob_category */
+    struct AdobDeferred *next;
+    char msg[]; /* flexible array member */
+} AdobDeferred;
+
+static void adob_deliver(AdobGate *g, fmi2Status status, const char *category, const char *msg);
+
+/* keep msg for adob_gate_flush; 0, or -1 when out of memory (then it is delivered at once) */
+static int adob_defer(AdobGate *g, fmi2Status status, const char *category, const char *msg) {
+    size_t n = strlen(msg);
+    AdobDeferred *d = malloc(sizeof *d + n + 1), **tail = &g->deferred;
+    if (d == NULL) return -1;
+    d->status = status, d->category = adob_category(status, category), d->next = NULL;
+    memcpy(d->msg, msg, n + 1);
+    while (*tail != NULL) tail = &(*tail)->next;
+    *tail = d;
+    return 0;
+}
+
+static void adob_gate_flush(AdobGate *g) {
+    while (g != NULL && g->defer == 0 && g->deferred != NULL) {
+        AdobDeferred *d = g->deferred;
+        g->deferred = d->next;
+        adob_deliver(g, d->status, d->category, d->msg);
+        free(d);
+    }
+}
+
 /* to the host's logger (stderr without one), '%' doubled: the logger takes a printf format */
 static void adob_gate_log(AdobGate *g, fmi2Status status, const char *category, const char *msg) {
     if (g == NULL) return;
     if (status >= fmi2Error) g->call_error = 1;
     if (!adob_delivered(g, status, category)) return;
+    if (g->defer > 0 && adob_defer(g, status, category, msg) == 0) return;
+    adob_deliver(g, status, category, msg);
+}
+
+static void adob_deliver(AdobGate *g, fmi2Status status, const char *category, const char *msg) {
     char safe[2 * ADOB_MSG];
     size_t j = 0;
     for (size_t i = 0; msg[i] != '\0' && j + 2 < sizeof safe; ++i) {
@@ -98,6 +134,36 @@ static fmi2Status adob_leave(AdobGate *g, fmi2Status st) {
         if (ADOB_BACKEND.damaged(g)) g->mode = S_ERROR;
         return fmi2Error;
     }
+    return st;
+}
+
+/* ---------------------------------------------------------------- one call at a time */
+
+static void adob_free_gate(AdobGate *g);
+
+/* the instance for entry point f, marked busy; NULL (fmi2Error) for an unknown handle or while another call on it
+ * runs (from another thread, or from the host's logger during that call), which is told without touching the
+ * running call's state */
+static AdobGate *adob_busy_take(fmi2Component c, const char *f) {
+    AdobGate *g = (AdobGate *)c;
+    if (g == NULL || g->magic != ADOB_GATE_MAGIC) return NULL;
+    if (__atomic_exchange_n(&g->busy, 1, __ATOMIC_ACQUIRE) == 0) return g;
+    if (!g->refusing) {
+        char msg[256];
+        g->refusing = 1;
+        snprintf(msg, sizeof msg, "%s: called concurrently: another call on this instance is running (from another "
+                 "thread, or from the logger during that call); FMI 2.0 allows one call at a time", f);
+        adob_deliver(g, fmi2Error, "logStatusError", msg);
+        g->refusing = 0;
+    }
+    return NULL;
+}
+
+/* end of the call that took g: not busy; an fmi2FreeInstance that came during it is done now */
+static fmi2Status adob_busy_release(AdobGate *g, fmi2Status st) {
+    __atomic_store_n(&g->busy, 0, __ATOMIC_RELEASE);
+    if (g->free_pending) adob_free_gate(g);
+    else if (g->deferred != NULL) adob_gate_flush(g);
     return st;
 }
 
@@ -276,9 +342,18 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
     return g;
 }
 
+/* free g now or, while a call on it runs (its logger freed it), when that call returns */
 void fmi2FreeInstance(fmi2Component c) {
     AdobGate *g = (AdobGate *)c;
     if (g == NULL || g->magic != ADOB_GATE_MAGIC) return;
+    if (__atomic_exchange_n(&g->busy, 1, __ATOMIC_ACQUIRE) != 0) {
+        g->free_pending = 1;
+        return;
+    }
+    adob_free_gate(g);
+}
+
+static void adob_free_gate(AdobGate *g) {
     g->magic = 0;
     while (g->states != NULL) {
         AdobStateHandle *h = g->states;
@@ -287,6 +362,12 @@ void fmi2FreeInstance(fmi2Component c) {
         free(h);
     }
     ADOB_BACKEND.free_instance(g);
+    g->defer = 0;
+    while (g->deferred != NULL) {
+        AdobDeferred *d = g->deferred;
+        g->deferred = d->next;
+        free(d);
+    }
     free(g->name);
     free(g);
 }
@@ -302,7 +383,7 @@ static unsigned adob_category_bits(const char *name) {
     return 0;
 }
 
-fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean loggingOn, size_t nCategories,
+static fmi2Status gate_SetDebugLogging(fmi2Component c, fmi2Boolean loggingOn, size_t nCategories,
                                const fmi2String categories[]) {
     AdobGate *g = adob_enter(c, "fmi2SetDebugLogging", S_ALIVE | S_FATAL);
     if (g == NULL) return fmi2Error;
@@ -321,7 +402,7 @@ fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean loggingOn, size_t nC
     return fmi2OK;
 }
 
-fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean toleranceDefined, fmi2Real tolerance,
+static fmi2Status gate_SetupExperiment(fmi2Component c, fmi2Boolean toleranceDefined, fmi2Real tolerance,
                                fmi2Real startTime, fmi2Boolean stopTimeDefined, fmi2Real stopTime) {
     AdobGate *g = adob_enter(c, "fmi2SetupExperiment", S_INSTANTIATED);
     if (g == NULL) return fmi2Error;
@@ -339,11 +420,11 @@ static fmi2Status adob_transition(fmi2Component c, const char *f, int allowed, f
     return st;
 }
 
-fmi2Status fmi2EnterInitializationMode(fmi2Component c) {
+static fmi2Status gate_EnterInitializationMode(fmi2Component c) {
     return adob_transition(c, "fmi2EnterInitializationMode", S_INSTANTIATED, ADOB_BACKEND.enter_init, S_INIT);
 }
 
-fmi2Status fmi2ExitInitializationMode(fmi2Component c) {
+static fmi2Status gate_ExitInitializationMode(fmi2Component c) {
     fmi2Status st = adob_transition(c, "fmi2ExitInitializationMode", S_INIT, ADOB_BACKEND.exit_init,
                                     S_STEP_COMPLETE);
     if (st <= fmi2Warning)
@@ -352,19 +433,19 @@ fmi2Status fmi2ExitInitializationMode(fmi2Component c) {
     return st;
 }
 
-fmi2Status fmi2Terminate(fmi2Component c) {
+static fmi2Status gate_Terminate(fmi2Component c) {
     return adob_transition(c, "fmi2Terminate", S_STEP_COMPLETE | S_STEP_FAILED, ADOB_BACKEND.terminate,
                            S_TERMINATED);
 }
 
-fmi2Status fmi2Reset(fmi2Component c) {
+static fmi2Status gate_Reset(fmi2Component c) {
     return adob_transition(c, "fmi2Reset", S_ALIVE, ADOB_BACKEND.reset, S_INSTANTIATED);
 }
 
 /* ---------------------------------------------------------------- values */
 
 #define ADOB_GETTER(T, t, f, call)                                                                              \
-    fmi2Status fmi2##f(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, T value[]) {                 \
+    static fmi2Status gate_##f(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, T value[]) {         \
         AdobGate *g = adob_enter(c, "fmi2" #f, S_ALIVE);                                                        \
         if (g == NULL || adob_bad_vrs(g, "fmi2" #f, vr, nvr, value, t, 0)) return fmi2Error;                   \
         return adob_leave(g, ADOB_BACKEND.call(g, vr, nvr, value));                                             \
@@ -382,25 +463,25 @@ static AdobGate *adob_setter(fmi2Component c, const char *f, const fmi2ValueRefe
     return g;
 }
 
-fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const fmi2Real value[]) {
+static fmi2Status gate_SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const fmi2Real value[]) {
     AdobGate *g = adob_setter(c, "fmi2SetReal", vr, nvr, value, 'R');
     if (g == NULL || adob_bad_inputs(g, vr, nvr, value)) return fmi2Error;
     return adob_leave(g, ADOB_BACKEND.set_real(g, vr, nvr, value));
 }
 
-fmi2Status fmi2SetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const fmi2Integer value[]) {
+static fmi2Status gate_SetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const fmi2Integer value[]) {
     AdobGate *g = adob_setter(c, "fmi2SetInteger", vr, nvr, value, 'I');
     if (g == NULL) return fmi2Error;
     return adob_leave(g, ADOB_BACKEND.set_integer(g, vr, nvr, value));
 }
 
-fmi2Status fmi2SetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const fmi2Boolean value[]) {
+static fmi2Status gate_SetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const fmi2Boolean value[]) {
     AdobGate *g = adob_setter(c, "fmi2SetBoolean", vr, nvr, value, 'B');
     if (g == NULL) return fmi2Error;
     return adob_leave(g, ADOB_BACKEND.set_boolean(g, vr, nvr, value));
 }
 
-fmi2Status fmi2SetString(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const fmi2String value[]) {
+static fmi2Status gate_SetString(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const fmi2String value[]) {
     AdobGate *g = adob_setter(c, "fmi2SetString", vr, nvr, value, 'S');
     if (g == NULL || adob_bad_strings(g, vr, nvr, value)) return fmi2Error;
     return adob_leave(g, ADOB_BACKEND.set_string(g, vr, nvr, value));
@@ -431,7 +512,7 @@ static AdobStateHandle *adob_new_handle(AdobGate *g, const char *f, void *payloa
     return h;
 }
 
-fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *s) {
+static fmi2Status gate_GetFMUstate(fmi2Component c, fmi2FMUstate *s) {
     AdobGate *g = adob_enter(c, "fmi2GetFMUstate", S_STATEFUL);
     if (g == NULL) return fmi2Error;
     if (s == NULL) return adob_gate_error(g, "fmi2GetFMUstate: NULL state pointer");
@@ -451,7 +532,7 @@ fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *s) {
     return st;
 }
 
-fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate s) {
+static fmi2Status gate_SetFMUstate(fmi2Component c, fmi2FMUstate s) {
     AdobGate *g = adob_enter(c, "fmi2SetFMUstate", S_STATEFUL | S_ERROR);
     if (g == NULL) return fmi2Error;
     AdobStateHandle *h = adob_state_of(g, "fmi2SetFMUstate", s);
@@ -462,7 +543,7 @@ fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate s) {
     return st;
 }
 
-fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *s) {
+static fmi2Status gate_FreeFMUstate(fmi2Component c, fmi2FMUstate *s) {
     AdobGate *g = adob_enter(c, "fmi2FreeFMUstate", S_ALIVE);
     if (g == NULL) return fmi2Error;
     if (s == NULL || *s == NULL) return fmi2OK;
@@ -479,7 +560,7 @@ fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *s) {
     return fmi2OK;
 }
 
-fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate s, size_t *size) {
+static fmi2Status gate_SerializedFMUstateSize(fmi2Component c, fmi2FMUstate s, size_t *size) {
     AdobGate *g = adob_enter(c, "fmi2SerializedFMUstateSize", S_ALIVE);
     if (g == NULL) return fmi2Error;
     AdobStateHandle *h = adob_state_of(g, "fmi2SerializedFMUstateSize", s);
@@ -492,7 +573,7 @@ fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate s, size_t *s
     return fmi2OK;
 }
 
-fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate s, fmi2Byte bytes[], size_t size) {
+static fmi2Status gate_SerializeFMUstate(fmi2Component c, fmi2FMUstate s, fmi2Byte bytes[], size_t size) {
     AdobGate *g = adob_enter(c, "fmi2SerializeFMUstate", S_ALIVE);
     if (g == NULL) return fmi2Error;
     AdobStateHandle *h = adob_state_of(g, "fmi2SerializeFMUstate", s);
@@ -508,7 +589,7 @@ fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate s, fmi2Byte bytes
     return fmi2OK;
 }
 
-fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte bytes[], size_t size, fmi2FMUstate *s) {
+static fmi2Status gate_DeSerializeFMUstate(fmi2Component c, const fmi2Byte bytes[], size_t size, fmi2FMUstate *s) {
     AdobGate *g = adob_enter(c, "fmi2DeSerializeFMUstate", S_ALIVE);
     if (g == NULL) return fmi2Error;
     if (bytes == NULL || s == NULL) return adob_gate_error(g, "fmi2DeSerializeFMUstate: NULL buffer or state pointer");
@@ -522,7 +603,7 @@ fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte bytes[], size
 
 /* ---------------------------------------------------------------- stepping and what the FMU does not provide */
 
-fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint, fmi2Real communicationStepSize,
+static fmi2Status gate_DoStep(fmi2Component c, fmi2Real currentCommunicationPoint, fmi2Real communicationStepSize,
                       fmi2Boolean noSetFMUStatePriorToCurrentPoint) {
     AdobGate *g = adob_enter(c, "fmi2DoStep", S_STEP_COMPLETE);
     if (g == NULL) return fmi2Error;
@@ -543,24 +624,24 @@ static fmi2Status adob_not_provided(fmi2Component c, const char *f, const char *
     return fmi2Error;
 }
 
-fmi2Status fmi2CancelStep(fmi2Component c) {
+static fmi2Status gate_CancelStep(fmi2Component c) {
     return adob_not_provided(c, "fmi2CancelStep", "fmi2DoStep never returns fmi2Pending");
 }
 
-fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReference vUnknown_ref[], size_t nUnknown,
+static fmi2Status gate_GetDirectionalDerivative(fmi2Component c, const fmi2ValueReference vUnknown_ref[], size_t nUnknown,
                                         const fmi2ValueReference vKnown_ref[], size_t nKnown,
                                         const fmi2Real dvKnown[], fmi2Real dvUnknown[]) {
     (void)vUnknown_ref, (void)nUnknown, (void)vKnown_ref, (void)nKnown, (void)dvKnown, (void)dvUnknown;
     return adob_not_provided(c, "fmi2GetDirectionalDerivative", "providesDirectionalDerivative is false");
 }
 
-fmi2Status fmi2SetRealInputDerivatives(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
+static fmi2Status gate_SetRealInputDerivatives(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
                                        const fmi2Integer order[], const fmi2Real value[]) {
     (void)vr, (void)nvr, (void)order, (void)value;
     return adob_not_provided(c, "fmi2SetRealInputDerivatives", "canInterpolateInputs is false");
 }
 
-fmi2Status fmi2GetRealOutputDerivatives(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
+static fmi2Status gate_GetRealOutputDerivatives(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
                                         const fmi2Integer order[], fmi2Real value[]) {
     (void)vr, (void)nvr, (void)order, (void)value;
     return adob_not_provided(c, "fmi2GetRealOutputDerivatives", "maxOutputDerivativeOrder is 0");
@@ -583,30 +664,190 @@ static AdobGate *adob_status_kind(fmi2Component c, const char *f, fmi2StatusKind
     return g;
 }
 
-fmi2Status fmi2GetStatus(fmi2Component c, const fmi2StatusKind s, fmi2Status *value) {
+static fmi2Status gate_GetStatus(fmi2Component c, const fmi2StatusKind s, fmi2Status *value) {
     adob_status_kind(c, "fmi2GetStatus", s, -1, value);
     return fmi2Error;
 }
 
-fmi2Status fmi2GetRealStatus(fmi2Component c, const fmi2StatusKind s, fmi2Real *value) {
+static fmi2Status gate_GetRealStatus(fmi2Component c, const fmi2StatusKind s, fmi2Real *value) {
     AdobGate *g = adob_status_kind(c, "fmi2GetRealStatus", s, fmi2LastSuccessfulTime, value);
     if (g == NULL) return fmi2Error;
     return adob_leave(g, ADOB_BACKEND.last_time(g, value));
 }
 
-fmi2Status fmi2GetIntegerStatus(fmi2Component c, const fmi2StatusKind s, fmi2Integer *value) {
+static fmi2Status gate_GetIntegerStatus(fmi2Component c, const fmi2StatusKind s, fmi2Integer *value) {
     adob_status_kind(c, "fmi2GetIntegerStatus", s, -1, value);
     return fmi2Error;
 }
 
-fmi2Status fmi2GetBooleanStatus(fmi2Component c, const fmi2StatusKind s, fmi2Boolean *value) {
+static fmi2Status gate_GetBooleanStatus(fmi2Component c, const fmi2StatusKind s, fmi2Boolean *value) {
     AdobGate *g = adob_status_kind(c, "fmi2GetBooleanStatus", s, fmi2Terminated, value);
     if (g == NULL) return fmi2Error;
     *value = fmi2False;
     return fmi2OK;
 }
 
-fmi2Status fmi2GetStringStatus(fmi2Component c, const fmi2StatusKind s, fmi2String *value) {
+static fmi2Status gate_GetStringStatus(fmi2Component c, const fmi2StatusKind s, fmi2String *value) {
     adob_status_kind(c, "fmi2GetStringStatus", s, -1, value);
     return fmi2Error;
+}
+
+/* ---------------------------------------------------------------- the entry points: one call at a time per instance */
+
+/* shape: one three-line wrapper per FMI function (adob_busy_take, the gate_ function, adob_busy_release) */
+fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean loggingOn, size_t nCategories,
+                               const fmi2String categories[]) {
+    AdobGate *g = adob_busy_take(c, "fmi2SetDebugLogging");
+    return g == NULL ? fmi2Error : adob_busy_release(g, gate_SetDebugLogging(c, loggingOn, nCategories, categories));
+}
+
+fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean toleranceDefined, fmi2Real tolerance, fmi2Real startTime,
+                               fmi2Boolean stopTimeDefined, fmi2Real stopTime) {
+    AdobGate *g = adob_busy_take(c, "fmi2SetupExperiment");
+    return g == NULL ? fmi2Error : adob_busy_release(g, gate_SetupExperiment(c, toleranceDefined, tolerance, startTime, stopTimeDefined, stopTime));
+}
+
+fmi2Status fmi2EnterInitializationMode(fmi2Component c) {
+    AdobGate *g = adob_busy_take(c, "fmi2EnterInitializationMode");
+    return g == NULL ? fmi2Error : adob_busy_release(g, gate_EnterInitializationMode(c));
+}
+
+fmi2Status fmi2ExitInitializationMode(fmi2Component c) {
+    AdobGate *g = adob_busy_take(c, "fmi2ExitInitializationMode");
+    return g == NULL ? fmi2Error : adob_busy_release(g, gate_ExitInitializationMode(c));
+}
+
+fmi2Status fmi2Terminate(fmi2Component c) {
+    AdobGate *g = adob_busy_take(c, "fmi2Terminate");
+    return g == NULL ? fmi2Error : adob_busy_release(g, gate_Terminate(c));
+}
+
+fmi2Status fmi2Reset(fmi2Component c) {
+    AdobGate *g = adob_busy_take(c, "fmi2Reset");
+    return g == NULL ? fmi2Error : adob_busy_release(g, gate_Reset(c));
+}
+
+fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const fmi2Real value[]) {
+    AdobGate *g = adob_busy_take(c, "fmi2SetReal");
+    return g == NULL ? fmi2Error : adob_busy_release(g, gate_SetReal(c, vr, nvr, value));
+}
+
+fmi2Status fmi2SetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const fmi2Integer value[]) {
+    AdobGate *g = adob_busy_take(c, "fmi2SetInteger");
+    return g == NULL ? fmi2Error : adob_busy_release(g, gate_SetInteger(c, vr, nvr, value));
+}
+
+fmi2Status fmi2SetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const fmi2Boolean value[]) {
+    AdobGate *g = adob_busy_take(c, "fmi2SetBoolean");
+    return g == NULL ? fmi2Error : adob_busy_release(g, gate_SetBoolean(c, vr, nvr, value));
+}
+
+fmi2Status fmi2SetString(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const fmi2String value[]) {
+    AdobGate *g = adob_busy_take(c, "fmi2SetString");
+    return g == NULL ? fmi2Error : adob_busy_release(g, gate_SetString(c, vr, nvr, value));
+}
+
+fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *s) {
+    AdobGate *g = adob_busy_take(c, "fmi2GetFMUstate");
+    return g == NULL ? fmi2Error : adob_busy_release(g, gate_GetFMUstate(c, s));
+}
+
+fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate s) {
+    AdobGate *g = adob_busy_take(c, "fmi2SetFMUstate");
+    return g == NULL ? fmi2Error : adob_busy_release(g, gate_SetFMUstate(c, s));
+}
+
+fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *s) {
+    AdobGate *g = adob_busy_take(c, "fmi2FreeFMUstate");
+    return g == NULL ? fmi2Error : adob_busy_release(g, gate_FreeFMUstate(c, s));
+}
+
+fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate s, size_t *size) {
+    AdobGate *g = adob_busy_take(c, "fmi2SerializedFMUstateSize");
+    return g == NULL ? fmi2Error : adob_busy_release(g, gate_SerializedFMUstateSize(c, s, size));
+}
+
+fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate s, fmi2Byte bytes[], size_t size) {
+    AdobGate *g = adob_busy_take(c, "fmi2SerializeFMUstate");
+    return g == NULL ? fmi2Error : adob_busy_release(g, gate_SerializeFMUstate(c, s, bytes, size));
+}
+
+fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte bytes[], size_t size, fmi2FMUstate *s) {
+    AdobGate *g = adob_busy_take(c, "fmi2DeSerializeFMUstate");
+    return g == NULL ? fmi2Error : adob_busy_release(g, gate_DeSerializeFMUstate(c, bytes, size, s));
+}
+
+fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint, fmi2Real communicationStepSize,
+                      fmi2Boolean noSetFMUStatePriorToCurrentPoint) {
+    AdobGate *g = adob_busy_take(c, "fmi2DoStep");
+    return g == NULL ? fmi2Error : adob_busy_release(g, gate_DoStep(c, currentCommunicationPoint, communicationStepSize, noSetFMUStatePriorToCurrentPoint));
+}
+
+fmi2Status fmi2CancelStep(fmi2Component c) {
+    AdobGate *g = adob_busy_take(c, "fmi2CancelStep");
+    return g == NULL ? fmi2Error : adob_busy_release(g, gate_CancelStep(c));
+}
+
+fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReference vUnknown_ref[], size_t nUnknown,
+                                        const fmi2ValueReference vKnown_ref[], size_t nKnown, const fmi2Real dvKnown[],
+                                        fmi2Real dvUnknown[]) {
+    AdobGate *g = adob_busy_take(c, "fmi2GetDirectionalDerivative");
+    return g == NULL ? fmi2Error : adob_busy_release(g, gate_GetDirectionalDerivative(c, vUnknown_ref, nUnknown, vKnown_ref, nKnown, dvKnown, dvUnknown));
+}
+
+fmi2Status fmi2SetRealInputDerivatives(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
+                                       const fmi2Integer order[], const fmi2Real value[]) {
+    AdobGate *g = adob_busy_take(c, "fmi2SetRealInputDerivatives");
+    return g == NULL ? fmi2Error : adob_busy_release(g, gate_SetRealInputDerivatives(c, vr, nvr, order, value));
+}
+
+fmi2Status fmi2GetRealOutputDerivatives(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
+                                        const fmi2Integer order[], fmi2Real value[]) {
+    AdobGate *g = adob_busy_take(c, "fmi2GetRealOutputDerivatives");
+    return g == NULL ? fmi2Error : adob_busy_release(g, gate_GetRealOutputDerivatives(c, vr, nvr, order, value));
+}
+
+fmi2Status fmi2GetStatus(fmi2Component c, const fmi2StatusKind s, fmi2Status *value) {
+    AdobGate *g = adob_busy_take(c, "fmi2GetStatus");
+    return g == NULL ? fmi2Error : adob_busy_release(g, gate_GetStatus(c, s, value));
+}
+
+fmi2Status fmi2GetRealStatus(fmi2Component c, const fmi2StatusKind s, fmi2Real *value) {
+    AdobGate *g = adob_busy_take(c, "fmi2GetRealStatus");
+    return g == NULL ? fmi2Error : adob_busy_release(g, gate_GetRealStatus(c, s, value));
+}
+
+fmi2Status fmi2GetIntegerStatus(fmi2Component c, const fmi2StatusKind s, fmi2Integer *value) {
+    AdobGate *g = adob_busy_take(c, "fmi2GetIntegerStatus");
+    return g == NULL ? fmi2Error : adob_busy_release(g, gate_GetIntegerStatus(c, s, value));
+}
+
+fmi2Status fmi2GetBooleanStatus(fmi2Component c, const fmi2StatusKind s, fmi2Boolean *value) {
+    AdobGate *g = adob_busy_take(c, "fmi2GetBooleanStatus");
+    return g == NULL ? fmi2Error : adob_busy_release(g, gate_GetBooleanStatus(c, s, value));
+}
+
+fmi2Status fmi2GetStringStatus(fmi2Component c, const fmi2StatusKind s, fmi2String *value) {
+    AdobGate *g = adob_busy_take(c, "fmi2GetStringStatus");
+    return g == NULL ? fmi2Error : adob_busy_release(g, gate_GetStringStatus(c, s, value));
+}
+
+fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2Real value[]) {
+    AdobGate *g = adob_busy_take(c, "fmi2GetReal");
+    return g == NULL ? fmi2Error : adob_busy_release(g, gate_GetReal(c, vr, nvr, value));
+}
+
+fmi2Status fmi2GetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2Integer value[]) {
+    AdobGate *g = adob_busy_take(c, "fmi2GetInteger");
+    return g == NULL ? fmi2Error : adob_busy_release(g, gate_GetInteger(c, vr, nvr, value));
+}
+
+fmi2Status fmi2GetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2Boolean value[]) {
+    AdobGate *g = adob_busy_take(c, "fmi2GetBoolean");
+    return g == NULL ? fmi2Error : adob_busy_release(g, gate_GetBoolean(c, vr, nvr, value));
+}
+
+fmi2Status fmi2GetString(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2String value[]) {
+    AdobGate *g = adob_busy_take(c, "fmi2GetString");
+    return g == NULL ? fmi2Error : adob_busy_release(g, gate_GetString(c, vr, nvr, value));
 }

@@ -58,6 +58,11 @@ typedef struct AdobGate {
     fmi2CallbackFunctions cb;
     void *be;                 /* the backend's instance */
     AdobStateHandle *states;  /* the FMU states this instance handed out and that are not freed */
+    int busy;                 /* a call is running (atomic): another one is refused, "called concurrently" */
+    int free_pending;         /* fmi2FreeInstance came during a call (from its logger): freed when it returns */
+    int refusing;             /* delivering a "called concurrently" message (no recursion through the logger) */
+    int defer;                /* > 0: messages are kept and delivered by adob_gate_flush (the backend holds a lock) */
+    struct AdobDeferred *deferred;
 } AdobGate;
 
 /* The backend. Each function gets the gate instance (g->be is the backend's own); a failure logs its message
@@ -99,6 +104,9 @@ typedef struct {
 
 /* the gate's services to its backend */
 static void adob_gate_log(AdobGate *g, fmi2Status status, const char *category, const char *msg);
+/* deliver the messages kept while g->defer was > 0 (call with no lock held: the host's logger may call any FMI
+ * function of any instance) */
+static void adob_gate_flush(AdobGate *g);
 #if defined(__GNUC__)
 __attribute__((format(printf, 2, 3)))
 #endif

@@ -120,6 +120,7 @@ typedef struct adob_real_s {
     short bool_slot[ADOB_EX_VRS];
     char exchange_refused[ADOB_MSG + 96]; /* why the slave's block was refused ("": taken, or none offered) */
     unsigned char *scratch; /* pythonfmu's own serialized state (no state_module), for the gate to copy */
+    double time;            /* fmi2LastSuccessfulTime (with state_module: the state format tells a state's time) */
     size_t scratch_len;
 } adob_real;
 
@@ -277,9 +278,13 @@ static int lb_instantiate(AdobGate *g, fmi2String location, fmi2Boolean visible)
         return -1;
     }
     adob_gate_log(g, fmi2OK, "logEvents", g_info);
+    g->defer++; /* no lock held while the host's logger runs: it may call any FMI function */
     pthread_mutex_lock(&g_lock);
     g->be = adob_acquire(g, path, ADOB_GUID, visible);
     pthread_mutex_unlock(&g_lock);
+    g->defer--;
+    adob_gate_flush(g);
+    if (g->be != NULL) REAL(g)->time = 0.0;
     return g->be != NULL ? 0 : -1;
 }
 
@@ -302,7 +307,9 @@ static void lb_free_instance(AdobGate *g) {
 
 static fmi2Status lb_setup_experiment(AdobGate *g, fmi2Boolean tol_defined, fmi2Real tol, fmi2Real start,
                                       fmi2Boolean stop_defined, fmi2Real stop) {
-    return real.SetupExperiment(REAL(g)->c, tol_defined, tol, start, stop_defined, stop);
+    fmi2Status st = real.SetupExperiment(REAL(g)->c, tol_defined, tol, start, stop_defined, stop);
+    if (st <= fmi2Warning && !g->call_error) REAL(g)->time = start;
+    return st;
 }
 
 static fmi2Status lb_enter_init(AdobGate *g) { return real.EnterInitializationMode(REAL(g)->c); }
@@ -312,11 +319,15 @@ static fmi2Status lb_terminate(AdobGate *g) { return real.Terminate(REAL(g)->c);
 /* pythonfmu's reset makes a new Python slave, which publishes a new buffer */
 static fmi2Status lb_reset(AdobGate *g) {
     adob_real *r = REAL(g);
+    g->defer++; /* no lock held while the host's logger runs */
     pthread_mutex_lock(&g_lock);
     r->x = NULL;
     fmi2Status st = real.Reset(r->c);
     if (st <= fmi2Warning) adob_take_exchange(r);
     pthread_mutex_unlock(&g_lock);
+    g->defer--;
+    adob_gate_flush(g);
+    if (st <= fmi2Warning) r->time = 0.0;
     return st;
 }
 
@@ -389,11 +400,16 @@ static fmi2Status lb_set_string(AdobGate *g, const fmi2ValueReference vr[], size
 }
 
 static fmi2Status lb_do_step(AdobGate *g, fmi2Real t, fmi2Real h, fmi2Boolean no_set_prior) {
-    return real.DoStep(REAL(g)->c, t, h, no_set_prior);
+    fmi2Status st = real.DoStep(REAL(g)->c, t, h, no_set_prior);
+    if (st <= fmi2Warning && !g->call_error) REAL(g)->time = t + h;
+    return st;
 }
 
+/* the time the loader keeps (the controller), else pythonfmu's answer */
 static fmi2Status lb_last_time(AdobGate *g, fmi2Real *t) {
-    return real.GetRealStatus(REAL(g)->c, fmi2LastSuccessfulTime, t);
+    if (g_cfg.state_module[0] == '\0') return real.GetRealStatus(REAL(g)->c, fmi2LastSuccessfulTime, t);
+    *t = REAL(g)->time;
+    return fmi2OK;
 }
 
 /* ---------------------------------------------------------------- FMU states: the slave's state object */
@@ -416,24 +432,30 @@ static fmi2Status lb_get_state(AdobGate *g, void **payload) {
     return st;
 }
 
-/* the phase byte of a dobcore.state_format blob -> the FMI state it was saved in */
-static int adob_mode_of_blob(PyObj obj) {
+/* the FMI state a dobcore.state_format blob was saved in (its phase byte) and its time (f64 LE after the 72-byte
+ * header and the start time) */
+static int adob_mode_of_blob(PyObj obj, double *time) {
     static const int modes[] = {0, S_INSTANTIATED, S_INIT, S_STEP_COMPLETE, S_TERMINATED};
     char *p = NULL;
     long len = 0;
     int mode = 0;
     int gil = py.GILState_Ensure();
-    if (py.Bytes_AsStringAndSize(obj, &p, &len) == 0 && len > 10 && (unsigned char)p[10] <= 4)
+    if (py.Bytes_AsStringAndSize(obj, &p, &len) == 0 && len >= 88 && (unsigned char)p[10] <= 4) {
+        uint64_t u = 0;
+        for (int i = 7; i >= 0; --i) u = (u << 8) | (unsigned char)p[80 + i];
+        memcpy(time, &u, sizeof *time);
         mode = modes[(unsigned char)p[10]];
-    else
+    } else {
         py.Err_Clear();
+    }
     py.GILState_Release(gil);
     return mode;
 }
 
 static fmi2Status lb_set_state(AdobGate *g, void *payload, int *mode) {
     fmi2Status st = real.SetFMUstate(REAL(g)->c, (fmi2FMUstate)payload);
-    if (st <= fmi2Warning && !g->call_error && g_cfg.state_module[0] != '\0') *mode = adob_mode_of_blob(payload);
+    if (st <= fmi2Warning && !g->call_error && g_cfg.state_module[0] != '\0')
+        *mode = adob_mode_of_blob(payload, &REAL(g)->time);
     return st;
 }
 
