@@ -87,6 +87,40 @@ def _var_rows() -> list[str]:
     return rows
 
 
+def allowed_words() -> dict[str, tuple[str, ...]]:
+    """The words each String parameter allows, as the specification's own check states them: the ParameterError
+    :meth:`dobcore.params.ControllerParams.validate` raises for a value that is no word ("one of a, b, ..."). One
+    source for the slave's check at fmi2ExitInitializationMode and the gate's at fmi2SetString."""
+    from dobcore.errors import ParameterError
+    from dobcore.fmu_variables import PARAMETERS, params_from_values
+
+    base = {v.name: v.start for v in PARAMETERS}
+    words = {}
+    for v in PARAMETERS:
+        if v.type != "String":
+            continue
+        values = {**base, "predictor": "attractor", v.name: "\x01 no word"}  # attractor: its fields are checked
+        try:
+            params_from_values(values).validate()
+        except ParameterError as e:
+            if e.name == v.name and str(e.allowed).startswith("one of "):
+                words[v.name] = tuple(str(e.allowed)[len("one of "):].split(", "))
+                continue
+        raise RuntimeError(f"the specification names no allowed words for the String parameter {v.name}")
+    return words
+
+
+def _words_lines() -> list[str]:
+    """ADOB_WORDS: per value reference the NULL-terminated words a String parameter allows (NULL: any string)."""
+    from dobcore.fmu_variables import VARIABLES
+
+    words = allowed_words()
+    lines = [_word_list(f"ADOB_WORDS_{name}", w) for name, w in words.items()]
+    refs = ", ".join(f"ADOB_WORDS_{v.name}" if v.name in words else "NULL" for v in VARIABLES)
+    return ["/* the words each String parameter allows (fmi2SetString refuses any other) */", "#define ADOB_HAS_WORDS 1",
+            *lines, f"static const char *const *const ADOB_WORDS[ADOB_N_VARS] = {{{refs}}};"]
+
+
 def _word_list(name: str, words) -> str:
     return f"static const char *const {name}[] = {{{', '.join(_c_string(w) for w in words)}, NULL}};"
 
@@ -124,7 +158,7 @@ def vars_header(guid: str) -> str:
         _word_list("ADOB_PREDICTOR_KINDS", params.PREDICTOR_KINDS),
         "static const int ADOB_KIND_CODES[] = {" + ", ".join(str(KIND_CODES[k]) for k in params.PREDICTOR_KINDS)
         + "};",
-        _word_list("ADOB_BACKENDS", params.BACKENDS), "", "#endif", "",
+        _word_list("ADOB_BACKENDS", params.BACKENDS), "", *_words_lines(), "", "#endif", "",
     ]
     return "\n".join(lines)
 

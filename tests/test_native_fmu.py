@@ -133,8 +133,7 @@ def _both(unzipped, script):
 
 BAD_PARAMETERS = [
     {"Ts": 0.0}, {"Jn1_cos": 1.3}, {"N": 3}, {"tau": 0.085}, {"theiler": 0.013}, {"library_size": 50},
-    {"min_library": 10}, {"min_library": 5000}, {"ref_source": "outside"}, {"predictor": "kalman"},
-    {"expansion": "everywhere"}, {"solver": "qr"}, {"search": "fast"}, {"shrink_to": "one"},
+    {"min_library": 10}, {"min_library": 5000},
     {"output_delay": 1, "theiler": 0.0}, {"predictor": "attractor_literal", "N": 60, "library_size": 70},
     {"Ts": 3e-3, "tau": 0.01}, {"q": 2, "tau": 0.0}, {"gate": 1e-3, "N": 1000},
     {"dob_cutoff": 0.0}, {"tau_max1": 0.0}, {"Jn2": 0.0},
@@ -153,6 +152,23 @@ def test_same_message_for_invalid_parameters(unzipped, values):
     assert got["native"] == got["python"]
     status, messages = got["native"]
     assert status == 3 and messages and messages[-1].startswith("invalid parameter: ")
+
+
+BAD_WORDS = [{"ref_source": "outside"}, {"predictor": "kalman"}, {"expansion": "everywhere"}, {"solver": "qr"},
+             {"search": "fast"}, {"shrink_to": "one"}, {"predictor": "Attractor"}]
+
+
+@pytest.mark.parametrize("values", BAD_WORDS, ids=lambda v: ",".join(f"{k}={v[k]}" for k in v))
+def test_same_message_for_a_word_not_allowed_at_the_set(unzipped, values):
+    """A String parameter that is none of its words is refused by fmi2SetString (the gate), on both alike."""
+    def script(p):
+        p.call("setupExperiment", None, 0.0)
+        p.call("enterInitializationMode")
+        return [p.set(k, v) for k, v in values.items()]
+    got = _both(unzipped, script)
+    assert got["native"] == got["python"]
+    (status, messages), = got["native"]
+    assert status == 3 and messages[-1].startswith("fmi2SetString: ") and "is not allowed: one of" in messages[-1]
 
 
 def test_valid_parameter_sets_are_accepted_by_both(unzipped):
@@ -343,8 +359,9 @@ def test_random_parameter_sets_same_verdict_and_outputs(unzipped):
         def script(p):
             p.call("setupExperiment", None, 0.0)
             p.call("enterInitializationMode")
-            for k, v in values.items():
-                assert p.set(k, v) == (0, []), (k, v)
+            refused = [r for r in (p.set(k, v) for k, v in values.items()) if r[0]]
+            if refused:  # a word not allowed: refused at the set
+                return refused, None
             verdict = p.call("exitInitializationMode")
             if verdict[0]:
                 return verdict, None

@@ -268,7 +268,28 @@ static const char *adob_utf8_problem(const unsigned char *s, size_t k) {
     return NULL;
 }
 
-/* strings: not NULL, at most 64 KiB, well-formed UTF-8 (the backend applies its own, tighter limits) */
+/* a String parameter with allowed words (ADOB_WORDS of the generated table): s is one of them, byte for byte
+ * (no case folding, no trimming); a value too long for any is left to the backend's length check. 0, or 1 logged */
+static int adob_bad_word(AdobGate *g, fmi2ValueReference vr, const char *s, size_t k) {
+#ifdef ADOB_HAS_WORDS
+    const char *const *words = ADOB_WORDS[vr];
+    if (words == NULL || k > ADOB_STRING_MAX) return 0;
+    char allowed[512] = "";
+    for (int i = 0; words[i] != NULL; ++i) {
+        if (strcmp(s, words[i]) == 0) return 0;
+        size_t len = strlen(allowed);
+        snprintf(allowed + len, sizeof allowed - len, "%s%s", i ? ", " : "", words[i]);
+    }
+    adob_gate_error(g, "fmi2SetString: %s = '%s' is not allowed: one of %s", ADOB_VARS[vr].name, s, allowed);
+    return 1;
+#else
+    (void)g, (void)vr, (void)s, (void)k;
+    return 0;
+#endif
+}
+
+/* strings: not NULL, at most 64 KiB, well-formed UTF-8, one of the allowed words (the backend applies its own,
+ * tighter limits) */
 static int adob_bad_strings(AdobGate *g, const fmi2ValueReference vr[], size_t nvr, const fmi2String value[]) {
     for (size_t i = 0; i < nvr; ++i) {
         const char *name = ADOB_VARS[vr[i]].name;
@@ -277,6 +298,7 @@ static int adob_bad_strings(AdobGate *g, const fmi2ValueReference vr[], size_t n
         if (k > 65536) return adob_gate_error(g, "fmi2SetString: the value of %s is longer than 65536 bytes", name), 1;
         if (adob_utf8_problem((const unsigned char *)value[i], k) != NULL)
             return adob_gate_error(g, "fmi2SetString: the value of %s is not valid UTF-8", name), 1;
+        if (adob_bad_word(g, vr[i], value[i], k)) return 1;
     }
     return 0;
 }
@@ -589,11 +611,35 @@ static fmi2Status gate_SerializeFMUstate(fmi2Component c, fmi2FMUstate s, fmi2By
     return fmi2OK;
 }
 
+/* a state blob's start time and time (two f64 LE after the header) bounded as fmi2SetupExperiment's start time and
+ * the communication points are (|t| <= ADOB_MAX_TIME, finite); other blobs are left to the backend. 0, or 1 logged */
+static int adob_bad_state_times(AdobGate *g, const unsigned char *p, size_t size) {
+#if defined(ADOB_MAX_TIME) && defined(ADOB_STATE_HEADER) && defined(ADOB_STATE_MAGIC)
+    static const char *const what[] = {"start time", "time"};
+    if (size < ADOB_STATE_HEADER + 16 || memcmp(p, ADOB_STATE_MAGIC, 8) != 0) return 0;
+    for (int k = 0; k < 2; ++k) {
+        unsigned long long u = 0;
+        double t;
+        for (int i = 7; i >= 0; --i) u = (u << 8) | p[ADOB_STATE_HEADER + 8 * k + i];
+        memcpy(&t, &u, sizeof t);
+        if (!(isfinite(t) && fabs(t) <= ADOB_MAX_TIME)) {
+            adob_gate_error(g, "fmi2DeSerializeFMUstate: the state's %s %.17g s is not allowed: a finite time with "
+                            "|t| <= %g s", what[k], t, ADOB_MAX_TIME);
+            return 1;
+        }
+    }
+#else
+    (void)g, (void)p, (void)size;
+#endif
+    return 0;
+}
+
 static fmi2Status gate_DeSerializeFMUstate(fmi2Component c, const fmi2Byte bytes[], size_t size, fmi2FMUstate *s) {
     AdobGate *g = adob_enter(c, "fmi2DeSerializeFMUstate", S_ALIVE);
     if (g == NULL) return fmi2Error;
     if (bytes == NULL || s == NULL) return adob_gate_error(g, "fmi2DeSerializeFMUstate: NULL buffer or state pointer");
     void *payload = NULL;
+    if (adob_bad_state_times(g, (const unsigned char *)bytes, size)) return fmi2Error;
     if (ADOB_BACKEND.deserialize(g, (const unsigned char *)bytes, size, &payload) != fmi2OK) return fmi2Error;
     AdobStateHandle *h = adob_new_handle(g, "fmi2DeSerializeFMUstate", payload);
     if (h == NULL) return fmi2Error;
