@@ -1,7 +1,7 @@
 """Benchmark (not a test): per-doStep wall time of the native controller FMU through fmpy, against the floor of a
 trivial C FMU and against the pythonfmu controller, in one run.
 
-    python -m harness.bench.bench_native_fmu [--steps 3000] [--library 10000]
+    python -m harness.bench.bench_native_fmu [--steps 3000] [--library 10000] [--compare OTHER_DIST]
 
 Builds, into a temp dir: ``AttractorDOB-native.fmu`` (harness.build_native), ``AttractorDOB.fmu`` (the project's
 build step: pythonfmu + loader + compiled kernel), and a trivial C FMU (one Real input, one Real output, doStep
@@ -10,7 +10,9 @@ fmpy's ctypes layer costs when the FMU does nothing. The controllers run the att
 ``--library``, q 3, N 16) and the estimate predictor (no predictor work), fed a periodic synthetic measurement
 until the library is full; then every instance is stepped interleaved (one doStep each per round, the order
 alternating) and the median of the timed fmi2DoStep calls is printed. Inputs are set before each doStep and not
-timed. Goal (issue 16): the native attractor controller within 1.5x of the trivial C FMU.
+timed. Goal (issue 16): the native attractor controller within 1.5x of the trivial C FMU. ``--compare DIR`` adds
+the two controllers of another dist folder (``DIR/AttractorDOB.fmu``, ``DIR/AttractorDOB-native.fmu``, e.g. a build
+of the commit before a change), interleaved in the same rounds, and prints each ratio to its counterpart.
 """
 from __future__ import annotations
 
@@ -107,7 +109,7 @@ def build_trivial(dest: Path) -> Path:
     return zip_and_validate(root, dest / "AdobBenchTrivialC.fmu")
 
 
-def _instances(tmp: Path, library: int) -> dict:
+def _instances(tmp: Path, library: int, compare: Path | None = None) -> dict:
     from harness.build_native import build_native_fmu
     from harness.cmd_build import build_controller
 
@@ -117,9 +119,13 @@ def _instances(tmp: Path, library: int) -> dict:
     trivial = build_trivial(tmp / "floor")
     print(f"built 3 FMUs in {time.perf_counter() - t0:.1f} s", flush=True)
     inst = {}
-    for label, path, predictor in (("native, attractor", native, "attractor"), ("native, estimate", native, "estimate"),
-                                   ("pythonfmu, attractor", python, "attractor"),
-                                   ("pythonfmu, estimate", python, "estimate"), ("trivial C FMU (floor)", trivial, None)):
+    runs = [("native, attractor", native, "attractor"), ("native, estimate", native, "estimate"),
+            ("pythonfmu, attractor", python, "attractor"), ("pythonfmu, estimate", python, "estimate"),
+            ("trivial C FMU (floor)", trivial, None)]
+    if compare is not None:  # the same controllers of another build (e.g. before a change), in this run
+        runs += [(f"{label} ({compare.name})", compare / Path(path).name, predictor)
+                 for label, path, predictor in runs[:4]]
+    for label, path, predictor in runs:
         s, vr = _open(path, tmp / f"u{len(inst)}", f"i{len(inst)}")
         s.setupExperiment(startTime=0.0)
         s.enterInitializationMode()
@@ -167,26 +173,32 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--steps", type=int, default=3000, help="timed doSteps per instance (default 3000)")
     ap.add_argument("--library", type=int, default=10000, help="library_size of the attractor runs (10000)")
+    ap.add_argument("--compare", type=Path, default=None,
+                    help="a dist folder of another build whose two controllers run beside these, in the same run")
     a = ap.parse_args(argv)
     from dobcore.params import ControllerParams
 
     Ts = ControllerParams().Ts
     lag = round(ControllerParams().attractor.tau / Ts)
     with tempfile.TemporaryDirectory(prefix="adob_bench_native_") as tmp:
-        inst = _instances(Path(tmp), a.library)
+        inst = _instances(Path(tmp), a.library, a.compare.resolve() if a.compare else None)
         warm = _warm(inst, a.library, Ts, lag)
         times = _time(inst, a.steps, warm, Ts)
         med = {k: statistics.median(v) / 1e3 for k, v in times.items()}
         floor = med["trivial C FMU (floor)"]
         print(f"\nmedian fmi2DoStep wall time through fmpy FMU2Slave, {a.steps} timed steps each "
               f"(library_size={a.library}, q={Q}, N={N}, library full)\n")
-        print(f"{'instance':26s} {'median us':>10s} {'p90 us':>10s} {'x floor':>8s}")
+        width = max(26, *map(len, times))
+        print(f"{'instance':{width}s} {'median us':>10s} {'p90 us':>10s} {'x floor':>8s}")
         for k, v in times.items():
             p90 = statistics.quantiles(v, n=10)[-1] / 1e3
-            print(f"{k:26s} {med[k]:10.2f} {p90:10.2f} {med[k] / floor:8.2f}")
+            print(f"{k:{width}s} {med[k]:10.2f} {p90:10.2f} {med[k] / floor:8.2f}")
         ratio = med["native, attractor"] / floor
         print(f"\nnative attractor / trivial C floor: {ratio:.2f}x (goal <= 1.5x); pythonfmu attractor / native "
               f"attractor: {med['pythonfmu, attractor'] / med['native, attractor']:.2f}x")
+        if a.compare is not None:
+            for k in [k for k in med if k.endswith(f" ({a.compare.name})")]:
+                print(f"{k[:-len(a.compare.name) - 3]}: {med[k[:-len(a.compare.name) - 3]] / med[k]:.3f}x of {k}")
         for s, _, _ in inst.values():
             s.terminate()
             s.freeInstance()
