@@ -1,5 +1,6 @@
 /* adob_gate.h -- the FMI 2.0 Co-Simulation gate of both controller FMUs: the interface between the gate
- * (adob_gate.c: every fmi2* entry point, the state machine, the checks, the logger, the FMU-state handles) and
+ * (adob_gate.c and adob_gate_calls.c: every fmi2* entry point, the state machine, the checks, the logger, the
+ * FMU-state handles, one call at a time) and
  * its backend (the kernel in fmu_src/native/adob_fmu.c, the pythonfmu forwarder in fmu_src/loader/).
  *
  * A backend is one translation unit: it includes this header, defines its functions and the table ADOB_BACKEND,
