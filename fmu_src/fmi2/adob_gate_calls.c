@@ -30,160 +30,59 @@ static fmi2Status adob_busy_release(AdobGate *g, fmi2Status st) {
 
 /* ---------------------------------------------------------------- the entry points: one call at a time per instance */
 
-/* shape: one three-line wrapper per FMI function (adob_busy_take, the gate_ function, adob_busy_release) */
-fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean loggingOn, size_t nCategories,
-                               const fmi2String categories[]) {
-    AdobGate *g = adob_busy_take(c, "fmi2SetDebugLogging");
-    return g == NULL ? fmi2Error : adob_busy_release(g, gate_SetDebugLogging(c, loggingOn, nCategories, categories));
-}
-
-fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean toleranceDefined, fmi2Real tolerance, fmi2Real startTime,
-                               fmi2Boolean stopTimeDefined, fmi2Real stopTime) {
-    AdobGate *g = adob_busy_take(c, "fmi2SetupExperiment");
-    return g == NULL ? fmi2Error : adob_busy_release(g, gate_SetupExperiment(c, toleranceDefined, tolerance, startTime, stopTimeDefined, stopTime));
-}
-
-fmi2Status fmi2EnterInitializationMode(fmi2Component c) {
-    AdobGate *g = adob_busy_take(c, "fmi2EnterInitializationMode");
-    return g == NULL ? fmi2Error : adob_busy_release(g, gate_EnterInitializationMode(c));
-}
-
-fmi2Status fmi2ExitInitializationMode(fmi2Component c) {
-    AdobGate *g = adob_busy_take(c, "fmi2ExitInitializationMode");
-    return g == NULL ? fmi2Error : adob_busy_release(g, gate_ExitInitializationMode(c));
-}
-
-fmi2Status fmi2Terminate(fmi2Component c) {
-    AdobGate *g = adob_busy_take(c, "fmi2Terminate");
-    return g == NULL ? fmi2Error : adob_busy_release(g, gate_Terminate(c));
-}
-
-fmi2Status fmi2Reset(fmi2Component c) {
-    AdobGate *g = adob_busy_take(c, "fmi2Reset");
-    return g == NULL ? fmi2Error : adob_busy_release(g, gate_Reset(c));
-}
-
-fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const fmi2Real value[]) {
-    AdobGate *g = adob_busy_take(c, "fmi2SetReal");
-    return g == NULL ? fmi2Error : adob_busy_release(g, gate_SetReal(c, vr, nvr, value));
-}
-
-fmi2Status fmi2SetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const fmi2Integer value[]) {
-    AdobGate *g = adob_busy_take(c, "fmi2SetInteger");
-    return g == NULL ? fmi2Error : adob_busy_release(g, gate_SetInteger(c, vr, nvr, value));
-}
-
-fmi2Status fmi2SetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const fmi2Boolean value[]) {
-    AdobGate *g = adob_busy_take(c, "fmi2SetBoolean");
-    return g == NULL ? fmi2Error : adob_busy_release(g, gate_SetBoolean(c, vr, nvr, value));
-}
-
-fmi2Status fmi2SetString(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const fmi2String value[]) {
-    AdobGate *g = adob_busy_take(c, "fmi2SetString");
-    return g == NULL ? fmi2Error : adob_busy_release(g, gate_SetString(c, vr, nvr, value));
-}
-
-fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *s) {
-    AdobGate *g = adob_busy_take(c, "fmi2GetFMUstate");
-    return g == NULL ? fmi2Error : adob_busy_release(g, gate_GetFMUstate(c, s));
-}
-
-fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate s) {
-    AdobGate *g = adob_busy_take(c, "fmi2SetFMUstate");
-    return g == NULL ? fmi2Error : adob_busy_release(g, gate_SetFMUstate(c, s));
-}
-
-fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *s) {
-    AdobGate *g = adob_busy_take(c, "fmi2FreeFMUstate");
-    return g == NULL ? fmi2Error : adob_busy_release(g, gate_FreeFMUstate(c, s));
-}
-
-fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate s, size_t *size) {
-    AdobGate *g = adob_busy_take(c, "fmi2SerializedFMUstateSize");
-    return g == NULL ? fmi2Error : adob_busy_release(g, gate_SerializedFMUstateSize(c, s, size));
-}
-
-fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate s, fmi2Byte bytes[], size_t size) {
-    AdobGate *g = adob_busy_take(c, "fmi2SerializeFMUstate");
-    return g == NULL ? fmi2Error : adob_busy_release(g, gate_SerializeFMUstate(c, s, bytes, size));
-}
-
-fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte bytes[], size_t size, fmi2FMUstate *s) {
-    AdobGate *g = adob_busy_take(c, "fmi2DeSerializeFMUstate");
-    return g == NULL ? fmi2Error : adob_busy_release(g, gate_DeSerializeFMUstate(c, bytes, size, s));
-}
-
-fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint, fmi2Real communicationStepSize,
-                      fmi2Boolean noSetFMUStatePriorToCurrentPoint) {
-    AdobGate *g = adob_busy_take(c, "fmi2DoStep");
-    return g == NULL ? fmi2Error : adob_busy_release(g, gate_DoStep(c, currentCommunicationPoint, communicationStepSize, noSetFMUStatePriorToCurrentPoint));
-}
-
-fmi2Status fmi2CancelStep(fmi2Component c) {
-    AdobGate *g = adob_busy_take(c, "fmi2CancelStep");
-    return g == NULL ? fmi2Error : adob_busy_release(g, gate_CancelStep(c));
-}
-
-fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReference vUnknown_ref[], size_t nUnknown,
-                                        const fmi2ValueReference vKnown_ref[], size_t nKnown, const fmi2Real dvKnown[],
-                                        fmi2Real dvUnknown[]) {
-    AdobGate *g = adob_busy_take(c, "fmi2GetDirectionalDerivative");
-    return g == NULL ? fmi2Error : adob_busy_release(g, gate_GetDirectionalDerivative(c, vUnknown_ref, nUnknown, vKnown_ref, nKnown, dvKnown, dvUnknown));
-}
-
-fmi2Status fmi2SetRealInputDerivatives(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
-                                       const fmi2Integer order[], const fmi2Real value[]) {
-    AdobGate *g = adob_busy_take(c, "fmi2SetRealInputDerivatives");
-    return g == NULL ? fmi2Error : adob_busy_release(g, gate_SetRealInputDerivatives(c, vr, nvr, order, value));
-}
-
-fmi2Status fmi2GetRealOutputDerivatives(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
-                                        const fmi2Integer order[], fmi2Real value[]) {
-    AdobGate *g = adob_busy_take(c, "fmi2GetRealOutputDerivatives");
-    return g == NULL ? fmi2Error : adob_busy_release(g, gate_GetRealOutputDerivatives(c, vr, nvr, order, value));
-}
-
-fmi2Status fmi2GetStatus(fmi2Component c, const fmi2StatusKind s, fmi2Status *value) {
-    AdobGate *g = adob_busy_take(c, "fmi2GetStatus");
-    return g == NULL ? fmi2Error : adob_busy_release(g, gate_GetStatus(c, s, value));
-}
-
-fmi2Status fmi2GetRealStatus(fmi2Component c, const fmi2StatusKind s, fmi2Real *value) {
-    AdobGate *g = adob_busy_take(c, "fmi2GetRealStatus");
-    return g == NULL ? fmi2Error : adob_busy_release(g, gate_GetRealStatus(c, s, value));
-}
-
-fmi2Status fmi2GetIntegerStatus(fmi2Component c, const fmi2StatusKind s, fmi2Integer *value) {
-    AdobGate *g = adob_busy_take(c, "fmi2GetIntegerStatus");
-    return g == NULL ? fmi2Error : adob_busy_release(g, gate_GetIntegerStatus(c, s, value));
-}
-
-fmi2Status fmi2GetBooleanStatus(fmi2Component c, const fmi2StatusKind s, fmi2Boolean *value) {
-    AdobGate *g = adob_busy_take(c, "fmi2GetBooleanStatus");
-    return g == NULL ? fmi2Error : adob_busy_release(g, gate_GetBooleanStatus(c, s, value));
-}
-
-fmi2Status fmi2GetStringStatus(fmi2Component c, const fmi2StatusKind s, fmi2String *value) {
-    AdobGate *g = adob_busy_take(c, "fmi2GetStringStatus");
-    return g == NULL ? fmi2Error : adob_busy_release(g, gate_GetStringStatus(c, s, value));
-}
-
-fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2Real value[]) {
-    AdobGate *g = adob_busy_take(c, "fmi2GetReal");
-    return g == NULL ? fmi2Error : adob_busy_release(g, gate_GetReal(c, vr, nvr, value));
-}
-
-fmi2Status fmi2GetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2Integer value[]) {
-    AdobGate *g = adob_busy_take(c, "fmi2GetInteger");
-    return g == NULL ? fmi2Error : adob_busy_release(g, gate_GetInteger(c, vr, nvr, value));
-}
-
-fmi2Status fmi2GetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2Boolean value[]) {
-    AdobGate *g = adob_busy_take(c, "fmi2GetBoolean");
-    return g == NULL ? fmi2Error : adob_busy_release(g, gate_GetBoolean(c, vr, nvr, value));
-}
-
-fmi2Status fmi2GetString(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2String value[]) {
-    AdobGate *g = adob_busy_take(c, "fmi2GetString");
-    return g == NULL ? fmi2Error : adob_busy_release(g, gate_GetString(c, vr, nvr, value));
-}
+/* fmi2<name>(params): the instance taken, gate_<name>(args), released */
+#define ADOB_CALL(name, params, args)                                                                           \
+    fmi2Status fmi2##name params {                                                                              \
+        AdobGate *g = adob_busy_take(c, "fmi2" #name);                                                          \
+        return g == NULL ? fmi2Error : adob_busy_release(g, gate_##name args);                                  \
+    }
+ADOB_CALL(SetDebugLogging, (fmi2Component c, fmi2Boolean loggingOn, size_t nCategories, const fmi2String categories[]),
+          (c, loggingOn, nCategories, categories))
+ADOB_CALL(SetupExperiment, (fmi2Component c, fmi2Boolean toleranceDefined, fmi2Real tolerance,
+                    fmi2Real startTime, fmi2Boolean stopTimeDefined, fmi2Real stopTime),
+          (c, toleranceDefined, tolerance, startTime, stopTimeDefined, stopTime))
+ADOB_CALL(EnterInitializationMode, (fmi2Component c), (c))
+ADOB_CALL(ExitInitializationMode, (fmi2Component c), (c))
+ADOB_CALL(Terminate, (fmi2Component c), (c))
+ADOB_CALL(Reset, (fmi2Component c), (c))
+ADOB_CALL(SetReal, (fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const fmi2Real value[]),
+          (c, vr, nvr, value))
+ADOB_CALL(SetInteger, (fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const fmi2Integer value[]),
+          (c, vr, nvr, value))
+ADOB_CALL(SetBoolean, (fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const fmi2Boolean value[]),
+          (c, vr, nvr, value))
+ADOB_CALL(SetString, (fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const fmi2String value[]),
+          (c, vr, nvr, value))
+ADOB_CALL(GetFMUstate, (fmi2Component c, fmi2FMUstate *s), (c, s))
+ADOB_CALL(SetFMUstate, (fmi2Component c, fmi2FMUstate s), (c, s))
+ADOB_CALL(FreeFMUstate, (fmi2Component c, fmi2FMUstate *s), (c, s))
+ADOB_CALL(SerializedFMUstateSize, (fmi2Component c, fmi2FMUstate s, size_t *size), (c, s, size))
+ADOB_CALL(SerializeFMUstate, (fmi2Component c, fmi2FMUstate s, fmi2Byte bytes[], size_t size), (c, s, bytes, size))
+ADOB_CALL(DeSerializeFMUstate, (fmi2Component c, const fmi2Byte bytes[], size_t size, fmi2FMUstate *s),
+          (c, bytes, size, s))
+ADOB_CALL(DoStep, (fmi2Component c, fmi2Real currentCommunicationPoint,
+                    fmi2Real communicationStepSize, fmi2Boolean noSetFMUStatePriorToCurrentPoint),
+          (c, currentCommunicationPoint, communicationStepSize, noSetFMUStatePriorToCurrentPoint))
+ADOB_CALL(CancelStep, (fmi2Component c), (c))
+ADOB_CALL(GetDirectionalDerivative, (fmi2Component c, const fmi2ValueReference vUnknown_ref[], size_t nUnknown,
+                                     const fmi2ValueReference vKnown_ref[], size_t nKnown, const fmi2Real dvKnown[],
+                                     fmi2Real dvUnknown[]),
+          (c, vUnknown_ref, nUnknown, vKnown_ref, nKnown, dvKnown, dvUnknown))
+ADOB_CALL(SetRealInputDerivatives, (fmi2Component c, const fmi2ValueReference vr[],
+                    size_t nvr, const fmi2Integer order[], const fmi2Real value[]),
+          (c, vr, nvr, order, value))
+ADOB_CALL(GetRealOutputDerivatives, (fmi2Component c, const fmi2ValueReference vr[],
+                    size_t nvr, const fmi2Integer order[], fmi2Real value[]),
+          (c, vr, nvr, order, value))
+ADOB_CALL(GetStatus, (fmi2Component c, const fmi2StatusKind s, fmi2Status *value), (c, s, value))
+ADOB_CALL(GetRealStatus, (fmi2Component c, const fmi2StatusKind s, fmi2Real *value), (c, s, value))
+ADOB_CALL(GetIntegerStatus, (fmi2Component c, const fmi2StatusKind s, fmi2Integer *value), (c, s, value))
+ADOB_CALL(GetBooleanStatus, (fmi2Component c, const fmi2StatusKind s, fmi2Boolean *value), (c, s, value))
+ADOB_CALL(GetStringStatus, (fmi2Component c, const fmi2StatusKind s, fmi2String *value), (c, s, value))
+ADOB_CALL(GetReal, (fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2Real value[]), (c, vr, nvr, value))
+ADOB_CALL(GetInteger, (fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2Integer value[]),
+          (c, vr, nvr, value))
+ADOB_CALL(GetBoolean, (fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2Boolean value[]),
+          (c, vr, nvr, value))
+ADOB_CALL(GetString, (fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2String value[]),
+          (c, vr, nvr, value))
