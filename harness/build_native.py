@@ -118,7 +118,8 @@ def _words_lines() -> list[str]:
     words = allowed_words()
     lines = [_word_list(f"ADOB_WORDS_{name}", w) for name, w in words.items()]
     refs = ", ".join(f"ADOB_WORDS_{v.name}" if v.name in words else "NULL" for v in VARIABLES)
-    return ["/* the words each String parameter allows (fmi2SetString refuses any other) */", "#define ADOB_HAS_WORDS 1",
+    return ["/* the words each String parameter allows (fmi2SetString refuses any other) */",
+            "#define ADOB_HAS_WORDS 1",
             *lines, f"static const char *const *const ADOB_WORDS[ADOB_N_VARS] = {{{refs}}};"]
 
 
@@ -210,8 +211,9 @@ def _guid() -> str:
 
 
 def write_sources(sources: Path, guid: str) -> None:
-    """Everything ``sources/`` of the FMU holds: the glue, the gate, the kernel, the generated headers (``adob_vars.h``, and
-    ``adob_config.h`` as :mod:`harness.kernel_header` generates it for the tables as they are), the FMI headers."""
+    """Everything ``sources/`` of the FMU holds: the glue, the gate, the kernel, the generated headers
+    (``adob_vars.h``, and ``adob_config.h`` as :mod:`harness.kernel_header` generates it for the tables as they
+    are), the FMI headers."""
     from harness.kernel_header import header_text
 
     sources.mkdir(parents=True, exist_ok=True)

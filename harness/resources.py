@@ -96,6 +96,6 @@ def checkout_file(relative: str, purpose: str) -> Path:
 def missing() -> list[Path]:
     """The resource files a build needs that are not where this module says (empty when complete):
     what an installed package lacks if its wheel was built without its package data."""
-    need = [CONTROLLER_SCRIPT, LOADER_DIR / "attractor_dob_loader.c", GATE_DIR / "adob_gate.c", KERNEL_SOURCE, MASTER_LOOP_SOURCE,
-            PLANT_C_DIR / "model.c", SCENARIO_DIR / "paper.toml", SWEEP_DIR]
+    need = [CONTROLLER_SCRIPT, LOADER_DIR / "attractor_dob_loader.c", GATE_DIR / "adob_gate.c", KERNEL_SOURCE,
+            MASTER_LOOP_SOURCE, PLANT_C_DIR / "model.c", SCENARIO_DIR / "paper.toml", SWEEP_DIR]
     return [p for p in need if not p.exists()]

@@ -231,7 +231,8 @@ static size_t adob_utf8_seq(const unsigned char *s) {
 static const char *adob_utf8_problem(const unsigned char *s, size_t k) {
     for (size_t i = 0; i < k;) {
         unsigned c = s[i];
-        size_t m = c < 0x80 ? 1 : c >= 0xC2 && c <= 0xDF ? 2 : c >= 0xE0 && c <= 0xEF ? 3 : c >= 0xF0 && c <= 0xF4 ? 4 : 0;
+        size_t m = c < 0x80 ? 1 : c >= 0xC2 && c <= 0xDF ? 2 : c >= 0xE0 && c <= 0xEF ? 3
+                 : c >= 0xF0 && c <= 0xF4 ? 4 : 0;
         if (m == 0) return "invalid start byte";
         if (i + m > k) return "unexpected end of data";
         unsigned char seq[4] = {0, 0, 0, 0};
@@ -465,13 +466,15 @@ static fmi2Status gate_SetReal(fmi2Component c, const fmi2ValueReference vr[], s
     return adob_leave(g, ADOB_BACKEND.set_real(g, vr, nvr, value));
 }
 
-static fmi2Status gate_SetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const fmi2Integer value[]) {
+static fmi2Status gate_SetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
+                                  const fmi2Integer value[]) {
     AdobGate *g = adob_setter(c, "fmi2SetInteger", vr, nvr, value, 'I');
     if (g == NULL) return fmi2Error;
     return adob_leave(g, ADOB_BACKEND.set_integer(g, vr, nvr, value));
 }
 
-static fmi2Status gate_SetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const fmi2Boolean value[]) {
+static fmi2Status gate_SetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
+                                  const fmi2Boolean value[]) {
     AdobGate *g = adob_setter(c, "fmi2SetBoolean", vr, nvr, value, 'B');
     if (g == NULL) return fmi2Error;
     return adob_leave(g, ADOB_BACKEND.set_boolean(g, vr, nvr, value));
@@ -648,7 +651,8 @@ static fmi2Status gate_CancelStep(fmi2Component c) {
     return adob_not_provided(c, "fmi2CancelStep", "fmi2DoStep never returns fmi2Pending");
 }
 
-static fmi2Status gate_GetDirectionalDerivative(fmi2Component c, const fmi2ValueReference vUnknown_ref[], size_t nUnknown,
+static fmi2Status gate_GetDirectionalDerivative(fmi2Component c, const fmi2ValueReference vUnknown_ref[],
+                                                size_t nUnknown,
                                         const fmi2ValueReference vKnown_ref[], size_t nKnown,
                                         const fmi2Real dvKnown[], fmi2Real dvUnknown[]) {
     (void)vUnknown_ref, (void)nUnknown, (void)vKnown_ref, (void)nKnown, (void)dvKnown, (void)dvUnknown;

@@ -528,7 +528,8 @@ static PyObj adob_checked_blob(AdobGate *g, const unsigned char *bytes, size_t s
         obj = NULL;
     }
     py.GILState_Release(gil);
-    if (obj == NULL) adob_gate_error(g, "fmi2DeSerializeFMUstate: %s", rc != 0 ? "the state could not be checked" : why);
+    if (obj == NULL)
+        adob_gate_error(g, "fmi2DeSerializeFMUstate: %s", rc != 0 ? "the state could not be checked" : why);
     return obj;
 }
 
