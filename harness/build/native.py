@@ -29,16 +29,18 @@ from pathlib import Path
 from plant_model.build import CFLAGS, C_DIR as PLANT_C_DIR, FMI_HEADERS, compile_binary, compile_win64, \
     fmi2_include_dir, zip_and_validate
 
-__all__ = ["build_native_fmu", "write_sources", "vars_header", "model_description_xml", "MODEL_IDENTIFIER",
-           "FMU_NAME", "NATIVE_DIR"]
+__all__ = ["build_native_fmu", "write_sources", "vars_header", "VAR_TYPEDEF", "allowed_words", "model_description_xml",
+           "MODEL_IDENTIFIER", "FMU_NAME", "NATIVE_DIR"]
 
 from harness.engine.connections import NATIVE_CONTROLLER_FMU
-from harness.resources import CORE_DIR as KERNEL_DIR, NATIVE_DIR
+from harness.resources import CORE_DIR as KERNEL_DIR, GATE_DIR, NATIVE_DIR
 
 MODEL_IDENTIFIER = "AttractorDOB_native"
 FMU_NAME = NATIVE_CONTROLLER_FMU
 #: the glue (adob_fmu.c includes the other .c files: one translation unit, only fmi2* exported)
 GLUE = ("adob_fmu.c", "adob_params.c", "adob_clock.c", "adob_state.c", "adob_sha256.c", "adob_pyfmt.c")
+#: the FMI 2.0 gate (fmu_src/fmi2/), which adob_fmu.c includes: the same as the pythonfmu FMU's loader compiles
+GATE = ("adob_gate.h", "adob_gate.c", "adob_gate_calls.c")
 KERNEL = ("adob_kernel.c", "adob_kernel.h")  # + adob_config.h, generated (harness.build.kernel_header)
 ENTRY = ("adob_fmu.c",)
 #: C99 and the plant's warnings; the kernel's code needs M_PI & co. from math.h
@@ -47,6 +49,15 @@ NATIVE_CFLAGS = (*CFLAGS, "-D_DEFAULT_SOURCE")
 #: check mistakes for msvcrt's
 NATIVE_WIN64_EXTRA = ("-Wno-format",)
 _CAUSALITY = {"input": "i", "output": "o", "parameter": "p", "local": "l"}
+
+
+#: the C type of one row of ADOB_VARS (the gate's variable table; harness.build.controller writes the same rows)
+VAR_TYPEDEF = ("/* one variable of the table (type 0: no variable has this value reference); slot: its place in the "
+               "exchange buffer, -1 if none */",
+               "typedef struct {", "    const char *name;", "    char type;      /* R I B S */",
+               "    char causality; /* i o p l */", "    double min, max;", "    const char *unit;",
+               "    double start_r;", "    long long start_i;", "    const char *start_s;", "    int slot;",
+               "} AdobVar;")
 
 
 def _c_double(x) -> str:
@@ -77,6 +88,41 @@ def _var_rows() -> list[str]:
     return rows
 
 
+def allowed_words() -> dict[str, tuple[str, ...]]:
+    """The words each String parameter allows, as the specification's own check states them: the ParameterError
+    :meth:`dobcore.params.ControllerParams.validate` raises for a value that is no word ("one of a, b, ..."). One
+    source for the slave's check at fmi2ExitInitializationMode and the gate's at fmi2SetString."""
+    from dobcore.errors import ParameterError
+    from dobcore.fmu.variables import PARAMETERS, params_from_values
+
+    base = {v.name: v.start for v in PARAMETERS}
+    words = {}
+    for v in PARAMETERS:
+        if v.type != "String":
+            continue
+        values = {**base, "predictor": "attractor", v.name: "\x01 no word"}  # attractor: its fields are checked
+        try:
+            params_from_values(values).validate()
+        except ParameterError as e:
+            if e.name == v.name and str(e.allowed).startswith("one of "):
+                words[v.name] = tuple(str(e.allowed)[len("one of "):].split(", "))
+                continue
+        raise RuntimeError(f"the specification names no allowed words for the String parameter {v.name}")
+    return words
+
+
+def _words_lines() -> list[str]:
+    """ADOB_WORDS: per value reference the NULL-terminated words a String parameter allows (NULL: any string)."""
+    from dobcore.fmu.variables import VARIABLES
+
+    words = allowed_words()
+    lines = [_word_list(f"ADOB_WORDS_{name}", w) for name, w in words.items()]
+    refs = ", ".join(f"ADOB_WORDS_{v.name}" if v.name in words else "NULL" for v in VARIABLES)
+    return ["/* the words each String parameter allows (fmi2SetString refuses any other) */",
+            "#define ADOB_HAS_WORDS 1",
+            *lines, f"static const char *const *const ADOB_WORDS[ADOB_N_VARS] = {{{refs}}};"]
+
+
 def _word_list(name: str, words) -> str:
     return f"static const char *const {name}[] = {{{', '.join(_c_string(w) for w in words)}, NULL}};"
 
@@ -105,10 +151,7 @@ def vars_header(guid: str) -> str:
         f"#define ADOB_STATE_MAX_PAYLOAD {state_format.MAX_PAYLOAD}ULL",
         f"#define ADOB_STATE_MAX_STRING {state_format.MAX_STRING}",
         "static const unsigned char ADOB_STATE_LAYOUT[16] = {" + ", ".join(str(b) for b in state_format.LAYOUT) + "};",
-        "", "/* one variable of the table; slot: its place in the exchange buffer, -1 if none */",
-        "typedef struct {", "    const char *name;", "    char type;      /* R I B S */",
-        "    char causality; /* i o p l */", "    double min, max;", "    const char *unit;", "    double start_r;",
-        "    long long start_i;", "    const char *start_s;", "    int slot;", "} AdobVar;", "",
+        "", *VAR_TYPEDEF, "",
         "static const AdobVar ADOB_VARS[ADOB_N_VARS] = {", *_var_rows(), "};", "",
         "/* value references */",
         *[f"#define VR_{v.name} {value_reference(v.name)}" for v in VARIABLES], "",
@@ -118,7 +161,7 @@ def vars_header(guid: str) -> str:
         _word_list("ADOB_PREDICTOR_KINDS", params.PREDICTOR_KINDS),
         "static const int ADOB_KIND_CODES[] = {" + ", ".join(str(KIND_CODES[k]) for k in params.PREDICTOR_KINDS)
         + "};",
-        _word_list("ADOB_BACKENDS", params.BACKENDS), "", "#endif", "",
+        _word_list("ADOB_BACKENDS", params.BACKENDS), "", *_words_lines(), "", "#endif", "",
     ]
     return "\n".join(lines)
 
@@ -135,9 +178,6 @@ def _skeleton_xml(guid: str) -> str:
                       author="attractor-dob")
     ET.SubElement(root, "CoSimulation", modelIdentifier=MODEL_IDENTIFIER, canInterpolateInputs="false",
                   canBeInstantiatedOnlyOncePerProcess="false", canNotUseMemoryManagementFunctions="true")
-    cats = ET.SubElement(root, "LogCategories")
-    for name in ("logStatusWarning", "logStatusDiscard", "logStatusError", "logStatusFatal", "logAll"):
-        ET.SubElement(cats, "Category", name=name)
     ET.SubElement(root, "DefaultExperiment", startTime="0.0", stopTime="60.0", stepSize="0.01")
     mv = ET.SubElement(root, "ModelVariables")
     for vr, v in enumerate(VARIABLES):
@@ -166,20 +206,23 @@ def _guid() -> str:
     from harness.build.kernel_header import header_text
 
     h = hashlib.sha256(repr(VARIABLES).encode() + header_text().encode())
-    for path in [NATIVE_DIR / f for f in GLUE] + [KERNEL_DIR / f for f in KERNEL]:
+    for path in [NATIVE_DIR / f for f in GLUE] + [GATE_DIR / f for f in GATE] + [KERNEL_DIR / f for f in KERNEL]:
         h.update(path.read_bytes())
     return "{" + str(uuid.uuid5(uuid.NAMESPACE_URL, "attractor-dob-native:" + h.hexdigest())) + "}"
 
 
 def write_sources(sources: Path, guid: str) -> None:
-    """Everything ``sources/`` of the FMU holds: the glue, the kernel, the generated headers (``adob_vars.h``, and
-    ``adob_config.h`` as :mod:`harness.build.kernel_header` generates it for the tables as they are), the FMI headers."""
+    """Everything ``sources/`` of the FMU holds: the glue, the gate, the kernel, the generated headers
+    (``adob_vars.h``, and ``adob_config.h`` as :mod:`harness.build.kernel_header` generates it for the tables as they
+    are), the FMI headers."""
     from harness.build.kernel_header import header_text
 
     sources.mkdir(parents=True, exist_ok=True)
     (sources / "adob_config.h").write_text(header_text(), encoding="utf-8")
     for name in GLUE:
         shutil.copyfile(NATIVE_DIR / name, sources / name)
+    for name in GATE:
+        shutil.copyfile(GATE_DIR / name, sources / name)
     for name in KERNEL:
         shutil.copyfile(KERNEL_DIR / name, sources / name)
     shutil.copyfile(PLANT_C_DIR / "fmi2Functions.h", sources / "fmi2Functions.h")  # honours FMI2_FUNCTION_PREFIX
