@@ -67,7 +67,8 @@ CONFIGS = [({}, 0, "attractor"), ({"search": "exact"}, 0, "attractor"),
            ({"library_size": 300, "min_library": 50}, 0, "attractor"),  # the kernel compacts often
            ({}, 1, "attractor"), ({"q": 5, "solver": "lstsq"}, 1, "attractor"),
            ({"search": "exact", "blend_time": 0.0}, 1, "attractor"),
-           ({"shrink_to": "zero", "gate": 0.0}, 1, "attractor"), ({}, 0, "attractor_literal")]
+           ({"shrink_to": "zero", "gate": 0.0}, 1, "attractor"), ({}, 0, "attractor_literal"),
+           ({"rate_source": "angle"}, 0, "attractor"), ({"rate_source": "angle"}, 1, "attractor")]
 
 
 def config_id(config):
@@ -79,9 +80,10 @@ def config_id(config):
 @pytest.mark.parametrize("kind", ["none", "estimate", "linear"])
 @pytest.mark.parametrize("ref_source", ["internal", "input"])
 @pytest.mark.parametrize("delay", [0, 1])
-def test_scalar_paths_are_bit_identical(kind, ref_source, delay):
+@pytest.mark.parametrize("rate_source", ["input", "angle"])
+def test_scalar_paths_are_bit_identical(kind, ref_source, delay, rate_source):
     p = ControllerParams(predictor=kind, ref_source=ref_source, actuated2=True, kp2=100.0,
-                         output_delay=delay)
+                         output_delay=delay, rate_source=rate_source)
     a, b, *_ = both(p, 1500)
     assert np.array_equal(a, b)
     assert np.abs(a[:, 0]).max() > 0.1  # torques were computed, not all clipped or zero
@@ -90,7 +92,9 @@ def test_scalar_paths_are_bit_identical(kind, ref_source, delay):
 @pytest.mark.parametrize("config", CONFIGS, ids=config_id)
 def test_spec_and_kernel_agree_to_the_stated_tolerance(config):
     extra, delay, kind = config
-    p = ControllerParams(predictor=kind, actuated2=True, output_delay=delay,
+    extra = dict(extra)
+    rate_source = extra.pop("rate_source", "input")
+    p = ControllerParams(predictor=kind, actuated2=True, output_delay=delay, rate_source=rate_source,
                          attractor=dataclasses.replace(AttractorParams(), **extra))
     a, b, ca, cb = both(p)
     assert ca.predictor_ready and cb.predictor_ready  # the predictor was on
@@ -137,9 +141,10 @@ def test_run_on_a_buffer_equals_repeated_samples():
     assert a.k == b.k
 
 
-def test_pickled_state_continues_bit_for_bit_and_refuses_other_parameters():
+@pytest.mark.parametrize("rate_source", ["input", "angle"])
+def test_pickled_state_continues_bit_for_bit_and_refuses_other_parameters(rate_source):
     rows = measurements(2500).tolist()
-    c = CompiledController(ControllerParams())
+    c = CompiledController(ControllerParams(rate_source=rate_source))
     for row in rows[:1500]:
         c.sample(*row)
     copy = pickle.loads(pickle.dumps(c))
@@ -149,6 +154,9 @@ def test_pickled_state_continues_bit_for_bit_and_refuses_other_parameters():
     other = CompiledController(ControllerParams(attractor=AttractorParams(library_size=4000)))
     with pytest.raises(ValueError, match="other parameters"):
         other._kernel.set_state(c._kernel.state())
+    flipped = CompiledController(ControllerParams(rate_source="input" if rate_source == "angle" else "angle"))
+    with pytest.raises(ValueError, match="other parameters"):  # the angle block is part of the image
+        flipped._kernel.set_state(c._kernel.state())
 
 
 @pytest.mark.parametrize("index,name", [(0, "theta1"), (3, "omega2"), (4, "theta1_ref")])

@@ -53,9 +53,10 @@
     X(int, exact) \
     X(int, lstsq) \
     X(int, output_delay) \
-    X(double, blend_alpha)
+    X(double, blend_alpha) \
+    X(int, rate_angle)
 
-#define ADOB_N_CONFIG 37
+#define ADOB_N_CONFIG 38
 
 typedef struct {
     double Ts; /* sampling time, s */
@@ -95,6 +96,7 @@ typedef struct {
     int lstsq; /* attractor: least-squares solver (flag) */
     int output_delay; /* compensate a one-sample output delay (0 or 1) */
     double blend_alpha; /* attractor: weight of the evidence blend's averages (0: no blend) */
+    int rate_angle; /* form each axis's rate from the sampled angle (flag; rate_source = angle) */
 } AdobConfig;
 
 #endif

@@ -619,6 +619,7 @@ static double pred_feedback(Pred *P, double v, double *d2) {
 void adob_reset(AdobKernel *K) {
     memset(&K->s, 0, sizeof K->s);
     memset(&K->dl, 0, sizeof K->dl);
+    memset(&K->ang, 0, sizeof K->ang);
     for (int ax = 0; ax < 2; ++ax)
         if (K->actuated[ax]) pred_reset(&K->pred[ax]);
 }
@@ -678,6 +679,47 @@ static double delayed_torque(AdobKernel *K, int ax, double d_hat, const double r
     return pd_torque(Jn, ref_p, theta_p, omega_p, K->kp[ax], K->kd[ax], d2, K->tmax[ax]);
 }
 
+/* DisturbanceObserver.update: d_hat(k) from the measured rate omega(k) */
+static double obs_rate_update(AdobKernel *K, Obs *o, double omega) {
+    if (o->started) {
+        double raw = o->u_prev - o->Jn_prev * (omega - o->omega_prev) / K->Ts;
+        o->d_hat = K->pole * o->d_hat + K->gain * raw;
+    }
+    o->started = 1;
+    o->omega_prev = omega;
+    return o->d_hat;
+}
+
+/* AngleObserver.update_angle (rate_source = angle): d_hat(k) from the second difference of the angle, paired with
+ * the torques of the last two intervals; the rate at t_k for the PD law in *omega_hat */
+static double obs_angle_update(AdobKernel *K, int ax, Obs *o, double theta, double *omega_hat) {
+    AngleRun *a = &K->ang;
+    const double Ts = K->Ts;
+    const int64_t n = a->n[ax];
+    double w = n >= 1 ? (theta - a->theta_prev[ax]) / Ts : 0.0;
+    if (n >= 2) {
+        double i1 = 1.0 / o->Jn_prev, i2 = 1.0 / a->Jn_prev2[ax];
+        double raw = (o->u_prev * i1 + a->u_prev2[ax] * i2 - 2.0 * (w - a->w_prev[ax]) / Ts) / (i1 + i2);
+        o->d_hat = K->pole * o->d_hat + K->gain * raw;
+    }
+    *omega_hat = n >= 1 ? w + 0.5 * Ts * (o->u_prev - o->d_hat) / o->Jn_prev : 0.0;
+    a->theta_prev[ax] = theta;
+    a->w_prev[ax] = w;
+    a->n[ax] = n < 2 ? n + 1 : 2;
+    o->started = 1;
+    return o->d_hat;
+}
+
+/* DisturbanceObserver.applied / AngleObserver.applied: the torque over the coming interval and its inertia */
+static void obs_applied(AdobKernel *K, int ax, Obs *o, double u, double Jn) {
+    if (K->rate_angle) {
+        K->ang.u_prev2[ax] = o->u_prev;
+        K->ang.Jn_prev2[ax] = o->Jn_prev;
+    }
+    o->u_prev = u;
+    o->Jn_prev = Jn;
+}
+
 /* Controller.sample on finite inputs: in = theta1, theta2, omega1, omega2, ref1_in, ref2_in; out = tau1, tau2,
  * d_est1, d_est2, d_fb1, d_fb2, ref1, ref2, predictor_ready. */
 static void kernel_step(AdobKernel *K, const double *in, double *out) {
@@ -687,13 +729,7 @@ static void kernel_step(AdobKernel *K, const double *in, double *out) {
     for (int ax = 0; ax < 2; ++ax) {
         Obs *o = &K->s.obs[ax];
         double omega = in[2 + ax];
-        if (o->started) {
-            double raw = o->u_prev - o->Jn_prev * (omega - o->omega_prev) / K->Ts;
-            o->d_hat = K->pole * o->d_hat + K->gain * raw;
-        }
-        o->started = 1;
-        o->omega_prev = omega;
-        double d_hat = o->d_hat;
+        double d_hat = K->rate_angle ? obs_angle_update(K, ax, o, in[ax], &omega) : obs_rate_update(K, o, omega);
         double ref[3];
         if (K->ref_internal) {
             sine_at(K->ref_amp[ax], K->ref_freq[ax], K->ref_ramp, t, ref);
@@ -720,13 +756,11 @@ static void kernel_step(AdobKernel *K, const double *in, double *out) {
             }
         }
         if (delayed) { /* the observer gets the torque that acts over [t_k, t_k+1): u(k-1) */
-            o->u_prev = K->dl.u_pend[ax];
-            o->Jn_prev = K->dl.Jn_pend[ax];
+            obs_applied(K, ax, o, K->dl.u_pend[ax], K->dl.Jn_pend[ax]);
             K->dl.u_pend[ax] = u;
             K->dl.Jn_pend[ax] = Jn;
         } else {
-            o->u_prev = u;
-            o->Jn_prev = Jn;
+            obs_applied(K, ax, o, u, Jn);
         }
         out[ax] = u;
         out[2 + ax] = d_hat;
@@ -755,6 +789,7 @@ typedef struct {
 typedef struct {
     CtrlRun s;
     DelayRun dl;
+    AngleRun ang;
     PredUndo pred[2];
 } KernelUndo;
 
@@ -784,6 +819,7 @@ static void pred_undo(Pred *P, const PredUndo *u) {
 static void kernel_save(AdobKernel *K, KernelUndo *u) {
     memcpy(&u->s, &K->s, sizeof u->s);
     memcpy(&u->dl, &K->dl, sizeof u->dl);
+    memcpy(&u->ang, &K->ang, sizeof u->ang);
     for (int ax = 0; ax < 2; ++ax)
         if (K->actuated[ax]) pred_save(&K->pred[ax], &u->pred[ax]);
 }
@@ -791,6 +827,7 @@ static void kernel_save(AdobKernel *K, KernelUndo *u) {
 static void kernel_undo(AdobKernel *K, const KernelUndo *u) {
     memcpy(&K->s, &u->s, sizeof K->s);
     memcpy(&K->dl, &u->dl, sizeof K->dl);
+    memcpy(&K->ang, &u->ang, sizeof K->ang);
     for (int ax = 0; ax < 2; ++ax)
         if (K->actuated[ax]) pred_undo(&K->pred[ax], &u->pred[ax]);
 }
@@ -827,6 +864,7 @@ int adob_sample(AdobKernel *K, const double *in, double *out) {
  *   header      magic (u64), ctrl_size, pred_size, kind, q, N, cap (library_size), H (history length)   64 bytes
  *   controller  CTRL_FIELDS                                                                             120 bytes
  *   delay line  DELAY_FIELDS, with output_delay = 1 only                                                 32 bytes
+ *   angle       ANGLE_FIELDS, with rate_source = angle only                                               80 bytes
  *   per actuated axis: PRED_FIELDS (176 bytes) and, for an attractor predictor, its arrays rows (2 cap x W
  *               float64) | sq (2 cap float64) | hist (2 H float64) | tracked (N int64)
  * The header's sizes and parameters identify the kind of kernel that wrote it: ctrl_size is the size of the
@@ -839,6 +877,9 @@ int adob_sample(AdobKernel *K, const double *in, double *out) {
     I(k) OBS_FIELDS(F, I, obs[0]) OBS_FIELDS(F, I, obs[1]) F(ref_prev[0]) F(ref_prev[1]) I(ref_prev_set[0])         \
     I(ref_prev_set[1])
 #define DELAY_FIELDS(F, I) F(u_pend[0]) F(u_pend[1]) F(Jn_pend[0]) F(Jn_pend[1])
+#define ANGLE_FIELDS(F, I)                                                                                        \
+    F(theta_prev[0]) F(theta_prev[1]) F(w_prev[0]) F(w_prev[1]) F(u_prev2[0]) F(u_prev2[1]) F(Jn_prev2[0])          \
+    F(Jn_prev2[1]) I(n[0]) I(n[1])
 #define PRED_FIELDS(F, I)                                                                                         \
     F(last) I(has_last) I(count) I(start) I(end) I(i) I(seen) I(has_tracked) I(countdown) F(radius2) F(mean) F(m2)  \
     I(ready) I(gated) F(blend.C) F(blend.V) F(blend.w) F(blend.d_prev) F(blend.s_prev) F(blend.r_prev)           \
@@ -848,6 +889,7 @@ enum {
     IMAGE_HEADER_SIZE = 64,
     CTRL_BLOCK = 0 CTRL_FIELDS(FIELD_SIZE, FIELD_SIZE),
     DELAY_BLOCK = 0 DELAY_FIELDS(FIELD_SIZE, FIELD_SIZE),
+    ANGLE_BLOCK = 0 ANGLE_FIELDS(FIELD_SIZE, FIELD_SIZE),
     PRED_BLOCK = 0 PRED_FIELDS(FIELD_SIZE, FIELD_SIZE)
 };
 #undef FIELD_SIZE
@@ -920,8 +962,11 @@ static size_t pred_arrays_size(const Pred *P) {
 /* the controller block, and the delay line after it with output_delay = 1 */
 static size_t ctrl_block_size(int delay) { return CTRL_BLOCK + (delay ? DELAY_BLOCK : 0); }
 
+/* the controller block as the header counts it: the delay line and, with rate_source = angle, the angle block */
+static size_t ctrl_size_of(const AdobKernel *K) { return ctrl_block_size(K->delay) + (K->rate_angle ? ANGLE_BLOCK : 0); }
+
 size_t adob_state_size(const AdobKernel *K) {
-    size_t size = IMAGE_HEADER_SIZE + ctrl_block_size(K->delay);
+    size_t size = IMAGE_HEADER_SIZE + ctrl_size_of(K);
     for (int ax = 0; ax < 2; ++ax)
         if (K->actuated[ax]) size += PRED_BLOCK + pred_arrays_size(&K->pred[ax]);
     return size;
@@ -929,7 +974,7 @@ size_t adob_state_size(const AdobKernel *K) {
 
 static StateHeader state_header(const AdobKernel *K) {
     const Pred *P0 = K->actuated[0] ? &K->pred[0] : &K->pred[1];
-    StateHeader h = {STATE_MAGIC, (int64_t)ctrl_block_size(K->delay), PRED_BLOCK, P0->kind, P0->q, P0->N,
+    StateHeader h = {STATE_MAGIC, (int64_t)ctrl_size_of(K), PRED_BLOCK, P0->kind, P0->q, P0->N,
                      P0->cap, P0->H};
     return h;
 }
@@ -1072,6 +1117,27 @@ static int check_delay_line(const AdobKernel *K, const DelayRun *d, int begun) {
                 check_zero(ax, "delay line Jn_pend", d->Jn_pend[ax], BEFORE_FIRST))
                 return -1;
         } else if (check_torque_inertia(K, ax, "delay line", "u_pend", d->u_pend[ax], "Jn_pend", d->Jn_pend[ax])) {
+            return -1;
+        }
+    }
+    return 0;
+}
+
+/* rate_source = angle: samples seen min(k, 2); every value finite; the last mean rate 0 until k = 2 and the torque
+ * and inertia before the last 0 until k = 2, an output and its Jn after; the last angle 0 before the first sample */
+static int check_angle(const AdobKernel *K, const AngleRun *a, long long k) {
+    for (int ax = 0; ax < 2; ++ax) {
+        if (check_equal(ax, "angle samples seen", a->n[ax], k < 2 ? k : 2, "min(k, 2)") ||
+            check_finite(ax, "angle theta_prev", a->theta_prev[ax]) || check_finite(ax, "angle w_prev", a->w_prev[ax]) ||
+            check_finite(ax, "angle u_prev2", a->u_prev2[ax]) || check_finite(ax, "angle Jn_prev2", a->Jn_prev2[ax]))
+            return -1;
+        if (k < 1 && check_zero(ax, "angle theta_prev", a->theta_prev[ax], BEFORE_FIRST)) return -1;
+        if (k < 2) {
+            if (check_zero(ax, "angle w_prev", a->w_prev[ax], "before the second sample") ||
+                check_zero(ax, "angle u_prev2", a->u_prev2[ax], "before the second sample") ||
+                check_zero(ax, "angle Jn_prev2", a->Jn_prev2[ax], "before the second sample"))
+                return -1;
+        } else if (check_torque_inertia(K, ax, "angle", "u_prev2", a->u_prev2[ax], "Jn_prev2", a->Jn_prev2[ax])) {
             return -1;
         }
     }
@@ -1251,6 +1317,7 @@ static int check_pred(const Pred *P, const PredRun *s, const unsigned char *arra
 typedef struct {
     CtrlRun ctrl;
     DelayRun dl; /* output_delay = 1; zero otherwise */
+    AngleRun ang; /* rate_source = angle; zero otherwise */
     PredRun pred[2];
     const unsigned char *arrays[2]; /* an attractor axis's arrays inside the image; NULL otherwise */
 } Image;
@@ -1295,6 +1362,7 @@ static StateHeader read_header(const unsigned char *p) {
 #define GET_I(f) r->f = img_get_i64(p);
 static void read_ctrl(const unsigned char **p, CtrlRun *r) { CTRL_FIELDS(GET_F, GET_I) }
 static void read_delay(const unsigned char **p, DelayRun *r) { DELAY_FIELDS(GET_F, GET_I) }
+static void read_angle(const unsigned char **p, AngleRun *r) { ANGLE_FIELDS(GET_F, GET_I) }
 static void read_pred(const unsigned char **p, PredRun *r) { PRED_FIELDS(GET_F, GET_I) }
 #undef GET_F
 #undef GET_I
@@ -1312,6 +1380,7 @@ static int image_parse(const AdobKernel *K, const unsigned char *p, size_t len, 
     p += IMAGE_HEADER_SIZE;
     read_ctrl(&p, &im->ctrl);
     if (K->delay) read_delay(&p, &im->dl);
+    if (K->rate_angle) read_angle(&p, &im->ang);
     for (int ax = 0; ax < 2; ++ax) {
         if (!K->actuated[ax]) continue;
         read_pred(&p, &im->pred[ax]);
@@ -1324,6 +1393,7 @@ static int image_parse(const AdobKernel *K, const unsigned char *p, size_t len, 
 
 static int image_check(const AdobKernel *K, const Image *im) {
     if (check_ctrl(K, &im->ctrl) || (K->delay && check_delay_line(K, &im->dl, im->ctrl.k > 0))) return -1;
+    if (K->rate_angle && check_angle(K, &im->ang, im->ctrl.k)) return -1;
     for (int ax = 0; ax < 2; ++ax)
         if (K->actuated[ax] && check_pred(&K->pred[ax], &im->pred[ax], im->arrays[ax], im->ctrl.k, ax)) return -1;
     return 0;
@@ -1342,6 +1412,7 @@ static void read_f64s(const unsigned char **p, double *dst, long n) {
 static void image_commit(AdobKernel *K, const Image *im) {
     K->s = im->ctrl;
     K->dl = im->dl;
+    K->ang = im->ang;
     for (int ax = 0; ax < 2; ++ax) {
         if (!K->actuated[ax]) continue;
         Pred *P = &K->pred[ax];
@@ -1360,6 +1431,7 @@ static void image_commit(AdobKernel *K, const Image *im) {
 #define PUT_I(f) img_put_i64(p, r->f);
 static void write_ctrl(unsigned char **p, const CtrlRun *r) { CTRL_FIELDS(PUT_F, PUT_I) }
 static void write_delay(unsigned char **p, const DelayRun *r) { DELAY_FIELDS(PUT_F, PUT_I) }
+static void write_angle(unsigned char **p, const AngleRun *r) { ANGLE_FIELDS(PUT_F, PUT_I) }
 static void write_pred(unsigned char **p, const PredRun *r) { PRED_FIELDS(PUT_F, PUT_I) }
 #undef PUT_F
 #undef PUT_I
@@ -1398,6 +1470,7 @@ void adob_state_write(const AdobKernel *K, char *buf) {
     write_header(&p, &h);
     write_ctrl(&p, &K->s);
     if (K->delay) write_delay(&p, &K->dl);
+    if (K->rate_angle) write_angle(&p, &K->ang);
     for (int ax = 0; ax < 2; ++ax) {
         if (!K->actuated[ax]) continue;
         const Pred *P = &K->pred[ax];
@@ -1469,6 +1542,8 @@ static int config_error(char *err, size_t err_size, const char *fmt, ...) {
 static int check_config(const AdobConfig *c, char *err, size_t n) {
     if (c->output_delay < 0 || c->output_delay > 1)
         return config_error(err, n, "output_delay = %d is not allowed: 0 or 1", c->output_delay);
+    if (c->rate_angle < 0 || c->rate_angle > 1)
+        return config_error(err, n, "rate_angle = %d is not allowed: 0 or 1", c->rate_angle);
     if (c->kind < K_NONE || c->kind > K_ATTRACTOR)
         return config_error(err, n, "predictor kind code %d is not allowed: %d..%d", c->kind, K_NONE, K_ATTRACTOR);
     if (c->kind == K_ATTRACTOR) {
@@ -1517,6 +1592,7 @@ int adob_init(AdobKernel *K, const AdobConfig *c, char *err, size_t err_size) {
     K->ref_amp[0] = c->ref_amp1; K->ref_freq[0] = c->ref_freq1;
     K->ref_amp[1] = c->ref_amp2; K->ref_freq[1] = c->ref_freq2; K->ref_ramp = c->ref_ramp;
     K->delay = c->output_delay;
+    K->rate_angle = c->rate_angle != 0;
     for (int ax = 0; ax < 2; ++ax) {
         memset(&K->pred[ax], 0, sizeof K->pred[ax]);
         if (K->actuated[ax] && init_pred(&K->pred[ax], c) != 0) {

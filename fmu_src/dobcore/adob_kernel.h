@@ -98,6 +98,15 @@ typedef struct {
     double u_pend[2], Jn_pend[2];
 } DelayRun;
 
+/* rate_source = angle (dobcore.observer.AngleObserver), per axis: the last angle theta(k-1), the last mean rate
+ * w(k-1) = (theta(k-1) - theta(k-2)) / Ts, the torque u(k-2) and inertia Jn(k-2) of the interval before the last,
+ * and the samples seen (0, 1, then 2). Kept apart from CtrlRun so that the state image of rate_source = input is
+ * the one it always was. */
+typedef struct {
+    double theta_prev[2], w_prev[2], u_prev2[2], Jn_prev2[2];
+    int64_t n[2];
+} AngleRun;
+
 /* a kernel: the configuration it runs with (copied from AdobConfig by adob_init), its predictors and its running
  * state. Plain data: it may live anywhere (inside a Python object, an FMU instance); zero it before adob_init. */
 typedef struct {
@@ -107,9 +116,11 @@ typedef struct {
     int ref_internal;
     double ref_amp[2], ref_freq[2], ref_ramp;
     int delay; /* output_delay: 0 or 1 */
+    int rate_angle; /* rate_source = angle: the rate formed from the sampled angle (AngleRun) */
     Pred pred[2];
     CtrlRun s;
     DelayRun dl;
+    AngleRun ang;
 } AdobKernel;
 
 int adob_init(AdobKernel *K, const AdobConfig *c, char *err, size_t err_size);

@@ -44,7 +44,7 @@ from .control_law import SineReference, pd_torque
 from .output import ControllerOutput
 from .errors import InputError
 from .exchange import EXCHANGE_INPUTS
-from .observer import DisturbanceObserver
+from .observer import AngleObserver, DisturbanceObserver
 from .params import ControllerParams
 from .predictors import EvidenceBlend, make_predictor
 
@@ -67,7 +67,8 @@ class Controller:
         self._actuated = (p.actuated1, p.actuated2)
         self._refs = (SineReference(p.ref_amp1, p.ref_freq1, p.ref_ramp),
                       SineReference(p.ref_amp2, p.ref_freq2, p.ref_ramp))
-        self.observers = [DisturbanceObserver(p.Ts, p.dob_cutoff) for _ in range(2)]
+        observer = AngleObserver if p.rate_source == "angle" else DisturbanceObserver
+        self.observers = [observer(p.Ts, p.dob_cutoff) for _ in range(2)]
         self.predictors = [make_predictor(p.predictor, p.Ts, p.attractor) if act else None
                            for act in self._actuated]
         alpha = p.attractor.run_numbers(p.Ts).blend_alpha if p.predictor == "attractor" else 0.0
@@ -122,7 +123,7 @@ class Controller:
         delayed = self.params.output_delay == 1
         for ax in (0, 1):
             obs = self.observers[ax]
-            d_hat = obs.update(omega[ax])
+            d_hat, w = self._observe(obs, theta[ax], omega[ax])
             ref = self._reference(ax, t, ref_in[ax])
             a, b = self._Jn[ax]
             Jn = a + b * c2
@@ -133,12 +134,12 @@ class Controller:
             if self._actuated[ax]:
                 kp, kd, tmax = self._gains[ax]
                 if delayed:
-                    u, d_fb = self._delayed_torque(ax, d_hat, ref, Jn, theta[ax], omega[ax])
+                    u, d_fb = self._delayed_torque(ax, d_hat, ref, Jn, theta[ax], w)
                 else:
                     d_fb = self.predictors[ax].update(d_hat)
                     if self.blends[ax] is not None:
                         d_fb = self.blends[ax].feed(d_hat, d_fb)
-                    u = pd_torque(Jn, ref, theta[ax], omega[ax], kp, kd, d_fb, tmax)
+                    u = pd_torque(Jn, ref, theta[ax], w, kp, kd, d_fb, tmax)
             if delayed:  # the observer gets the torque that acts over [t_k, t_k+1): u(k-1)
                 obs.applied(*self._pending[ax])
                 self._pending[ax] = (u, Jn)
@@ -149,6 +150,13 @@ class Controller:
         return ControllerOutput(out_tau[0], out_tau[1], out_est[0], out_est[1],
                                 out_fb[0], out_fb[1], out_ref[0], out_ref[1],
                                 self.predictor_ready)
+
+    def _observe(self, obs, theta, omega):
+        """``(d_hat(k), rate)`` of one axis: the measured rate (``rate_source = input``) or the one
+        the observer forms from the angle (``angle``, :class:`~dobcore.observer.AngleObserver`)."""
+        if self.params.rate_source == "angle":
+            return obs.update_angle(theta)
+        return obs.update(omega), omega
 
     def _delayed_torque(self, ax, d_hat, ref, Jn, theta, omega):
         """``(u(k), d2)`` of actuated axis ``ax`` with ``output_delay = 1`` (steps 2 to 4 of the

@@ -171,6 +171,9 @@ VARIABLES: tuple[FmuVariable, ...] = (
     _par("blend_time", "Real", "time constant of the evidence that moves the fed-back value between "
          "the DOB estimate and the attractor prediction (0 = the prediction as it is)", "s",
          field="attractor.blend_time", min=0.0, max=1e6),
+    # appended so that every earlier value reference stays as it was
+    _par("rate_source", "String", "where each axis's rate comes from: input (omega1, omega2) | angle "
+         "(formed from the sampled angle inside the observer; omega1, omega2 not read)"),
 )
 
 BY_NAME = {v.name: v for v in VARIABLES}

@@ -8,7 +8,12 @@ torques in N m.
 
 Rounding rule for delays: a delay given in seconds must be a whole multiple of Ts within a
 relative tolerance of 1e-9; otherwise it is refused (no silent rounding). See
-:func:`seconds_to_samples`.
+:func:`seconds_to_samples`. The one exception is a delay left at its default (``tau = 0.08 s``,
+``theiler = 0.1 s``), which reads as "about that long": at a Ts it is not a multiple of, it is
+rounded to the nearest whole number of samples (halves to even, at least 1 sample for tau when
+q > 1; :func:`default_samples`), so that any Ts runs at the defaults (Ts = 15 ms: tau 5 samples =
+75 ms, Theiler window 7 samples = 105 ms). Where the default is a multiple (Ts = 10 ms) nothing
+changes. A value set away from the default must still be a whole multiple.
 """
 from __future__ import annotations
 
@@ -24,6 +29,7 @@ __all__ = [
     "AttractorNumbers",
     "ControllerParams",
     "seconds_to_samples",
+    "default_samples",
     "literal_attractor_params",
     "literal_overrides",
     "LITERAL_FIELDS",
@@ -89,6 +95,19 @@ def seconds_to_samples(name: str, seconds: float, Ts: float, minimum: int = 0) -
     if n < minimum:
         raise ParameterError(name, seconds, f">= {minimum} x Ts = {minimum * Ts:g} s")
     return int(n)
+
+
+def default_samples(name: str, seconds: float, default: float, Ts: float, minimum: int = 0) -> int:
+    """Like :func:`seconds_to_samples`, but a duration equal to its ``default`` is rounded to the
+    nearest whole number of samples (Python's round: halves to even; at least ``minimum``)
+    instead of being refused when it is not a whole multiple of Ts (see the module docstring).
+
+    >>> default_samples("theiler", 0.1, 0.1, 0.015), default_samples("tau", 0.08, 0.08, 0.015, 1)
+    (7, 5)
+    """
+    if seconds == default and math.isfinite(Ts) and Ts > 0:
+        return max(int(minimum), int(round(seconds / Ts)))
+    return seconds_to_samples(name, seconds, Ts, minimum)
 
 
 @dataclass(frozen=True)
@@ -172,11 +191,13 @@ class AttractorParams:
     blend_time: float = 1.0
 
     def lag_samples(self, Ts: float) -> int:
-        """Delay in samples, round(tau / Ts) refused unless exact (see module docstring)."""
-        return seconds_to_samples("tau", self.tau, Ts, minimum=1 if self.q > 1 else 0)
+        """Delay in samples, round(tau / Ts) refused unless exact, or the default rounded (see
+        the module docstring)."""
+        return default_samples("tau", self.tau, _DEFAULT_TAU, Ts, minimum=1 if self.q > 1 else 0)
 
     def theiler_samples(self, Ts: float) -> int:
-        return seconds_to_samples("theiler", self.theiler, Ts)
+        """Theiler window in samples, refused unless exact, or the default rounded."""
+        return default_samples("theiler", self.theiler, _DEFAULT_THEILER, Ts)
 
     def run_numbers(self, Ts: float) -> "AttractorNumbers":
         """The derived numbers both implementations of the predictor run on
@@ -220,6 +241,10 @@ class AttractorParams:
                 raise ParameterError(name, getattr(self, name), "one of " + ", ".join(allowed))
         rs = _int_at_least("reseed_every", self.reseed_every, 0)
         return replace(self, q=q, N=N, library_size=lib, min_library=mn, reseed_every=rs)
+
+
+_DEFAULT_TAU = AttractorParams.tau
+_DEFAULT_THEILER = AttractorParams.theiler
 
 
 def literal_attractor_params(base: AttractorParams | None = None) -> AttractorParams:
@@ -270,6 +295,10 @@ class ControllerParams:
     paper's sampled loop), 1 when it acts on [t_k+1, t_k+2) (a Jacobi master at h = Ts, or a
     unit delay that breaks the algebraic loop). With 1 the controller compensates the delay
     (see :class:`dobcore.controller.Controller`).
+
+    ``rate_source`` is where each axis's rate comes from: ``"input"`` (the inputs omega1, omega2,
+    a tachometer or the rig's own rate) or ``"angle"`` (formed from the sampled angle inside the
+    observer, :class:`dobcore.observer.AngleObserver`; omega1, omega2 are then not read).
     """
 
     Ts: float = 0.01
@@ -296,6 +325,7 @@ class ControllerParams:
     attractor: AttractorParams = field(default_factory=AttractorParams)
     backend: str = "compiled"
     output_delay: int = 0
+    rate_source: str = "input"
 
     def validate(self) -> "ControllerParams":
         _positive("Ts", self.Ts)
@@ -317,6 +347,8 @@ class ControllerParams:
         _nonneg("ref_ramp", self.ref_ramp)
         if self.ref_source not in ("internal", "input"):
             raise ParameterError("ref_source", self.ref_source, "one of internal, input")
+        if self.rate_source not in ("input", "angle"):
+            raise ParameterError("rate_source", self.rate_source, "one of input, angle")
         if self.backend not in BACKENDS:
             raise ParameterError("backend", self.backend, "one of " + ", ".join(BACKENDS))
         if self.predictor not in PREDICTOR_KINDS:

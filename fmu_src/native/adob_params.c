@@ -21,8 +21,8 @@ typedef struct {
 #else
 #define ADOB_HAS_BLEND 0
 #endif
-typedef char adob_params_known[(ADOB_N_PARAMS == 36 + ADOB_HAS_BLEND) ? 1 : -1];
-typedef char adob_config_known[(ADOB_N_CONFIG == 36 + ADOB_HAS_BLEND) ? 1 : -1];
+typedef char adob_params_known[(ADOB_N_PARAMS == 37 + ADOB_HAS_BLEND) ? 1 : -1];
+typedef char adob_config_known[(ADOB_N_CONFIG == 37 + ADOB_HAS_BLEND) ? 1 : -1];
 
 #define PR(name) (v[VR_##name].r)
 #define PI(name) (v[VR_##name].i)
@@ -111,6 +111,18 @@ static int seconds_to_samples(const char *name, double seconds, double Ts, long 
     return 0;
 }
 
+/* dobcore.params.default_samples: a duration left at its default (the table's start value) is rounded to the nearest
+ * whole number of samples (halves to even, at least minimum) instead of refused when not a multiple of Ts */
+static int default_samples(const char *name, double seconds, int vr, double Ts, long long minimum, long long *out,
+                           char *err, size_t n) {
+    if (seconds == ADOB_VARS[vr].start_r && isfinite(Ts) && Ts > 0 && fabs(seconds / Ts) < 9e18) {
+        long long r = (long long)nearbyint(seconds / Ts);
+        *out = r > minimum ? r : minimum;
+        return 0;
+    }
+    return seconds_to_samples(name, seconds, Ts, minimum, out, err, n);
+}
+
 /* the axis checks of ControllerParams.validate, for axis i (1 or 2) */
 static int validate_axis(const AdobValue *v, int i, char *err, size_t n) {
     char a_name[16], b_name[16], name[16];
@@ -156,7 +168,7 @@ static const char *const SOLVERS[] = {"normal", "lstsq", NULL};
 static int validate_attractor(Attractor *a, double Ts, char *err, size_t n) {
     if (p_at_least("q", a->q, 1, "", err, n)) return -1;
     if (p_at_least("N", a->N, a->q + 1, "N must be at least q + 1 for the local linear fit", err, n)) return -1;
-    if (seconds_to_samples("tau", a->tau, Ts, a->q > 1 ? 1 : 0, &a->lag, err, n)) return -1;
+    if (default_samples("tau", a->tau, VR_tau, Ts, a->q > 1 ? 1 : 0, &a->lag, err, n)) return -1;
     long long span = a->lag * (a->q - 1);
     if (span > ADOB_MAX_WINDOW_SAMPLES) {
         char allowed[64], detail[80];
@@ -164,7 +176,7 @@ static int validate_attractor(Attractor *a, double Ts, char *err, size_t n) {
         snprintf(detail, sizeof detail, "the delay vector would span %lld samples of history", span);
         return err_real(err, n, "tau", a->tau, allowed, detail);
     }
-    if (seconds_to_samples("theiler", a->theiler, Ts, 0, &a->w, err, n)) return -1;
+    if (default_samples("theiler", a->theiler, VR_theiler, Ts, 0, &a->w, err, n)) return -1;
     if (a->w > ADOB_MAX_WINDOW_SAMPLES) {
         char allowed[64];
         snprintf(allowed, sizeof allowed, "<= %lld samples of Ts", ADOB_MAX_WINDOW_SAMPLES);
@@ -232,6 +244,7 @@ static void fill_config(const AdobValue *v, int kind, const Attractor *a, AdobCo
     c->exact = strcmp(a->search, "exact") == 0;
     c->lstsq = strcmp(a->solver, "lstsq") == 0;
     c->output_delay = (int)PI(output_delay);
+    c->rate_angle = strcmp(PS(rate_source), "angle") == 0;
 #if ADOB_HAS_BLEND
     /* AttractorNumbers.blend_alpha = 1 - exp(-Ts / blend_time), fed to the kernel for predictor = attractor only */
     double alpha = a->blend_time > 0 ? -expm1(-PR(Ts) / a->blend_time) : 0.0;
@@ -248,6 +261,8 @@ static int adob_validate_params(const AdobValue *v, AdobConfig *c, char *err, si
     if (p_positive("dob_cutoff", PR(dob_cutoff), err, n) || p_nonneg("ref_ramp", PR(ref_ramp), err, n)) return -1;
     static const char *const REF_SOURCES[] = {"internal", "input", NULL};
     if (p_one_of("ref_source", PS(ref_source), REF_SOURCES, err, n) < 0) return -1;
+    static const char *const RATE_SOURCES[] = {"input", "angle", NULL};
+    if (p_one_of("rate_source", PS(rate_source), RATE_SOURCES, err, n) < 0) return -1;
     if (p_one_of("backend", PS(backend), ADOB_BACKENDS, err, n) < 0) return -1;
     int kind = p_one_of("predictor", PS(predictor), ADOB_PREDICTOR_KINDS, err, n);
     if (kind < 0) return -1;

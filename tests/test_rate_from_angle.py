@@ -1,0 +1,95 @@
+"""``rate_source = angle``: the observer forms each axis's rate from the sampled angle
+(:class:`dobcore.observer.AngleObserver`). Analytic cases: an axis of inertia Jn under a torque
+held over each sample and a constant disturbance d moves with a constant acceleration over each
+interval, so its sampled angle is known in closed form, and the observer's raw estimate is then
+d exactly (its filtered estimate d (1 - p^(k-1))) and its rate the true rate once d_hat = d.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from dobcore.compiled import CompiledController, kernel_available
+from dobcore.controller import Controller
+from dobcore.errors import ParameterError
+from dobcore.observer import AngleObserver
+from dobcore.params import ControllerParams
+
+TS, G, JN = 0.01, 100.0, 1.3
+
+
+def held_torque_axis(u, d, J=JN, Ts=TS):
+    """Angles and rates at t_k of an axis J theta'' = u(k) - d with u(k) held over [t_k, t_k+1)."""
+    theta, omega = [0.0], [0.0]
+    for uk in u:
+        a = (uk - d) / J
+        theta.append(theta[-1] + Ts * omega[-1] + 0.5 * Ts * Ts * a)
+        omega.append(omega[-1] + Ts * a)
+    return np.array(theta), np.array(omega)
+
+
+def test_constant_disturbance_under_varying_torques_is_estimated_exactly():
+    rng = np.random.default_rng(3)
+    u, d = rng.uniform(-5.0, 5.0, 400), 1.7
+    theta, omega = held_torque_axis(u, d)
+    obs = AngleObserver(TS, G)
+    p = math.exp(-G * TS)
+    for k in range(len(u)):
+        d_hat, w = obs.update_angle(theta[k])
+        want = d * (1.0 - p ** (k - 1)) if k >= 2 else 0.0
+        assert d_hat == pytest.approx(want, abs=1e-9), k
+        if k >= 40:  # d_hat = d to 1e-16: the rate at t_k is exact
+            assert w == pytest.approx(omega[k], abs=1e-9), k
+        obs.applied(u[k], JN)
+
+
+def test_ramp_gives_its_slope_and_no_disturbance():
+    obs = AngleObserver(TS, G)
+    for k in range(50):
+        d_hat, w = obs.update_angle(0.2 + 0.75 * k * TS)
+        obs.applied(0.0, JN)
+        assert d_hat == pytest.approx(0.0, abs=1e-9)
+        assert w == pytest.approx(0.75 if k else 0.0, abs=1e-9)
+
+
+def test_sine_angle_gives_the_filtered_inertial_torque():
+    """theta = A sin(w t) with no torque: d = -J theta'' = J A w^2 sin(w t). The raw estimate is
+    the mean over [t_k-2, t_k] (centred on t_k-1); filtered by the ZOH g/(s+g) it settles to the
+    filter's steady sine response of that, which is computed here in closed form."""
+    A, f = 0.3, 0.7
+    w0 = 2 * math.pi * f
+    obs = AngleObserver(TS, G)
+    p = math.exp(-G * TS)
+    err_d, err_w = [], []
+    for k in range(600):
+        t = k * TS
+        d_hat, w = obs.update_angle(A * math.sin(w0 * t))
+        obs.applied(0.0, JN)
+        if k < 300:
+            continue
+        # second difference of a sine: -4 sin^2(w0 Ts / 2) / Ts^2 A sin(w0 t_k-1); filter: (1-p)/(1 - p z^-1)
+        amp = JN * A * 4 * math.sin(w0 * TS / 2) ** 2 / TS ** 2
+        H = (1 - p) / (1 - p * np.exp(-1j * w0 * TS))
+        err_d.append(d_hat - amp * abs(H) * math.sin(w0 * (t - TS) + np.angle(H)))
+        # the rate: the mean rate over [t_k-1, t_k] moved to t_k with the estimated acceleration
+        err_w.append(w - A * w0 * math.cos(w0 * t))
+    assert np.max(np.abs(err_d)) < 1e-9 * JN * A * w0 ** 2
+    assert np.max(np.abs(err_w)) < 2e-3 * A * w0  # second order in w0 Ts: the filter's lag on d_hat
+
+
+def test_rate_inputs_are_not_read():
+    """With rate_source = angle the omega inputs do not matter (a rig connects only the angles)."""
+    rng = np.random.default_rng(5)
+    theta = np.cumsum(rng.normal(0, 1e-3, (300, 2)), axis=0)
+    for make in ([Controller] + ([CompiledController] if kernel_available() else [])):
+        a = make(ControllerParams(rate_source="angle", actuated2=True, kp2=100.0, predictor="estimate"))
+        b = make(ControllerParams(rate_source="angle", actuated2=True, kp2=100.0, predictor="estimate"))
+        for th1, th2 in theta:
+            assert a.sample(th1, th2, 0.0, 0.0) == b.sample(th1, th2, 5.0, -3.0)
+
+
+def test_rate_source_is_checked():
+    with pytest.raises(ParameterError, match="rate_source = 'encoder' is not allowed: one of input, angle"):
+        ControllerParams(rate_source="encoder").validate()
