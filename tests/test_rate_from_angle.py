@@ -14,19 +14,20 @@ import pytest
 from dobcore.compiled import CompiledController, kernel_available
 from dobcore.controller import Controller
 from dobcore.errors import ParameterError
-from dobcore.observer import AngleObserver
+from dobcore.observer import AngleObserver, DisturbanceObserver
 from dobcore.params import ControllerParams
 
 TS, G, JN = 0.01, 100.0, 1.3
 
 
-def held_torque_axis(u, d, J=JN, Ts=TS):
-    """Angles and rates at t_k of an axis J theta'' = u(k) - d with u(k) held over [t_k, t_k+1)."""
+def held_torque_axis(u, d, J=JN, Ts=TS, slope=0.0):
+    """Angles and rates at t_k of an axis J theta'' = u(k) - d - slope t with u(k) held over
+    [t_k, t_k+1), integrated in closed form (the acceleration is linear over each interval)."""
     theta, omega = [0.0], [0.0]
-    for uk in u:
-        a = (uk - d) / J
-        theta.append(theta[-1] + Ts * omega[-1] + 0.5 * Ts * Ts * a)
-        omega.append(omega[-1] + Ts * a)
+    for k, uk in enumerate(u):
+        a = (uk - d - slope * k * Ts) / J  # at t_k; it falls by slope / J per second
+        theta.append(theta[-1] + Ts * omega[-1] + 0.5 * Ts * Ts * a - slope * Ts ** 3 / (6 * J))
+        omega.append(omega[-1] + Ts * a - slope * Ts * Ts / (2 * J))
     return np.array(theta), np.array(omega)
 
 
@@ -45,6 +46,23 @@ def test_constant_disturbance_under_varying_torques_is_estimated_exactly():
         obs.applied(u[k], JN)
 
 
+def test_a_disturbance_linear_in_time_gives_the_rate_paths_estimate():
+    """The half sample the angle path moves its estimate forward: for d linear in time its raw
+    estimate is the rate path's (the mean of d over the last interval), so once both filters
+    have forgotten their different starts (the angle path starts a sample later) they agree."""
+    rng = np.random.default_rng(4)
+    u = rng.uniform(-5.0, 5.0, 300)
+    theta, omega = held_torque_axis(u, 0.4, slope=2.5)
+    by_angle, by_rate = AngleObserver(TS, G), DisturbanceObserver(TS, G)
+    for k in range(len(u)):
+        d_angle, _ = by_angle.update_angle(theta[k])
+        d_rate = by_rate.update(omega[k])
+        if k >= 40:
+            assert d_angle == pytest.approx(d_rate, abs=1e-9), k
+        by_angle.applied(u[k], JN)
+        by_rate.applied(u[k], JN)
+
+
 def test_ramp_gives_its_slope_and_no_disturbance():
     obs = AngleObserver(TS, G)
     for k in range(50):
@@ -55,9 +73,10 @@ def test_ramp_gives_its_slope_and_no_disturbance():
 
 
 def test_sine_angle_gives_the_filtered_inertial_torque():
-    """theta = A sin(w t) with no torque: d = -J theta'' = J A w^2 sin(w t). The raw estimate is
-    the mean over [t_k-2, t_k] (centred on t_k-1); filtered by the ZOH g/(s+g) it settles to the
-    filter's steady sine response of that, which is computed here in closed form."""
+    """theta = A sin(w t) with no torque: d = -J theta'' = J A w^2 sin(w t). The unshifted
+    estimate e(k) is J times minus the second difference over Ts^2 (centred on t_k-1), the raw one
+    1.5 e(k) - 0.5 e(k-1); filtered by the ZOH g/(s+g) it settles to the filter's steady sine
+    response, computed here in closed form."""
     A, f = 0.3, 0.7
     w0 = 2 * math.pi * f
     obs = AngleObserver(TS, G)
@@ -71,8 +90,9 @@ def test_sine_angle_gives_the_filtered_inertial_torque():
             continue
         # second difference of a sine: -4 sin^2(w0 Ts / 2) / Ts^2 A sin(w0 t_k-1); filter: (1-p)/(1 - p z^-1)
         amp = JN * A * 4 * math.sin(w0 * TS / 2) ** 2 / TS ** 2
-        H = (1 - p) / (1 - p * np.exp(-1j * w0 * TS))
-        err_d.append(d_hat - amp * abs(H) * math.sin(w0 * (t - TS) + np.angle(H)))
+        z1 = np.exp(-1j * w0 * TS)
+        H = (1 - p) / (1 - p * z1) * (1.5 * z1 - 0.5 * z1 * z1)
+        err_d.append(d_hat - amp * abs(H) * math.sin(w0 * t + np.angle(H)))
         # the rate: the mean rate over [t_k-1, t_k] moved to t_k with the estimated acceleration
         err_w.append(w - A * w0 * math.cos(w0 * t))
     assert np.max(np.abs(err_d)) < 1e-9 * JN * A * w0 ** 2
@@ -93,3 +113,44 @@ def test_rate_inputs_are_not_read():
 def test_rate_source_is_checked():
     with pytest.raises(ParameterError, match="rate_source = 'encoder' is not allowed: one of input, angle"):
         ControllerParams(rate_source="encoder").validate()
+
+
+# --- through both controller FMUs ------------------------------------------------------------
+
+@pytest.fixture(scope="module")
+def sessions(dist, tmp_path_factory):
+    import os
+
+    from harness.connections import CONTROLLER, PLANT
+    from harness.master import CosimSession
+    d = tmp_path_factory.mktemp("native_dist")
+    os.symlink(dist / PLANT.fmu, d / PLANT.fmu)
+    os.symlink(dist / "AttractorDOB-native.fmu", d / CONTROLLER.fmu)
+    with CosimSession(dist) as py, CosimSession(d) as nat:
+        yield py, nat
+
+
+def _steady_rms(data, t_from=30.0):
+    keep = data["time"] >= t_from
+    return float(np.sqrt(np.mean((data["theta1"][keep] - data["ref1"][keep]) ** 2)))
+
+
+#: measured on the paper scenario, 60 s, steady window 30..60 s (clean angles): theta1 RMS error
+#: estimate 1.116 mrad by angle vs 1.014 by rate (1.10x), attractor 0.364 vs 0.282 (1.29x)
+ANGLE_VS_RATE = {"estimate": 1.2, "attractor": 1.5}
+
+
+@pytest.mark.parametrize("mode", sorted(ANGLE_VS_RATE))
+def test_closed_loop_by_angle_is_close_to_the_loop_by_rate(sessions, mode):
+    from harness.scenarios import load_scenario
+    py, nat = sessions
+    spec = next(s for s in load_scenario("paper").runs() if s.mode == mode).replace(t_end=60.0)
+    by_rate = py.run_spec(spec)
+    angle = spec.replace(controller={**spec.controller, "rate_source": "angle"})
+    a, b = py.run_spec(angle), nat.run_spec(angle)
+    assert by_rate.error is None and a.error is None and b.error is None
+    for col in a.data:  # one kernel in both FMUs
+        assert np.array_equal(a.data[col], b.data[col], equal_nan=True), col
+    assert np.abs(a.data["tau1"]).max() < 30.0  # never saturated
+    ratio = _steady_rms(a.data) / _steady_rms(by_rate.data)
+    assert 0.9 < ratio < ANGLE_VS_RATE[mode], ratio

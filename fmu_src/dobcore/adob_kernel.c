@@ -691,7 +691,8 @@ static double obs_rate_update(AdobKernel *K, Obs *o, double omega) {
 }
 
 /* AngleObserver.update_angle (rate_source = angle): d_hat(k) from the second difference of the angle, paired with
- * the torques of the last two intervals; the rate at t_k for the PD law in *omega_hat */
+ * the torques of the last two intervals and moved forward by half a sample; the rate at t_k for the PD law in
+ * *omega_hat */
 static double obs_angle_update(AdobKernel *K, int ax, Obs *o, double theta, double *omega_hat) {
     AngleRun *a = &K->ang;
     const double Ts = K->Ts;
@@ -699,13 +700,15 @@ static double obs_angle_update(AdobKernel *K, int ax, Obs *o, double theta, doub
     double w = n >= 1 ? (theta - a->theta_prev[ax]) / Ts : 0.0;
     if (n >= 2) {
         double i1 = 1.0 / o->Jn_prev, i2 = 1.0 / a->Jn_prev2[ax];
-        double raw = (o->u_prev * i1 + a->u_prev2[ax] * i2 - 2.0 * (w - a->w_prev[ax]) / Ts) / (i1 + i2);
+        double e = (o->u_prev * i1 + a->u_prev2[ax] * i2 - 2.0 * (w - a->w_prev[ax]) / Ts) / (i1 + i2);
+        double raw = n >= 3 ? 1.5 * e - 0.5 * a->e_prev[ax] : e; /* moved forward by half a sample */
         o->d_hat = K->pole * o->d_hat + K->gain * raw;
+        a->e_prev[ax] = e;
     }
     *omega_hat = n >= 1 ? w + 0.5 * Ts * (o->u_prev - o->d_hat) / o->Jn_prev : 0.0;
     a->theta_prev[ax] = theta;
     a->w_prev[ax] = w;
-    a->n[ax] = n < 2 ? n + 1 : 2;
+    a->n[ax] = n < 3 ? n + 1 : 3;
     o->started = 1;
     return o->d_hat;
 }
@@ -864,7 +867,7 @@ int adob_sample(AdobKernel *K, const double *in, double *out) {
  *   header      magic (u64), ctrl_size, pred_size, kind, q, N, cap (library_size), H (history length)   64 bytes
  *   controller  CTRL_FIELDS                                                                             120 bytes
  *   delay line  DELAY_FIELDS, with output_delay = 1 only                                                 32 bytes
- *   angle       ANGLE_FIELDS, with rate_source = angle only                                               80 bytes
+ *   angle       ANGLE_FIELDS, with rate_source = angle only                                               96 bytes
  *   per actuated axis: PRED_FIELDS (176 bytes) and, for an attractor predictor, its arrays rows (2 cap x W
  *               float64) | sq (2 cap float64) | hist (2 H float64) | tracked (N int64)
  * The header's sizes and parameters identify the kind of kernel that wrote it: ctrl_size is the size of the
@@ -879,7 +882,7 @@ int adob_sample(AdobKernel *K, const double *in, double *out) {
 #define DELAY_FIELDS(F, I) F(u_pend[0]) F(u_pend[1]) F(Jn_pend[0]) F(Jn_pend[1])
 #define ANGLE_FIELDS(F, I)                                                                                        \
     F(theta_prev[0]) F(theta_prev[1]) F(w_prev[0]) F(w_prev[1]) F(u_prev2[0]) F(u_prev2[1]) F(Jn_prev2[0])          \
-    F(Jn_prev2[1]) I(n[0]) I(n[1])
+    F(Jn_prev2[1]) F(e_prev[0]) F(e_prev[1]) I(n[0]) I(n[1])
 #define PRED_FIELDS(F, I)                                                                                         \
     F(last) I(has_last) I(count) I(start) I(end) I(i) I(seen) I(has_tracked) I(countdown) F(radius2) F(mean) F(m2)  \
     I(ready) I(gated) F(blend.C) F(blend.V) F(blend.w) F(blend.d_prev) F(blend.s_prev) F(blend.r_prev)           \
@@ -1123,15 +1126,18 @@ static int check_delay_line(const AdobKernel *K, const DelayRun *d, int begun) {
     return 0;
 }
 
-/* rate_source = angle: samples seen min(k, 2); every value finite; the last mean rate 0 until k = 2 and the torque
- * and inertia before the last 0 until k = 2, an output and its Jn after; the last angle 0 before the first sample */
+/* rate_source = angle: samples seen min(k, 3); every value finite; the last mean rate 0 until k = 2 and the torque
+ * and inertia before the last 0 until k = 2, an output and its Jn after; the last unshifted estimate 0 until k = 3;
+ * the last angle 0 before the first sample */
 static int check_angle(const AdobKernel *K, const AngleRun *a, long long k) {
     for (int ax = 0; ax < 2; ++ax) {
-        if (check_equal(ax, "angle samples seen", a->n[ax], k < 2 ? k : 2, "min(k, 2)") ||
+        if (check_equal(ax, "angle samples seen", a->n[ax], k < 3 ? k : 3, "min(k, 3)") ||
             check_finite(ax, "angle theta_prev", a->theta_prev[ax]) || check_finite(ax, "angle w_prev", a->w_prev[ax]) ||
-            check_finite(ax, "angle u_prev2", a->u_prev2[ax]) || check_finite(ax, "angle Jn_prev2", a->Jn_prev2[ax]))
+            check_finite(ax, "angle u_prev2", a->u_prev2[ax]) || check_finite(ax, "angle Jn_prev2", a->Jn_prev2[ax]) ||
+            check_finite(ax, "angle e_prev", a->e_prev[ax]))
             return -1;
         if (k < 1 && check_zero(ax, "angle theta_prev", a->theta_prev[ax], BEFORE_FIRST)) return -1;
+        if (k < 3 && check_zero(ax, "angle e_prev", a->e_prev[ax], "before the third sample")) return -1;
         if (k < 2) {
             if (check_zero(ax, "angle w_prev", a->w_prev[ax], "before the second sample") ||
                 check_zero(ax, "angle u_prev2", a->u_prev2[ax], "before the second sample") ||

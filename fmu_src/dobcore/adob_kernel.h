@@ -100,10 +100,10 @@ typedef struct {
 
 /* rate_source = angle (dobcore.observer.AngleObserver), per axis: the last angle theta(k-1), the last mean rate
  * w(k-1) = (theta(k-1) - theta(k-2)) / Ts, the torque u(k-2) and inertia Jn(k-2) of the interval before the last,
- * and the samples seen (0, 1, then 2). Kept apart from CtrlRun so that the state image of rate_source = input is
+ * the last unshifted estimate e(k-1) and the samples seen (0, 1, 2, then 3). Kept apart from CtrlRun so that the state image of rate_source = input is
  * the one it always was. */
 typedef struct {
-    double theta_prev[2], w_prev[2], u_prev2[2], Jn_prev2[2];
+    double theta_prev[2], w_prev[2], u_prev2[2], Jn_prev2[2], e_prev[2];
     int64_t n[2];
 } AngleRun;
 

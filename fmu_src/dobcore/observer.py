@@ -92,27 +92,31 @@ class AngleObserver(DisturbanceObserver):
     """DOB of one axis that reads the angle only (``rate_source = angle``, an encoder rig).
 
     The rate is the pseudo-derivative of the sampled angle, formed inside the observer's own
-    low-pass filter: no filter of its own, so no lag beyond the DOB's ``g / (s + g)``. At sample k
-    (angles in rad, Ts in s, torques in N m, inertias in kg m^2):
+    low-pass filter: no filter of its own, and its half sample of lag removed, so that the only
+    lag is the DOB's ``g / (s + g)``. At sample k (angles in rad, Ts in s, torques in N m,
+    inertias in kg m^2):
 
     * mean rate over [t_k-1, t_k] (rad/s): ``w(k) = (theta(k) - theta(k-1)) / Ts``;
-    * for torques u(k-1), u(k-2) held over the last two intervals with the nominal inertias
-      J1 = Jn(k-1), J2 = Jn(k-2) and a constant disturbance d, the plant's accelerations are
-      a_i = (u_i - d) / J_i and the second difference is their mean, ``(w(k) - w(k-1)) / Ts =
-      (a_1 + a_2) / 2``. Solved for d, the raw estimate is exact for such a d:
+    * the second difference ``(w(k) - w(k-1)) / Ts`` is the mean of the acceleration over
+      [t_k-2, t_k] under a hat weight centred on t_k-1. With the torques u(k-1), u(k-2) held over
+      the last two intervals, their nominal inertias J1 = Jn(k-1), J2 = Jn(k-2) and a = (u - d) / J:
 
-          d_raw(k) = (u(k-1)/J1 + u(k-2)/J2 - 2 (w(k) - w(k-1)) / Ts) / (1/J1 + 1/J2)
+          e(k) = (u(k-1)/J1 + u(k-2)/J2 - 2 (w(k) - w(k-1)) / Ts) / (1/J1 + 1/J2)    [N m]
 
       (with J1 = J2 = Jn: ``(u(k-1) + u(k-2)) / 2 - Jn (theta(k) - 2 theta(k-1) + theta(k-2)) /
-      Ts^2``). It describes [t_k-2, t_k]: half a sample older than the rate path's raw estimate,
-      the information an angle sample cannot give sooner. The same filter follows:
-      ``d_hat(k) = p d_hat(k-1) + (1 - p) d_raw(k)`` (from k = 2 on; 0 before);
+      Ts^2``) is d(t_k-1) exactly for a disturbance linear in time: half a sample older than the
+      rate path's raw estimate, the mean of d over [t_k-1, t_k];
+    * moved forward by that half sample, ``d_raw(k) = 1.5 e(k) - 0.5 e(k-1)`` (``= e(2)`` at the
+      first, k = 2), it is the rate path's raw estimate exactly for such a d, and the same filter
+      follows: ``d_hat(k) = p d_hat(k-1) + (1 - p) d_raw(k)`` from k = 2 on (0 before). The price of
+      the lag removed is noise: the angle enters d_raw with the weights (1.5, -3.5, 2.5, -0.5) /
+      Ts^2, a norm 1.9x that of the plain second difference (1, -2, 1);
     * the rate at t_k the PD law uses (rad/s): ``omega_hat(k) = w(k) + (Ts / 2) (u(k-1) -
       d_hat(k)) / J1``, the mean rate moved to the end of its interval under the nominal model
       (exact for a constant acceleration over it); ``omega_hat(0) = 0`` (the axis at rest at t_0).
     """
 
-    __slots__ = ("_theta_prev", "_w_prev", "_u_prev2", "_Jn_prev2", "_n")
+    __slots__ = ("_theta_prev", "_w_prev", "_u_prev2", "_Jn_prev2", "_e_prev", "_n")
 
     def reset(self) -> None:
         super().reset()
@@ -120,6 +124,7 @@ class AngleObserver(DisturbanceObserver):
         self._w_prev = 0.0
         self._u_prev2 = 0.0
         self._Jn_prev2 = 0.0
+        self._e_prev = 0.0
         self._n = 0
 
     def update_angle(self, theta: float) -> tuple[float, float]:
@@ -128,11 +133,13 @@ class AngleObserver(DisturbanceObserver):
         w = (theta - self._theta_prev) / Ts if n >= 1 else 0.0
         if n >= 2:
             i1, i2 = 1.0 / self._Jn_prev, 1.0 / self._Jn_prev2
-            raw = (self._u_prev * i1 + self._u_prev2 * i2 - 2.0 * (w - self._w_prev) / Ts) / (i1 + i2)
+            e = (self._u_prev * i1 + self._u_prev2 * i2 - 2.0 * (w - self._w_prev) / Ts) / (i1 + i2)
+            raw = 1.5 * e - 0.5 * self._e_prev if n >= 3 else e
             self.d_hat = self.pole * self.d_hat + self.gain * raw
+            self._e_prev = e
         omega_hat = w + 0.5 * Ts * (self._u_prev - self.d_hat) / self._Jn_prev if n >= 1 else 0.0
         self._theta_prev, self._w_prev = theta, w
-        self._n = n + 1 if n < 2 else 2
+        self._n = n + 1 if n < 3 else 3
         self._started = True
         return self.d_hat, omega_hat
 
