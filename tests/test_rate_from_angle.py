@@ -154,3 +154,21 @@ def test_closed_loop_by_angle_is_close_to_the_loop_by_rate(sessions, mode):
     assert np.abs(a.data["tau1"]).max() < 30.0  # never saturated
     ratio = _steady_rms(a.data) / _steady_rms(by_rate.data)
     assert 0.9 < ratio < ANGLE_VS_RATE[mode], ratio
+
+
+@pytest.mark.skipif(not kernel_available(), reason="kernel not built")
+@pytest.mark.parametrize("field,value,message", [(10, 7, "angle samples seen"), (8, math.nan, "angle e_prev"),
+                                                 (5, 99.0, "angle u_prev2")])
+def test_the_state_images_angle_block_is_checked(field, value, message):
+    """The angle block follows the 64-byte header and the 120-byte controller block (output_delay
+    0): theta_prev, w_prev, u_prev2, Jn_prev2, e_prev (2 float64 each), then n (2 int64)."""
+    import struct
+    c = CompiledController(ControllerParams(rate_source="angle", predictor="estimate"))
+    for k in range(20):
+        c.sample(0.01 * math.sin(k / 5), 0.0, 0.0, 0.0)
+    image = bytearray(c._kernel.state())
+    at = 64 + 120 + 8 * field
+    image[at:at + 8] = struct.pack("<q", value) if isinstance(value, int) else struct.pack("<d", value)
+    with pytest.raises(ValueError, match=message):
+        c._kernel.set_state(bytes(image))
+    c._kernel.set_state(c._kernel.state())  # the untouched image restores

@@ -1126,28 +1126,26 @@ static int check_delay_line(const AdobKernel *K, const DelayRun *d, int begun) {
     return 0;
 }
 
-/* rate_source = angle: samples seen min(k, 3); every value finite; the last mean rate 0 until k = 2 and the torque
- * and inertia before the last 0 until k = 2, an output and its Jn after; the last unshifted estimate 0 until k = 3;
- * the last angle 0 before the first sample */
+/* rate_source = angle, axis ax: samples seen min(k, 3); every value finite; the last mean rate 0 until k = 2 and
+ * the torque and inertia before the last 0 until k = 2, an output and its Jn after; the last unshifted estimate 0
+ * until k = 3; the last angle 0 before the first sample */
+/* shape: a flat sequence of checks, one per field */
+static int check_angle_axis(const AdobKernel *K, const AngleRun *a, long long k, int ax) {
+    if (check_equal(ax, "angle samples seen", a->n[ax], k < 3 ? k : 3, "min(k, 3)") ||
+        check_finite(ax, "angle theta_prev", a->theta_prev[ax]) || check_finite(ax, "angle w_prev", a->w_prev[ax]) ||
+        check_finite(ax, "angle u_prev2", a->u_prev2[ax]) || check_finite(ax, "angle Jn_prev2", a->Jn_prev2[ax]) ||
+        check_finite(ax, "angle e_prev", a->e_prev[ax]))
+        return -1;
+    if (k < 1 && check_zero(ax, "angle theta_prev", a->theta_prev[ax], BEFORE_FIRST)) return -1;
+    if (k < 3 && check_zero(ax, "angle e_prev", a->e_prev[ax], "before the third sample")) return -1;
+    if (k >= 2) return check_torque_inertia(K, ax, "angle", "u_prev2", a->u_prev2[ax], "Jn_prev2", a->Jn_prev2[ax]);
+    return check_zero(ax, "angle w_prev", a->w_prev[ax], "before the second sample") ||
+           check_zero(ax, "angle u_prev2", a->u_prev2[ax], "before the second sample") ||
+           check_zero(ax, "angle Jn_prev2", a->Jn_prev2[ax], "before the second sample") ? -1 : 0;
+}
+
 static int check_angle(const AdobKernel *K, const AngleRun *a, long long k) {
-    for (int ax = 0; ax < 2; ++ax) {
-        if (check_equal(ax, "angle samples seen", a->n[ax], k < 3 ? k : 3, "min(k, 3)") ||
-            check_finite(ax, "angle theta_prev", a->theta_prev[ax]) || check_finite(ax, "angle w_prev", a->w_prev[ax]) ||
-            check_finite(ax, "angle u_prev2", a->u_prev2[ax]) || check_finite(ax, "angle Jn_prev2", a->Jn_prev2[ax]) ||
-            check_finite(ax, "angle e_prev", a->e_prev[ax]))
-            return -1;
-        if (k < 1 && check_zero(ax, "angle theta_prev", a->theta_prev[ax], BEFORE_FIRST)) return -1;
-        if (k < 3 && check_zero(ax, "angle e_prev", a->e_prev[ax], "before the third sample")) return -1;
-        if (k < 2) {
-            if (check_zero(ax, "angle w_prev", a->w_prev[ax], "before the second sample") ||
-                check_zero(ax, "angle u_prev2", a->u_prev2[ax], "before the second sample") ||
-                check_zero(ax, "angle Jn_prev2", a->Jn_prev2[ax], "before the second sample"))
-                return -1;
-        } else if (check_torque_inertia(K, ax, "angle", "u_prev2", a->u_prev2[ax], "Jn_prev2", a->Jn_prev2[ax])) {
-            return -1;
-        }
-    }
-    return 0;
+    return check_angle_axis(K, a, k, 0) || check_angle_axis(K, a, k, 1) ? -1 : 0;
 }
 
 static int check_reference(const AdobKernel *K, const CtrlRun *c, int ax, int begun) {
