@@ -43,6 +43,7 @@ from dobcore.errors import DobError
 from dobcore.exchange import EXCHANGE_INPUTS, EXCHANGE_OUTPUTS, EXCHANGE_SIZE
 from dobcore.fmu_variables import OUTPUTS, PARAMETERS, VARIABLES, check_value, params_from_values, value_reference
 from dobcore.params import literal_overrides
+from dobcore.two_axis import check_two_axis
 
 _TYPES = {"Real": Real, "Integer": Integer, "Boolean": Boolean, "String": String}
 _CAUSALITY = {"input": Fmi2Causality.input, "output": Fmi2Causality.output,
@@ -208,6 +209,7 @@ class AttractorDOB(Fmi2Slave):
         try:
             params = params_from_values({v.name: check_value(v, getattr(self, v.name)) for v in PARAMETERS})
             controller = make_controller(params)
+            check_two_axis(controller.params)
         except (DobError, TypeError, ValueError) as exc:
             raise DobError(f"invalid parameter: {exc}") from None
         self._controller = controller

@@ -33,7 +33,7 @@ CORE_PACKAGE = resources.CORE_DIR
 CORE_RUNTIME = (
     "__init__.py", "clock.py", "compiled.py", "control_law.py", "errors.py", "exchange.py",
     "fmu_variables.py", "kernel_config.py", "observer.py", "output.py", "params.py", "runtime.py",
-    "state_format.py",
+    "state_format.py", "two_axis.py",
     "_ckernel.abi3.so",
     # backend = python (the numpy reference)
     "controller.py", "embedding.py", "predictors.py",

@@ -137,7 +137,7 @@ BAD_PARAMETERS = [
     {"expansion": "everywhere"}, {"solver": "qr"}, {"search": "fast"}, {"shrink_to": "one"},
     {"output_delay": 1, "theiler": 0.0}, {"predictor": "attractor_literal", "N": 60, "library_size": 70},
     {"Ts": 3e-3, "tau": 0.01}, {"q": 2, "tau": 0.0}, {"gate": 1e-3, "N": 1000},
-    {"dob_cutoff": 0.0}, {"tau_max1": 0.0}, {"Jn2": 0.0},
+    {"dob_cutoff": 0.0}, {"tau_max1": 0.0}, {"Jn2": 0.0}, {"actuated2": True}, {"actuated2": True, "Ts": 0.02},
 ]
 
 

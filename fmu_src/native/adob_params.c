@@ -252,6 +252,123 @@ static void fill_config(const AdobValue *v, int kind, const Attractor *a, AdobCo
 #endif
 }
 
+/* ---- dobcore.two_axis: with both axes actuated, the range of the DOB cutoff g for a stable sampled loop ---- */
+#define TWO_N 10
+#define TWO_SQUARINGS 40
+#define TWO_RTOL 1e-4
+
+/* two_axis.implied_inertia: (M11, M12, M22) the nominal model implies at cos(theta2) = c */
+static void two_axis_inertia(const AdobValue *v, double c, double m[3]) {
+    m[0] = PR(Jn1) + PR(Jn1_cos) * c;
+    m[1] = PR(Jn2) + 0.5 * PR(Jn1_cos) * c;
+    m[2] = PR(Jn2) + PR(Jn2_cos) * c;
+}
+
+/* two_axis.loop_matrix: the linearised sampled loop z(k+1) = F z(k) at cos(theta2) = c, cutoff g (rad/s) */
+static void two_axis_matrix(const AdobValue *v, double g, double c, double F[TWO_N][TWO_N]) {
+    const double Ts = PR(Ts);
+    double m[3];
+    two_axis_inertia(v, c, m);
+    const double det = m[0] * m[2] - m[1] * m[1];
+    const double Mi[2][2] = {{m[2] / det, -m[1] / det}, {-m[1] / det, m[0] / det}};
+    const double Jn[2] = {m[0], m[2]}, kp[2] = {PR(kp1), PR(kp2)}, kd[2] = {PR(kd1), PR(kd2)};
+    const double pole = exp(-g * Ts);
+    double D[2][TWO_N], U[2][TWO_N];
+    memset(D, 0, sizeof D);
+    memset(F, 0, sizeof(double) * TWO_N * TWO_N);
+    for (int i = 0; i < 2; ++i) {
+        D[i][6 + i] += pole;
+        D[i][8 + i] += 1.0 - pole;
+        D[i][2 + i] -= (1.0 - pole) * Jn[i] / Ts;
+        D[i][4 + i] += (1.0 - pole) * Jn[i] / Ts;
+    }
+    memcpy(U, D, sizeof U);
+    for (int i = 0; i < 2; ++i) {
+        U[i][i] -= Jn[i] * kp[i];
+        U[i][2 + i] -= Jn[i] * kd[i];
+    }
+    for (int i = 0; i < 2; ++i) {
+        F[i][i] = 1.0, F[i][2 + i] = Ts, F[2 + i][2 + i] = 1.0, F[4 + i][2 + i] = 1.0;
+        memcpy(F[6 + i], D[i], sizeof D[i]);
+        memcpy(F[8 + i], U[i], sizeof U[i]);
+        for (int j = 0; j < TWO_N; ++j) {
+            double acc = Mi[i][0] * U[0][j] + Mi[i][1] * U[1][j];
+            F[i][j] += 0.5 * Ts * Ts * acc;
+            F[2 + i][j] += Ts * acc;
+        }
+    }
+}
+
+/* two_axis.spectral_radius: repeated squaring, normalised by the largest entry each time */
+static double two_axis_radius(double F[TWO_N][TWO_N]) {
+    double A[TWO_N][TWO_N], B[TWO_N][TWO_N], L = 0.0;
+    memcpy(A, F, sizeof A);
+    for (int m = 0; m < TWO_SQUARINGS; ++m) {
+        double s = 0.0;
+        for (int i = 0; i < TWO_N; ++i)
+            for (int j = 0; j < TWO_N; ++j) {
+                double acc = 0.0;
+                for (int k = 0; k < TWO_N; ++k) acc += A[i][k] * A[k][j];
+                B[i][j] = acc;
+                if (fabs(acc) > s) s = fabs(acc);
+            }
+        if (s == 0.0) return 0.0;
+        for (int i = 0; i < TWO_N; ++i)
+            for (int j = 0; j < TWO_N; ++j) A[i][j] = B[i][j] / s;
+        L = 2.0 * L + log(s);
+    }
+    return exp(L / pow(2.0, TWO_SQUARINGS));
+}
+
+static int two_axis_stable(const AdobValue *v, double g, double c) {
+    double F[TWO_N][TWO_N];
+    two_axis_matrix(v, g, c, F);
+    return two_axis_radius(F) < 1.0;
+}
+
+/* two_axis.cutoff_limit: the largest stable cutoff over cos(theta2) = -1, -0.75, .., 1 and where it is smallest;
+ * INFINITY when the configured cutoff is stable everywhere, 0 when no cutoff is */
+static double two_axis_limit(const AdobValue *v, double *c_worst) {
+    double worst = INFINITY;
+    const double g = PR(dob_cutoff);
+    *c_worst = NAN;
+    for (int i = 0; i < 9; ++i) {
+        const double c = -1.0 + 0.25 * i;
+        double m[3];
+        two_axis_inertia(v, c, m);
+        if (m[0] * m[2] - m[1] * m[1] <= 0.0 || two_axis_stable(v, g, c)) continue;
+        double lo, hi = g, probe = fmin(1e-3, 1e-3 * hi);
+        if (!two_axis_stable(v, probe, c)) {
+            *c_worst = c;
+            return 0.0;
+        }
+        lo = probe;
+        while (hi - lo > TWO_RTOL * hi) {
+            double mid = 0.5 * (lo + hi);
+            if (two_axis_stable(v, mid, c)) lo = mid; else hi = mid;
+        }
+        if (lo < worst) worst = lo, *c_worst = c;
+    }
+    return worst;
+}
+
+/* two_axis.check_two_axis: refuse a cutoff for which the two-axis loop is unstable (the message of the Python) */
+static int check_two_axis(const AdobValue *v, char *err, size_t n) {
+    if (!(PI(actuated1) && PI(actuated2))) return 0;
+    double c;
+    const double g_max = two_axis_limit(v, &c);
+    if (isinf(g_max)) return 0;
+    char allowed[96], detail[320];
+    if (g_max > 0)
+        snprintf(allowed, sizeof allowed, "< %.4g rad/s with both axes actuated", g_max);
+    else
+        snprintf(allowed, sizeof allowed, "none: no cutoff is stable with both axes actuated and these PD gains");
+    snprintf(detail, sizeof detail, "the linearised sampled loop is unstable at Ts = %g s, nominal inertias Jn1 = %g + "
+             "%g cos theta2, Jn2 = %g + %g cos theta2 kg m^2, kp = %g, %g, kd = %g, %g, worst at cos theta2 = %g",
+             PR(Ts), PR(Jn1), PR(Jn1_cos), PR(Jn2), PR(Jn2_cos), PR(kp1), PR(kp2), PR(kd1), PR(kd2), c);
+    return err_real(err, n, "dob_cutoff", PR(dob_cutoff), allowed, detail);
+}
+
 /* ControllerParams.validate() then kernel_config(): 0 with the kernel's configuration in c, or -1 with the message
  * of the first check that fails (as ParameterError words it) */
 /* shape: a flat sequence of checks, one per field, in dobcore.params' order */
@@ -286,6 +403,7 @@ static int adob_validate_params(const AdobValue *v, AdobConfig *c, char *err, si
     if (strcmp(PS(backend), "compiled") != 0)
         return err_str(err, n, "backend", PS(backend), "compiled in AttractorDOB-native.fmu (it has no Python; "
                        "backend = python runs in AttractorDOB.fmu)");
+    if (check_two_axis(v, err, n)) return -1; /* after every field is valid, as the pythonfmu slave checks it */
     fill_config(v, ADOB_KIND_CODES[kind], &a, c);
     return 0;
 }
