@@ -103,12 +103,18 @@ static int lib_append(Pred *P, const double *row) {
     return compacted;
 }
 
-/* heap of the N smallest squared distances (max at the root) */
+/* heap of the N smallest squared distances (max at the root). The tie rule (AttractorPredictor.nearest_rows):
+ * rows are ordered by (distance, position), so that among rows at equal distance the newer one (the larger
+ * position: positions grow with the row number) is at the root and evicted first; the older one is kept. */
+static inline int heap_after(const double *d, const long *p, int a, int b) {
+    return d[a] > d[b] || (d[a] == d[b] && p[a] > p[b]);
+}
+
 static void heap_sift_down(double *d, long *p, int n, int i) {
     for (;;) {
         int l = 2 * i + 1, r = l + 1, big = i;
-        if (l < n && d[l] > d[big]) big = l;
-        if (r < n && d[r] > d[big]) big = r;
+        if (l < n && heap_after(d, p, l, big)) big = l;
+        if (r < n && heap_after(d, p, r, big)) big = r;
         if (big == i) return;
         double td = d[i]; d[i] = d[big]; d[big] = td;
         long tp = p[i]; p[i] = p[big]; p[big] = tp;
@@ -119,14 +125,15 @@ static void heap_sift_down(double *d, long *p, int n, int i) {
 static void heap_sift_up(double *d, long *p, int i) {
     while (i > 0) {
         int up = (i - 1) / 2;
-        if (d[up] >= d[i]) return;
+        if (!heap_after(d, p, i, up)) return;
         double td = d[i]; d[i] = d[up]; d[up] = td;
         long tp = p[i]; p[i] = p[up]; p[up] = tp;
         i = up;
     }
 }
 
-/* keep (d, pos) when it is nearer than the farthest kept row, *worst (clipped at 0 first) */
+/* keep (d, pos) when it is nearer than the farthest kept row, *worst (clipped at 0 first); a row at the same
+ * distance is not kept: the scan runs in position order, so it is newer than every kept row (the tie rule) */
 static inline void heap_offer(double *hd, long *hp, int N, double d, long pos, double *worst) {
     if (d < 0.0) d = 0.0;
     if (d < *worst) {
@@ -449,17 +456,18 @@ static void coefficients(Pred *P, Fit *f, const double *c, int col, double *a) {
 static void nearest_expansion(Pred *P, Fit *f, const double *x, double *c) {
     const int q = P->q, N = P->N, WD = P->W + P->two;
     {
-        double xa[KMAX_Q];
-        for (int r = 0; r < q; ++r) xa[r] = x[r] - f->r0[r];
+        /* the nearest neighbour by the distance of the search, the older row first among equal ones (the tie rule,
+         * AttractorPredictor.local_fit) */
         int jn = 0;
         double best = 0.0;
         for (int j = 0; j < N; ++j) {
+            const double *row = P->rows + P->tracked[j] * P->W;
             double d = 0.0;
             for (int r = 0; r < q; ++r) {
-                double e = P->D[j * WD + r] - xa[r];
+                double e = row[r] - x[r];
                 d += e * e;
             }
-            if (j == 0 || d < best) { best = d; jn = j; }
+            if (j == 0 || d < best || (d == best && P->tracked[j] < P->tracked[jn])) { best = d; jn = j; }
         }
         for (int s = 0; s < WD; ++s) c[s] = P->D[jn * WD + s];
         for (int a = 0; a < WD; ++a)

@@ -263,11 +263,19 @@ class AttractorPredictor:
 
     def nearest_rows(self, x: np.ndarray) -> np.ndarray:
         """Row numbers of the N rows kept nearest to ``x`` (Euclidean distance over the delay
-        vector), nearest first; rows at equal distance in any order."""
+        vector), nearest first. The tie rule, shared with the kernel (``exact_select``): among
+        rows at equal distance the older row (the smaller row number) comes first, so it is
+        the one kept when the tie straddles the N-th place."""
         numbers, rows = self.library.kept()
         distance2 = squared_distances(rows[:, :self.q], x)
-        nearest = np.argpartition(distance2, self.N - 1)[:self.N]
-        return numbers[nearest[np.argsort(distance2[nearest])]]
+        return numbers[np.lexsort((numbers, distance2))[:self.N]]
+
+    def nearest_of_neighbours(self, X: np.ndarray, x: np.ndarray) -> int:
+        """Index into :attr:`neighbours` of the one nearest to ``x`` (``X``: their delay vectors);
+        among equal distances the older row (the tie rule of :meth:`nearest_rows`)."""
+        d2 = squared_distances(X, x)
+        tied = np.flatnonzero(d2 == d2.min())
+        return int(tied[np.argmin(self.neighbours[tied])])
 
     def two_step_targets(self) -> np.ndarray:
         """d(j+2) of each neighbour row (x(j), d(j+1)): the successor stored in the next row, or
@@ -288,7 +296,7 @@ class AttractorPredictor:
         if two_steps:
             rows = np.column_stack([rows, self.two_step_targets()])  # [x(j), d(j+1), d(j+2)]
         if self.params.expansion == "nearest":  # eq. 4 as printed: about the nearest x(j')
-            point = rows[np.argmin(squared_distances(rows[:, :q], x))]
+            point = rows[self.nearest_of_neighbours(rows[:, :q], x)]
         else:  # about the centroid (x_bar, d_bar)
             point = rows.mean(axis=0)
         Z = rows[:, :q] - point[:q]
