@@ -12,16 +12,10 @@ import pytest
 from dobcore import compiled
 from dobcore.params import AttractorParams
 from dobcore.predictors import AttractorPredictor, predict_series
+from harness.bench.bench_sensors import dry_spell_flow
 
 pytestmark = pytest.mark.skipif(not compiled.kernel_available(), reason="compiled kernel not built")
 TS = 0.01
-
-
-def dry_spell_flow(n: int = 3000, seed: int = 2) -> np.ndarray:
-    t = np.arange(n)
-    rng = np.random.default_rng(seed)
-    wet = 300 * np.sin(2 * np.pi * t / 365.0) + 200 * np.sin(2 * np.pi * t / 50.0) + rng.normal(0, 60, n)
-    return np.round(np.maximum(wet - 50.0, 0.0))
 
 
 @pytest.mark.parametrize("extra", [{}, {"search": "exact"}, {"gate": 0.0}, {"library_size": 500, "min_library": 50},
