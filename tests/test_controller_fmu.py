@@ -338,7 +338,7 @@ def test_state_get_set_and_serialize_reproduce_outputs_bit_for_bit(controller):
 def test_reset_restores_defaults(controller):
     s = Slave(controller)
     try:
-        s.init(kp1=123.0, q=2, predictor="linear", actuated2=True)
+        s.init(kp1=123.0, q=2, predictor="linear", actuated2=True, dob_cutoff=20.0)  # two axes: a stable g
         _run(s, 50)
         assert s.get("kp1", "q", "predictor", "actuated2") == [123.0, 2, "linear", True]
         s.s.reset()

@@ -32,8 +32,8 @@ N, SAVE, H = 1200, 800, 0.01
 TOL = 1e-9  # as test_win64_controller_state_and_instances_under_wine
 INPUTS = ("theta1", "theta2", "omega1", "omega2", "theta1_ref", "theta2_ref")
 OUTPUTS = ("tau1", "tau2", "d_est1", "d_est2", "d_fb1", "d_fb2", "ref1", "ref2")
-#: (Integer/Boolean/String settings) of the two cases
-AGREED = {"ref_source": "input", "actuated2": True}
+#: (Real/Integer/Boolean/String settings) of the two cases
+AGREED = {"ref_source": "input", "actuated2": True, "dob_cutoff": 20.0}  # two axes: g inside the stable range
 PAPER: dict = {}
 
 
@@ -82,7 +82,8 @@ def inputs(fmus, tmp_path_factory) -> Path:
 def _settings(fmu, settings: dict) -> list[str]:
     out = []
     for name, value in settings.items():
-        kind = "--bool" if isinstance(value, bool) else "--int" if isinstance(value, int) else "--str"
+        kind = ("--bool" if isinstance(value, bool) else "--int" if isinstance(value, int) else
+                "--set" if isinstance(value, float) else "--str")
         out += [kind, f"{fmu.vr[name]}={int(value) if kind == '--bool' else value}"]
     return out
 
