@@ -15,6 +15,9 @@ Tolerances, per quantity (over 3000 samples of a quasi-periodic measurement, bot
   <= 1.3e-13 else.
   The neighbour decisions (tracking, re-seeds, gate) are the same in both: a different
   decision would show as a difference of the size of the signal.
+- ``rate_source = angle`` (the observer forms the rate from the angle): the scalar paths are
+  bit-identical as with the measured rate, the attractor within :data:`FIT_RTOL`; the state
+  image's angle block restores bit for bit and is refused by a kernel of the other rate source.
 - q = 1 is the exception: its slope through near-equal neighbour values amplifies rounding
   through the loop (:func:`test_q1_agrees_until_rounding_is_amplified`).
 """

@@ -31,11 +31,13 @@ variants = [{}, {"search": "exact"}, {"solver": "lstsq"}, {"q": 1, "N": 4}, {"q"
             {"q": 32, "N": 40, "library_size": 500, "min_library": 40, "tau": 0.01},
             {"expansion": "nearest"}, {"library_size": 300, "min_library": 50},
             {"ridge": 0.0, "solver": "lstsq"}, {"blend_time": 0.0}, {"blend_time": 0.02},
-            {"output_delay": 1}, {"output_delay": 1, "q": 5, "N": 12, "solver": "lstsq"}]
+            {"output_delay": 1}, {"output_delay": 1, "q": 5, "N": 12, "solver": "lstsq"},
+            {"rate_source": "angle"}, {"rate_source": "angle", "output_delay": 1}]
 for kind in ("none", "estimate", "linear", "attractor", "attractor_literal"):
     for v in (variants if kind == "attractor" else [{}]):
-        att = {k: x for k, x in v.items() if k != "output_delay"}  # the evidence blend, both delays
+        att = {k: x for k, x in v.items() if k not in ("output_delay", "rate_source")}  # both delays
         p = ControllerParams(predictor=kind, actuated2=True, output_delay=v.get("output_delay", 0),
+                             rate_source=v.get("rate_source", "input"),
                              attractor=dataclasses.replace(AttractorParams(), **att))
         c = C.CompiledController(p)
         buf = np.zeros(C.EXCHANGE_SIZE)
@@ -81,6 +83,7 @@ FUZZ_CONFIGS = [  # (name, predictor, attractor overrides, actuated2)
     ("tracking q=5", "attractor", {"q": 5, "N": 12, "tau": 0.02, "library_size": 60,
                                    "min_library": 30, "solver": "lstsq"}, False),
     ("linear", "linear", {}, True),
+    ("estimate by angle", "estimate", {"rate_source": "angle"}, True),
 ]
 WARMUP = 400      # samples before the state is taken: count > 2 x library_size, so compacted
 RUN_AFTER = 200   # samples run on an accepted image
@@ -141,8 +144,9 @@ def fuzz_one(c, original: bytes, mutated: bytes, buf, counts) -> None:
 
 
 def fuzz_config(name, predictor, overrides, actuated2, rng, totals):
-    p = ControllerParams(predictor=predictor, actuated2=actuated2,
-                         attractor=dataclasses.replace(AttractorParams(), **overrides))
+    att = {k: v for k, v in overrides.items() if k != "rate_source"}
+    p = ControllerParams(predictor=predictor, actuated2=actuated2, rate_source=overrides.get("rate_source", "input"),
+                         attractor=dataclasses.replace(AttractorParams(), **att))
     c = C.CompiledController(p)
     for r in rows[:WARMUP]:
         c.sample(*r)
