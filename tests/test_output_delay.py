@@ -52,7 +52,7 @@ def outputs(ctrl, rows) -> np.ndarray:
 def test_the_parameter_is_appended_to_the_table_with_its_bounds():
     v = BY_NAME["output_delay"]
     assert value_reference("output_delay") == 51  # appended after error_status and backend
-    assert all(w.name == "blend_time" for w in VARIABLES[52:])  # only appended after it
+    assert [w.name for w in VARIABLES[52:]] == ["blend_time", "rate_source"]  # only appended after it
     # the value references before it are as they were
     assert (value_reference("theta1"), value_reference("tau1"), value_reference("Ts"),
             value_reference("solver"), value_reference("error_status"), value_reference("backend")) == \
