@@ -15,7 +15,7 @@ Tolerances, per quantity (over 3000 samples of a quasi-periodic measurement, bot
   <= 1.3e-13 else.
   The neighbour decisions (tracking, re-seeds, gate) are the same in both: a different
   decision would show as a difference of the size of the signal.
-- ``rate_source = angle`` (the observer forms the rate from the angle): the scalar paths are
+- ``rate_source = angle | angle_lead`` (the observer forms the rate from the angle): the scalar paths are
   bit-identical as with the measured rate, the attractor within :data:`FIT_RTOL`; the state
   image's angle block restores bit for bit and is refused by a kernel of the other rate source.
 - q = 1 is the exception: its slope through near-equal neighbour values amplifies rounding
@@ -72,7 +72,8 @@ CONFIGS = [({}, 0, "attractor"), ({"search": "exact"}, 0, "attractor"),
            ({}, 1, "attractor"), ({"q": 5, "solver": "lstsq"}, 1, "attractor"),
            ({"search": "exact", "blend_time": 0.0}, 1, "attractor"),
            ({"shrink_to": "zero", "gate": 0.0}, 1, "attractor"), ({}, 0, "attractor_literal"),
-           ({"rate_source": "angle"}, 0, "attractor"), ({"rate_source": "angle"}, 1, "attractor")]
+           ({"rate_source": "angle"}, 0, "attractor"), ({"rate_source": "angle"}, 1, "attractor"),
+           ({"rate_source": "angle_lead"}, 0, "attractor"), ({"rate_source": "angle_lead"}, 1, "attractor")]
 
 
 def config_id(config):
@@ -84,7 +85,7 @@ def config_id(config):
 @pytest.mark.parametrize("kind", ["none", "estimate", "linear"])
 @pytest.mark.parametrize("ref_source", ["internal", "input"])
 @pytest.mark.parametrize("delay", [0, 1])
-@pytest.mark.parametrize("rate_source", ["input", "angle"])
+@pytest.mark.parametrize("rate_source", ["input", "angle", "angle_lead"])
 def test_scalar_paths_are_bit_identical(kind, ref_source, delay, rate_source):
     p = ControllerParams(predictor=kind, ref_source=ref_source, actuated2=True, kp2=100.0,
                          output_delay=delay, rate_source=rate_source)
@@ -145,7 +146,7 @@ def test_run_on_a_buffer_equals_repeated_samples():
     assert a.k == b.k
 
 
-@pytest.mark.parametrize("rate_source", ["input", "angle"])
+@pytest.mark.parametrize("rate_source", ["input", "angle", "angle_lead"])
 def test_pickled_state_continues_bit_for_bit_and_refuses_other_parameters(rate_source):
     rows = measurements(2500).tolist()
     c = CompiledController(ControllerParams(rate_source=rate_source))
@@ -158,7 +159,7 @@ def test_pickled_state_continues_bit_for_bit_and_refuses_other_parameters(rate_s
     other = CompiledController(ControllerParams(attractor=AttractorParams(library_size=4000)))
     with pytest.raises(ValueError, match="other parameters"):
         other._kernel.set_state(c._kernel.state())
-    flipped = CompiledController(ControllerParams(rate_source="input" if rate_source == "angle" else "angle"))
+    flipped = CompiledController(ControllerParams(rate_source="angle" if rate_source == "input" else "input"))
     with pytest.raises(ValueError, match="other parameters"):  # the angle block is part of the image
         flipped._kernel.set_state(c._kernel.state())
 

@@ -1,4 +1,4 @@
-"""``rate_source = angle``: the observer forms each axis's rate from the sampled angle
+"""``rate_source = angle | angle_lead``: the observer forms each axis's rate from the sampled angle
 (:class:`dobcore.observer.AngleObserver`). Analytic cases: an axis of inertia Jn under a torque
 held over each sample and a constant disturbance d moves with a constant acceleration over each
 interval, so its sampled angle is known in closed form, and the observer's raw estimate is then
@@ -31,11 +31,12 @@ def held_torque_axis(u, d, J=JN, Ts=TS, slope=0.0):
     return np.array(theta), np.array(omega)
 
 
-def test_constant_disturbance_under_varying_torques_is_estimated_exactly():
+@pytest.mark.parametrize("lead", [False, True])
+def test_constant_disturbance_under_varying_torques_is_estimated_exactly(lead):
     rng = np.random.default_rng(3)
     u, d = rng.uniform(-5.0, 5.0, 400), 1.7
     theta, omega = held_torque_axis(u, d)
-    obs = AngleObserver(TS, G)
+    obs = AngleObserver(TS, G, lead=lead)
     p = math.exp(-G * TS)
     for k in range(len(u)):
         d_hat, w = obs.update_angle(theta[k])
@@ -47,13 +48,13 @@ def test_constant_disturbance_under_varying_torques_is_estimated_exactly():
 
 
 def test_a_disturbance_linear_in_time_gives_the_rate_paths_estimate():
-    """The half sample the angle path moves its estimate forward: for d linear in time its raw
+    """The half sample angle_lead moves its estimate forward: for d linear in time its raw
     estimate is the rate path's (the mean of d over the last interval), so once both filters
     have forgotten their different starts (the angle path starts a sample later) they agree."""
     rng = np.random.default_rng(4)
     u = rng.uniform(-5.0, 5.0, 300)
     theta, omega = held_torque_axis(u, 0.4, slope=2.5)
-    by_angle, by_rate = AngleObserver(TS, G), DisturbanceObserver(TS, G)
+    by_angle, by_rate = AngleObserver(TS, G, lead=True), DisturbanceObserver(TS, G)
     for k in range(len(u)):
         d_angle, _ = by_angle.update_angle(theta[k])
         d_rate = by_rate.update(omega[k])
@@ -63,8 +64,9 @@ def test_a_disturbance_linear_in_time_gives_the_rate_paths_estimate():
         by_rate.applied(u[k], JN)
 
 
-def test_ramp_gives_its_slope_and_no_disturbance():
-    obs = AngleObserver(TS, G)
+@pytest.mark.parametrize("lead", [False, True])
+def test_ramp_gives_its_slope_and_no_disturbance(lead):
+    obs = AngleObserver(TS, G, lead=lead)
     for k in range(50):
         d_hat, w = obs.update_angle(0.2 + 0.75 * k * TS)
         obs.applied(0.0, JN)
@@ -72,14 +74,15 @@ def test_ramp_gives_its_slope_and_no_disturbance():
         assert w == pytest.approx(0.75 if k else 0.0, abs=1e-9)
 
 
-def test_sine_angle_gives_the_filtered_inertial_torque():
+@pytest.mark.parametrize("lead", [False, True])
+def test_sine_angle_gives_the_filtered_inertial_torque(lead):
     """theta = A sin(w t) with no torque: d = -J theta'' = J A w^2 sin(w t). The unshifted
     estimate e(k) is J times minus the second difference over Ts^2 (centred on t_k-1), the raw one
-    1.5 e(k) - 0.5 e(k-1); filtered by the ZOH g/(s+g) it settles to the filter's steady sine
+    e(k) (angle) or 1.5 e(k) - 0.5 e(k-1) (angle_lead); filtered by the ZOH g/(s+g) it settles to the filter's steady sine
     response, computed here in closed form."""
     A, f = 0.3, 0.7
     w0 = 2 * math.pi * f
-    obs = AngleObserver(TS, G)
+    obs = AngleObserver(TS, G, lead=lead)
     p = math.exp(-G * TS)
     err_d, err_w = [], []
     for k in range(600):
@@ -91,12 +94,12 @@ def test_sine_angle_gives_the_filtered_inertial_torque():
         # second difference of a sine: -4 sin^2(w0 Ts / 2) / Ts^2 A sin(w0 t_k-1); filter: (1-p)/(1 - p z^-1)
         amp = JN * A * 4 * math.sin(w0 * TS / 2) ** 2 / TS ** 2
         z1 = np.exp(-1j * w0 * TS)
-        H = (1 - p) / (1 - p * z1) * (1.5 * z1 - 0.5 * z1 * z1)
+        H = (1 - p) / (1 - p * z1) * ((1.5 * z1 - 0.5 * z1 * z1) if lead else z1)
         err_d.append(d_hat - amp * abs(H) * math.sin(w0 * t + np.angle(H)))
         # the rate: the mean rate over [t_k-1, t_k] moved to t_k with the estimated acceleration
         err_w.append(w - A * w0 * math.cos(w0 * t))
     assert np.max(np.abs(err_d)) < 1e-9 * JN * A * w0 ** 2
-    assert np.max(np.abs(err_w)) < 2e-3 * A * w0  # second order in w0 Ts: the filter's lag on d_hat
+    assert np.max(np.abs(err_w)) < 3e-3 * A * w0  # second order in w0 Ts: the filter's lag on d_hat
 
 
 def test_rate_inputs_are_not_read():
@@ -104,14 +107,14 @@ def test_rate_inputs_are_not_read():
     rng = np.random.default_rng(5)
     theta = np.cumsum(rng.normal(0, 1e-3, (300, 2)), axis=0)
     for make in ([Controller] + ([CompiledController] if kernel_available() else [])):
-        a = make(ControllerParams(rate_source="angle", actuated2=True, kp2=100.0, predictor="estimate"))
-        b = make(ControllerParams(rate_source="angle", actuated2=True, kp2=100.0, predictor="estimate"))
+        a = make(ControllerParams(rate_source="angle_lead", actuated2=True, kp2=100.0, predictor="estimate"))
+        b = make(ControllerParams(rate_source="angle_lead", actuated2=True, kp2=100.0, predictor="estimate"))
         for th1, th2 in theta:
             assert a.sample(th1, th2, 0.0, 0.0) == b.sample(th1, th2, 5.0, -3.0)
 
 
 def test_rate_source_is_checked():
-    with pytest.raises(ParameterError, match="rate_source = 'encoder' is not allowed: one of input, angle"):
+    with pytest.raises(ParameterError, match="rate_source = 'encoder' is not allowed: one of input, angle, angle_lead"):
         ControllerParams(rate_source="encoder").validate()
 
 
@@ -135,25 +138,27 @@ def _steady_rms(data, t_from=30.0):
     return float(np.sqrt(np.mean((data["theta1"][keep] - data["ref1"][keep]) ** 2)))
 
 
-#: measured on the paper scenario, 60 s, steady window 30..60 s (clean angles): theta1 RMS error
-#: estimate 1.116 mrad by angle vs 1.014 by rate (1.10x), attractor 0.364 vs 0.282 (1.29x)
-ANGLE_VS_RATE = {"estimate": 1.2, "attractor": 1.5}
+#: measured on the paper scenario, 60 s, steady window 30..60 s (clean angles), theta1 RMS error
+#: against the rate path's 1.014 mrad (estimate) and 0.282 mrad (attractor): angle 1.566 and 0.784
+#: mrad (1.54x, 2.78x: the half sample of lag), angle_lead 1.116 and 0.364 mrad (1.10x, 1.29x)
+ANGLE_VS_RATE = {("angle", "estimate"): 1.7, ("angle", "attractor"): 3.0,
+                 ("angle_lead", "estimate"): 1.2, ("angle_lead", "attractor"): 1.5}
 
 
-@pytest.mark.parametrize("mode", sorted(ANGLE_VS_RATE))
-def test_closed_loop_by_angle_is_close_to_the_loop_by_rate(sessions, mode):
+@pytest.mark.parametrize("source,mode", sorted(ANGLE_VS_RATE))
+def test_closed_loop_by_angle_is_close_to_the_loop_by_rate(sessions, source, mode):
     from harness.scenarios import load_scenario
     py, nat = sessions
     spec = next(s for s in load_scenario("paper").runs() if s.mode == mode).replace(t_end=60.0)
     by_rate = py.run_spec(spec)
-    angle = spec.replace(controller={**spec.controller, "rate_source": "angle"})
+    angle = spec.replace(controller={**spec.controller, "rate_source": source})
     a, b = py.run_spec(angle), nat.run_spec(angle)
     assert by_rate.error is None and a.error is None and b.error is None
     for col in a.data:  # one kernel in both FMUs
         assert np.array_equal(a.data[col], b.data[col], equal_nan=True), col
     assert np.abs(a.data["tau1"]).max() < 30.0  # never saturated
     ratio = _steady_rms(a.data) / _steady_rms(by_rate.data)
-    assert 0.9 < ratio < ANGLE_VS_RATE[mode], ratio
+    assert 0.9 < ratio < ANGLE_VS_RATE[source, mode], ratio
 
 
 @pytest.mark.skipif(not kernel_available(), reason="kernel not built")

@@ -96,7 +96,7 @@ typedef struct {
     int lstsq; /* attractor: least-squares solver (flag) */
     int output_delay; /* compensate a one-sample output delay (0 or 1) */
     double blend_alpha; /* attractor: weight of the evidence blend's averages (0: no blend) */
-    int rate_angle; /* form each axis's rate from the sampled angle (flag; rate_source = angle) */
+    int rate_angle; /* rate from the sampled angle: 0 measured (input), 1 angle, 2 angle_lead */
 } AdobConfig;
 
 #endif

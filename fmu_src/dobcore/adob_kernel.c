@@ -699,8 +699,8 @@ static double obs_rate_update(AdobKernel *K, Obs *o, double omega) {
 }
 
 /* AngleObserver.update_angle (rate_source = angle): d_hat(k) from the second difference of the angle, paired with
- * the torques of the last two intervals and moved forward by half a sample; the rate at t_k for the PD law in
- * *omega_hat */
+ * the torques of the last two intervals (rate_angle = 2, angle_lead: moved forward by half a sample); the rate at
+ * t_k for the PD law in *omega_hat */
 static double obs_angle_update(AdobKernel *K, int ax, Obs *o, double theta, double *omega_hat) {
     AngleRun *a = &K->ang;
     const double Ts = K->Ts;
@@ -709,7 +709,7 @@ static double obs_angle_update(AdobKernel *K, int ax, Obs *o, double theta, doub
     if (n >= 2) {
         double i1 = 1.0 / o->Jn_prev, i2 = 1.0 / a->Jn_prev2[ax];
         double e = (o->u_prev * i1 + a->u_prev2[ax] * i2 - 2.0 * (w - a->w_prev[ax]) / Ts) / (i1 + i2);
-        double raw = n >= 3 ? 1.5 * e - 0.5 * a->e_prev[ax] : e; /* moved forward by half a sample */
+        double raw = K->rate_angle == 2 && n >= 3 ? 1.5 * e - 0.5 * a->e_prev[ax] : e; /* angle_lead: forward */
         o->d_hat = K->pole * o->d_hat + K->gain * raw;
         a->e_prev[ax] = e;
     }
@@ -1554,8 +1554,8 @@ static int config_error(char *err, size_t err_size, const char *fmt, ...) {
 static int check_config(const AdobConfig *c, char *err, size_t n) {
     if (c->output_delay < 0 || c->output_delay > 1)
         return config_error(err, n, "output_delay = %d is not allowed: 0 or 1", c->output_delay);
-    if (c->rate_angle < 0 || c->rate_angle > 1)
-        return config_error(err, n, "rate_angle = %d is not allowed: 0 or 1", c->rate_angle);
+    if (c->rate_angle < 0 || c->rate_angle > 2)
+        return config_error(err, n, "rate_angle = %d is not allowed: 0, 1 or 2", c->rate_angle);
     if (c->kind < K_NONE || c->kind > K_ATTRACTOR)
         return config_error(err, n, "predictor kind code %d is not allowed: %d..%d", c->kind, K_NONE, K_ATTRACTOR);
     if (c->kind == K_ATTRACTOR) {
@@ -1604,7 +1604,7 @@ int adob_init(AdobKernel *K, const AdobConfig *c, char *err, size_t err_size) {
     K->ref_amp[0] = c->ref_amp1; K->ref_freq[0] = c->ref_freq1;
     K->ref_amp[1] = c->ref_amp2; K->ref_freq[1] = c->ref_freq2; K->ref_ramp = c->ref_ramp;
     K->delay = c->output_delay;
-    K->rate_angle = c->rate_angle != 0;
+    K->rate_angle = c->rate_angle;
     for (int ax = 0; ax < 2; ++ax) {
         memset(&K->pred[ax], 0, sizeof K->pred[ax]);
         if (K->actuated[ax] && init_pred(&K->pred[ax], c) != 0) {

@@ -116,7 +116,7 @@ typedef struct {
     int ref_internal;
     double ref_amp[2], ref_freq[2], ref_ramp;
     int delay; /* output_delay: 0 or 1 */
-    int rate_angle; /* rate_source = angle: the rate formed from the sampled angle (AngleRun) */
+    int rate_angle; /* 0: rate_source = input; 1 angle, 2 angle_lead: the rate formed from the angle (AngleRun) */
     Pred pred[2];
     CtrlRun s;
     DelayRun dl;

@@ -67,8 +67,11 @@ class Controller:
         self._actuated = (p.actuated1, p.actuated2)
         self._refs = (SineReference(p.ref_amp1, p.ref_freq1, p.ref_ramp),
                       SineReference(p.ref_amp2, p.ref_freq2, p.ref_ramp))
-        observer = AngleObserver if p.rate_source == "angle" else DisturbanceObserver
-        self.observers = [observer(p.Ts, p.dob_cutoff) for _ in range(2)]
+        if p.rate_source == "input":
+            self.observers = [DisturbanceObserver(p.Ts, p.dob_cutoff) for _ in range(2)]
+        else:
+            self.observers = [AngleObserver(p.Ts, p.dob_cutoff, lead=p.rate_source == "angle_lead")
+                              for _ in range(2)]
         self.predictors = [make_predictor(p.predictor, p.Ts, p.attractor) if act else None
                            for act in self._actuated]
         alpha = p.attractor.run_numbers(p.Ts).blend_alpha if p.predictor == "attractor" else 0.0
@@ -153,8 +156,9 @@ class Controller:
 
     def _observe(self, obs, theta, omega):
         """``(d_hat(k), rate)`` of one axis: the measured rate (``rate_source = input``) or the one
-        the observer forms from the angle (``angle``, :class:`~dobcore.observer.AngleObserver`)."""
-        if self.params.rate_source == "angle":
+        the observer forms from the angle (``angle``, ``angle_lead``,
+        :class:`~dobcore.observer.AngleObserver`)."""
+        if self.params.rate_source != "input":
             return obs.update_angle(theta)
         return obs.update(omega), omega
 

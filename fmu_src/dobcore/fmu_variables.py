@@ -176,7 +176,8 @@ VARIABLES: tuple[FmuVariable, ...] = (
          field="attractor.blend_time", min=0.0, max=1e6),
     # appended so that every earlier value reference stays as it was
     _par("rate_source", "String", "where each axis's rate comes from: input (omega1, omega2) | angle "
-         "(formed from the sampled angle inside the observer; omega1, omega2 not read)"),
+         "(formed from the sampled angle inside the observer; omega1, omega2 not read) | angle_lead "
+         "(the same with its half sample of lag removed, at 1.9x the angle noise)"),
 )
 
 BY_NAME = {v.name: v for v in VARIABLES}

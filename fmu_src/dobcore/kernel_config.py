@@ -58,7 +58,7 @@ KERNEL_CONFIG: tuple[tuple[str, str, str], ...] = (
     ("lstsq", "int", "attractor: least-squares solver (flag)"),
     ("output_delay", "int", "compensate a one-sample output delay (0 or 1)"),
     ("blend_alpha", "double", "attractor: weight of the evidence blend's averages (0: no blend)"),
-    ("rate_angle", "int", "form each axis's rate from the sampled angle (flag; rate_source = angle)"),
+    ("rate_angle", "int", "rate from the sampled angle: 0 measured (input), 1 angle, 2 angle_lead"),
 )
 
 CONFIG_NAMES = tuple(name for name, _, _ in KERNEL_CONFIG)
@@ -88,7 +88,7 @@ def kernel_config(p: ControllerParams) -> dict:
         "lstsq": int(a.solver == "lstsq"),
         "output_delay": int(p.output_delay),
         "blend_alpha": n.blend_alpha if p.predictor == "attractor" else 0.0,
-        "rate_angle": int(p.rate_source == "angle"),
+        "rate_angle": ("input", "angle", "angle_lead").index(p.rate_source),
     }
     assert tuple(config) == CONFIG_NAMES, "kernel_config and KERNEL_CONFIG disagree"
     return config

@@ -23,8 +23,10 @@ from .errors import ParameterError
 
 __all__ = ["DisturbanceObserver", "AngleObserver", "RATE_SOURCES", "discretise_lowpass"]
 
-#: where the controller takes each axis's rate from (the parameter ``rate_source``)
-RATE_SOURCES = ("input", "angle")
+#: where the controller takes each axis's rate from (the parameter ``rate_source``): measured, or
+#: formed from the angle (``angle``), or formed from the angle with the half sample of lag removed
+#: (``angle_lead``); see :class:`AngleObserver`
+RATE_SOURCES = ("input", "angle", "angle_lead")
 
 
 def discretise_lowpass(cutoff: float, Ts: float) -> tuple[float, float]:
@@ -89,11 +91,12 @@ class DisturbanceObserver:
 
 
 class AngleObserver(DisturbanceObserver):
-    """DOB of one axis that reads the angle only (``rate_source = angle``, an encoder rig).
+    """DOB of one axis that reads the angle only (``rate_source = angle | angle_lead``, an
+    encoder rig).
 
     The rate is the pseudo-derivative of the sampled angle, formed inside the observer's own
-    low-pass filter: no filter of its own, and its half sample of lag removed, so that the only
-    lag is the DOB's ``g / (s + g)``. At sample k (angles in rad, Ts in s, torques in N m,
+    low-pass filter: no filter of its own, so no lag beyond the DOB's ``g / (s + g)`` and the
+    half sample a difference of samples has. At sample k (angles in rad, Ts in s, torques in N m,
     inertias in kg m^2):
 
     * mean rate over [t_k-1, t_k] (rad/s): ``w(k) = (theta(k) - theta(k-1)) / Ts``;
@@ -105,18 +108,24 @@ class AngleObserver(DisturbanceObserver):
 
       (with J1 = J2 = Jn: ``(u(k-1) + u(k-2)) / 2 - Jn (theta(k) - 2 theta(k-1) + theta(k-2)) /
       Ts^2``) is d(t_k-1) exactly for a disturbance linear in time: half a sample older than the
-      rate path's raw estimate, the mean of d over [t_k-1, t_k];
-    * moved forward by that half sample, ``d_raw(k) = 1.5 e(k) - 0.5 e(k-1)`` (``= e(2)`` at the
-      first, k = 2), it is the rate path's raw estimate exactly for such a d, and the same filter
-      follows: ``d_hat(k) = p d_hat(k-1) + (1 - p) d_raw(k)`` from k = 2 on (0 before). The price of
-      the lag removed is noise: the angle enters d_raw with the weights (1.5, -3.5, 2.5, -0.5) /
-      Ts^2, a norm 1.9x that of the plain second difference (1, -2, 1);
+      rate path's raw estimate, the mean of d over [t_k-1, t_k]. ``rate_source = angle`` filters
+      it as it is, ``d_raw(k) = e(k)``;
+    * ``angle_lead`` moves it forward by that half sample, ``d_raw(k) = 1.5 e(k) - 0.5 e(k-1)``
+      (``= e(2)`` at the first, k = 2): the rate path's raw estimate exactly for such a d. The
+      price is noise: the angle enters d_raw with the weights (1.5, -3.5, 2.5, -0.5) / Ts^2, a
+      norm 1.9x that of the plain second difference (1, -2, 1);
+    * the same filter follows, ``d_hat(k) = p d_hat(k-1) + (1 - p) d_raw(k)``, from k = 2 on (0
+      before);
     * the rate at t_k the PD law uses (rad/s): ``omega_hat(k) = w(k) + (Ts / 2) (u(k-1) -
       d_hat(k)) / J1``, the mean rate moved to the end of its interval under the nominal model
       (exact for a constant acceleration over it); ``omega_hat(0) = 0`` (the axis at rest at t_0).
     """
 
-    __slots__ = ("_theta_prev", "_w_prev", "_u_prev2", "_Jn_prev2", "_e_prev", "_n")
+    __slots__ = ("lead", "_theta_prev", "_w_prev", "_u_prev2", "_Jn_prev2", "_e_prev", "_n")
+
+    def __init__(self, Ts: float, cutoff: float, lead: bool = False):
+        self.lead = bool(lead)
+        super().__init__(Ts, cutoff)
 
     def reset(self) -> None:
         super().reset()
@@ -134,7 +143,7 @@ class AngleObserver(DisturbanceObserver):
         if n >= 2:
             i1, i2 = 1.0 / self._Jn_prev, 1.0 / self._Jn_prev2
             e = (self._u_prev * i1 + self._u_prev2 * i2 - 2.0 * (w - self._w_prev) / Ts) / (i1 + i2)
-            raw = 1.5 * e - 0.5 * self._e_prev if n >= 3 else e
+            raw = 1.5 * e - 0.5 * self._e_prev if self.lead and n >= 3 else e
             self.d_hat = self.pole * self.d_hat + self.gain * raw
             self._e_prev = e
         omega_hat = w + 0.5 * Ts * (self._u_prev - self.d_hat) / self._Jn_prev if n >= 1 else 0.0

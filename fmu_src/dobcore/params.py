@@ -297,8 +297,9 @@ class ControllerParams:
     (see :class:`dobcore.controller.Controller`).
 
     ``rate_source`` is where each axis's rate comes from: ``"input"`` (the inputs omega1, omega2,
-    a tachometer or the rig's own rate) or ``"angle"`` (formed from the sampled angle inside the
-    observer, :class:`dobcore.observer.AngleObserver`; omega1, omega2 are then not read).
+    a tachometer or the rig's own rate), ``"angle"`` (formed from the sampled angle inside the
+    observer, :class:`dobcore.observer.AngleObserver`; omega1, omega2 are then not read) or
+    ``"angle_lead"`` (the same with its half sample of lag removed, at 1.9x the angle noise).
     """
 
     Ts: float = 0.01
@@ -347,8 +348,8 @@ class ControllerParams:
         _nonneg("ref_ramp", self.ref_ramp)
         if self.ref_source not in ("internal", "input"):
             raise ParameterError("ref_source", self.ref_source, "one of internal, input")
-        if self.rate_source not in ("input", "angle"):
-            raise ParameterError("rate_source", self.rate_source, "one of input, angle")
+        if self.rate_source not in ("input", "angle", "angle_lead"):
+            raise ParameterError("rate_source", self.rate_source, "one of input, angle, angle_lead")
         if self.backend not in BACKENDS:
             raise ParameterError("backend", self.backend, "one of " + ", ".join(BACKENDS))
         if self.predictor not in PREDICTOR_KINDS:

@@ -244,7 +244,7 @@ static void fill_config(const AdobValue *v, int kind, const Attractor *a, AdobCo
     c->exact = strcmp(a->search, "exact") == 0;
     c->lstsq = strcmp(a->solver, "lstsq") == 0;
     c->output_delay = (int)PI(output_delay);
-    c->rate_angle = strcmp(PS(rate_source), "angle") == 0;
+    c->rate_angle = strcmp(PS(rate_source), "angle") == 0 ? 1 : strcmp(PS(rate_source), "angle_lead") == 0 ? 2 : 0;
 #if ADOB_HAS_BLEND
     /* AttractorNumbers.blend_alpha = 1 - exp(-Ts / blend_time), fed to the kernel for predictor = attractor only */
     double alpha = a->blend_time > 0 ? -expm1(-PR(Ts) / a->blend_time) : 0.0;
@@ -378,7 +378,7 @@ static int adob_validate_params(const AdobValue *v, AdobConfig *c, char *err, si
     if (p_positive("dob_cutoff", PR(dob_cutoff), err, n) || p_nonneg("ref_ramp", PR(ref_ramp), err, n)) return -1;
     static const char *const REF_SOURCES[] = {"internal", "input", NULL};
     if (p_one_of("ref_source", PS(ref_source), REF_SOURCES, err, n) < 0) return -1;
-    static const char *const RATE_SOURCES[] = {"input", "angle", NULL};
+    static const char *const RATE_SOURCES[] = {"input", "angle", "angle_lead", NULL};
     if (p_one_of("rate_source", PS(rate_source), RATE_SOURCES, err, n) < 0) return -1;
     if (p_one_of("backend", PS(backend), ADOB_BACKENDS, err, n) < 0) return -1;
     int kind = p_one_of("predictor", PS(predictor), ADOB_PREDICTOR_KINDS, err, n);

@@ -5,11 +5,12 @@ Three tables, each from the code it describes:
 1. ``rate_source``: the paper scenario's loop (:func:`harness.reference_loop.run_reference_loop`,
    the compiled kernel on the RK4 plant, the same records as the FMUs through the harness
    master), theta1 RMS tracking error over 30..60 s with the rate measured (``input``) and
-   formed from the clean angle (``angle``), estimate and attractor.
+   formed from the clean angle (``angle``, ``angle_lead``), estimate and attractor.
 2. Two actuated axes: the stable range of the DOB cutoff (:func:`dobcore.two_axis.cutoff_limit`)
    for Ts = 5, 10, 20 ms at the paper's nominal inertias and gains, and the fraction of torque
    samples at the +-30 N m limit over 10..20 s (estimate) just inside (0.96 g_max), just outside
    (1.04 g_max) and at the default g = 100.
+   The same with white stand-ins for 14- and 12-bit encoder noise (:func:`angle_noise_table`).
 3. Ties: one-step predictions of a series with many exact ties (a gauged flow with dry spells,
    :func:`dry_spell_flow`) by the specification and by the kernel: how many differ by more than
    1e-9 of the range, and the largest difference.
@@ -39,12 +40,34 @@ def _plant():
 def rate_source_table() -> list[str]:
     from dobcore.params import ControllerParams
     from harness.reference_loop import run_reference_loop
-    rows = ["| predictor | rate_source = input (mrad) | rate_source = angle (mrad) | angle / input |",
-            "|---|---|---|---|"]
+    rows = ["| predictor | input (mrad) | angle (mrad) | angle_lead (mrad) | angle / input | angle_lead / input |",
+            "|---|---|---|---|---|---|"]
     for pred in ("estimate", "attractor"):
         e = [_rms_steady(run_reference_loop(ControllerParams(predictor=pred, rate_source=rs), _plant(), t_end=60.0))
-             for rs in ("input", "angle")]
-        rows.append(f"| {pred} | {1e3 * e[0]:.3f} | {1e3 * e[1]:.3f} | {e[1] / e[0]:.2f} |")
+             for rs in SOURCES]
+        rows.append(f"| {pred} | {1e3 * e[0]:.3f} | {1e3 * e[1]:.3f} | {1e3 * e[2]:.3f} | {e[1] / e[0]:.2f} | "
+                    f"{e[2] / e[0]:.2f} |")
+    return rows
+
+
+SOURCES = ("input", "angle", "angle_lead")
+
+
+def angle_noise_table() -> list[str]:
+    """White stand-ins for encoder noise (issue 22): angle sigma = LSB / sqrt(12) of a B-bit
+    encoder; the rate input (rate_source = input) gets sqrt(2) sigma / Ts, as a backward
+    difference would have; rate_source = angle reads only the noisy angle."""
+    from dobcore.params import ControllerParams
+    from harness.disturbances import MeasurementNoise
+    from harness.reference_loop import run_reference_loop
+    rows = ["| encoder | predictor | input (mrad) | angle (mrad) | angle_lead (mrad) |", "|---|---|---|---|---|"]
+    for bits in (14, 12):
+        sig = 2 * math.pi / 2 ** bits / math.sqrt(12)
+        noise = MeasurementNoise(theta_sigma=sig, omega_sigma=math.sqrt(2) * sig / 0.01, seed=1)
+        for pred in ("estimate", "attractor"):
+            e = [_rms_steady(run_reference_loop(ControllerParams(predictor=pred, rate_source=rs), _plant(),
+                                                t_end=60.0, noise=noise)) for rs in SOURCES]
+            rows.append(f"| {bits} bit | {pred} | {1e3 * e[0]:.3f} | {1e3 * e[1]:.3f} | {1e3 * e[2]:.3f} |")
     return rows
 
 
@@ -98,6 +121,7 @@ def ties_table() -> list[str]:
 
 def main() -> int:
     for title, table in (("rate from the angle (paper scenario, 30..60 s)", rate_source_table),
+                         ("with white stand-ins for encoder noise (seed 1)", angle_noise_table),
                          ("two actuated axes", two_axis_table), ("ties (spec vs kernel)", ties_table)):
         print(f"\n{title}\n")
         print("\n".join(table()))
