@@ -103,12 +103,18 @@ static int lib_append(Pred *P, const double *row) {
     return compacted;
 }
 
-/* heap of the N smallest squared distances (max at the root) */
+/* heap of the N smallest squared distances (max at the root). The tie rule (AttractorPredictor.nearest_rows):
+ * rows are ordered by (distance, position), so that among rows at equal distance the newer one (the larger
+ * position: positions grow with the row number) is at the root and evicted first; the older one is kept. */
+static inline int heap_after(const double *d, const long *p, int a, int b) {
+    return d[a] > d[b] || (d[a] == d[b] && p[a] > p[b]);
+}
+
 static void heap_sift_down(double *d, long *p, int n, int i) {
     for (;;) {
         int l = 2 * i + 1, r = l + 1, big = i;
-        if (l < n && d[l] > d[big]) big = l;
-        if (r < n && d[r] > d[big]) big = r;
+        if (l < n && heap_after(d, p, l, big)) big = l;
+        if (r < n && heap_after(d, p, r, big)) big = r;
         if (big == i) return;
         double td = d[i]; d[i] = d[big]; d[big] = td;
         long tp = p[i]; p[i] = p[big]; p[big] = tp;
@@ -119,14 +125,15 @@ static void heap_sift_down(double *d, long *p, int n, int i) {
 static void heap_sift_up(double *d, long *p, int i) {
     while (i > 0) {
         int up = (i - 1) / 2;
-        if (d[up] >= d[i]) return;
+        if (!heap_after(d, p, i, up)) return;
         double td = d[i]; d[i] = d[up]; d[up] = td;
         long tp = p[i]; p[i] = p[up]; p[up] = tp;
         i = up;
     }
 }
 
-/* keep (d, pos) when it is nearer than the farthest kept row, *worst (clipped at 0 first) */
+/* keep (d, pos) when it is nearer than the farthest kept row, *worst (clipped at 0 first); a row at the same
+ * distance is not kept: the scan runs in position order, so it is newer than every kept row (the tie rule) */
 static inline void heap_offer(double *hd, long *hp, int N, double d, long pos, double *worst) {
     if (d < 0.0) d = 0.0;
     if (d < *worst) {
@@ -449,17 +456,18 @@ static void coefficients(Pred *P, Fit *f, const double *c, int col, double *a) {
 static void nearest_expansion(Pred *P, Fit *f, const double *x, double *c) {
     const int q = P->q, N = P->N, WD = P->W + P->two;
     {
-        double xa[KMAX_Q];
-        for (int r = 0; r < q; ++r) xa[r] = x[r] - f->r0[r];
+        /* the nearest neighbour by the distance of the search, the older row first among equal ones (the tie rule,
+         * AttractorPredictor.local_fit) */
         int jn = 0;
         double best = 0.0;
         for (int j = 0; j < N; ++j) {
+            const double *row = P->rows + P->tracked[j] * P->W;
             double d = 0.0;
             for (int r = 0; r < q; ++r) {
-                double e = P->D[j * WD + r] - xa[r];
+                double e = row[r] - x[r];
                 d += e * e;
             }
-            if (j == 0 || d < best) { best = d; jn = j; }
+            if (j == 0 || d < best || (d == best && P->tracked[j] < P->tracked[jn])) { best = d; jn = j; }
         }
         for (int s = 0; s < WD; ++s) c[s] = P->D[jn * WD + s];
         for (int a = 0; a < WD; ++a)
@@ -619,6 +627,7 @@ static double pred_feedback(Pred *P, double v, double *d2) {
 void adob_reset(AdobKernel *K) {
     memset(&K->s, 0, sizeof K->s);
     memset(&K->dl, 0, sizeof K->dl);
+    memset(&K->ang, 0, sizeof K->ang);
     for (int ax = 0; ax < 2; ++ax)
         if (K->actuated[ax]) pred_reset(&K->pred[ax]);
 }
@@ -678,6 +687,50 @@ static double delayed_torque(AdobKernel *K, int ax, double d_hat, const double r
     return pd_torque(Jn, ref_p, theta_p, omega_p, K->kp[ax], K->kd[ax], d2, K->tmax[ax]);
 }
 
+/* DisturbanceObserver.update: d_hat(k) from the measured rate omega(k) */
+static double obs_rate_update(AdobKernel *K, Obs *o, double omega) {
+    if (o->started) {
+        double raw = o->u_prev - o->Jn_prev * (omega - o->omega_prev) / K->Ts;
+        o->d_hat = K->pole * o->d_hat + K->gain * raw;
+    }
+    o->started = 1;
+    o->omega_prev = omega;
+    return o->d_hat;
+}
+
+/* AngleObserver.update_angle (rate_source = angle): d_hat(k) from the second difference of the angle, paired with
+ * the torques of the last two intervals (rate_angle = 2, angle_lead: moved forward by half a sample); the rate at
+ * t_k for the PD law in *omega_hat */
+static double obs_angle_update(AdobKernel *K, int ax, Obs *o, double theta, double *omega_hat) {
+    AngleRun *a = &K->ang;
+    const double Ts = K->Ts;
+    const int64_t n = a->n[ax];
+    double w = n >= 1 ? (theta - a->theta_prev[ax]) / Ts : 0.0;
+    if (n >= 2) {
+        double i1 = 1.0 / o->Jn_prev, i2 = 1.0 / a->Jn_prev2[ax];
+        double e = (o->u_prev * i1 + a->u_prev2[ax] * i2 - 2.0 * (w - a->w_prev[ax]) / Ts) / (i1 + i2);
+        double raw = K->rate_angle == 2 && n >= 3 ? 1.5 * e - 0.5 * a->e_prev[ax] : e; /* angle_lead: forward */
+        o->d_hat = K->pole * o->d_hat + K->gain * raw;
+        a->e_prev[ax] = e;
+    }
+    *omega_hat = n >= 1 ? w + 0.5 * Ts * (o->u_prev - o->d_hat) / o->Jn_prev : 0.0;
+    a->theta_prev[ax] = theta;
+    a->w_prev[ax] = w;
+    a->n[ax] = n < 3 ? n + 1 : 3;
+    o->started = 1;
+    return o->d_hat;
+}
+
+/* DisturbanceObserver.applied / AngleObserver.applied: the torque over the coming interval and its inertia */
+static void obs_applied(AdobKernel *K, int ax, Obs *o, double u, double Jn) {
+    if (K->rate_angle) {
+        K->ang.u_prev2[ax] = o->u_prev;
+        K->ang.Jn_prev2[ax] = o->Jn_prev;
+    }
+    o->u_prev = u;
+    o->Jn_prev = Jn;
+}
+
 /* Controller.sample on finite inputs: in = theta1, theta2, omega1, omega2, ref1_in, ref2_in; out = tau1, tau2,
  * d_est1, d_est2, d_fb1, d_fb2, ref1, ref2, predictor_ready. */
 static void kernel_step(AdobKernel *K, const double *in, double *out) {
@@ -687,13 +740,7 @@ static void kernel_step(AdobKernel *K, const double *in, double *out) {
     for (int ax = 0; ax < 2; ++ax) {
         Obs *o = &K->s.obs[ax];
         double omega = in[2 + ax];
-        if (o->started) {
-            double raw = o->u_prev - o->Jn_prev * (omega - o->omega_prev) / K->Ts;
-            o->d_hat = K->pole * o->d_hat + K->gain * raw;
-        }
-        o->started = 1;
-        o->omega_prev = omega;
-        double d_hat = o->d_hat;
+        double d_hat = K->rate_angle ? obs_angle_update(K, ax, o, in[ax], &omega) : obs_rate_update(K, o, omega);
         double ref[3];
         if (K->ref_internal) {
             sine_at(K->ref_amp[ax], K->ref_freq[ax], K->ref_ramp, t, ref);
@@ -720,13 +767,11 @@ static void kernel_step(AdobKernel *K, const double *in, double *out) {
             }
         }
         if (delayed) { /* the observer gets the torque that acts over [t_k, t_k+1): u(k-1) */
-            o->u_prev = K->dl.u_pend[ax];
-            o->Jn_prev = K->dl.Jn_pend[ax];
+            obs_applied(K, ax, o, K->dl.u_pend[ax], K->dl.Jn_pend[ax]);
             K->dl.u_pend[ax] = u;
             K->dl.Jn_pend[ax] = Jn;
         } else {
-            o->u_prev = u;
-            o->Jn_prev = Jn;
+            obs_applied(K, ax, o, u, Jn);
         }
         out[ax] = u;
         out[2 + ax] = d_hat;
@@ -755,6 +800,7 @@ typedef struct {
 typedef struct {
     CtrlRun s;
     DelayRun dl;
+    AngleRun ang;
     PredUndo pred[2];
 } KernelUndo;
 
@@ -784,6 +830,7 @@ static void pred_undo(Pred *P, const PredUndo *u) {
 static void kernel_save(AdobKernel *K, KernelUndo *u) {
     memcpy(&u->s, &K->s, sizeof u->s);
     memcpy(&u->dl, &K->dl, sizeof u->dl);
+    memcpy(&u->ang, &K->ang, sizeof u->ang);
     for (int ax = 0; ax < 2; ++ax)
         if (K->actuated[ax]) pred_save(&K->pred[ax], &u->pred[ax]);
 }
@@ -791,6 +838,7 @@ static void kernel_save(AdobKernel *K, KernelUndo *u) {
 static void kernel_undo(AdobKernel *K, const KernelUndo *u) {
     memcpy(&K->s, &u->s, sizeof K->s);
     memcpy(&K->dl, &u->dl, sizeof K->dl);
+    memcpy(&K->ang, &u->ang, sizeof K->ang);
     for (int ax = 0; ax < 2; ++ax)
         if (K->actuated[ax]) pred_undo(&K->pred[ax], &u->pred[ax]);
 }
@@ -827,6 +875,7 @@ int adob_sample(AdobKernel *K, const double *in, double *out) {
  *   header      magic (u64), ctrl_size, pred_size, kind, q, N, cap (library_size), H (history length)   64 bytes
  *   controller  CTRL_FIELDS                                                                             120 bytes
  *   delay line  DELAY_FIELDS, with output_delay = 1 only                                                 32 bytes
+ *   angle       ANGLE_FIELDS, with rate_source = angle only                                               96 bytes
  *   per actuated axis: PRED_FIELDS (176 bytes) and, for an attractor predictor, its arrays rows (2 cap x W
  *               float64) | sq (2 cap float64) | hist (2 H float64) | tracked (N int64)
  * The header's sizes and parameters identify the kind of kernel that wrote it: ctrl_size is the size of the
@@ -839,6 +888,9 @@ int adob_sample(AdobKernel *K, const double *in, double *out) {
     I(k) OBS_FIELDS(F, I, obs[0]) OBS_FIELDS(F, I, obs[1]) F(ref_prev[0]) F(ref_prev[1]) I(ref_prev_set[0])         \
     I(ref_prev_set[1])
 #define DELAY_FIELDS(F, I) F(u_pend[0]) F(u_pend[1]) F(Jn_pend[0]) F(Jn_pend[1])
+#define ANGLE_FIELDS(F, I)                                                                                        \
+    F(theta_prev[0]) F(theta_prev[1]) F(w_prev[0]) F(w_prev[1]) F(u_prev2[0]) F(u_prev2[1]) F(Jn_prev2[0])          \
+    F(Jn_prev2[1]) F(e_prev[0]) F(e_prev[1]) I(n[0]) I(n[1])
 #define PRED_FIELDS(F, I)                                                                                         \
     F(last) I(has_last) I(count) I(start) I(end) I(i) I(seen) I(has_tracked) I(countdown) F(radius2) F(mean) F(m2)  \
     I(ready) I(gated) F(blend.C) F(blend.V) F(blend.w) F(blend.d_prev) F(blend.s_prev) F(blend.r_prev)           \
@@ -848,6 +900,7 @@ enum {
     IMAGE_HEADER_SIZE = 64,
     CTRL_BLOCK = 0 CTRL_FIELDS(FIELD_SIZE, FIELD_SIZE),
     DELAY_BLOCK = 0 DELAY_FIELDS(FIELD_SIZE, FIELD_SIZE),
+    ANGLE_BLOCK = 0 ANGLE_FIELDS(FIELD_SIZE, FIELD_SIZE),
     PRED_BLOCK = 0 PRED_FIELDS(FIELD_SIZE, FIELD_SIZE)
 };
 #undef FIELD_SIZE
@@ -920,8 +973,11 @@ static size_t pred_arrays_size(const Pred *P) {
 /* the controller block, and the delay line after it with output_delay = 1 */
 static size_t ctrl_block_size(int delay) { return CTRL_BLOCK + (delay ? DELAY_BLOCK : 0); }
 
+/* the controller block as the header counts it: the delay line and, with rate_source = angle, the angle block */
+static size_t ctrl_size_of(const AdobKernel *K) { return ctrl_block_size(K->delay) + (K->rate_angle ? ANGLE_BLOCK : 0); }
+
 size_t adob_state_size(const AdobKernel *K) {
-    size_t size = IMAGE_HEADER_SIZE + ctrl_block_size(K->delay);
+    size_t size = IMAGE_HEADER_SIZE + ctrl_size_of(K);
     for (int ax = 0; ax < 2; ++ax)
         if (K->actuated[ax]) size += PRED_BLOCK + pred_arrays_size(&K->pred[ax]);
     return size;
@@ -929,7 +985,7 @@ size_t adob_state_size(const AdobKernel *K) {
 
 static StateHeader state_header(const AdobKernel *K) {
     const Pred *P0 = K->actuated[0] ? &K->pred[0] : &K->pred[1];
-    StateHeader h = {STATE_MAGIC, (int64_t)ctrl_block_size(K->delay), PRED_BLOCK, P0->kind, P0->q, P0->N,
+    StateHeader h = {STATE_MAGIC, (int64_t)ctrl_size_of(K), PRED_BLOCK, P0->kind, P0->q, P0->N,
                      P0->cap, P0->H};
     return h;
 }
@@ -1076,6 +1132,28 @@ static int check_delay_line(const AdobKernel *K, const DelayRun *d, int begun) {
         }
     }
     return 0;
+}
+
+/* rate_source = angle, axis ax: samples seen min(k, 3); every value finite; the last mean rate 0 until k = 2 and
+ * the torque and inertia before the last 0 until k = 2, an output and its Jn after; the last unshifted estimate 0
+ * until k = 3; the last angle 0 before the first sample */
+/* shape: a flat sequence of checks, one per field */
+static int check_angle_axis(const AdobKernel *K, const AngleRun *a, long long k, int ax) {
+    if (check_equal(ax, "angle samples seen", a->n[ax], k < 3 ? k : 3, "min(k, 3)") ||
+        check_finite(ax, "angle theta_prev", a->theta_prev[ax]) || check_finite(ax, "angle w_prev", a->w_prev[ax]) ||
+        check_finite(ax, "angle u_prev2", a->u_prev2[ax]) || check_finite(ax, "angle Jn_prev2", a->Jn_prev2[ax]) ||
+        check_finite(ax, "angle e_prev", a->e_prev[ax]))
+        return -1;
+    if (k < 1 && check_zero(ax, "angle theta_prev", a->theta_prev[ax], BEFORE_FIRST)) return -1;
+    if (k < 3 && check_zero(ax, "angle e_prev", a->e_prev[ax], "before the third sample")) return -1;
+    if (k >= 2) return check_torque_inertia(K, ax, "angle", "u_prev2", a->u_prev2[ax], "Jn_prev2", a->Jn_prev2[ax]);
+    return check_zero(ax, "angle w_prev", a->w_prev[ax], "before the second sample") ||
+           check_zero(ax, "angle u_prev2", a->u_prev2[ax], "before the second sample") ||
+           check_zero(ax, "angle Jn_prev2", a->Jn_prev2[ax], "before the second sample") ? -1 : 0;
+}
+
+static int check_angle(const AdobKernel *K, const AngleRun *a, long long k) {
+    return check_angle_axis(K, a, k, 0) || check_angle_axis(K, a, k, 1) ? -1 : 0;
 }
 
 static int check_reference(const AdobKernel *K, const CtrlRun *c, int ax, int begun) {
@@ -1251,6 +1329,7 @@ static int check_pred(const Pred *P, const PredRun *s, const unsigned char *arra
 typedef struct {
     CtrlRun ctrl;
     DelayRun dl; /* output_delay = 1; zero otherwise */
+    AngleRun ang; /* rate_source = angle; zero otherwise */
     PredRun pred[2];
     const unsigned char *arrays[2]; /* an attractor axis's arrays inside the image; NULL otherwise */
 } Image;
@@ -1295,6 +1374,7 @@ static StateHeader read_header(const unsigned char *p) {
 #define GET_I(f) r->f = img_get_i64(p);
 static void read_ctrl(const unsigned char **p, CtrlRun *r) { CTRL_FIELDS(GET_F, GET_I) }
 static void read_delay(const unsigned char **p, DelayRun *r) { DELAY_FIELDS(GET_F, GET_I) }
+static void read_angle(const unsigned char **p, AngleRun *r) { ANGLE_FIELDS(GET_F, GET_I) }
 static void read_pred(const unsigned char **p, PredRun *r) { PRED_FIELDS(GET_F, GET_I) }
 #undef GET_F
 #undef GET_I
@@ -1312,6 +1392,7 @@ static int image_parse(const AdobKernel *K, const unsigned char *p, size_t len, 
     p += IMAGE_HEADER_SIZE;
     read_ctrl(&p, &im->ctrl);
     if (K->delay) read_delay(&p, &im->dl);
+    if (K->rate_angle) read_angle(&p, &im->ang);
     for (int ax = 0; ax < 2; ++ax) {
         if (!K->actuated[ax]) continue;
         read_pred(&p, &im->pred[ax]);
@@ -1324,6 +1405,7 @@ static int image_parse(const AdobKernel *K, const unsigned char *p, size_t len, 
 
 static int image_check(const AdobKernel *K, const Image *im) {
     if (check_ctrl(K, &im->ctrl) || (K->delay && check_delay_line(K, &im->dl, im->ctrl.k > 0))) return -1;
+    if (K->rate_angle && check_angle(K, &im->ang, im->ctrl.k)) return -1;
     for (int ax = 0; ax < 2; ++ax)
         if (K->actuated[ax] && check_pred(&K->pred[ax], &im->pred[ax], im->arrays[ax], im->ctrl.k, ax)) return -1;
     return 0;
@@ -1342,6 +1424,7 @@ static void read_f64s(const unsigned char **p, double *dst, long n) {
 static void image_commit(AdobKernel *K, const Image *im) {
     K->s = im->ctrl;
     K->dl = im->dl;
+    K->ang = im->ang;
     for (int ax = 0; ax < 2; ++ax) {
         if (!K->actuated[ax]) continue;
         Pred *P = &K->pred[ax];
@@ -1360,6 +1443,7 @@ static void image_commit(AdobKernel *K, const Image *im) {
 #define PUT_I(f) img_put_i64(p, r->f);
 static void write_ctrl(unsigned char **p, const CtrlRun *r) { CTRL_FIELDS(PUT_F, PUT_I) }
 static void write_delay(unsigned char **p, const DelayRun *r) { DELAY_FIELDS(PUT_F, PUT_I) }
+static void write_angle(unsigned char **p, const AngleRun *r) { ANGLE_FIELDS(PUT_F, PUT_I) }
 static void write_pred(unsigned char **p, const PredRun *r) { PRED_FIELDS(PUT_F, PUT_I) }
 #undef PUT_F
 #undef PUT_I
@@ -1398,6 +1482,7 @@ void adob_state_write(const AdobKernel *K, char *buf) {
     write_header(&p, &h);
     write_ctrl(&p, &K->s);
     if (K->delay) write_delay(&p, &K->dl);
+    if (K->rate_angle) write_angle(&p, &K->ang);
     for (int ax = 0; ax < 2; ++ax) {
         if (!K->actuated[ax]) continue;
         const Pred *P = &K->pred[ax];
@@ -1469,6 +1554,8 @@ static int config_error(char *err, size_t err_size, const char *fmt, ...) {
 static int check_config(const AdobConfig *c, char *err, size_t n) {
     if (c->output_delay < 0 || c->output_delay > 1)
         return config_error(err, n, "output_delay = %d is not allowed: 0 or 1", c->output_delay);
+    if (c->rate_angle < 0 || c->rate_angle > 2)
+        return config_error(err, n, "rate_angle = %d is not allowed: 0, 1 or 2", c->rate_angle);
     if (c->kind < K_NONE || c->kind > K_ATTRACTOR)
         return config_error(err, n, "predictor kind code %d is not allowed: %d..%d", c->kind, K_NONE, K_ATTRACTOR);
     if (c->kind == K_ATTRACTOR) {
@@ -1517,6 +1604,7 @@ int adob_init(AdobKernel *K, const AdobConfig *c, char *err, size_t err_size) {
     K->ref_amp[0] = c->ref_amp1; K->ref_freq[0] = c->ref_freq1;
     K->ref_amp[1] = c->ref_amp2; K->ref_freq[1] = c->ref_freq2; K->ref_ramp = c->ref_ramp;
     K->delay = c->output_delay;
+    K->rate_angle = c->rate_angle;
     for (int ax = 0; ax < 2; ++ax) {
         memset(&K->pred[ax], 0, sizeof K->pred[ax]);
         if (K->actuated[ax] && init_pred(&K->pred[ax], c) != 0) {
