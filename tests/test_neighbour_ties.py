@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from dobcore import compiled
+from dobcore.kernel import compiled
 from dobcore.params import AttractorParams
 from dobcore.predictors import AttractorPredictor, predict_series
 from harness.bench.bench_sensors import dry_spell_flow

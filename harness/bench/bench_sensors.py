@@ -106,7 +106,7 @@ def dry_spell_flow(n: int = 3000, seed: int = 2) -> np.ndarray:
 
 
 def ties_table() -> list[str]:
-    from dobcore import compiled
+    from dobcore.kernel import compiled
     from dobcore.params import AttractorParams
     from dobcore.predictors import AttractorPredictor, predict_series
     s = dry_spell_flow()
