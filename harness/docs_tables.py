@@ -5,7 +5,7 @@
 the inputs, the outputs and the parameters a user sets, from ``fmu_src/dobcore/fmu/variables.py``);
 in ``docs/parameters.md`` between :data:`BEGIN_ALL` and :data:`END_ALL`, the same for every
 variable, the advanced parameters and the status variable included (``controller_table(every=True)``).
-``--check`` only says whether both are up to date (exit 1 if not). ``tests/test_docs.py`` checks
+``--check`` only says whether both are up to date (exit 1 if not). ``tests/repo/test_docs.py`` checks
 that they are.
 """
 from __future__ import annotations

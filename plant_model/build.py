@@ -12,7 +12,7 @@ zip, and run fmpy's ``validate_fmu`` on the result.
 Static linking: ``fmi2Functions.h`` honours ``FMI2_FUNCTION_PREFIX`` as the standard's header does,
 and ``variables.c`` and ``model.c`` are compiled inside ``fmi2_glue.c`` (their table and functions are
 static), so a host compiles ``sources/`` with ``-DFMI2_FUNCTION_PREFIX=DoublePendulum_`` into its own
-executable and calls ``DoublePendulum_fmi2Instantiate`` etc. (``tests/test_plant_static_link.py``); only
+executable and calls ``DoublePendulum_fmi2Instantiate`` etc. (``tests/plant/test_plant_static_link.py``); only
 the fmi2 functions have external linkage.
 """
 from __future__ import annotations

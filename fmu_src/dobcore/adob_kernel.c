@@ -3,7 +3,7 @@
  *
  * It is the same algorithm as the pure-Python dobcore.controller.Controller (observer.py, predictors.py,
  * embedding.py, control_law.py), written so that the scalar arithmetic happens in the same order (compile with
- * -ffp-contract=off: no fused multiply-add), and checked against it by tests/test_compiled_kernel.py. What cannot be
+ * -ffp-contract=off: no fused multiply-add), and checked against it by tests/kernel/test_compiled_kernel.py. What cannot be
  * replicated bit for bit is numpy's order of summation in matrix products and its order of the selected
  * neighbours; those differ at rounding level. The output_delay option (0 or 1) selects the compensation of a
  * one-sample output delay (kernel_step, delayed_torque; dobcore.controller's docstring): the observer's delayed
@@ -860,7 +860,7 @@ typedef struct {
 
 /* 8-byte little-endian fields: on a little-endian machine (all that this project builds for: x86-64 linux64 and
  * win64) the bytes of the value as they are, elsewhere assembled byte by byte (-DADOB_LITTLE_ENDIAN=0 takes that
- * path anywhere: tests/test_kernel_sanitizers.py checks that it writes and reads the same bytes) */
+ * path anywhere: tests/kernel/test_kernel_sanitizers.py checks that it writes and reads the same bytes) */
 #ifndef ADOB_LITTLE_ENDIAN
 #if (defined(__BYTE_ORDER__) && __BYTE_ORDER__ == __ORDER_LITTLE_ENDIAN__) || defined(_WIN32)
 #define ADOB_LITTLE_ENDIAN 1

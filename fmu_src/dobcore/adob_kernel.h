@@ -4,7 +4,7 @@
  * One source of the algorithm for both packagings: the CPython extension dobcore._ckernel (_ckernel.c, a thin
  * binding that includes adob_kernel.c) and the native FMU. The configuration (AdobConfig) and the exchange layout
  * (ADOB_N_IN inputs, ADOB_N_OUT outputs and their names) come from adob_config.h, which is generated from the Python
- * tables (dobcore/kernel/config.py, dobcore/fmu/exchange.py) by `attractor-dob build`; tests/test_kernel_config.py checks
+ * tables (dobcore/kernel/config.py, dobcore/fmu/exchange.py) by `attractor-dob build`; tests/kernel/test_config.py checks
  * that the committed header is the generated one. Units as in dobcore: s, rad, rad/s, kg m^2, N m.
  *
  * Use: adob_init(&K, &config, err, sizeof err) -> 0, or -1 with a message (bad configuration), or -2 (no memory);

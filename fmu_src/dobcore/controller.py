@@ -3,7 +3,7 @@
 With :mod:`dobcore.observer`, :mod:`dobcore.control_law` and :mod:`dobcore.predictors` this is
 the specification of the controller (plain Python, written to be read) and the oracle of the
 compiled kernel ``adob_kernel.c``, the fast implementation (``backend = compiled``, the
-default; ``tests/test_compiled_kernel.py`` compares them). ``backend = python`` runs this
+default; ``tests/kernel/test_compiled_kernel.py`` compares them). ``backend = python`` runs this
 class: the readable reference, slow.
 
 One call of :meth:`Controller.sample` is one controller sample k (time k*Ts): it reads the

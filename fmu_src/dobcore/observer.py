@@ -29,7 +29,7 @@ def discretise_lowpass(cutoff: float, Ts: float) -> tuple[float, float]:
 
     Returns ``(p, b)``: the discrete pole and the numerator gain of ``b / (z - p)``:
     ``p = exp(-cutoff * Ts)`` and ``b = 1 - p``. python-control's ZOH discretisation is the check
-    (tests/test_core_observer.py: equal to 2 ulp); it is not needed at run time.
+    (tests/core/test_observer.py: equal to 2 ulp); it is not needed at run time.
     """
     if not (math.isfinite(cutoff) and cutoff > 0):
         raise ParameterError("dob_cutoff", cutoff, "a finite number > 0 (rad/s)")

@@ -263,7 +263,7 @@ class ControllerParams:
     ``backend`` chooses the implementation of the per-sample path (:func:`dobcore.fmu.runtime.
     make_controller`): ``"compiled"`` (the C kernel ``dobcore._ckernel``, default) or
     ``"python"`` (:class:`dobcore.controller.Controller`, the readable reference). Both compute
-    the same algorithm; they differ at rounding level (``tests/test_compiled_kernel.py``).
+    the same algorithm; they differ at rounding level (``tests/kernel/test_compiled_kernel.py``).
 
     ``output_delay`` (0 or 1) is the number of samples between the controller's output and its
     application at the plant: 0 when u(k) acts on [t_k, t_k+1) (a Gauss-Seidel master, the

@@ -3,7 +3,7 @@
 This module is the documented algorithm of the predictors and of the evidence blend, written
 to be read (plain Python and numpy, no caches or hand-unrolled solves), and the oracle the
 compiled kernel (``adob_kernel.c``, the one fast implementation, run by the FMU, the harness
-and the reference loop by default) is tested against (``tests/test_compiled_kernel.py``). With
+and the reference loop by default) is tested against (``tests/kernel/test_compiled_kernel.py``). With
 ``backend = python`` the controller runs this code: the readable reference, slow.
 
 Every predictor has ``update(value) -> float``: it takes the newest DOB estimate d(k) and
@@ -111,7 +111,7 @@ class AttractorPredictor:
 
     This class is the specification of the algorithm: plain numpy, written to be read. The fast
     implementation is the compiled kernel (``adob_kernel.c``, ``attractor_update``), which the
-    FMU and the harness run by default (``backend = compiled``); ``tests/test_compiled_kernel.py``
+    FMU and the harness run by default (``backend = compiled``); ``tests/kernel/test_compiled_kernel.py``
     compares the two, with the tolerance it states per quantity.
 
     **Embedding (eq. 2).** With lag L = tau / Ts samples and dimension q, the delay vector of the

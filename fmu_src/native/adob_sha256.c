@@ -1,5 +1,5 @@
 /* adob_sha256.c -- SHA-256 (FIPS 180-4) of a byte string, for the ADOBSTAT state header's payload checksum and the
- * layout fingerprint. Small and portable; tests/test_native_fmu.py (test_sha256_equals_hashlib) checks it against Python's hashlib. */
+ * layout fingerprint. Small and portable; tests/native_fmu/test_same_answers.py (test_sha256_equals_hashlib) checks it against Python's hashlib. */
 #include <stdint.h>
 #include <string.h>
 

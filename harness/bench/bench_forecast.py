@@ -21,7 +21,7 @@ window 10 samples, as the default 0.1 s is at Ts = 10 ms), and with the defaults
 
     python -m harness.bench.bench_forecast [--n 4000]
 
-A benchmark script, not a test (``tests/test_predictor_vs_pyedm.py`` asserts the goal).
+A benchmark script, not a test (``tests/core/test_predictor_vs_pyedm.py`` asserts the goal).
 """
 from __future__ import annotations
 

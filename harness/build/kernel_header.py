@@ -4,7 +4,7 @@ The header is derived from two Python tables, so the C side never restates them 
 :data:`dobcore.kernel.config.KERNEL_CONFIG` (the struct ``AdobConfig`` and the X-macro
 ``ADOB_CONFIG_FIELDS(X)`` that lists its fields by type and name) and :mod:`dobcore.signals`
 (``ADOB_N_IN``, ``ADOB_N_OUT`` and the input and output names, in buffer order). The committed
-file equals :func:`header_text` (tests/test_kernel_config.py); :func:`write_header` rewrites it
+file equals :func:`header_text` (tests/kernel/test_config.py); :func:`write_header` rewrites it
 when a table changed (``attractor-dob build`` calls it before compiling).
 """
 from __future__ import annotations

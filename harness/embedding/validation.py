@@ -191,7 +191,7 @@ def _one_step_predictions(params, Ts: float, x: np.ndarray) -> np.ndarray:
     """``out[k]`` predicts ``x[k + 1]``: through the compiled kernel, the one fast implementation
     the controller runs (:func:`dobcore.kernel.compiled.predict_series`), when it is built and takes this
     q; else through the specification (:func:`dobcore.predictors.predict_series`; equal within
-    rounding, tests/test_kernel_predict_series.py)."""
+    rounding, tests/kernel/test_predict_series.py)."""
     if params.q <= kernel_max_q():
         return np.frombuffer(compiled_predict_series(params, Ts, x), dtype=float)
     return predict_series(AttractorPredictor(params, Ts), x)

@@ -46,7 +46,7 @@ exogenous inputs, the records), run by one of two runners that make the same fmi
 same order and fill the same records: ``loop="compiled"`` (the default when
 ``harness/engine/_cosim.c`` is built, as ``attractor-dob build`` does; :func:`_run_compiled`) makes
 them from C through the function pointers fmpy loaded, ``loop="python"`` (:func:`_run_python`)
-from Python with ctypes. The two give identical records (``tests/test_master.py``); the C one
+from Python with ctypes. The two give identical records (``tests/harness/engine/test_master.py``); the C one
 is 2-4x faster per run (``harness/bench/bench_harness.py --loops-only``,
 docs/master-orderings.md). A failed call in the C runner is named from the module's own
 ``PHASES`` table.

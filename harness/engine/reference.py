@@ -8,7 +8,7 @@ master reproduces with the FMUs: u(k) is computed from theta(t_k) and acts on th
 that starts at t_k.
 
 The RK4 here works on plain floats for speed (a numpy call per stage would cost ~100 us per
-step); ``tests/test_reference_loop.py`` checks it against ``plant_model.reference.rk4_step``.
+step); ``tests/harness/engine/test_reference_loop.py`` checks it against ``plant_model.reference.rk4_step``.
 
 Exogenous inputs (:mod:`harness.scenario.disturbances`), as the harness master applies them: an external
 disturbance torque ``d_ext`` (the plant feels tau + d_ext; its value at t_k held over the sample)

@@ -1,7 +1,20 @@
 #!/usr/bin/env bash
 # Set up and run the whole test suite (builds the FMUs first, so dist/ is never stale).
 # Extra arguments go to pytest.
+#
+#   bash harness/scripts/test.sh --quick [PYTEST ARGS]
+# runs the quick subset for a change instead: the units that need no built FMU (the core, the
+# kernel, the harness packages, the sweep's spec and table, the repo's docs and code-shape checks),
+# without the tests marked fmu, cosim, interop, dask or slow; it compiles only the two extensions.
 set -euo pipefail
 source "$(dirname "${BASH_SOURCE[0]}")/env.sh"
+cd "$ROOT"
+if [ "${1:-}" = "--quick" ]; then
+  shift
+  python -m harness.build.extensions >/dev/null   # the kernel and the master loop, when their sources changed
+  python -m pytest -ra -q -m "not fmu and not cosim and not interop and not dask and not slow" \
+    tests/core tests/kernel tests/harness tests/sweep tests/repo/test_docs.py tests/repo/test_code_shape.py "$@"
+  exit
+fi
 attractor-dob build
 python -m pytest -ra "$@"

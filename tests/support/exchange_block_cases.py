@@ -1,4 +1,4 @@
-"""Cases of tests/test_exchange_block.py, one process: ``python exchange_block_cases.py FMU TMPDIR``.
+"""Cases of tests/controller_fmu/test_exchange_block.py, one process: ``python exchange_block_cases.py FMU TMPDIR``.
 
 Runs the controller FMU in fmpy's process, then replaces the FMU's private ``dobcore.fmu.exchange.new_block``
 (the one the slave calls when fmi2Instantiate or fmi2Reset makes it) by one that damages the block's header

@@ -1,4 +1,4 @@
-"""Cases of tests/test_controller_hardening.py, one per process: ``python hardening_cases.py CASE FMU TMPDIR``.
+"""Cases of tests/controller_fmu/test_hardening.py, one per process: ``python hardening_cases.py CASE FMU TMPDIR``.
 
 Each case drives the controller FMU through fmpy's raw ctypes functions (a status is returned, never raised;
 NULL pointers and raw bytes can be passed), records what it saw and prints it as one JSON line.

@@ -3,7 +3,7 @@
 compacted many times, no ridge, the evidence blend on and off, output_delay 0 and 1), both entry points (sample, run), pickling mid-run, a
 non-finite input, a non-finite output (an overflow from finite inputs) and reset. Then the state
 reader (Kernel.set_state) on mutated images of real states (see fuzz_state_reader). Run by
-tests/test_kernel_sanitizers.py with the kernel built with AddressSanitizer and UBSan: argv[1] is
+tests/kernel/test_kernel_sanitizers.py with the kernel built with AddressSanitizer and UBSan: argv[1] is
 the folder holding that build's ``dobcore`` package. Prints one "ok" line per configuration and
 a "fuzz total" line with the counts of mutated images tried, refused and accepted."""
 import dataclasses

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import lizard  # the test extra installs it (pyproject.toml)
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 ROOTS = ("harness", "fmu_src", "plant_model")
 SKIP_PARTS = {"bench", "__pycache__", "build"}
 MAX_NLOC, MAX_CCN = 60, 15

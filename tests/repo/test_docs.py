@@ -10,7 +10,7 @@ import pytest
 from dobcore.fmu.variables import VARIABLES
 from harness.docs_tables import BEGIN, BEGIN_ALL, END, END_ALL, controller_table
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 PAGES = [REPO / "README.md", *sorted((REPO / "docs").glob("*.md"))]
 _LINK = re.compile(r"\]\(([^)\s#]+)(?:#[^)]*)?\)")
 #: a path in one of the repo's folders (dist/ and out/ are written by the build and the runs: not checked);

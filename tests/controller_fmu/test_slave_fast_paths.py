@@ -11,7 +11,7 @@ from pythonfmu import Fmi2Slave
 
 from dobcore.fmu.variables import value_reference
 
-SCRIPT = Path(__file__).resolve().parents[1] / "fmu_src" / "attractor_dob_fmu.py"
+SCRIPT = Path(__file__).resolve().parents[2] / "fmu_src" / "attractor_dob_fmu.py"
 
 
 @pytest.fixture()

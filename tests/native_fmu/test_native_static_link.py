@@ -14,7 +14,7 @@ from harness.engine.connections import PLANT
 
 pytestmark = pytest.mark.fmu
 
-C_HOST = Path(__file__).resolve().parent / "interop" / "c_host"
+C_HOST = Path(__file__).resolve().parents[1] / "interop" / "c_host"
 N, H = 3000, 0.01
 
 MAIN = r"""

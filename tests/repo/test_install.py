@@ -25,7 +25,7 @@ import pytest
 from harness import resources
 from harness.resources import find_checkout
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 #: what a wheel is built from: the packaging files and the three source trees
 SOURCES = ("pyproject.toml", "setup.py", "README.md", "LICENSE", "fmu_src", "harness", "plant_model")
 _TAG = re.compile(r"_[0-9a-f]{10}(?=[./])")  # the build-unique tag of the FMU's private names

@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 
 from plant_model import variables
-from test_plant_fmu import FMI2_FUNCTIONS  # tests/ is on sys.path (no package)
+from test_fmu import FMI2_FUNCTIONS  # tests/ is on sys.path (no package)
 
 pytestmark = pytest.mark.fmu
 

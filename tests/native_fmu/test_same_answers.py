@@ -221,7 +221,7 @@ def test_sha256_equals_hashlib(tmp_path):
     import random
 
     src = tmp_path / "sha.c"
-    src.write_text(f'#include "{Path(__file__).parents[1] / "fmu_src" / "native" / "adob_sha256.c"}"\n'
+    src.write_text(f'#include "{Path(__file__).parents[2] / "fmu_src" / "native" / "adob_sha256.c"}"\n'
                    "void sha(const void *d, size_t n, unsigned char *o) { adob_sha256(d, n, o); }\n")
     lib = tmp_path / "libsha.so"
     subprocess.run(["gcc", "-std=c99", "-O2", "-shared", "-fPIC", "-Wall", "-Werror", str(src), "-o", str(lib)],
@@ -374,7 +374,7 @@ def test_python_repr_in_c(tmp_path):
     import struct
 
     src = tmp_path / "fmt.c"
-    src.write_text(f'#include "{Path(__file__).parents[1] / "fmu_src" / "native" / "adob_pyfmt.c"}"\n'
+    src.write_text(f'#include "{Path(__file__).parents[2] / "fmu_src" / "native" / "adob_pyfmt.c"}"\n'
                    "void fmt(double x, char *o, size_t n) { py_repr_double(x, o, n); }\n"
                    "void str(const char *s, char *o, size_t n) { py_repr_str(s, o, n); }\n")
     lib = tmp_path / "libfmt.so"

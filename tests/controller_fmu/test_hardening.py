@@ -15,7 +15,7 @@ import pytest
 
 pytestmark = pytest.mark.fmu
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 CASES = REPO / "tests" / "support" / "hardening_cases.py"
 DIST = REPO / "dist"
 ERROR, FATAL = 3, 4

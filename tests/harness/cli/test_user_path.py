@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[3]
 SHORT = ("--engine", "reference", "--set", "scenario.t_end=3.0", "--set", "scenario.metrics_from=1.5")
 
 
@@ -275,7 +275,7 @@ def test_packaging_metadata_gives_setuptools_nothing_to_warn_about():
     build = meta["build-system"]["requires"]
     assert any(re.fullmatch(r"setuptools>=(\d+)", r) and int(r.split(">=")[1]) >= 77 for r in build)
     st = meta.get("tool", {}).get("setuptools")
-    if st is None:  # the packages are declared by setup.py; what the wheel holds: tests/test_install.py
+    if st is None:  # the packages are declared by setup.py; what the wheel holds: tests/repo/test_install.py
         assert "packages=" in (REPO / "setup.py").read_text()
         return
     for pkg in st.get("package-data", {}):

@@ -12,7 +12,7 @@ import pytest
 
 from dobcore.params import LITERAL_FIELDS, AttractorParams, literal_attractor_params, literal_overrides
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 FMU = REPO / "dist" / "AttractorDOB.fmu"
 NATIVE = REPO / "dist" / "AttractorDOB-native.fmu"
 

@@ -18,7 +18,7 @@ from dobcore.signals import EXCHANGE_INPUTS, EXCHANGE_OUTPUTS, EXCHANGE_SIZE
 from dobcore.fmu.exchange import KIND_BOOLEAN, KIND_REAL
 from dobcore.fmu.variables import VARIABLES, value_reference
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 CASES = REPO / "tests" / "support" / "exchange_block_cases.py"
 FMU = REPO / "dist" / "AttractorDOB.fmu"
 

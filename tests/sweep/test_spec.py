@@ -114,7 +114,7 @@ def test_key_depends_on_the_window(tmp_path):
 def test_the_stability_band_spec_states_its_window():
     """The shipped band study says which window it scores, and that is what its tasks score."""
     from pathlib import Path
-    path = Path(__file__).resolve().parents[1] / "harness" / "sweeps" / "stability_band.toml"
+    path = Path(__file__).resolve().parents[2] / "harness" / "sweeps" / "stability_band.toml"
     assert "window = [" in path.read_text()
     spec = load_spec(path)
     assert spec.window == (15.0, 30.0)

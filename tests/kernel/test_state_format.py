@@ -157,5 +157,5 @@ def test_the_native_loader_reads_the_format_version_this_module_writes():
     """The loader checks a blob's envelope in C before Python sees it: its version is ours."""
     import re
     from pathlib import Path
-    src = (Path(__file__).resolve().parents[1] / "fmu_src" / "loader" / "attractor_dob_loader.c").read_text()
+    src = (Path(__file__).resolve().parents[2] / "fmu_src" / "loader" / "attractor_dob_loader.c").read_text()
     assert re.search(r"#define ADOB_BLOB_VERSION (\d+)", src).group(1) == str(sf.FORMAT_VERSION)

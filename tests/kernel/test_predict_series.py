@@ -1,7 +1,7 @@
 """The compiled kernel's one-step predictions of a recorded series (dobcore.kernel.compiled.predict_series, what the
 offline embedding validation runs) against the specification's (dobcore.predictors.predict_series), on series
 generated here: a Hénon map and a Lorenz x, several settings. Tolerance stated: 1e-9 of the series' range (the
-closed-loop comparison of tests/test_compiled_kernel.py measures ~1e-12 for the same arithmetic); fallbacks and
+closed-loop comparison of tests/kernel/test_compiled_kernel.py measures ~1e-12 for the same arithmetic); fallbacks and
 the warm-up (persistence) bit for bit."""
 from __future__ import annotations
 
