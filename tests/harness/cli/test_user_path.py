@@ -263,7 +263,7 @@ def test_the_documented_sweep_spec_parses(tmp_path):
     random.write_text('[sweep]\nbase = "paper"\nengine = "reference"\nmodes = ["estimate"]\n'
                       't_end = 4.0\nmetrics_from = 2.0\n' + blocks[2].replace("samples = 50", "samples = 3"))
     assert len(expand(load_spec(random))) == 3
-    assert "docs/sweeps.md" in (REPO / "harness" / "cmd_sweep.py").read_text()
+    assert "docs/sweeps.md" in (REPO / "harness" / "cli" / "sweep.py").read_text()
 
 
 # -- 10. a quiet set-up and the stage times of main.sh ---------------------------------------------
