@@ -1,6 +1,6 @@
 /* A hostile host of the plant FMU (DoublePendulum): compiled into one program with the FMU's own sources
  * (sources/fmi2_glue.c of the built FMU, which includes variables.c and model.c) by
- * tests/test_plant_hostile_host.py, plainly and with -fsanitize=address,undefined. Each scenario
+ * tests/plant/test_hostile_host.py, plainly and with -fsanitize=address,undefined. Each scenario
  * (argv[1]) does what an FMI 2.0 host must not do or what fmpy cannot express (another instance's or a freed
  * FMU-state handle, a double free, states left at fmi2FreeInstance) or what the plant must refuse (crafted
  * state blobs, resealed with this file's own FNV-1a; steps at large t; Model Exchange derivatives that
