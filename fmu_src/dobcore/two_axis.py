@@ -13,7 +13,7 @@ The model checked, linearised about rest (all quantities SI: s, rad, kg m^2, N m
   ``2 m2 l1 lc2``, M12's half of it; M12's constant part is axis 2's link inertia, taken equal
   to Jn2, i.e. no rotor inertia on axis 2, the largest coupling the nominal model allows). Gravity
   and friction are left out: they move the bound by < 0.1 % on the paper plant (measured
-  with ``scipy.linalg.expm`` of the linearised plant, tests/test_two_axis.py). A ``c`` whose M is
+  with ``scipy.linalg.expm`` of the linearised plant, tests/controller_fmu/test_two_axis.py). A ``c`` whose M is
   not positive definite cannot be such an arm and is skipped;
 * its exact zero-order-hold discretisation over Ts (a double integrator);
 * per axis the DOB of :class:`dobcore.observer.DisturbanceObserver` (``d_hat(k) = p d_hat(k-1)

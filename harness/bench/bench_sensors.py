@@ -17,8 +17,8 @@ Three tables, each from the code it describes:
 
     python -m harness.bench.bench_sensors
 
-A benchmark script, not a test (tests/test_rate_from_angle.py, tests/test_two_axis.py and
-tests/test_neighbour_ties.py assert what these tables show).
+A benchmark script, not a test (tests/controller_fmu/test_rate_from_angle.py, tests/controller_fmu/test_two_axis.py and
+tests/kernel/test_neighbour_ties.py assert what these tables show).
 """
 from __future__ import annotations
 
