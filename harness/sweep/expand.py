@@ -48,8 +48,15 @@ class Task:
     timeout: float | None
     window: tuple = (math.nan, math.nan)
     #: the point's scenario as :func:`expand` loaded and checked it (every mode), so that a
-    #: worker need not parse it again; None: loaded from ``base`` + ``assignments``
+    #: run in the client's process need not parse it again; None: loaded from ``base`` +
+    #: ``assignments`` (+ ``local_sets``)
     scenario: object = field(default=None, compare=False, repr=False)
+    #: what the point needs by content (:class:`harness.sweep.ship.Shipment`), as submitted;
+    #: a worker turns it into local paths (:func:`harness.sweep.ship.localize`)
+    shipped: object = None
+    #: assignments applied after ``assignments`` that point the scenario's named files at a
+    #: worker's local copies (not part of the row)
+    local_sets: tuple = ()
 
 
 def draw(spec: SweepSpec, sample: int) -> dict:

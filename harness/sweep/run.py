@@ -198,9 +198,12 @@ class _Progress:
         self.most = opts.max_new_points
         self.new = self.failed = 0
         self.interrupted = False
+        self.first = math.nan   # perf_counter() when the first row arrived
 
     def add(self, row: dict) -> bool:
         """Count ``row``; whether the sweep must stop now."""
+        if not self.new:
+            self.first = time.perf_counter()
         self.new += 1
         self.failed += row["status"] != "ok"
         self.bar.update(1)
@@ -209,13 +212,15 @@ class _Progress:
         return self.interrupted
 
 
-def _run_batches(client, todo, table: ResultsTable, opts: SweepOptions) -> tuple[_Progress, int]:
-    """Submit the batches, write the rows as batches complete; ``(progress, batch size)``."""
+def _run_batches(client, todo, table: ResultsTable, opts: SweepOptions,
+                 versions: dict) -> tuple[_Progress, int]:
+    """Submit the batches (each checks its worker's ``versions``), write the rows as batches
+    complete; ``(progress, batch size)``."""
     from distributed import as_completed
     n_workers = len(client.scheduler_info().get("workers", {}))
     batches, size = _batches(todo, opts.batch, n_workers)
     run_id = uuid.uuid4().hex[:8]
-    futures = [client.submit(run_points, b, key=f"sweep-{b[0].key}-{len(b)}-{run_id}",
+    futures = [client.submit(run_points, b, versions, key=f"sweep-{b[0].key}-{len(b)}-{run_id}",
                              pure=False) for b in batches]
     by_future = dict(zip(futures, batches))
     prog = _Progress(len(todo), opts)
@@ -255,14 +260,39 @@ def _summary(spec, tasks, todo, table, prog, size, elapsed, max_points, out) -> 
     return summary
 
 
+def _ship(client, bundle) -> str:
+    """Register the sweep's files with the scheduler (:class:`harness.sweep.ship.ShipFiles`;
+    every worker stores them before this returns); the plugin's name."""
+    from .ship import ShipFiles
+    plugin = ShipFiles(bundle)
+    client.register_plugin(plugin, name=plugin.name)
+    return plugin.name
+
+
+def _unship(client, name: str | None) -> None:
+    """Drop the plugin from the scheduler (the workers keep their cached files)."""
+    if name is not None and client.status == "running":
+        try:
+            client.unregister_worker_plugin(name)
+        except (ValueError, OSError):   # already gone, or the scheduler is
+            pass
+
+
 def run_sweep(spec_path, out, options: SweepOptions | None = None, **keywords) -> dict:
-    """Run a sweep; return a summary dict. Everything is checked before any point runs.
+    """Run a sweep; return a summary dict. Everything is checked before any point runs: the
+    spec, every point, the FMUs, the output folder, then every worker's versions against the
+    client's (:func:`harness.sweep.versions.check_cluster`); then the files the points need
+    are shipped to the workers (:mod:`harness.sweep.ship`) and the points submitted.
 
     ``options``: a :class:`SweepOptions`, or its fields as keywords (``run_sweep(spec, out,
     client=c, resume=True)``). The summary: ``rows``, ``new``, ``skipped``, ``failed_new``,
-    ``elapsed`` (s), ``rate`` (rows/s), ``batch``, ``interrupted``, ``out``, ``window`` (the
-    scored windows ``(metrics_from, t_end)`` in s), ``not_ok_new`` / ``not_ok_all``
-    (:func:`not_ok`), ``notes``, and ``limited`` / ``figures`` when they apply."""
+    ``elapsed`` (s, from the version check to the last row), ``first_row`` (s from the same
+    start to the first row), ``shipped`` (bytes), ``rate`` (rows/s), ``batch``,
+    ``interrupted``, ``out``, ``window`` (the scored windows ``(metrics_from, t_end)`` in s),
+    ``not_ok_new`` / ``not_ok_all`` (:func:`not_ok`), ``notes``, and ``limited`` /
+    ``figures`` when they apply."""
+    from .ship import collect
+    from .versions import check_cluster, fingerprint
     if options is not None and keywords:
         raise TypeError("run_sweep: give a SweepOptions or keywords, not both")
     opts = options or SweepOptions(**keywords)
@@ -271,22 +301,28 @@ def run_sweep(spec_path, out, options: SweepOptions | None = None, **keywords) -
     notes: list[str] = []
     existing = _kept_rows(out, tasks, opts.resume, notes)
     done = {r["key"] for r in existing}
-    todo = [t for t in tasks if t.key not in done]
+    bundle, todo = collect([t for t in tasks if t.key not in done], spec.dist)
     settings_cols = list(dict.fromkeys(k for t in tasks for k in t.settings))
     columns = ROW_COLUMNS + settings_cols + list(METRIC_KEYS)
     own = opts.client is None
     client = make_client(opts.scheduler, opts.workers) if own else opts.client
-    out.mkdir(parents=True, exist_ok=True)
-    table = ResultsTable(out, columns, existing)
-    t_start = time.perf_counter()
+    plugin = table = None
     try:
-        prog, size = _run_batches(client, todo, table, opts)
+        t_start = time.perf_counter()
+        versions = fingerprint()
+        check_cluster(client, versions)
+        out.mkdir(parents=True, exist_ok=True)
+        table = ResultsTable(out, columns, existing)
+        plugin = _ship(client, bundle) if todo else None
+        prog, size = _run_batches(client, todo, table, opts, versions)
     finally:
-        table.close()
+        if table is not None:
+            table.close()
+        _unship(client, plugin)
         _close(client, own)
     summary = _summary(spec, tasks, todo, table, prog, size, time.perf_counter() - t_start,
                        opts.max_points, out)
-    summary["notes"] = notes
+    summary.update(notes=notes, shipped=bundle.size, first_row=prog.first - t_start)
     if opts.plots and not prog.interrupted:
         from ..sweep_plots import write_plots_and_report
         summary["figures"] = write_plots_and_report(spec, table.frame(), out, summary)

@@ -28,7 +28,8 @@ _ROW_START = re.compile(r"(?<=\n)(?=[0-9a-f]{16},)")
 _KEY = re.compile(r"[0-9a-f]{16}")
 _BOOL_METRICS = ("saturated", "diverged")
 #: text columns of the results (read as text even when a value looks like a number)
-_TEXT_COLUMNS = ("key", "mode", "status", "error", "worker", "assignments")
+_TEXT_COLUMNS = ("key", "mode", "status", "error", "worker", "controller_guid", "plant_guid",
+                 "assignments")
 
 
 def _is_number(text: str) -> bool:

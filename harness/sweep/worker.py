@@ -17,6 +17,8 @@ import json
 import math
 import os
 import time
+from functools import lru_cache
+from pathlib import Path
 
 from ..metrics import METRIC_KEYS
 from ..scenarios import load_scenario
@@ -28,7 +30,8 @@ __all__ = ["run_point", "run_point_here", "run_points", "base_row", "POINT_ERROR
 
 #: the columns of a row before its settings and metrics (metrics are always last)
 ROW_COLUMNS = ["key", "point", "mode", "status", "error", "wall_time", "cosim_time", "worker",
-               "seed", "sample", "window_from", "window_to", "assignments"]
+               "controller_guid", "plant_guid", "seed", "sample", "window_from", "window_to",
+               "assignments"]
 
 
 def _point_errors() -> tuple[type[BaseException], ...]:
@@ -57,7 +60,7 @@ def base_row(task: Task) -> dict:
     """The row of ``task`` before it runs: status ``failed``, metrics NaN."""
     row = {"key": task.key, "point": task.point, "mode": task.mode, "status": "failed",
            "error": "", "wall_time": math.nan, "cosim_time": math.nan, "worker": "",
-           "seed": task.seed, "sample": task.sample, "window_from": task.window[0],
+           "controller_guid": "", "plant_guid": "", "seed": task.seed, "sample": task.sample, "window_from": task.window[0],
            "window_to": task.window[1], "assignments": json.dumps(list(task.assignments))}
     row.update(task.settings)
     row.update({k: math.nan for k in METRIC_KEYS})
@@ -68,7 +71,8 @@ def _scenario(task: Task):
     """The point's scenario with the task's mode only."""
     if task.scenario is not None:   # as expand() loaded it: the same as the line below
         return dataclasses.replace(task.scenario, modes=(task.mode,))
-    return load_scenario(task.base, task.assignments + (f"scenario.modes={toml_value([task.mode])}",))
+    return load_scenario(task.base, task.assignments + task.local_sets
+                         + (f"scenario.modes={toml_value([task.mode])}",))
 
 
 def _one_run(scenario):
@@ -88,9 +92,23 @@ def _simulate(task: Task, spec):
     return make_engine(task.engine, task.dist).run(spec)
 
 
+@lru_cache(maxsize=8)
+def fmu_guids(dist: str) -> dict:
+    """``{"controller_guid", "plant_guid"}`` of the FMUs in ``dist`` (their modelDescription's
+    guid), read once per folder and process."""
+    from fmpy import read_model_description
+    from .ship import FMU_NAMES
+    controller, plant = (read_model_description(str(Path(dist) / n)).guid for n in FMU_NAMES)
+    return {"controller_guid": controller, "plant_guid": plant}
+
+
 def _score(task: Task, row: dict) -> None:
-    """Run ``task`` and fill ``row`` with its metrics, status and co-simulation time."""
+    """Run ``task`` and fill ``row`` with its metrics, status, co-simulation time and the
+    GUIDs of the FMUs it ran."""
     from ..metrics import compute_metrics
+    if task.engine == "harness":
+        from ..cmd_build import DIST
+        row.update(fmu_guids(str(task.dist or DIST)))
     spec = _one_run(_scenario(task))
     row["window_from"], row["window_to"] = float(spec.metrics_from), float(spec.t_end)
     t_cosim = time.perf_counter()
@@ -133,6 +151,13 @@ def run_point(task: Task) -> dict:
     return run_point_here(task)
 
 
-def run_points(tasks: list[Task]) -> list[dict]:
-    """Run a batch of points one after the other on this worker; one row each."""
-    return [run_point(t) for t in tasks]
+def run_points(tasks: list[Task], versions: dict | None = None) -> list[dict]:
+    """Run a batch of points one after the other on this worker; one row each. ``versions``:
+    the client's fingerprint, which this worker's must equal
+    (:func:`harness.sweep.versions.require`); each shipped task is first given local paths
+    (:func:`harness.sweep.ship.localize`)."""
+    from .ship import localize
+    if versions is not None:
+        from .versions import require
+        require(versions)
+    return [run_point(localize(t)) for t in tasks]
