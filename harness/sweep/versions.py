@@ -43,14 +43,24 @@ def _major(version: str, zero_minor: bool = False) -> str:
     return parts[0]
 
 
+def _package_files(root: Path):
+    """The ``.py`` and ``.c`` files of the package at ``root`` and of its subpackages (folders
+    with an ``__init__.py``: a checkout and an installed wheel hold the same set)."""
+    for path in sorted(root.iterdir()):
+        if path.is_dir() and (path / "__init__.py").is_file():
+            yield from _package_files(path)
+        elif path.suffix in (".py", ".c") and path.is_file():
+            yield path
+
+
 def _sources_digest() -> str:
-    """sha256 over the package's ``.py`` and ``.c`` files (relative path and content)."""
+    """sha256 over the package's own sources (relative path and content, :func:`_package_files`)."""
     import importlib
     h = hashlib.sha256()
     for name in PACKAGES:
         for folder in importlib.import_module(name).__path__:
             root = Path(folder)
-            for path in sorted(p for p in root.rglob("*") if p.suffix in (".py", ".c")):
+            for path in _package_files(root):
                 h.update(f"{name}/{path.relative_to(root).as_posix()}\0".encode())
                 h.update(path.read_bytes())
     return h.hexdigest()[:16]
