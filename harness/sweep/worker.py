@@ -107,7 +107,7 @@ def _score(task: Task, row: dict) -> None:
     GUIDs of the FMUs it ran."""
     from ..metrics import compute_metrics
     if task.engine == "harness":
-        from ..cmd_build import DIST
+        from ..resources import DIST
         row.update(fmu_guids(str(task.dist or DIST)))
     spec = _one_run(_scenario(task))
     row["window_from"], row["window_to"] = float(spec.metrics_from), float(spec.t_end)
