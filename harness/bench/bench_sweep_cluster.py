@@ -1,0 +1,222 @@
+"""Benchmark of a sweep on a real cluster, shipping included: rows/s with 1 and 2 worker
+processes, the first row's latency, and the same against another commit's code (``--before``,
+e.g. the shared-filesystem sweep that handed the workers paths).
+
+    python -m harness.bench.bench_sweep_cluster [--dist DIR] [--points 48] [--t-end 60]
+                                                [--repeats 3] [--before COMMIT]
+
+One measurement: a ``dask scheduler`` process, then for 1 and then 2 workers: that many fresh
+``dask worker`` processes (``--nthreads 1``, no nanny, an empty local directory, Dask's
+profiler off as docs/sweeps-on-dask.md advises), registered before the clock starts, and one
+``run_sweep(spec, scheduler=...)`` of ``--points`` points (the paper scenario's attractor mode,
+``--t-end`` s simulated, a different DOB cutoff per point, the harness engine on the FMUs of
+``--dist``). The wall time counts from the call to its return: the version check, shipping
+the FMUs and the scenario to each worker, the FMUs' extraction and first instantiation on each
+worker, every point, the table. ``first row``: seconds from the call until results.csv holds
+a row (polled every 5 ms, the same for any commit's code).
+
+With ``--before COMMIT`` each repeat also runs the measurement on that commit's harness (``git
+archive`` into a temporary folder, the checkout's compiled extensions copied beside their
+sources, first on PYTHONPATH for the client and the workers), alternating with this code, so
+that the machine's load drifts alike over both. Medians over the repeats; ratios per repeat.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shutil
+import statistics
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+HERE = Path(__file__).resolve()
+REPO = HERE.parents[2]
+
+
+def _spec_text(points: int, t_end: float) -> str:
+    cutoffs = ", ".join(f"{60.0 + 2.0 * i:.1f}" for i in range(points))
+    return (f'[sweep]\nbase = "paper"\nmodes = ["attractor"]\nengine = "harness"\n'
+            f'window = [{t_end / 2}, {t_end}]\n[grid]\n"controller.dob_cutoff" = [{cutoffs}]\n')
+
+
+def _wait(cond, timeout: float, what: str):
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        value = cond()
+        if value:
+            return value
+        time.sleep(0.05)
+    raise RuntimeError(f"timed out waiting for {what}")
+
+
+def _dask(*args) -> list[str]:
+    return [str(Path(sys.executable).parent / "dask"), *args]
+
+
+def _start_workers(address: str, n: int, root: Path, client) -> list:
+    env = dict(os.environ, DASK_DISTRIBUTED__WORKER__PROFILE__ENABLED="False")
+    procs = []
+    for i in range(n):
+        local = Path(tempfile.mkdtemp(prefix=f"w{i}-", dir=root))
+        procs.append(subprocess.Popen(
+            _dask("worker", address, "--nthreads", "1", "--no-nanny", "--no-dashboard",
+                  "--local-directory", str(local)), cwd=local, env=env,
+            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
+    _wait(lambda: len(client.scheduler_info(n_workers=-1)["workers"]) == n, 120, f"{n} workers")
+    return procs
+
+
+def _stop(procs) -> None:
+    for p in procs:
+        p.kill()
+        p.wait()
+
+
+def _timed_sweep(spec: Path, out: Path, address: str, dist: str) -> dict:
+    """One run_sweep on the cluster: wall time (s), first row (s), rows."""
+    from harness.sweep import run_sweep
+    result: dict = {}
+
+    def go():
+        result["summary"] = run_sweep(spec, out, scheduler=address, progress=False, plots=False,
+                                      dist=dist)
+    csv = out / "results.csv"
+    first = None
+    t0 = time.perf_counter()
+    th = threading.Thread(target=go)
+    th.start()
+    while th.is_alive():
+        if first is None and csv.is_file() and csv.read_bytes().count(b"\n") >= 2:
+            first = time.perf_counter() - t0
+        time.sleep(0.005)
+    th.join()
+    wall = time.perf_counter() - t0
+    s = result["summary"]
+    if s["new"] != s["rows"] or s["failed_new"]:
+        raise RuntimeError(f"the sweep did not run every point ok: {s}")
+    shipped = "controller_guid" in csv.read_text().partition("\n")[0].split(",")
+    return {"wall": wall, "first": first if first is not None else wall, "rows": s["rows"],
+            "guid_columns": shipped}
+
+
+def measure(dist: str, points: int, t_end: float) -> dict:
+    """``{workers: {"wall", "first", "rows"}}`` for 1 and 2 fresh workers on one scheduler."""
+    from distributed import Client
+    root = Path(tempfile.mkdtemp(prefix="adob-bench-cluster-"))
+    spec = root / "spec.toml"
+    spec.write_text(_spec_text(points, t_end))
+    file = root / "scheduler.json"
+    sched = subprocess.Popen(_dask("scheduler", "--host", "127.0.0.1", "--port", "0",
+                                   "--no-dashboard", "--scheduler-file", str(file)),
+                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    out = {}
+    try:
+        address = _wait(lambda: file.is_file() and json.loads(file.read_text() or "{}")
+                        .get("address"), 60, "the scheduler")
+        with Client(address) as client:
+            for n in (1, 2):
+                procs = _start_workers(address, n, root, client)
+                try:
+                    out[n] = _timed_sweep(spec, root / f"out{n}", address, dist)
+                finally:
+                    _stop(procs)
+                _wait(lambda: not client.scheduler_info(n_workers=-1)["workers"], 60,
+                      "the workers to leave")
+    finally:
+        sched.kill()
+        sched.wait()
+        shutil.rmtree(root, ignore_errors=True)
+    return out
+
+
+def _snapshot(commit: str, root: Path) -> Path:
+    """``commit``'s tree in ``root/src`` with this checkout's compiled extensions copied in."""
+    src = root / "src"
+    src.mkdir()
+    archive = subprocess.run(["git", "-C", str(REPO), "archive", commit], check=True,
+                             capture_output=True).stdout
+    subprocess.run(["tar", "-x", "-C", str(src)], input=archive, check=True)
+    for so in [*REPO.glob("harness/_cosim*.so"), *REPO.glob("fmu_src/dobcore/_ckernel*.so")]:
+        shutil.copy2(so, src / so.relative_to(REPO))
+    return src
+
+
+def _measure_in(code: Path | None, args) -> dict:
+    """:func:`measure` in a process of its own, on ``code``'s harness (None: this checkout)."""
+    env = dict(os.environ)
+    if code is not None:
+        env["PYTHONPATH"] = os.pathsep.join([str(code), str(code / "fmu_src"),
+                                             env.get("PYTHONPATH", "")])
+    res = subprocess.run([sys.executable, str(HERE), "--measure", "--dist", args.dist,
+                          "--points", str(args.points), "--t-end", str(args.t_end)],
+                         env=env, check=True, capture_output=True, text=True)
+    doc = json.loads(res.stdout.splitlines()[-1])
+    where = doc.pop("harness")
+    if code is not None and not str(where).startswith(str(code)):
+        raise RuntimeError(f"the measurement of {code or 'this checkout'} imported {where}")
+    return {int(k): v for k, v in doc.items()}
+
+
+def _line(label: str, runs: list[dict], n: int) -> str:
+    med = statistics.median
+    walls = [r[n]["wall"] for r in runs]
+    return (f"{label:>24} {n:7d} {med(walls):9.2f} {runs[0][n]['rows'] / med(walls):8.2f} "
+            f"{med(r[n]['first'] for r in runs):14.2f}  walls " + ", ".join(f"{w:.2f}" for w in walls))
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--dist", help="folder with the built FMUs (default: the checkout's dist/)")
+    ap.add_argument("--points", type=int, default=48)
+    ap.add_argument("--t-end", type=float, default=60.0)
+    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--before", metavar="COMMIT", help="also measure that commit's code")
+    ap.add_argument("--measure", action="store_true", help="one measurement, printed as JSON "
+                    "(used by the benchmark itself, in a process of its own)")
+    args = ap.parse_args(argv)
+    if args.dist is None:
+        from harness.resources import DIST
+        args.dist = str(DIST)
+    args.dist = str(Path(args.dist).resolve())
+    if args.measure:
+        import harness
+        print(json.dumps({"harness": harness.__file__,
+                          **measure(args.dist, args.points, args.t_end)}))
+        return 0
+    runs: dict[str, list] = {"this code": [], f"{args.before}": []} if args.before else {"this code": []}
+    with tempfile.TemporaryDirectory(prefix="adob-bench-before-") as tmp:
+        before = _snapshot(args.before, Path(tmp)) if args.before else None
+        for _ in range(args.repeats):
+            if before is not None:
+                runs[args.before].append(_measure_in(before, args))
+            runs["this code"].append(_measure_in(None, args))
+    load = os.getloadavg()
+    print(f"paper scenario, mode attractor, {args.t_end:g} s simulated per point, {args.points} "
+          f"points, harness engine; fresh dask worker processes (1 thread, no nanny, profiler "
+          f"off) on a dask scheduler, 127.0.0.1; {args.repeats} repeats, medians; machine: "
+          f"{os.cpu_count()} cores, load average after the run {load[0]:.1f} / {load[1]:.1f} / "
+          f"{load[2]:.1f} (1 / 5 / 15 min)")
+    print(f"{'code':>24} {'workers':>7} {'wall [s]':>9} {'rows/s':>8} {'first row [s]':>14}")
+    for label, rs in runs.items():
+        for n in (1, 2):
+            print(_line(label, rs, n))
+    for label, rs in runs.items():
+        print(f"{label}: rows name the FMUs' GUIDs: {sorted({r[n]['guid_columns'] for r in rs for n in (1, 2)})}")
+        ratios = [r[2]["rows"] / r[2]["wall"] / (r[1]["rows"] / r[1]["wall"]) for r in rs]
+        print(f"{label}: rows/s 2 workers / 1 worker, per repeat: "
+              + ", ".join(f"{x:.2f}x" for x in ratios) + f" (median {statistics.median(ratios):.2f}x)")
+    if args.before:
+        for n in (1, 2):
+            ratios = [a[n]["wall"] / b[n]["wall"] for a, b in zip(runs["this code"], runs[args.before])]
+            print(f"{n} worker{'s' * (n > 1)}: wall this code / {args.before}, per repeat: "
+                  + ", ".join(f"{x:.2f}" for x in ratios) + f" (median {statistics.median(ratios):.2f})")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
