@@ -12,7 +12,6 @@ started as a user starts them on machines that share nothing.
 from __future__ import annotations
 
 import dataclasses
-import json
 import math
 import os
 import shlex
@@ -29,6 +28,7 @@ import pytest
 
 pytest.importorskip("distributed")
 
+from harness.bench.bench_sweep_cluster import start_scheduler, start_worker, wait_until  # noqa: E402
 from harness.metrics import METRIC_KEYS  # noqa: E402
 from harness.resources import SCENARIO_DIR  # noqa: E402
 from harness.sweep import expand, load_spec  # noqa: E402
@@ -40,28 +40,14 @@ BIN = Path(sys.executable).parent
 REPO = Path(__file__).resolve().parents[1]
 
 
-def _wait(cond, timeout: float, what: str):
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        value = cond()
-        if value:
-            return value
-        time.sleep(0.05)
-    raise AssertionError(f"timed out after {timeout:g} s waiting for {what}")
-
-
 class Cluster:
     """A ``dask scheduler`` process and ``dask worker`` processes (no nanny: a killed worker
     stays dead), each a process of its own on 127.0.0.1."""
 
     def __init__(self, tmp: Path):
-        self.tmp, self.procs = tmp, []
-        file = tmp / "scheduler.json"
-        self.procs.append(subprocess.Popen(
-            [BIN / "dask", "scheduler", "--host", "127.0.0.1", "--port", "0", "--no-dashboard",
-             "--scheduler-file", str(file)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
-        self.address = _wait(lambda: file.is_file() and json.loads(file.read_text() or "{}")
-                             .get("address"), 60, "the scheduler")
+        self.tmp = tmp
+        scheduler, self.address = start_scheduler(tmp)
+        self.procs = [scheduler]
         from distributed import Client
         self.client = Client(self.address, timeout=30)
 
@@ -69,15 +55,13 @@ class Cluster:
         """Start a worker (``prefix``: a command it runs under); its address once registered."""
         local = self.tmp / f"worker-{name}"
         local.mkdir()
-        cmd = [*prefix, str(BIN / "dask"), "worker", self.address, "--nthreads", "1",
-               "--no-nanny", "--no-dashboard", "--name", name, "--local-directory", str(local)]
-        self.procs.append(subprocess.Popen(cmd, cwd=local, env=env, stdout=subprocess.DEVNULL,
-                                           stderr=open(local / "stderr.txt", "w")))
+        self.procs.append(start_worker(self.address, local, prefix=prefix, env=env, name=name,
+                                       stderr=open(local / "stderr.txt", "w")))
 
         def registered():
             return next((a for a, w in self.client.scheduler_info(n_workers=-1)["workers"].items()
                          if w["name"] == name), None)
-        return _wait(registered, 90, f"worker {name} (stderr: {local / 'stderr.txt'})")
+        return wait_until(registered, 90, f"worker {name} (stderr: {local / 'stderr.txt'})")
 
     def close(self):
         try:
@@ -211,7 +195,7 @@ def test_a_killed_worker_and_a_killed_client_lose_no_row(tmp_path, cluster, dist
     with open(tmp_path / "sweep-stderr.txt", "w") as err:
         sweep = subprocess.Popen([BIN / "attractor-dob", *args, "--batch", "1"],
                                  stdout=subprocess.DEVNULL, stderr=err)
-    _wait(lambda: len(_csv_rows(out)) >= 2 and cluster.client.processing(workers=[a])[a],
+    wait_until(lambda: len(_csv_rows(out)) >= 2 and cluster.client.processing(workers=[a])[a],
           120, "two rows and a point running on worker a")
     time.sleep(0.1)
     lost = cluster.client.processing(workers=[a])[a]
@@ -219,7 +203,7 @@ def test_a_killed_worker_and_a_killed_client_lose_no_row(tmp_path, cluster, dist
     time.sleep(0.5)
     done_by_a = {r["key"] for r in _csv_rows(out) if r["worker"] == a}
     at_kill = len(_csv_rows(out))
-    _wait(lambda: len(_csv_rows(out)) >= at_kill + 3, 120, "rows after the kill")
+    wait_until(lambda: len(_csv_rows(out)) >= at_kill + 3, 120, "rows after the kill")
     sweep.kill()   # the client, in the middle of the sweep
     sweep.wait()
     kept = {r["key"]: r for r in _csv_rows(out)}

@@ -44,30 +44,49 @@ def _spec_text(points: int, t_end: float) -> str:
             f'window = [{t_end / 2}, {t_end}]\n[grid]\n"controller.dob_cutoff" = [{cutoffs}]\n')
 
 
-def _wait(cond, timeout: float, what: str):
+def wait_until(cond, timeout: float, what: str):
+    """``cond()``'s first true value, polled every 50 ms; TimeoutError after ``timeout`` s."""
     end = time.monotonic() + timeout
     while time.monotonic() < end:
         value = cond()
         if value:
             return value
         time.sleep(0.05)
-    raise RuntimeError(f"timed out waiting for {what}")
+    raise TimeoutError(f"timed out after {timeout:g} s waiting for {what}")
 
 
 def _dask(*args) -> list[str]:
     return [str(Path(sys.executable).parent / "dask"), *args]
 
 
+def start_scheduler(folder: Path):
+    """A ``dask scheduler`` process on 127.0.0.1 (a free port): ``(process, address)``."""
+    file = Path(folder) / "scheduler.json"
+    proc = subprocess.Popen(_dask("scheduler", "--host", "127.0.0.1", "--port", "0",
+                                  "--no-dashboard", "--scheduler-file", str(file)),
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    address = wait_until(lambda: file.is_file() and json.loads(file.read_text() or "{}")
+                         .get("address"), 60, "the scheduler")
+    return proc, address
+
+
+def start_worker(address: str, local: Path, *, prefix=(), env=None, name: str | None = None,
+                 stderr=subprocess.DEVNULL):
+    """A ``dask worker`` process of one thread, no nanny (killed, it stays dead), in its own
+    local directory ``local`` (also its working folder), under the command ``prefix``."""
+    named = ["--name", name] if name else []
+    return subprocess.Popen(
+        [*prefix, *_dask("worker", address, "--nthreads", "1", "--no-nanny", "--no-dashboard",
+                         "--local-directory", str(local), *named)],
+        cwd=local, env=env, stdout=subprocess.DEVNULL, stderr=stderr)
+
+
 def _start_workers(address: str, n: int, root: Path, client) -> list:
     env = dict(os.environ, DASK_DISTRIBUTED__WORKER__PROFILE__ENABLED="False")
-    procs = []
-    for i in range(n):
-        local = Path(tempfile.mkdtemp(prefix=f"w{i}-", dir=root))
-        procs.append(subprocess.Popen(
-            _dask("worker", address, "--nthreads", "1", "--no-nanny", "--no-dashboard",
-                  "--local-directory", str(local)), cwd=local, env=env,
-            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
-    _wait(lambda: len(client.scheduler_info(n_workers=-1)["workers"]) == n, 120, f"{n} workers")
+    procs = [start_worker(address, Path(tempfile.mkdtemp(prefix=f"w{i}-", dir=root)), env=env)
+             for i in range(n)]
+    wait_until(lambda: len(client.scheduler_info(n_workers=-1)["workers"]) == n, 120,
+               f"{n} workers")
     return procs
 
 
@@ -110,14 +129,9 @@ def measure(dist: str, points: int, t_end: float) -> dict:
     root = Path(tempfile.mkdtemp(prefix="adob-bench-cluster-"))
     spec = root / "spec.toml"
     spec.write_text(_spec_text(points, t_end))
-    file = root / "scheduler.json"
-    sched = subprocess.Popen(_dask("scheduler", "--host", "127.0.0.1", "--port", "0",
-                                   "--no-dashboard", "--scheduler-file", str(file)),
-                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    sched, address = start_scheduler(root)
     out = {}
     try:
-        address = _wait(lambda: file.is_file() and json.loads(file.read_text() or "{}")
-                        .get("address"), 60, "the scheduler")
         with Client(address) as client:
             for n in (1, 2):
                 procs = _start_workers(address, n, root, client)
@@ -125,7 +139,7 @@ def measure(dist: str, points: int, t_end: float) -> dict:
                     out[n] = _timed_sweep(spec, root / f"out{n}", address, dist)
                 finally:
                     _stop(procs)
-                _wait(lambda: not client.scheduler_info(n_workers=-1)["workers"], 60,
+                wait_until(lambda: not client.scheduler_info(n_workers=-1)["workers"], 60,
                       "the workers to leave")
     finally:
         sched.kill()
