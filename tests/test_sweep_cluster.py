@@ -12,6 +12,7 @@ started as a user starts them on machines that share nothing.
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import math
 import os
 import shlex
@@ -139,6 +140,17 @@ def test_a_worker_that_sees_none_of_the_clients_files(tmp_path, cluster, dist):
     df = pd.read_parquet(tmp_path / "out" / "results.parquet")
     assert len(df) == 6 and set(df["status"]) == {"ok"}, df[["status", "error"]]
     assert set(df["worker"]) == {address}
+    # the worker's cache: each file once, under the sha256 of the client's copy, and one
+    # session of the FMUs for the 6 points (extracted once)
+    sent = {hashlib.sha256(p.read_bytes()).hexdigest() for p in
+            [dist / "AttractorDOB.fmu", dist / "DoublePendulum.fmu", base, base.parent / "torque.csv"]}
+
+    def cache(dask_worker):
+        from harness.master import _SESSIONS
+        return (sorted(os.listdir(Path(dask_worker.local_directory) / "adob-files")),
+                len(_SESSIONS))
+    (names, sessions), = cluster.client.run(cache).values()
+    assert {n for n in names if not n.startswith("dist-")} == sent and sessions == 1
     from fmpy import read_model_description
     assert set(df["controller_guid"]) == {read_model_description(str(dist / "AttractorDOB.fmu")).guid}
     assert set(df["plant_guid"]) == {read_model_description(str(dist / "DoublePendulum.fmu")).guid}

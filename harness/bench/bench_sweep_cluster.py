@@ -1,6 +1,6 @@
 """Benchmark of a sweep on a real cluster, shipping included: rows/s with 1 and 2 worker
-processes, the first row's latency, and the same against another commit's code (``--before``,
-e.g. the shared-filesystem sweep that handed the workers paths).
+processes, the first point's latency, and the same against another commit's code
+(``--before``, e.g. the shared-filesystem sweep that handed the workers paths).
 
     python -m harness.bench.bench_sweep_cluster [--dist DIR] [--points 48] [--t-end 60]
                                                 [--repeats 3] [--before COMMIT]
@@ -12,8 +12,9 @@ profiler off as docs/sweeps-on-dask.md advises), registered before the clock sta
 ``--t-end`` s simulated, a different DOB cutoff per point, the harness engine on the FMUs of
 ``--dist``). The wall time counts from the call to its return: the version check, shipping
 the FMUs and the scenario to each worker, the FMUs' extraction and first instantiation on each
-worker, every point, the table. ``first row``: seconds from the call until results.csv holds
-a row (polled every 5 ms, the same for any commit's code).
+worker, every point, the table. ``first point``: the wall time of a sweep of one point on a
+fresh worker (the version check, the shipping, the extraction and first instantiation, one
+point, the table), measured before the two others.
 
 With ``--before COMMIT`` each repeat also runs the measurement on that commit's harness (``git
 archive`` into a temporary folder, the checkout's compiled extensions copied beside their
@@ -30,7 +31,6 @@ import statistics
 import subprocess
 import sys
 import tempfile
-import threading
 import time
 from pathlib import Path
 
@@ -97,50 +97,43 @@ def _stop(procs) -> None:
 
 
 def _timed_sweep(spec: Path, out: Path, address: str, dist: str) -> dict:
-    """One run_sweep on the cluster: wall time (s), first row (s), rows."""
+    """One run_sweep on the cluster: wall time (s), rows, whether the rows name the GUIDs."""
     from harness.sweep import run_sweep
-    result: dict = {}
-
-    def go():
-        result["summary"] = run_sweep(spec, out, scheduler=address, progress=False, plots=False,
-                                      dist=dist)
-    csv = out / "results.csv"
-    first = None
     t0 = time.perf_counter()
-    th = threading.Thread(target=go)
-    th.start()
-    while th.is_alive():
-        if first is None and csv.is_file() and csv.read_bytes().count(b"\n") >= 2:
-            first = time.perf_counter() - t0
-        time.sleep(0.005)
-    th.join()
+    s = run_sweep(spec, out, scheduler=address, progress=False, plots=False, dist=dist)
     wall = time.perf_counter() - t0
-    s = result["summary"]
     if s["new"] != s["rows"] or s["failed_new"]:
         raise RuntimeError(f"the sweep did not run every point ok: {s}")
-    shipped = "controller_guid" in csv.read_text().partition("\n")[0].split(",")
-    return {"wall": wall, "first": first if first is not None else wall, "rows": s["rows"],
-            "guid_columns": shipped}
+    guids = "controller_guid" in (out / "results.csv").read_text().partition("\n")[0].split(",")
+    return {"wall": wall, "rows": s["rows"], "guid_columns": guids}
+
+
+def _on_fresh_workers(n: int, spec: Path, out: Path, address: str, dist: str, root: Path,
+                      client) -> dict:
+    procs = _start_workers(address, n, root, client)
+    try:
+        return _timed_sweep(spec, out, address, dist)
+    finally:
+        _stop(procs)
+        wait_until(lambda: not client.scheduler_info(n_workers=-1)["workers"], 60,
+                   "the workers to leave")
 
 
 def measure(dist: str, points: int, t_end: float) -> dict:
-    """``{workers: {"wall", "first", "rows"}}`` for 1 and 2 fresh workers on one scheduler."""
+    """``{"first": s, 1: {"wall", "rows", ...}, 2: {...}}``: a one-point sweep on a fresh
+    worker, then the sweep on 1 and on 2 fresh workers, on one scheduler."""
     from distributed import Client
     root = Path(tempfile.mkdtemp(prefix="adob-bench-cluster-"))
-    spec = root / "spec.toml"
-    spec.write_text(_spec_text(points, t_end))
+    (root / "one.toml").write_text(_spec_text(1, t_end))
+    (root / "spec.toml").write_text(_spec_text(points, t_end))
     sched, address = start_scheduler(root)
-    out = {}
     try:
         with Client(address) as client:
+            out = {"first": _on_fresh_workers(1, root / "one.toml", root / "one", address, dist,
+                                              root, client)["wall"]}
             for n in (1, 2):
-                procs = _start_workers(address, n, root, client)
-                try:
-                    out[n] = _timed_sweep(spec, root / f"out{n}", address, dist)
-                finally:
-                    _stop(procs)
-                wait_until(lambda: not client.scheduler_info(n_workers=-1)["workers"], 60,
-                      "the workers to leave")
+                out[n] = _on_fresh_workers(n, root / "spec.toml", root / f"out{n}", address,
+                                           dist, root, client)
     finally:
         sched.kill()
         sched.wait()
@@ -173,14 +166,14 @@ def _measure_in(code: Path | None, args) -> dict:
     where = doc.pop("harness")
     if code is not None and not str(where).startswith(str(code)):
         raise RuntimeError(f"the measurement of {code or 'this checkout'} imported {where}")
-    return {int(k): v for k, v in doc.items()}
+    return {(k if k == "first" else int(k)): v for k, v in doc.items()}
 
 
 def _line(label: str, runs: list[dict], n: int) -> str:
     med = statistics.median
     walls = [r[n]["wall"] for r in runs]
-    return (f"{label:>24} {n:7d} {med(walls):9.2f} {runs[0][n]['rows'] / med(walls):8.2f} "
-            f"{med(r[n]['first'] for r in runs):14.2f}  walls " + ", ".join(f"{w:.2f}" for w in walls))
+    return (f"{label:>24} {n:7d} {med(walls):9.2f} {runs[0][n]['rows'] / med(walls):8.2f}  walls "
+            + ", ".join(f"{w:.2f}" for w in walls))
 
 
 def main(argv=None) -> int:
@@ -215,10 +208,14 @@ def main(argv=None) -> int:
           f"off) on a dask scheduler, 127.0.0.1; {args.repeats} repeats, medians; machine: "
           f"{os.cpu_count()} cores, load average after the run {load[0]:.1f} / {load[1]:.1f} / "
           f"{load[2]:.1f} (1 / 5 / 15 min)")
-    print(f"{'code':>24} {'workers':>7} {'wall [s]':>9} {'rows/s':>8} {'first row [s]':>14}")
+    print(f"{'code':>24} {'workers':>7} {'wall [s]':>9} {'rows/s':>8}")
     for label, rs in runs.items():
         for n in (1, 2):
             print(_line(label, rs, n))
+    for label, rs in runs.items():
+        firsts = [r["first"] for r in rs]
+        print(f"{label}: first point (a one-point sweep on a fresh worker) "
+              f"{statistics.median(firsts):.2f} s, per repeat " + ", ".join(f"{f:.2f}" for f in firsts))
     for label, rs in runs.items():
         print(f"{label}: rows name the FMUs' GUIDs: {sorted({r[n]['guid_columns'] for r in rs for n in (1, 2)})}")
         ratios = [r[2]["rows"] / r[2]["wall"] / (r[1]["rows"] / r[1]["wall"]) for r in rs]
