@@ -41,7 +41,7 @@ diverged
     (the SSP engines of :mod:`harness.engines`), it never fills one with NaN.
 
 Beside them, :func:`window_metrics` gives each run of a scenario the keys :data:`WINDOW_KEYS`
-(metrics.json; not sweep columns), so that the steady window is not the only one reported:
+(metrics.json, and the columns of a sweep's rows), so that the steady window is not the only one reported:
 
 learning_from, steady_from
     Start of the learning window, the end of the reference ramp-in (``ref_ramp``, s), and of

@@ -252,8 +252,13 @@ def test_harness_engine_points_equal_run_alone_through_the_fmus(tmp_path, client
         sc = load_scenario("paper", json.loads(row["assignments"]) + [f'scenario.modes=["{row["mode"]}"]'])
         alone = run_scenario(sc, tmp_path / f"alone{row['point']}{row['mode']}", engine="harness",
                              dist=dist, progress=False)["modes"][row["mode"]]
-        for k in ("theta1_rms_error", "prediction_nrmse_true", "torque_chatter"):
-            assert row[k] == alone[k], (k, row[k], alone[k])
+        for k in ("theta1_rms_error", "prediction_nrmse_true", "torque_chatter",
+                  # the learning window, as run reports it (its baseline comparison aside)
+                  "theta1_rms_error_learning", "torque_chatter_learning", "predictor_ready_from",
+                  "learning_from", "steady_from"):
+            assert row[k] == alone[k] or (math.isnan(row[k]) and math.isnan(alone[k])), \
+                (k, row[k], alone[k])
+        assert row["controller_guid"] and row["plant_guid"]
 
 
 def test_harness_engine_without_fmus_errors_before_running(tmp_path):
@@ -277,6 +282,11 @@ def test_auto_mode_in_a_sweep_equals_run_alone(tmp_path, client):
     sc = load_scenario("paper", json.loads(row["assignments"]) + ['scenario.modes=["auto"]'])
     alone = run_scenario(sc, tmp_path / "alone", engine="reference", progress=False)["modes"]["auto"]
     assert row["theta1_rms_error"] == alone["theta1_rms_error"]
+    # the embedding the worker chose, as the run here chose it (their wall times aside)
+    def chosen(d):
+        return {k: v for k, v in d.items() if not k.endswith("_wall_s")}
+    assert chosen(json.loads(row["auto_embedding"])) == chosen(json.loads(json.dumps(
+        alone["auto_embedding"], default=str)))
 
 
 def test_a_task_carries_the_scenario_its_worker_would_load(tmp_path):

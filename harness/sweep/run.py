@@ -16,11 +16,10 @@ import uuid
 from dataclasses import dataclass
 from pathlib import Path
 
-from ..metrics import METRIC_KEYS
 from .expand import count_runs, expand
 from .spec import DEFAULT_MAX_POINTS, SweepError, load_spec
 from .table import ResultsTable, load_existing
-from .worker import ROW_COLUMNS, base_row, run_points
+from .worker import ROW_COLUMNS, ROW_METRICS, base_row, run_points
 
 __all__ = ["SweepOptions", "run_sweep", "make_client", "batch_sizes"]
 
@@ -126,13 +125,14 @@ def not_ok(rows: list[dict]) -> dict:
 
 
 def check_fmus(dist: str) -> None:
-    """SweepError when an FMU the harness engine needs is not in ``dist``."""
-    folder = Path(dist)
-    missing = [n for n in ("AttractorDOB.fmu", "DoublePendulum.fmu") if not (folder / n).is_file()]
-    if missing:
-        raise SweepError(f"engine harness: {', '.join(missing)} not in {folder}: run "
-                         f"`attractor-dob build` first (or --dist DIR, or sweep.engine = "
-                         f"\"reference\")")
+    """SweepError unless the FMUs the harness engine needs are in ``dist`` and are readable FMU
+    archives (:func:`harness.engine.select.check_fmus`, the check of ``attractor-dob run``)."""
+    from ..engine.select import check_fmus as check
+    from ..ssp_runners import EngineError
+    try:
+        check(Path(dist), "harness", hint='or --dist DIR, or sweep.engine = "reference"')
+    except EngineError as exc:
+        raise SweepError(str(exc)) from None
 
 
 def _prepare(spec_path, opts: SweepOptions):
@@ -141,7 +141,7 @@ def _prepare(spec_path, opts: SweepOptions):
     spec = load_spec(spec_path)
     if opts.dist is not None:
         spec = dataclasses.replace(spec, dist=str(opts.dist))
-    if spec.engine == "harness":   # the workers get an absolute folder
+    if spec.engine == "harness":   # read (and shipped) from an absolute folder
         from ..resources import DIST
         spec = dataclasses.replace(spec, dist=str(Path(spec.dist or DIST).resolve()))
     tasks = expand(spec, opts.max_points, limit=opts.limit)
@@ -303,7 +303,7 @@ def run_sweep(spec_path, out, options: SweepOptions | None = None, **keywords) -
     done = {r["key"] for r in existing}
     bundle, todo = collect([t for t in tasks if t.key not in done], spec.dist)
     settings_cols = list(dict.fromkeys(k for t in tasks for k in t.settings))
-    columns = ROW_COLUMNS + settings_cols + list(METRIC_KEYS)
+    columns = ROW_COLUMNS + settings_cols + ROW_METRICS
     own = opts.client is None
     client = make_client(opts.scheduler, opts.workers) if own else opts.client
     plugin = table = None

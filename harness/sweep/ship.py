@@ -26,13 +26,12 @@ import re
 from dataclasses import dataclass
 from pathlib import Path
 
+from ..engine.select import FMU_NAMES
 from .spec import SweepError, toml_value
 
 __all__ = ["Shipment", "Bundle", "ShipFiles", "ShipError", "collect", "localize", "named_files",
-           "cache_root", "FMU_NAMES"]
+           "cache_root"]
 
-#: the FMUs of the harness engine, by their file names in a dist folder
-FMU_NAMES = ("AttractorDOB.fmu", "DoublePendulum.fmu")
 #: a key whose string value is a file: file, file2, reference_file, d_file1, ...
 _FILE_KEY = re.compile(r"(?:^|_)file\d*$")
 #: the TOML table of each dict attribute of a Scenario that differs from its attribute name

@@ -29,7 +29,7 @@ _KEY = re.compile(r"[0-9a-f]{16}")
 _BOOL_METRICS = ("saturated", "diverged")
 #: text columns of the results (read as text even when a value looks like a number)
 _TEXT_COLUMNS = ("key", "mode", "status", "error", "worker", "controller_guid", "plant_guid",
-                 "assignments")
+                 "assignments", "auto_embedding", "predictor_baseline")
 
 
 def _is_number(text: str) -> bool:

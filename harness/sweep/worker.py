@@ -1,8 +1,12 @@
 """Running one point on a worker: its scenario, its engine, its metrics, its row.
 
-A row (one per point and mode) holds the settings, every metric of :mod:`harness.metrics`, the
-scored window (``window_from``, ``window_to``, s), the wall time, the time inside the
-co-simulation, the worker address, a status (ok | diverged | failed | timeout) and the error.
+A point runs through :func:`harness.pipeline.run_one`, the call ``attractor-dob run`` makes for
+each of its runs. A row (one per point and mode) holds the settings, the metrics that call gives
+(every metric of :mod:`harness.metrics` and the learning window's, :data:`ROW_METRICS`; a row
+alone has no ``estimate`` run beside it, so ``predictor_helps_from`` is NaN), the scored window
+(``window_from``, ``window_to``, s), the wall time, the time inside the co-simulation
+(``cosim_time``), the worker address, the GUIDs of the FMUs that ran, an ``auto``
+mode's chosen embedding (JSON), a status (ok | diverged | failed | timeout) and the error.
 
 A point that fails with an error a run can raise (:data:`POINT_ERRORS`: a bad value, a numerical
 or FMU failure, a file that cannot be read) is a ``failed`` row with that error; any other
@@ -20,18 +24,20 @@ import time
 from functools import lru_cache
 from pathlib import Path
 
-from ..metrics import METRIC_KEYS
+from ..metrics import METRIC_KEYS, WINDOW_KEYS
 from ..scenarios import load_scenario
 from .expand import Task
 from .spec import SweepError, toml_value
 
 __all__ = ["run_point", "run_point_here", "run_points", "base_row", "POINT_ERRORS",
-           "ROW_COLUMNS"]
+           "ROW_COLUMNS", "ROW_METRICS", "fmu_guids"]
 
 #: the columns of a row before its settings and metrics (metrics are always last)
 ROW_COLUMNS = ["key", "point", "mode", "status", "error", "wall_time", "cosim_time", "worker",
                "controller_guid", "plant_guid", "seed", "sample", "window_from", "window_to",
-               "assignments"]
+               "assignments", "auto_embedding"]
+#: the metrics of a row: those of :mod:`harness.metrics`, then the learning window's
+ROW_METRICS = list(METRIC_KEYS) + list(WINDOW_KEYS)
 
 
 def _point_errors() -> tuple[type[BaseException], ...]:
@@ -60,10 +66,10 @@ def base_row(task: Task) -> dict:
     """The row of ``task`` before it runs: status ``failed``, metrics NaN."""
     row = {"key": task.key, "point": task.point, "mode": task.mode, "status": "failed",
            "error": "", "wall_time": math.nan, "cosim_time": math.nan, "worker": "",
-           "controller_guid": "", "plant_guid": "", "seed": task.seed, "sample": task.sample, "window_from": task.window[0],
+           "controller_guid": "", "plant_guid": "", "auto_embedding": "", "seed": task.seed, "sample": task.sample, "window_from": task.window[0],
            "window_to": task.window[1], "assignments": json.dumps(list(task.assignments))}
     row.update(task.settings)
-    row.update({k: math.nan for k in METRIC_KEYS})
+    row.update({k: math.nan for k in ROW_METRICS})
     return row
 
 
@@ -84,39 +90,51 @@ def _one_run(scenario):
     return runs[0]
 
 
-def _simulate(task: Task, spec):
-    """Run one point on its engine: the one call site (an ``auto`` mode runs its warm-up and
-    selection first, on the same engine; the result's ``spec`` is what ran). The harness
-    engine keeps one session per worker process: the FMUs are extracted once."""
-    from ..engines import make_engine
-    return make_engine(task.engine, task.dist).run(spec)
-
-
 @lru_cache(maxsize=8)
 def fmu_guids(dist: str) -> dict:
     """``{"controller_guid", "plant_guid"}`` of the FMUs in ``dist`` (their modelDescription's
     guid), read once per folder and process."""
     from fmpy import read_model_description
-    from .ship import FMU_NAMES
+
+    from ..engine.select import FMU_NAMES
     controller, plant = (read_model_description(str(Path(dist) / n)).guid for n in FMU_NAMES)
     return {"controller_guid": controller, "plant_guid": plant}
 
 
+class _Timed:
+    """An engine whose :meth:`run` adds its wall time to ``seconds`` (``cosim_time``: the
+    co-simulation alone, without the metrics ``run_one`` computes after it)."""
+
+    def __init__(self, engine):
+        self.engine, self.seconds = engine, 0.0
+
+    def run(self, spec):
+        t0 = time.perf_counter()
+        try:
+            return self.engine.run(spec)
+        finally:
+            self.seconds += time.perf_counter() - t0
+
+
 def _score(task: Task, row: dict) -> None:
-    """Run ``task`` and fill ``row`` with its metrics, status, co-simulation time and the
-    GUIDs of the FMUs it ran."""
-    from ..metrics import compute_metrics
+    """Run ``task`` through :func:`harness.pipeline.run_one`, the call of ``attractor-dob
+    run`` (an ``auto`` mode runs its warm-up and selection first, on the same engine; the
+    harness engine keeps one session per worker process: the FMUs are extracted once), and
+    fill ``row`` with its metrics (the learning window's too), status, time and the GUIDs of
+    the FMUs it ran."""
+    from ..engines import make_engine
+    from ..pipeline import run_one
     if task.engine == "harness":
         from ..resources import DIST
         row.update(fmu_guids(str(task.dist or DIST)))
     spec = _one_run(_scenario(task))
     row["window_from"], row["window_to"] = float(spec.metrics_from), float(spec.t_end)
-    t_cosim = time.perf_counter()
-    res = _simulate(task, spec)
-    row["cosim_time"] = time.perf_counter() - t_cosim
-    p = res.spec.params()
-    m = compute_metrics(res.data, metrics_from=spec.metrics_from, t_end=spec.t_end,
-                        ref_freq=p.ref_freq1, tau_max=p.tau_max1, error=res.error)
+    engine = _Timed(make_engine(task.engine, task.dist))
+    res, m = run_one(engine, spec)
+    row["cosim_time"] = engine.seconds
+    auto = m.pop("auto_embedding", None)
+    if auto is not None:
+        row["auto_embedding"] = json.dumps(auto, sort_keys=True, default=str)
     row.update(m)
     if res.error or m["diverged"]:
         row["status"] = "diverged"
