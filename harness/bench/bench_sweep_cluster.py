@@ -20,6 +20,12 @@ With ``--before COMMIT`` each repeat also runs the measurement on that commit's 
 archive`` into a temporary folder, the checkout's compiled extensions copied beside their
 sources, first on PYTHONPATH for the client and the workers), alternating with this code, so
 that the machine's load drifts alike over both. Medians over the repeats; ratios per repeat.
+
+Each worker runs in a session of its own (``setsid``), as a worker started on its own machine
+does; ``--same-session`` starts them in the benchmark's. It matters on a shared machine: with
+Linux's autogroup scheduling (``/proc/sys/kernel/sched_autogroup_enabled``) the processes of one
+session share one session's part of the CPU, so while other sessions keep the cores busy, two
+workers of one session get about what one would.
 """
 from __future__ import annotations
 
@@ -71,20 +77,24 @@ def start_scheduler(folder: Path):
 
 
 def start_worker(address: str, local: Path, *, prefix=(), env=None, name: str | None = None,
-                 stderr=subprocess.DEVNULL):
+                 stderr=subprocess.DEVNULL, new_session: bool = False):
     """A ``dask worker`` process of one thread, no nanny (killed, it stays dead), in its own
-    local directory ``local`` (also its working folder), under the command ``prefix``."""
+    local directory ``local`` (also its working folder), under the command ``prefix``;
+    ``new_session``: in a session of its own (``setsid``), as a worker started on its own
+    machine is."""
     named = ["--name", name] if name else []
     return subprocess.Popen(
         [*prefix, *_dask("worker", address, "--nthreads", "1", "--no-nanny", "--no-dashboard",
                          "--local-directory", str(local), *named)],
-        cwd=local, env=env, stdout=subprocess.DEVNULL, stderr=stderr)
+        cwd=local, env=env, stdout=subprocess.DEVNULL, stderr=stderr,
+        start_new_session=new_session)
 
 
 def _start_workers(address: str, n: int, root: Path, client) -> list:
     env = dict(os.environ, DASK_DISTRIBUTED__WORKER__PROFILE__ENABLED="False")
-    procs = [start_worker(address, Path(tempfile.mkdtemp(prefix=f"w{i}-", dir=root)), env=env)
-             for i in range(n)]
+    own = os.environ.get("ADOB_BENCH_SAME_SESSION") != "1"
+    procs = [start_worker(address, Path(tempfile.mkdtemp(prefix=f"w{i}-", dir=root)), env=env,
+                          new_session=own) for i in range(n)]
     wait_until(lambda: len(client.scheduler_info(n_workers=-1)["workers"]) == n, 120,
                f"{n} workers")
     return procs
@@ -183,6 +193,8 @@ def main(argv=None) -> int:
     ap.add_argument("--t-end", type=float, default=60.0)
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--before", metavar="COMMIT", help="also measure that commit's code")
+    ap.add_argument("--same-session", action="store_true",
+                    help="start the workers in the benchmark's session (default: each in its own)")
     ap.add_argument("--measure", action="store_true", help="one measurement, printed as JSON "
                     "(used by the benchmark itself, in a process of its own)")
     args = ap.parse_args(argv)
@@ -195,6 +207,8 @@ def main(argv=None) -> int:
         print(json.dumps({"harness": harness.__file__,
                           **measure(args.dist, args.points, args.t_end)}))
         return 0
+    if args.same_session:
+        os.environ["ADOB_BENCH_SAME_SESSION"] = "1"   # for the measuring processes
     runs: dict[str, list] = {"this code": [], f"{args.before}": []} if args.before else {"this code": []}
     with tempfile.TemporaryDirectory(prefix="adob-bench-before-") as tmp:
         before = _snapshot(args.before, Path(tmp)) if args.before else None
@@ -203,9 +217,10 @@ def main(argv=None) -> int:
                 runs[args.before].append(_measure_in(before, args))
             runs["this code"].append(_measure_in(None, args))
     load = os.getloadavg()
+    sessions = "the benchmark's session" if args.same_session else "each in a session of its own"
     print(f"paper scenario, mode attractor, {args.t_end:g} s simulated per point, {args.points} "
           f"points, harness engine; fresh dask worker processes (1 thread, no nanny, profiler "
-          f"off) on a dask scheduler, 127.0.0.1; {args.repeats} repeats, medians; machine: "
+          f"off, {sessions}) on a dask scheduler, 127.0.0.1; {args.repeats} repeats, medians; machine: "
           f"{os.cpu_count()} cores, load average after the run {load[0]:.1f} / {load[1]:.1f} / "
           f"{load[2]:.1f} (1 / 5 / 15 min)")
     print(f"{'code':>24} {'workers':>7} {'wall [s]':>9} {'rows/s':>8}")
