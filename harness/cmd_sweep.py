@@ -9,7 +9,12 @@ window the metrics score (``sweep.window`` = [metrics_from, t_end]) is in every 
 N // modes points, says so, and a later ``--resume`` with a larger N adds the rest. Without
 it a spec of more than 5000 runs is refused (the guard against a mistyped grid).
 
-Exit codes: 2 for a bad spec or option (before any point runs or any FMU loads); 0 when the
+On an existing cluster (``--scheduler``) the workers need the same attractor-dob as the client
+and nothing else: the FMUs, the base scenario and the files it names are shipped to them by
+content (docs/sweeps-on-dask.md).
+
+Exit codes: 2 for a bad spec or option (before any point runs or any FMU loads), or a worker
+whose versions differ from the client's (named, before any point is submitted); 0 when the
 sweep ran, also when points diverged, failed or timed out (those are rows of the results; a
 warning line on stderr counts them and shows the most frequent error); with --strict, 1 when
 any row is not ok.

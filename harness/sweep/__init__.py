@@ -9,10 +9,14 @@ One concept a module:
 - :mod:`.timeout`: a point's wall-clock limit (a child process, killed when it passes);
 - :mod:`.table`: results.csv / results.parquet, written as rows arrive and read back on
   ``--resume``;
+- :mod:`.ship`: the files the points need (FMUs, base scenario, named files), shipped to every
+  worker by content and turned into local paths there;
+- :mod:`.versions`: what the rows depend on, and the refusal of workers that differ;
 - :mod:`.run`: the Dask client and :func:`run_sweep`.
 
 The spec format, with a spec to copy: docs/sweeps.md. Rows (one per point and mode) hold the
-settings, every metric of ``harness.metrics``, the scored window (``window_from``,
+settings, the metrics ``harness.pipeline.run_one`` gives (those of ``attractor-dob run``), the
+GUIDs of the FMUs, the scored window (``window_from``,
 ``window_to``), the wall time, the worker address, a status (ok | diverged | failed | timeout)
 and the error message.
 """
