@@ -1,22 +1,22 @@
-"""The named configuration between Python and the compiled kernel (dobcore.kernel_config,
+"""The named configuration between Python and the compiled kernel (dobcore.kernel.config,
 adob_config.h): the committed header is the generated one, the kernel takes every field by name
 and refuses a missing, unknown or mistyped one naming it, and the binding's names are the table's."""
 from __future__ import annotations
 
 import pytest
 
-from dobcore import compiled
-from dobcore.exchange import EXCHANGE_INPUTS, EXCHANGE_OUTPUTS
-from dobcore.kernel_config import CONFIG_NAMES, KERNEL_CONFIG, kernel_config
+from dobcore.kernel import compiled
+from dobcore.signals import EXCHANGE_INPUTS, EXCHANGE_OUTPUTS
+from dobcore.kernel.config import CONFIG_NAMES, KERNEL_CONFIG, kernel_config
 from dobcore.params import ControllerParams
-from harness.kernel_header import HEADER, header_text
+from harness.build.kernel_header import HEADER, header_text
 
 pytestmark = pytest.mark.skipif(not compiled.kernel_available(), reason="compiled kernel not built")
 
 
 def test_committed_header_is_the_generated_one():
     assert HEADER.read_text(encoding="utf-8") == header_text(), \
-        "fmu_src/dobcore/adob_config.h is stale: run python -m harness.kernel_header"
+        "fmu_src/dobcore/adob_config.h is stale: run python -m harness.build.kernel_header"
 
 
 def test_binding_names_are_the_tables():

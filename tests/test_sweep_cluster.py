@@ -30,7 +30,7 @@ import pytest
 pytest.importorskip("distributed")
 
 from harness.bench.bench_sweep_cluster import start_scheduler, start_worker, wait_until  # noqa: E402
-from harness.metrics import METRIC_KEYS  # noqa: E402
+from harness.report.metrics import METRIC_KEYS  # noqa: E402
 from harness.resources import SCENARIO_DIR  # noqa: E402
 from harness.sweep import expand, load_spec  # noqa: E402
 from harness.sweep.table import read_results_csv  # noqa: E402
@@ -146,7 +146,7 @@ def test_a_worker_that_sees_none_of_the_clients_files(tmp_path, cluster, dist):
             [dist / "AttractorDOB.fmu", dist / "DoublePendulum.fmu", base, base.parent / "torque.csv"]}
 
     def cache(dask_worker):
-        from harness.master import _SESSIONS
+        from harness.engine.master import _SESSIONS
         return (sorted(os.listdir(Path(dask_worker.local_directory) / "adob-files")),
                 len(_SESSIONS))
     (names, sessions), = cluster.client.run(cache).values()

@@ -12,7 +12,7 @@ import pytest
 
 pytest.importorskip("distributed")
 
-from harness.metrics import METRIC_KEYS  # noqa: E402
+from harness.report.metrics import METRIC_KEYS  # noqa: E402
 from harness.sweep import expand, load_spec  # noqa: E402
 from harness.sweep.ship import ShipError, ShipFiles, collect, localize, named_files  # noqa: E402
 from harness.sweep.worker import run_point_here  # noqa: E402

@@ -2,7 +2,7 @@
  *
  * The per-sample algorithm is the kernel of the pythonfmu FMU's compiled backend (adob_kernel.c, compiled into
  * this translation unit); the variable table, exchange layout and constants come from adob_vars.h, generated from
- * the Python tables by harness/build_native.py. This file does what the pythonfmu FMU's loader
+ * the Python tables by harness/build/native.py. This file does what the pythonfmu FMU's loader
  * (fmu_src/loader/attractor_dob_loader.c) and slave (fmu_src/attractor_dob_fmu.py) do, with the same FMI state
  * machine and the same messages: mode checks, value-reference and type checks, bounds, parameters fixed after
  * initialisation, validation at fmi2ExitInitializationMode ("invalid parameter: ..."), the sampling clock, the
@@ -450,7 +450,7 @@ fmi2Status fmi2SetString(fmi2Component comp, const fmi2ValueReference vr[], size
 
 /* ---------------------------------------------------------------- stepping */
 
-/* the message of the kernel's negative code rc for a sample (dobcore.compiled.CompiledController.sample_error) */
+/* the message of the kernel's negative code rc for a sample (dobcore.kernel.compiled.CompiledController.sample_error) */
 static void sample_message(const Inst *c, int rc, char *msg, size_t n) {
     static const char *const inputs[] = ADOB_INPUT_NAME_LIST;
     static const char *const outputs[] = ADOB_OUTPUT_NAME_LIST;

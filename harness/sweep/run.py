@@ -127,8 +127,8 @@ def not_ok(rows: list[dict]) -> dict:
 def check_fmus(dist: str) -> None:
     """SweepError unless the FMUs the harness engine needs are in ``dist`` and are readable FMU
     archives (:func:`harness.engine.select.check_fmus`, the check of ``attractor-dob run``)."""
-    from ..engine.select import check_fmus as check
-    from ..ssp_runners import EngineError
+    from harness.engine.select import check_fmus as check
+    from harness.engine.ssp_runners import EngineError
     try:
         check(Path(dist), "harness", hint='or --dist DIR, or sweep.engine = "reference"')
     except EngineError as exc:
@@ -142,7 +142,7 @@ def _prepare(spec_path, opts: SweepOptions):
     if opts.dist is not None:
         spec = dataclasses.replace(spec, dist=str(opts.dist))
     if spec.engine == "harness":   # read (and shipped) from an absolute folder
-        from ..resources import DIST
+        from harness.resources import DIST
         spec = dataclasses.replace(spec, dist=str(Path(spec.dist or DIST).resolve()))
     tasks = expand(spec, opts.max_points, limit=opts.limit)
     if spec.engine == "harness":
@@ -324,6 +324,6 @@ def run_sweep(spec_path, out, options: SweepOptions | None = None, **keywords) -
                        opts.max_points, out)
     summary.update(notes=notes, shipped=bundle.size, first_row=prog.first - t_start)
     if opts.plots and not prog.interrupted:
-        from ..sweep_plots import write_plots_and_report
+        from harness.sweep.report import write_plots_and_report
         summary["figures"] = write_plots_and_report(spec, table.frame(), out, summary)
     return summary

@@ -26,7 +26,7 @@ import re
 from dataclasses import dataclass
 from pathlib import Path
 
-from ..engine.select import FMU_NAMES
+from harness.engine.select import FMU_NAMES
 from .spec import SweepError, toml_value
 
 __all__ = ["Shipment", "Bundle", "ShipFiles", "ShipError", "collect", "localize", "named_files",
@@ -110,7 +110,7 @@ def _walk(prefix: str, table: dict, out: list) -> None:
 
 
 def _base_path(base: str) -> Path:
-    from ..scenarios import builtin_scenarios
+    from harness.scenario.scenarios import builtin_scenarios
     return builtin_scenarios().get(base, Path(base))
 
 

@@ -2,7 +2,7 @@
 
 A point runs through :func:`harness.pipeline.run_one`, the call ``attractor-dob run`` makes for
 each of its runs. A row (one per point and mode) holds the settings, the metrics that call gives
-(every metric of :mod:`harness.metrics` and the learning window's, :data:`ROW_METRICS`; a row
+(every metric of :mod:`harness.report.metrics` and the learning window's, :data:`ROW_METRICS`; a row
 alone has no ``estimate`` run beside it, so ``predictor_helps_from`` is NaN), the scored window
 (``window_from``, ``window_to``, s), the wall time, the time inside the co-simulation
 (``cosim_time``), the worker address, the GUIDs of the FMUs that ran, an ``auto``
@@ -24,8 +24,8 @@ import time
 from functools import lru_cache
 from pathlib import Path
 
-from ..metrics import METRIC_KEYS, WINDOW_KEYS
-from ..scenarios import load_scenario
+from harness.report.metrics import METRIC_KEYS, WINDOW_KEYS
+from harness.scenario.scenarios import load_scenario
 from .expand import Task
 from .spec import SweepError, toml_value
 
@@ -36,7 +36,7 @@ __all__ = ["run_point", "run_point_here", "run_points", "base_row", "POINT_ERROR
 ROW_COLUMNS = ["key", "point", "mode", "status", "error", "wall_time", "cosim_time", "worker",
                "controller_guid", "plant_guid", "seed", "sample", "window_from", "window_to",
                "assignments", "auto_embedding"]
-#: the metrics of a row: those of :mod:`harness.metrics`, then the learning window's
+#: the metrics of a row: those of :mod:`harness.report.metrics`, then the learning window's
 ROW_METRICS = list(METRIC_KEYS) + list(WINDOW_KEYS)
 
 
@@ -82,7 +82,7 @@ def _scenario(task: Task):
 
 
 def _one_run(scenario):
-    """The only run (a :class:`harness.runspec.RunSpec`) of a point's scenario."""
+    """The only run (a :class:`harness.scenario.runspec.RunSpec`) of a point's scenario."""
     runs = list(scenario.runs())
     if len(runs) != 1:
         raise SweepError(f"a sweep point must be one run, its scenario gives {len(runs)} "
@@ -96,7 +96,7 @@ def fmu_guids(dist: str) -> dict:
     guid), read once per folder and process."""
     from fmpy import read_model_description
 
-    from ..engine.select import FMU_NAMES
+    from harness.engine.select import FMU_NAMES
     controller, plant = (read_model_description(str(Path(dist) / n)).guid for n in FMU_NAMES)
     return {"controller_guid": controller, "plant_guid": plant}
 
@@ -122,10 +122,10 @@ def _score(task: Task, row: dict) -> None:
     harness engine keeps one session per worker process: the FMUs are extracted once), and
     fill ``row`` with its metrics (the learning window's too), status, time and the GUIDs of
     the FMUs it ran."""
-    from ..engines import make_engine
-    from ..pipeline import run_one
+    from harness.engine import make_engine
+    from harness.pipeline import run_one
     if task.engine == "harness":
-        from ..resources import DIST
+        from harness.resources import DIST
         row.update(fmu_guids(str(task.dist or DIST)))
     spec = _one_run(_scenario(task))
     row["window_from"], row["window_to"] = float(spec.metrics_from), float(spec.t_end)
