@@ -64,10 +64,19 @@ class Bundle:
 
     blobs: dict = dataclasses.field(default_factory=dict)
     names: dict = dataclasses.field(default_factory=dict)
+    #: resolved path -> (file name, sha256) of the files read so far
+    read: dict = dataclasses.field(default_factory=dict)
 
     def add(self, path: Path, what: str) -> tuple[str, str]:
-        """Read ``path`` and keep it; ``(file name, sha256)``. SweepError naming ``what`` when
-        it cannot be read."""
+        """Read ``path`` and keep it; ``(file name, sha256)``, read once per path (a Monte Carlo
+        names the same file in every point). SweepError naming ``what`` when it cannot be
+        read."""
+        key = str(Path(path).resolve())
+        if key not in self.read:
+            self.read[key] = self._read(Path(path), what)
+        return self.read[key]
+
+    def _read(self, path: Path, what: str) -> tuple[str, str]:
         try:
             data = Path(path).read_bytes()
         except OSError as exc:
