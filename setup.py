@@ -52,10 +52,10 @@ class BuildProjectExtensions(build_ext):
 
 def _data_packages() -> tuple[list[str], dict[str, list[str]]]:
     """The data folders as packages (setuptools treats every folder as one): the scenario files, the
-    sweep specs, the reference results (one folder per model), the loader's C source and each
+    sweep specs, the reference results (one folder per model), the loader's and the gate's C sources and each
     folder of ``fmu_src/native`` when it exists."""
     data = {"harness.scenario_files": ["*.toml"], "harness.sweeps": ["*.toml"],
-            "harness.fmu_src.loader": ["*.c", "*.h"]}
+            "harness.fmu_src.loader": ["*.c", "*.h"], "harness.fmu_src.fmi2": ["*.c", "*.h"]}
     refs = ROOT / "harness" / "crosscheck" / "references"
     for folder in sorted(refs.iterdir()) if refs.is_dir() else []:
         if folder.is_dir():

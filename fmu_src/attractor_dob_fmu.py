@@ -50,6 +50,7 @@ from dobcore.fmu.variables import (
     value_reference,
 )
 from dobcore.params import literal_overrides
+from dobcore.two_axis import check_two_axis
 
 _TYPES = {"Real": Real, "Integer": Integer, "Boolean": Boolean, "String": String}
 _CAUSALITY = {"input": Fmi2Causality.input, "output": Fmi2Causality.output,
@@ -215,6 +216,7 @@ class AttractorDOB(Fmi2Slave):
         try:
             params = params_from_values({v.name: check_value(v, getattr(self, v.name)) for v in PARAMETERS})
             controller = make_controller(params)
+            check_two_axis(controller.params)
         except (DobError, TypeError, ValueError) as exc:
             raise DobError(f"invalid parameter: {exc}") from None
         self._controller = controller

@@ -38,7 +38,6 @@ import time
 from pathlib import Path
 
 from dobcore.errors import ParameterError
-from harness.embedding.io import load_series, min_samples, write_outputs
 
 __all__ = ["register", "run_embed"]
 
@@ -107,7 +106,10 @@ class _Ticker:
 
 def run_embed(args: argparse.Namespace) -> int:
     """Entry point of ``attractor-dob embed``; returns the exit status (2 on a bad input)."""
+    # imported here, not at start-up: the CLI's parser (attractor-dob build among it) must load
+    # when the compiled kernel is stale or missing, which the embedding analysis imports
     from harness.embedding import default_base, recommend
+    from harness.embedding.io import load_series, min_samples, write_outputs
     from harness.cli.common import UsageError, check_out_dir
 
     out = Path(args.out)

@@ -28,10 +28,12 @@ import os
 import pickle
 import struct
 from ctypes import byref, c_char_p, c_double, c_int, c_size_t, c_uint, c_void_p
+import dataclasses
 from dataclasses import dataclass, field
 
 import numpy as np
 
+import fuzz_plant
 from fuzz_host import DISCARD, ERROR, FATAL, FMI2_CS, FMI2_ME, NOT_CALLED, OK, WARNING, Instance
 
 KINDS = ("sequence", "state", "extreme")
@@ -57,7 +59,7 @@ EXTREME_TIMES = (NAN, INF, -INF, 1e308, -1e308, 1e15, -1e15, 5e-324, -0.0, -1.0,
 
 @dataclass
 class Profile:
-    key: str                      # "plant" | "controller"
+    key: str                      # "plant" | "controller" | "native"
     clean_inputs: dict            # fixed inputs of the clean run
     valid_strings: dict = field(default_factory=dict)   # String parameter -> the values it allows
     huge_params: tuple = ()       # parameters where 1e308 is the interesting extreme
@@ -81,6 +83,8 @@ PROFILES = {
                      "ridge", "gate"),
         int_params=("q", "N", "library_size", "min_library", "reseed_every")),
 }
+# the Python-free controller: the same variables, values and cases
+PROFILES["native"] = dataclasses.replace(PROFILES["controller"], key="native")
 
 CLEAN_STEPS, CLEAN_H = 50, 0.01
 
@@ -280,6 +284,8 @@ def choose_op(c: Case):
         weights.update(step=14, set=6, get=5, terminate=2, state=4)
     elif ph in ("terminated", "error"):
         weights.update(reset=4, step=4, state=3)
+    if c.profile.key == "plant":
+        weights["plant"] = 2  # foreign and freed handles, Model Exchange, teardown orders (fuzz_plant.py)
     names = list(weights)
     p = np.array([weights[n] for n in names], dtype=float)
     name = names[int(c.rng.choice(len(names), p=p / p.sum()))]
@@ -473,7 +479,7 @@ SEQ_OPS = {"setup": op_setup, "enter": op_enter, "exit": op_exit, "init_macro": 
            "set": op_set, "get": op_get, "terminate": op_terminate, "reset": op_reset, "state": op_state,
            "debug_logging": op_debug_logging, "status": op_status, "cancel": op_cancel,
            "derivatives": op_derivatives, "free_instance": op_free_instance, "extra_instance": op_extra_instance,
-           "version": op_version}
+           "version": op_version, "plant": fuzz_plant.op_plant}
 SEQ_OPS_BASE = {"setup": 2, "enter": 2, "exit": 2, "init_macro": 1, "step": 4, "set": 4, "get": 3, "terminate": 1,
                 "reset": 1, "state": 2, "debug_logging": 1, "status": 1, "cancel": 0.5, "derivatives": 0.7,
                 "free_instance": 0.3, "extra_instance": 0.5, "version": 0.3}
@@ -561,6 +567,9 @@ _SEALED_MAGIC, _SEALED_HEADER = b"ADOBSTAT", 72
 
 
 def reseal(c: Case, blob: bytes) -> tuple[str, bytes]:
+    if blob.startswith(fuzz_plant.PLANT_MAGIC):
+        sealed = fuzz_plant.reseal(blob)
+        return ("_resealed", sealed) if sealed is not None and c.chance(0.6) else ("", blob)
     if not (blob.startswith(_SEALED_MAGIC) and len(blob) >= _SEALED_HEADER) or not c.chance(0.6):
         return "", blob
     b = bytearray(blob)

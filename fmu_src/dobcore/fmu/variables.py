@@ -110,7 +110,8 @@ VARIABLES: tuple[FmuVariable, ...] = (
     _par("Jn2", "Real", "nominal inertia of axis 2, constant part", "kg.m2", min=0.0, max=1e6),
     _par("Jn2_cos", "Real", "nominal inertia of axis 2, coefficient of cos theta2", "kg.m2", min=-1e6,
          max=1e6),
-    _par("dob_cutoff", "Real", "DOB low-pass cutoff g", "rad/s", min=0.0, max=1e6),
+    _par("dob_cutoff", "Real", "DOB low-pass cutoff g (with both axes actuated: below the computed stable bound)",
+         "rad/s", min=0.0, max=1e6),
     _par("kp1", "Real", "PD stiffness of axis 1 (acceleration level)", "1/s2", min=0.0, max=1e9),
     _par("kd1", "Real", "PD damping of axis 1 (acceleration level)", "1/s", min=0.0, max=1e6),
     _par("kp2", "Real", "PD stiffness of axis 2", "1/s2", min=0.0, max=1e9),
@@ -134,7 +135,8 @@ VARIABLES: tuple[FmuVariable, ...] = (
          "fed-back disturbance: none | estimate | linear | attractor | attractor_literal"),
     # parameters: attractor predictor
     _par("q", "Integer", "embedding dimension", field="attractor.q", min=1, max=32),
-    _par("tau", "Real", "embedding delay (a whole multiple of Ts)", "s", field="attractor.tau", min=0.0,
+    _par("tau", "Real", "embedding delay (a whole multiple of Ts; the default is rounded to whole samples)", "s",
+         field="attractor.tau", min=0.0,
          max=1e4),
     _par("N", "Integer", "number of nearest neighbours (>= q + 1)", field="attractor.N", min=2, max=1000),
     _par("library_size", "Integer", "cap of the sliding attractor library (points)",
@@ -145,7 +147,8 @@ VARIABLES: tuple[FmuVariable, ...] = (
          advanced=True),
     _par("shrink_to", "String", "persistence | zero: what the ridge pulls the local map toward",
          field="attractor.shrink_to", advanced=True),
-    _par("theiler", "Real", "Theiler window (a whole multiple of Ts)", "s", field="attractor.theiler",
+    _par("theiler", "Real", "Theiler window (a whole multiple of Ts; the default is rounded to whole samples)", "s",
+         field="attractor.theiler",
          min=0.0, max=1e4, advanced=True),
     _par("gate", "Real", "distance gate in global standard deviations (0 = off)",
          field="attractor.gate", min=0.0, max=1e6, advanced=True),
@@ -171,6 +174,10 @@ VARIABLES: tuple[FmuVariable, ...] = (
     _par("blend_time", "Real", "time constant of the evidence that moves the fed-back value between "
          "the DOB estimate and the attractor prediction (0 = the prediction as it is)", "s",
          field="attractor.blend_time", min=0.0, max=1e6),
+    # appended so that every earlier value reference stays as it was
+    _par("rate_source", "String", "where each axis's rate comes from: input (omega1, omega2) | angle "
+         "(formed from the sampled angle inside the observer; omega1, omega2 not read) | angle_lead "
+         "(the same with its half sample of lag removed, at 1.9x the angle noise)"),
 )
 
 BY_NAME = {v.name: v for v in VARIABLES}
