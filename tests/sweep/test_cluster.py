@@ -38,7 +38,7 @@ from harness.sweep.worker import run_point_here  # noqa: E402
 
 pytestmark = [pytest.mark.dask, pytest.mark.cosim]
 BIN = Path(sys.executable).parent
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 
 
 class Cluster:
