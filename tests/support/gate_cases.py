@@ -1,4 +1,4 @@
-"""Cases of tests/test_gate_hosts.py, one per process: ``python gate_cases.py CASE FMU TMPDIR``.
+"""Cases of tests/controller_fmu/test_gate_hosts.py, one per process: ``python gate_cases.py CASE FMU TMPDIR``.
 
 Hosts that do what FMI 2.0 forbids or leaves open (a logger that calls back into the FMU, frees its instance or
 instantiates another one; a second thread on a busy instance), and fmi2LastSuccessfulTime across the life cycle.
