@@ -18,7 +18,7 @@ if [ "${1:-}" = "--quick" ]; then
     tests/kernel/test_predict_series.py tests/harness/report tests/harness/embedding tests/harness/crosscheck \
     tests/harness/scenario/test_runspec.py tests/harness/scenario/test_limits.py \
     tests/harness/scenario/test_disturbance_inputs.py tests/harness/engine/test_reference_loop.py \
-    tests/sweep/test_spec.py tests/repo/test_docs.py tests/repo/test_code_shape.py "$@"
+    tests/sweep/test_spec.py tests/repo/test_docs.py tests/repo/test_doc_snippets.py tests/repo/test_code_shape.py "$@"
   exit
 fi
 adob_apt_install "the interop tests: ecos, Wine" libtbb12 wine64   # test-only Debian packages

@@ -61,9 +61,6 @@ OUTPUT_END = "<!-- /snippet-output -->"
 _FENCE = re.compile(r"^```(.*)$")
 _SKIP = re.compile(r"^<!-- snippet: (skip|needs [\w.]+): (.+?) -->$")
 
-pytestmark = [pytest.mark.fmu, pytest.mark.cosim]
-
-
 @dataclass(frozen=True)
 class Block:
     page: Path
@@ -151,6 +148,8 @@ def _params(bs: list[Block]) -> list:
             for b in bs]
 
 
+@pytest.mark.fmu
+@pytest.mark.cosim
 @pytest.mark.parametrize("block", _params(RUNNABLE))
 def test_snippet_runs_quietly_and_prints(block: Block, dist, tmp_path):
     work, env = _workdir(tmp_path, dist)
@@ -173,6 +172,8 @@ def test_snippet_runs_quietly_and_prints(block: Block, dist, tmp_path):
         assert r.stdout == _readme_output(), (where, r.stdout, _readme_output())
 
 
+@pytest.mark.fmu
+@pytest.mark.cosim
 def test_snippet_output_is_the_harness_figure(dist, tmp_path):
     """The README's snippet-output line is the harness's figure for the SSP's loop (Jacobi at Ts/10
     over 120 s, the command harness/scripts/readme_figures.sh runs), to the digits shown."""
