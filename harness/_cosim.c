@@ -26,10 +26,19 @@
  *   dext    (n M x 2 float64, the external disturbance at each communication point) with dvr (the plant's two
  *           d_ext value references): in PHASE_P_SET_GS, after the Gauss-Seidel torques, a second plant
  *           fmi2SetReal(d_ext = dext[k M + j]); drec[k] = its mean over the sample (dsum: running sum).
+ *   enc_lsb, enc_src, enc_prev, enc_hold (npo float64 each, with the float enc_ts = Ts): an encoder
+ *           (harness/encoder.py): at j == 0 read_encoder quantizes output q to enc_lsb[q] * nearbyint(v / enc_lsb[q])
+ *           + enc_off[q] where enc_lsb[q] > 0 (v - enc_off[q] inside the rint), replaces a rate whose enc_src[q] >= 0 by the backward difference of that
+ *           output's quantized value over enc_ts (0 at k == 0), keeps the quantized values in enc_prev; the
+ *           controller gets enc_hold (plus noise[k]) over the sample's steps, and meas[k] records it;
+ *   rext    (n M x 2 float64, the scenario's reference at each communication point) with rvr (the controller's
+ *           theta1_ref, theta2_ref value references): in PHASE_C_SET, after the measurements, a second
+ *           controller fmi2SetReal(theta*_ref = rext[k M + j]).
  *   These are the Python runner's operations in its order, so the two runners stay bit-identical.
  */
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
+#include <math.h>
 #include <time.h>
 
 static double now(void) {
@@ -63,15 +72,17 @@ typedef struct {
     get_bool_t C_getb;
     do_step_t C_step, P_step;
     void *P, *C;
-    const unsigned int *Vpo, *Vpi, *Vci, *Vco, *Vb, *Vd;
+    const unsigned int *Vpo, *Vpi, *Vci, *Vco, *Vb, *Vd, *Vr;
     double *pbuf, *cbuf, *rec_p, *rec_c, *rec_b, *rec_tau, *wn, *tsum;
     int *bbuf;
     double *noise, *meas, *mbuf, *dext, *drec, *dsum, *timing; /* optional: NULL */
+    double *enc_lsb, *enc_off, *enc_src, *enc_prev, *enc_hold, *rext, *rbuf; /* optional: NULL */
+    double enc_ts;
     int npo, npi, nco, nb, nbw, M, jacobi, iw1, iw2;
     double h;
     PyObject *cmsg, *pmsg;
     Py_ssize_t cseen, pseen;
-    Py_buffer views[24];
+    Py_buffer views[32];
     int nviews;
 } plan_t;
 
@@ -100,6 +111,19 @@ static int get_int(PyObject *plan, const char *name, int *out) {
     unsigned long long v;
     if (!get_ull(plan, name, &v)) return 0;
     *out = (int)v;
+    return 1;
+}
+
+/* a float attribute */
+static int get_double(PyObject *plan, const char *name, double *out) {
+    PyObject *o = attr(plan, name);
+    if (o == NULL) return 0;
+    *out = PyFloat_AsDouble(o);
+    Py_DECREF(o);
+    if (PyErr_Occurred()) {
+        PyErr_Format(PyExc_TypeError, "advance: plan.%s is not a number", name);
+        return 0;
+    }
     return 1;
 }
 
@@ -202,8 +226,17 @@ static int read_records(plan_t *pl, PyObject *plan, Py_ssize_t k_stop) {
         {"noise", (void **)&pl->noise, D, k_stop * pl->npo, 1, NULL},
         {"dext", (void **)&pl->dext, D, k_stop * pl->M * 2, 1, NULL},
         {"timing", (void **)&pl->timing, D, 3, 1, NULL},
+        {"enc_lsb", (void **)&pl->enc_lsb, D, pl->npo, 1, NULL},
+        {"rext", (void **)&pl->rext, D, k_stop * pl->M * 2, 1, NULL},
     };
     if (!get_bufs(pl, plan, recs, N_OF(recs))) return 0;
+    const want_t enc[] = {  /* what the encoder needs */
+        {"enc_src", (void **)&pl->enc_src, D, pl->npo, 0, NULL}, {"enc_off", (void **)&pl->enc_off, D, pl->npo, 0, NULL}, {"enc_prev", (void **)&pl->enc_prev, D, pl->npo, 0, NULL},
+        {"enc_hold", (void **)&pl->enc_hold, D, pl->npo, 0, NULL},
+    };
+    const want_t ref[] = {{"rvr", (void **)&pl->Vr, U, 2, 0, NULL}, {"rbuf", (void **)&pl->rbuf, D, 2, 0, NULL}};
+    if (pl->enc_lsb && (!get_bufs(pl, plan, enc, N_OF(enc)) || !get_double(plan, "enc_ts", &pl->enc_ts))) return 0;
+    if (pl->rext && !get_bufs(pl, plan, ref, N_OF(ref))) return 0;
     const want_t noisy[] = {  /* what the noise needs */
         {"meas", (void **)&pl->meas, D, k_stop * pl->npo, 0, NULL}, {"mbuf", (void **)&pl->mbuf, D, pl->npo, 0, NULL},
     };
@@ -211,7 +244,7 @@ static int read_records(plan_t *pl, PyObject *plan, Py_ssize_t k_stop) {
         {"dvr", (void **)&pl->Vd, U, 2, 0, NULL}, {"drec", (void **)&pl->drec, D, k_stop * 2, 0, NULL},
         {"dsum", (void **)&pl->dsum, D, 2, 0, NULL},
     };
-    if (pl->noise && !get_bufs(pl, plan, noisy, N_OF(noisy))) return 0;
+    if ((pl->noise || pl->enc_lsb) && !get_bufs(pl, plan, noisy, N_OF(noisy))) return 0;
     return !pl->dext || get_bufs(pl, plan, dist, N_OF(dist));
 }
 
@@ -271,13 +304,41 @@ static void start_sample(const plan_t *pl, Py_ssize_t k) {
     if (pl->dext) pl->dsum[0] = pl->dsum[1] = 0.0;
 }
 
+/* the encoder read at t_k: quantized outputs, rates by backward difference of their quantized angle, into enc_hold
+   (harness/encoder.py read_sample, element by element) */
+static void read_encoder(const plan_t *pl, Py_ssize_t k) {
+    double quant[64];
+    int n = pl->npo < 64 ? pl->npo : 64;
+    for (int q = 0; q < n; ++q) {
+        double v = pl->pbuf[q], lsb = pl->enc_lsb[q], o = pl->enc_off[q];
+        quant[q] = lsb > 0 ? lsb * nearbyint((v - o) / lsb) + o : v;
+        pl->enc_hold[q] = quant[q];
+    }
+    for (int q = 0; q < n; ++q) {
+        int s = (int)pl->enc_src[q];
+        if (pl->enc_src[q] >= 0 && s < n) pl->enc_hold[q] = k == 0 ? 0.0 : (quant[s] - pl->enc_prev[s]) / pl->enc_ts;
+    }
+    for (int q = 0; q < n; ++q) pl->enc_prev[q] = quant[q];
+}
+
+/* the measurements, then the scenario's reference */
 static int set_controller(const plan_t *pl, Py_ssize_t k, Py_ssize_t j) {
-    if (!pl->noise) return pl->C_set(pl->C, pl->Vci, (size_t)pl->npo, pl->pbuf);
-    /* the controller reads the outputs plus the draw of sample k */
-    for (int q = 0; q < pl->npo; ++q) pl->mbuf[q] = pl->pbuf[q] + pl->noise[k * pl->npo + q];
-    if (j == 0)
-        for (int q = 0; q < pl->npo; ++q) pl->meas[k * pl->npo + q] = pl->mbuf[q];
-    return pl->C_set(pl->C, pl->Vci, (size_t)pl->npo, pl->mbuf);
+    int st;
+    if (!pl->noise && !pl->enc_lsb) {
+        st = pl->C_set(pl->C, pl->Vci, (size_t)pl->npo, pl->pbuf);
+    } else {  /* the encoder's reading (held over the sample) or the outputs, plus the draw of sample k */
+        if (pl->enc_lsb && j == 0) read_encoder(pl, k);
+        const double *base = pl->enc_lsb ? pl->enc_hold : pl->pbuf;
+        for (int q = 0; q < pl->npo; ++q) pl->mbuf[q] = pl->noise ? base[q] + pl->noise[k * pl->npo + q] : base[q];
+        if (j == 0)
+            for (int q = 0; q < pl->npo; ++q) pl->meas[k * pl->npo + q] = pl->mbuf[q];
+        st = pl->C_set(pl->C, pl->Vci, (size_t)pl->npo, pl->mbuf);
+    }
+    if (st > 1 || !pl->rext) return st;
+    pl->rbuf[0] = pl->rext[2 * (k * pl->M + j)];
+    pl->rbuf[1] = pl->rext[2 * (k * pl->M + j) + 1];
+    int sr = pl->C_set(pl->C, pl->Vr, 2, pl->rbuf);
+    return sr > st ? sr : st;
 }
 
 static int record_controller(const plan_t *pl, Py_ssize_t k) {

@@ -30,9 +30,10 @@ A scenario asks for them with two tables (:mod:`harness.scenarios`)::
     seed = 1
 
     [disturbance]
-    source = "lorenz"     # none | file | lorenz | mackey-glass | rossler
+    source = "lorenz"     # none | file | lorenz | mackey-glass | rossler | square
     rms = 1.0             # N m, on the attractor (generated sources)
-    time_scale = 1.0      # s of run time per time unit of the system (generated sources)
+    time_scale = 1.0      # s of run time per time unit of the system (generated sources);
+                          # square: the period (s), rms its amplitude (N m)
     joint = 1             # the joint it acts on (generated sources)
     seed = 1              # initial condition (generated sources)
     # file = "path.csv"   # source = "file": columns t, d1[, d2]; relative to the working folder
@@ -290,8 +291,32 @@ GENERATORS = {
     "rossler": (0.01, 200.0, 1000.0, lambda n, dt, rng: rossler(
         n, dt, x0=(1.0, 1.0, 0.0) + rng.uniform(-0.5, 0.5, 3))[:, 0]),
 }
-#: every ``disturbance.source``
-SOURCES = ("none", "file") + tuple(GENERATORS)
+#: every ``disturbance.source``: ``square`` is a square wave of +-rms (a square wave's RMS is
+#: its amplitude) and period time_scale s, starting at +rms (:func:`square_wave`)
+SOURCES = ("none", "file") + tuple(GENERATORS) + ("square",)
+
+
+def square_wave(*, t_end: float, amp: float, period: float, joint: int = 1) -> DisturbanceSeries:
+    """A square-wave torque of +-``amp`` [N m] and ``period`` [s] on ``joint``, +amp over the
+    first half period, covering [0, t_end] s; each edge is a ramp of 1e-6 period (the series is
+    read by linear interpolation)."""
+    if not (math.isfinite(period) and period > 0 and math.isfinite(amp)):
+        raise DisturbanceError(f"square wave: amp = {amp!r} N m, period = {period!r} s: finite, "
+                               f"period > 0")
+    halves = int(math.ceil(t_end / (0.5 * period))) + 1
+    if halves > 10_000_000:
+        raise DisturbanceError(f"square wave: {halves:,} half periods: raise time_scale")
+    edge = 1e-6 * period
+    t, d = [0.0], [amp]
+    for i in range(1, halves + 1):
+        te, sign = i * 0.5 * period, (-1.0) ** (i - 1)
+        t += [te - edge, te]
+        d += [sign * amp, -sign * amp]
+    zero = np.zeros(len(t))
+    d = np.array(d)
+    d1, d2 = (d, zero) if joint == 1 else (zero, d)
+    return from_arrays(t, d1, d2, source=f"square wave (+-{amp:g} N m, period {period:g} s, "
+                                         f"joint {joint})")
 
 
 def chaotic_series(kind: str, *, t_end: float, rms: float = 1.0, time_scale: float = 1.0,
@@ -454,6 +479,8 @@ def _check_source_keys(out: dict, where: str) -> None:
     if source == "file" and "file" not in out:
         raise DisturbanceError(f"{where}.source = \"file\" needs {where}.file (a CSV of t, d1[, d2])")
     generated = ("rms", "time_scale", "joint", "seed")
+    if source == "square" and "seed" in out:
+        raise DisturbanceError(f"{where}.seed applies to a chaotic source, not to a square wave")
     if source in ("none", "file"):
         extra = [k for k in generated if k in out]
         if extra:
@@ -506,6 +533,9 @@ def disturbance_of(scenario, t_end: float | None = None) -> DisturbanceSeries | 
             raise DisturbanceError(f"disturbance.file = {table['file']!r}: "
                                    f"{exc.strerror or exc}") from None
         series = _read_cached(str(path), st.st_mtime_ns, st.st_size)
+    elif source == "square":
+        series = square_wave(t_end=t_end, amp=table.get("rms", 1.0),
+                             period=table.get("time_scale", 1.0), joint=table.get("joint", 1))
     else:
         series = chaotic_series(source, t_end=t_end, rms=table.get("rms", 1.0),
                                 time_scale=table.get("time_scale", 1.0),
@@ -515,14 +545,35 @@ def disturbance_of(scenario, t_end: float | None = None) -> DisturbanceSeries | 
 
 
 def has_inputs(scenario) -> bool:
-    """True when the scenario asks for measurement noise or an external disturbance."""
+    """True when the scenario asks for measurement noise, an external disturbance, an encoder
+    or a reference input."""
     table = getattr(scenario, "disturbance", None) or {}
     source = table.get("source", "file" if "file" in table else "none")
-    return noise_of(scenario) is not None or source != "none"
+    return noise_of(scenario) is not None or source != "none" \
+        or bool(getattr(scenario, "encoder", None)) or bool(getattr(scenario, "reference", None))
 
 
 def loop_inputs(scenario) -> dict:
     """``{"noise": MeasurementNoise | None, "disturbance": DisturbanceSeries | None}`` for
     :meth:`harness.master.CosimSession.run` and
-    :func:`harness.reference_loop.run_reference_loop`."""
-    return {"noise": noise_of(scenario), "disturbance": disturbance_of(scenario)}
+    :func:`harness.reference_loop.run_reference_loop`, and ``"encoder"``
+    (:func:`harness.encoder.encoder_of`) and ``"reference"``
+    (:func:`harness.reference_input.reference_of`, ramped in over the run's ``ref_ramp``) when
+    the scenario (or RunSpec) has them."""
+    from .encoder import encoder_of
+    from .reference_input import reference_of
+    out = {"noise": noise_of(scenario), "disturbance": disturbance_of(scenario)}
+    enc = encoder_of(scenario)
+    if enc is not None:
+        out["encoder"] = enc
+    if getattr(scenario, "reference", None):
+        out["reference"] = reference_of(scenario, ramp=_ref_ramp(scenario))
+    return out
+
+
+def _ref_ramp(scenario) -> float:
+    """The ramp-in (s) of the run's (a RunSpec's) or the scenario's controller values."""
+    from dobcore.fmu_variables import params_from_values
+    ctrl = dict(getattr(scenario, "controller", {}) or {})
+    ctrl["predictor"] = "estimate"
+    return float(params_from_values(ctrl).ref_ramp)

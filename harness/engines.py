@@ -102,6 +102,10 @@ class Engine:
         source = table.get("source", "file" if "file" in table else "none")
         if source != "none":
             asked.append(f"an external disturbance ([disturbance] source = {source!r})")
+        if getattr(scenario, "encoder", None):
+            asked.append(f"an encoder ([encoder] bits = {scenario.encoder.get('bits')})")
+        if getattr(scenario, "reference", None):
+            asked.append("a reference input ([reference])")
         if asked:
             can = " or ".join(f"--engine {e.name}" for e in ENGINES.values() if e.exogenous)
             raise EngineError(f"engine {self.name!r} cannot apply {' and '.join(asked)}: it runs "

@@ -69,6 +69,7 @@ import numpy as np
 
 from harness.connections import CONNECTIONS, CONTROLLER, PLANT, RECORDED
 from harness.disturbances import communication_times
+from harness.encoder import ENCODER_ARRAYS, read_sample
 from harness.reference_loop import COLUMNS, DISTURBANCE_COLUMNS, LoopResult
 from harness.runspec import fold_plant
 
@@ -358,7 +359,7 @@ class CosimSession:
     def run(self, controller_values: dict, plant_values: dict, *, t_end: float,
             master: str = "gauss-seidel", comm_divisor: int = 1, x0=None,
             solver_step: float | None = None, loop: str = "auto", noise=None,
-            disturbance=None) -> LoopResult:
+            disturbance=None, encoder=None, reference=None) -> LoopResult:
         """Run the closed loop for ``t_end`` s (whole controller samples) and return the
         per-sample record.
 
@@ -371,7 +372,9 @@ class CosimSession:
         samples completed before it. ``loop`` picks the inner loop (:data:`LOOPS`; ``"auto"``:
         the C one when it is built). ``noise`` (:class:`harness.disturbances.MeasurementNoise`)
         and ``disturbance`` (:class:`harness.disturbances.DisturbanceSeries`, covering the
-        run): see the module docstring; both loops apply them identically.
+        run), ``encoder`` (:class:`harness.encoder.Encoder`) and ``reference``
+        (:class:`harness.reference_input.ScenarioReference`): see the module docstring; both
+        loops apply them identically.
         """
         compiled = self._check_options(loop, master, comm_divisor)
         c = self.controller
@@ -383,6 +386,7 @@ class CosimSession:
         Jn = [(self._parameter(c, controller_values, f"Jn{i}"),
                self._parameter(c, controller_values, f"Jn{i}_cos")) for i in (1, 2)]
         exo = self._exogenous(noise, disturbance, n, comm_divisor, Ts)
+        exo.update(self._sensor_inputs(encoder, reference, n, comm_divisor, Ts))
         plan = _LoopPlan(self, n, comm_divisor, Ts / comm_divisor, master == "jacobi", exo)
         error = None
         _LOG_ROUTER.activate()
@@ -444,6 +448,20 @@ class CosimSession:
                                                dtype=np.float64)
         return out
 
+    def _sensor_inputs(self, encoder, reference, n, M, Ts) -> dict:
+        """The encoder's arrays (:meth:`harness.encoder.Encoder.arrays`, ``enc_ts`` = Ts) and
+        the reference per communication point ``rext`` (n M, 2) with the controller's
+        theta1_ref, theta2_ref value references ``rvr``; None where not asked for."""
+        out = {"enc": None, "enc_ts": float(Ts), "rext": None, "rvr": None}
+        if encoder is not None:
+            out["enc"] = encoder.arrays(self._p_out_names)
+        if reference is not None:
+            from harness.reference_input import REFERENCE_INPUTS
+            out["rvr"] = self.controller.vr_array(REFERENCE_INPUTS)
+            out["rext"] = np.ascontiguousarray(reference.at(communication_times(n, M, Ts)),
+                                               dtype=np.float64)
+        return out
+
     def _record(self, plan: "_LoopPlan", Ts: float, Jn) -> dict:
         """The per-sample columns of :data:`COLUMNS` (then the d_ext / *_meas ones) from the
         plan's records, as far as they go."""
@@ -464,7 +482,7 @@ class CosimSession:
             d = np.full((k, 2), np.nan)
             d[:done] = plan.drec[:done]
             data.update({name: d[:, j].copy() for j, name in enumerate(DISTURBANCE_COLUMNS)})
-        if plan.noise is not None:
+        if plan.meas is not None:
             data.update({f"{name}_meas": plan.meas[:k, j].copy()
                          for j, name in enumerate(self._p_out_names)})
         return data
@@ -509,7 +527,15 @@ class _LoopPlan:
         self.rec_b, self.rec_tau = np.full((n, max(nb, 1)), np.nan), np.full((n, npi), np.nan)
         self.omega_next, self.tsum = np.full((n, 2), np.nan), np.zeros(npi)
         self.noise, self.dext, self.dvr = exo["noise"], exo["dext"], exo["dvr"]
-        self.meas = np.full((n, npo), np.nan) if self.noise is not None else None
+        enc = exo.get("enc")
+        for name in ENCODER_ARRAYS:
+            setattr(self, name, None if enc is None else enc[name])
+        self.enc_ts = float(exo.get("enc_ts", 0.0))
+        self.rext, self.rvr = exo.get("rext"), exo.get("rvr")
+        self.rbuf = np.zeros(2)
+        self.rbuf_ptr = self.rbuf.ctypes.data_as(ctypes.POINTER(ctypes.c_double))
+        sensed = self.noise is not None or enc is not None
+        self.meas = np.full((n, npo), np.nan) if sensed else None
         self.mbuf = np.zeros(npo)
         self.mbuf_ptr = self.mbuf.ctypes.data_as(ctypes.POINTER(ctypes.c_double))
         self.dbuf = (ctypes.c_double * 2)()
@@ -593,12 +619,12 @@ def _python_step(plan: _LoopPlan, k: int, j: int, t: float, warnings: list, sums
     p, c, h, fn = plan.p, plan.c, plan.h, plan.fn
     pc, cc, cbuf, npi = plan.pc, plan.cc, plan.cbuf, len(plan.p_in_vr)
     inputs = plan.pbuf
-    if plan.noise is not None:  # the controller reads the outputs plus the draw of sample k
-        plan.mbuf[:] = np.frombuffer(plan.pbuf) + plan.noise[k]
-        inputs = plan.mbuf_ptr
-        if j == 0:
-            plan.meas[k] = plan.mbuf
+    if plan.meas is not None:  # what the sensors give: the encoder's reading, plus the draw
+        inputs = _measured(plan, k, j)
     _ok(c, fn["c_set"](cc, plan.c_in_vr, len(plan.c_in_vr), inputs), "fmi2SetReal", t)
+    if plan.rext is not None:  # the scenario's reference at t
+        plan.rbuf[:] = plan.rext[k * plan.M + j]
+        _ok(c, fn["c_set"](cc, plan.rvr, 2, plan.rbuf_ptr), "fmi2SetReal", t)
     if plan.jacobi:  # the plant gets the controller's outputs exchanged at t
         _set_plant(plan, t, sums)
     st = fn["c_step"](cc, t, h, 1)
@@ -625,6 +651,20 @@ def _python_step(plan: _LoopPlan, k: int, j: int, t: float, warnings: list, sums
     if st or len(p.messages) > p.seen:
         p.step_failed(st, t, h, warnings)
     _ok(p, fn["p_get"](pc, plan.p_out_vr, len(plan.p_out_vr), plan.pbuf), "fmi2GetReal", t + h)
+
+
+def _measured(plan: _LoopPlan, k: int, j: int):
+    """The controller's inputs at step (k, j): the encoder read at t_k (j == 0) and held, or
+    the outputs, plus the noise draw of sample k; recorded as ``meas[k]`` at j == 0."""
+    base = np.frombuffer(plan.pbuf)
+    if plan.enc_lsb is not None:
+        if j == 0:
+            read_sample({n: getattr(plan, n) for n in ENCODER_ARRAYS}, base, k, plan.enc_ts)
+        base = plan.enc_hold
+    plan.mbuf[:] = base + plan.noise[k] if plan.noise is not None else base
+    if j == 0:
+        plan.meas[k] = plan.mbuf
+    return plan.mbuf_ptr
 
 
 def _set_plant(plan: _LoopPlan, t: float, sums: list) -> None:

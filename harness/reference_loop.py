@@ -136,14 +136,18 @@ class LoopResult:
 def run_reference_loop(ctrl: ControllerParams, plant: PlantParams | None = None, *,
                        t_end: float = 60.0, solver_step: float = 0.25e-3,
                        x0=(0.0, 0.0, 0.0, 0.0), omega_limit: float = 1e3,
-                       noise=None, disturbance=None) -> LoopResult:
+                       noise=None, disturbance=None, encoder=None,
+                       reference=None) -> LoopResult:
     """Run the closed loop for ``t_end`` s (whole samples); return the per-sample record.
 
     A state with |omega| > ``omega_limit`` rad/s stops the run; the record is truncated
     there and ``error`` says why. ``noise`` (:class:`harness.disturbances.MeasurementNoise`)
     adds its draw of sample k to (theta1, theta2, omega1, omega2) before the controller reads
     them; ``disturbance`` (:class:`harness.disturbances.DisturbanceSeries`) is the plant's
-    d_ext over [t_k, t_k+1), its value at t_k (both as the harness master applies them).
+    d_ext over [t_k, t_k+1), its value at t_k; ``encoder`` (:class:`harness.encoder.Encoder`)
+    is what the controller reads before the noise is added, ``reference``
+    (:class:`harness.reference_input.ScenarioReference`) its theta1_ref, theta2_ref at t_k (all
+    as the harness master applies them).
     """
     plant = plant or PlantParams()
     c = make_controller(ctrl)
@@ -151,6 +155,7 @@ def run_reference_loop(ctrl: ControllerParams, plant: PlantParams | None = None,
     integ = PlantIntegrator(plant)
     n = int(round(t_end / Ts))
     draws, dext, extra = _exogenous(noise, disturbance, n, Ts)
+    read, refs, extra = _sensors(encoder, reference, n, Ts, extra)
     cols = {k: np.full(n, np.nan) for k in COLUMNS + extra}
     jn = (c.params.Jn1, c.params.Jn1_cos, c.params.Jn2, c.params.Jn2_cos)
     x = tuple(float(v) for v in x0)
@@ -158,7 +163,8 @@ def run_reference_loop(ctrl: ControllerParams, plant: PlantParams | None = None,
     k = 0
     for k in range(n):
         x = _sample(c, integ, x, k, Ts, solver_step, cols, jn,
-                    None if draws is None else draws[k], None if dext is None else dext[k])
+                    None if draws is None else draws[k], None if dext is None else dext[k],
+                    read, None if refs is None else refs[k])
         if not all(math.isfinite(v) for v in x) or max(abs(x[2]), abs(x[3])) > omega_limit:
             error = f"state left the bounds at t = {(k + 1) * Ts:g} s: {x}"
             k += 1
@@ -183,17 +189,31 @@ def _exogenous(noise, disturbance, n: int, Ts: float):
     return draws, dext, extra
 
 
-def _sample(c, integ, x, k, Ts, solver_step, cols, jn, z, d):
-    """Sample k: the controller reads x (plus the draw ``z``), its torques (plus ``d_ext =
+def _sensors(encoder, reference, n: int, Ts: float, extra: tuple):
+    """``(the encoder's per-sample reader or None, the reference per sample or None, the
+    extra columns with the *_meas ones when an encoder reads)``."""
+    read = encoder.reader(Ts) if encoder is not None else None
+    if read is not None and NOISE_COLUMNS[0] not in extra:
+        extra += NOISE_COLUMNS
+    refs = None
+    if reference is not None:
+        from harness.disturbances import communication_times
+        refs = reference.at(communication_times(n, 1, Ts)).tolist()
+    return read, refs, extra
+
+
+def _sample(c, integ, x, k, Ts, solver_step, cols, jn, z, d, read=None, r=None):
+    """Sample k: the controller reads x (through the encoder ``read``, plus the draw ``z``;
+    the reference ``r`` = (theta1_ref, theta2_ref) when given), its torques (plus ``d_ext =
     d``) act over [t_k, t_k+1); the row of sample k is written into ``cols``; returns the
     state at t_k+1."""
+    m = x if read is None else read(k, *x)
     if z is not None:
-        m = (x[0] + z[0], x[1] + z[1], x[2] + z[2], x[3] + z[3])
+        m = (m[0] + z[0], m[1] + z[1], m[2] + z[2], m[3] + z[3])
+    if z is not None or read is not None:
         for name, v in zip(NOISE_COLUMNS, m):
             cols[name][k] = v
-        o = c.sample(*m)
-    else:
-        o = c.sample(*x)
+    o = c.sample(*m) if r is None else c.sample(*m, r[0], r[1])
     row = (k * Ts, x[0], x[1], x[2], x[3], o.tau1, o.tau2, o.d_est1, o.d_est2, o.d_fb1,
            o.d_fb2, o.ref1, o.ref2, float(o.predictor_ready))
     for name, v in zip(COLUMNS, row):

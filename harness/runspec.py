@@ -62,7 +62,8 @@ class RunSpec:
     theta1_0..omega2_0 and solver_step); ``t_end`` and ``metrics_from`` in s; ``master``
     "gauss-seidel" | "jacobi"; ``comm_divisor`` communication steps per controller sample;
     ``noise`` and ``disturbance`` the scenario's checked tables (:mod:`harness.disturbances`);
-    ``auto_warmup`` (s) the warm-up of an ``auto`` predictor. ``Ts`` (s), ``tau`` (s) and
+    ``auto_warmup`` (s) the warm-up of an ``auto`` predictor; ``encoder`` and ``reference`` the
+    scenario's checked tables (:mod:`harness.encoder`, :mod:`harness.reference_input`). ``Ts`` (s), ``tau`` (s) and
     ``q`` are derived from ``controller`` (the FMU's defaults where it is silent), so
     ``dataclasses.replace(spec, controller=...)`` keeps them true.
     """
@@ -78,6 +79,8 @@ class RunSpec:
     noise: dict = field(default_factory=dict)
     disturbance: dict = field(default_factory=dict)
     auto_warmup: float = 20.0
+    encoder: dict = field(default_factory=dict)
+    reference: dict = field(default_factory=dict)
     Ts: float = field(init=False)
     tau: float = field(init=False)
     q: int = field(init=False)
@@ -146,4 +149,6 @@ def spec_of(scenario, controller: dict, plant: dict, *, label: str = "", mode: s
                    t_end=float(scenario.t_end), metrics_from=float(scenario.metrics_from),
                    master=scenario.master, comm_divisor=scenario.comm_divisor,
                    noise=dict(scenario.noise), disturbance=dict(scenario.disturbance),
-                   auto_warmup=float(scenario.auto_warmup))
+                   auto_warmup=float(scenario.auto_warmup),
+                   encoder=dict(getattr(scenario, "encoder", {}) or {}),
+                   reference=dict(getattr(scenario, "reference", {}) or {}))

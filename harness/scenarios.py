@@ -16,9 +16,15 @@ A scenario file has these tables (every key optional except ``scenario.name``)::
     [noise]               measurement noise the harness adds between the FMUs (plant outputs
                           -> controller inputs): theta_sigma (rad), omega_sigma (rad/s), seed
     [disturbance]         external disturbance torque on the plant's d_ext inputs: source
-                          (none | file | lorenz | mackey-glass | rossler), file (CSV t, d1[, d2]),
+                          (none | file | lorenz | mackey-glass | rossler | square), file (CSV t, d1[, d2]),
                           rms (N m), time_scale (s), joint (1 | 2), seed; see
                           ``harness.disturbances`` (the SSP engines refuse both tables)
+    [encoder]             an encoder between plant and controller: bits (counts per
+                          revolution 2^bits), rate (difference | input); see
+                          ``harness.encoder`` (the SSP engines refuse it)
+    [reference.axis1|2]   a reference per axis written to theta*_ref: amps (rad), freqs
+                          (Hz), phases (rad), or file (CSV t, r); the runs get ref_source =
+                          "input"; see ``harness.reference_input`` (the SSP engines refuse it)
 
 ``predictor = "auto"`` (any controller table; the bare mode name ``auto`` means the same) is
 a scenario-level setting, not a controller FMU predictor: ``harness.auto_embedding`` resolves
@@ -55,6 +61,8 @@ from plant_model.reference import PlantParams
 from . import resources
 from .auto_embedding import AUTO, MIN_SAMPLES, warmup_segment
 from .disturbances import DisturbanceError, check_disturbance_table, check_noise_table, disturbance_of
+from .encoder import EncoderError, check_encoder_table
+from .reference_input import ScenarioReferenceError, check_reference_table, reference_of
 from .reference_loop import COLUMNS
 from .runspec import X0_NAMES, RunSpec, spec_of
 
@@ -119,6 +127,8 @@ class Variant:
     label: str
     controller: dict = field(default_factory=dict)
     plant: dict = field(default_factory=dict)
+    #: keys of the scenario's [encoder] table this variant changes (bits, rate, seed)
+    encoder: dict = field(default_factory=dict)
 
 
 @dataclass(frozen=True)
@@ -142,6 +152,9 @@ class Scenario:
     #: the [noise] and [disturbance] tables, checked (harness.disturbances)
     noise: dict = field(default_factory=dict)
     disturbance: dict = field(default_factory=dict)
+    #: the [encoder] and [reference] tables, checked (harness.encoder, harness.reference_input)
+    encoder: dict = field(default_factory=dict)
+    reference: dict = field(default_factory=dict)
 
     def __post_init__(self):
         if self.metrics_from is None and isinstance(self.t_end, (int, float)) \
@@ -164,9 +177,13 @@ class Scenario:
                 if mode in _MODE_KINDS:
                     ctrl["predictor"] = mode
                 ctrl.update(self.mode_overrides.get(mode, {}))
+                if self.reference:
+                    ctrl.setdefault("ref_source", "input")
                 plant = dict(self.plant)
                 plant.update(var.plant)
-                yield spec_of(self, ctrl, plant, label=var.label, mode=mode)
+                spec = spec_of(self, ctrl, plant, label=var.label, mode=mode)
+                yield spec.replace(encoder={**self.encoder, **var.encoder}) if var.encoder \
+                    else spec
 
     def settings(self) -> dict:
         """Plain-data view for metrics.json and reports."""
@@ -177,9 +194,11 @@ class Scenario:
             "auto_warmup": self.auto_warmup,
             "controller": dict(self.controller), "plant": dict(self.plant),
             "mode_overrides": copy.deepcopy(self.mode_overrides),
-            "variants": [{"label": v.label, "controller": v.controller, "plant": v.plant}
+            "variants": [{"label": v.label, "controller": v.controller, "plant": v.plant,
+                          **({"encoder": v.encoder} if v.encoder else {})}
                          for v in self.variants],
             "noise": dict(self.noise), "disturbance": dict(self.disturbance),
+            "encoder": dict(self.encoder), "reference": copy.deepcopy(self.reference),
         }
 
     def validate(self) -> "Scenario":
@@ -198,7 +217,16 @@ class Scenario:
             disturbance_of(self)
         except DisturbanceError as exc:
             raise ScenarioError(str(exc)) from None
+        try:
+            reference_of(self)
+        except ScenarioReferenceError as exc:
+            raise ScenarioError(str(exc)) from None
         for spec in self.runs():
+            if self.reference and spec.controller.get("ref_source") != "input":
+                raise ScenarioError(f"controller.ref_source = "
+                                    f"{spec.controller.get('ref_source')!r} with a [reference] "
+                                    f"table (mode {spec.mode}): the reference is written to "
+                                    f"theta*_ref, so ref_source is \"input\" (leave it unset)")
             self._check_run(spec)
         return self
 
@@ -344,23 +372,24 @@ def from_dict(data: dict) -> Scenario:
     """Build and validate a Scenario from parsed TOML data."""
     data = copy.deepcopy(data)
     unknown = set(data) - {"scenario", "controller", "plant", "modes", "variants", "noise",
-                           "disturbance"}
+                           "disturbance", "encoder", "reference"}
     if unknown:
         raise ScenarioError(f"unknown table(s) {sorted(unknown)}: allowed scenario, controller, "
-                            f"plant, modes, variants, noise, disturbance")
+                            f"plant, modes, variants, noise, disturbance, encoder, reference")
     kw = _scenario_table(data.get("scenario", {}))
     kw["controller"] = _controller_table(data.get("controller", {}), "controller")
     kw["plant"] = _plant_table(data.get("plant", {}), "plant")
     kw["mode_overrides"] = {m: _controller_table(t, f"modes.{m}")
                             for m, t in data.get("modes", {}).items()}
     kw["variants"] = tuple(_variant(i, v) for i, v in enumerate(data.get("variants", [])))
-    for name, check in (("noise", check_noise_table), ("disturbance", check_disturbance_table)):
+    for name, check in (("noise", check_noise_table), ("disturbance", check_disturbance_table),
+                        ("encoder", check_encoder_table), ("reference", check_reference_table)):
         table = data.get(name, {})
         if not isinstance(table, dict):
             raise ScenarioError(f"{name} = {table!r}: expected a table [{name}]")
         try:
             kw[name] = check(table, name)
-        except DisturbanceError as exc:
+        except (DisturbanceError, EncoderError, ScenarioReferenceError) as exc:
             raise ScenarioError(str(exc)) from None
     return Scenario(**kw).validate()
 
@@ -388,12 +417,19 @@ def _scenario_table(sc: dict) -> dict:
 
 def _variant(i: int, v: dict) -> Variant:
     """Entry ``i`` of [[variants]], checked."""
-    extra = set(v) - {"label", "controller", "plant"}
+    extra = set(v) - {"label", "controller", "plant", "encoder"}
     if extra:
         raise ScenarioError(f"variants[{i}]: unknown key(s) {sorted(extra)}")
+    enc = v.get("encoder", {})
+    try:
+        enc = check_encoder_table(dict(enc, bits=enc.get("bits", 14)) if enc else {},
+                                  f"variants[{i}].encoder")
+    except EncoderError as exc:
+        raise ScenarioError(str(exc)) from None
     return Variant(str(v.get("label", f"variant{i}")),
                    _controller_table(v.get("controller", {}), f"variants[{i}].controller"),
-                   _plant_table(v.get("plant", {}), f"variants[{i}].plant"))
+                   _plant_table(v.get("plant", {}), f"variants[{i}].plant"),
+                   {k: val for k, val in enc.items() if k in v.get("encoder", {})})
 
 
 def _parse_value(text: str):
