@@ -14,10 +14,19 @@ is not a predictor of the controller FMU. Before such a run, :func:`resolve_auto
 4. returns the run's controller values with ``predictor = "attractor"`` and the chosen
    ``q``, ``tau`` (a whole multiple of Ts: the selection works in samples), ``N`` and
    ``ridge``; every other value is the run's own;
-5. unless the validation says the predictor does not help: when the chosen settings, as they
-   run (gate included), forecast the warm-up's d_est1 one step ahead with an NRMSE above
-   :data:`HELPS_BELOW` times that of persistence (feeding back the estimate itself), the run
-   is ``predictor = "estimate"`` instead and the record says so (``predictor``, ``reason``).
+5. unless the predictor, run as it will run, does not help: a second warm-up run of
+   ``auto_warmup`` s with the chosen settings (the closed loop with its gate, blend and library
+   as the run will have them: the run's first ``auto_warmup`` s, the same inputs, the same
+   numbers) is compared with the estimate's warm-up, theta1 RMS error over ``ref_ramp <= t <
+   auto_warmup``; when the predictor's is not below :data:`TRIAL_BELOW` times the estimate's
+   the run is ``predictor = "estimate"`` instead and the record says so (``predictor``,
+   ``reason``, ``trial``). ``judge = "one-step"`` keeps the earlier rule (the chosen settings'
+   gated one-step NRMSE on the warm-up's d_est1 below :data:`HELPS_BELOW` times
+   persistence's), which gave up large periodic wins: a gated one-step score on a 20 s
+   warm-up is near persistence's where the library is still sparse (a +-2 N m square-wave
+   disturbance: 0.98 of persistence, while the fixed predictor is 2.4x better than the
+   estimate in the steady window), and it did not see the closed-loop losses of rows whose
+   one-step score was good (Ts 20 ms, g 100: 0.16 of persistence ungated).
 
 The segment must hold at least :data:`MIN_SAMPLES` samples; :class:`harness.scenarios.Scenario`
 checks that, and ``ref_ramp < auto_warmup <= t_end``, before any FMU is loaded. The cost is one
@@ -36,7 +45,7 @@ import time
 
 import numpy as np
 
-__all__ = ["AUTO", "MIN_SAMPLES", "HELPS_BELOW", "AutoEmbeddingError", "predictor_helps", "is_auto", "warmup_segment",
+__all__ = ["AUTO", "MIN_SAMPLES", "HELPS_BELOW", "TRIAL_BELOW", "JUDGES", "trial_helps", "AutoEmbeddingError", "predictor_helps", "is_auto", "warmup_segment",
            "warmup_scenario", "resolve_auto", "run_auto", "lazy_runner"]
 
 #: The scenario-level predictor setting resolved here.
@@ -54,6 +63,15 @@ MIN_SAMPLES = 500
 #: learning window), better or equal in every row at 0.90 or below; two rows at 0.97..0.98
 #: that auto won (external, b2 = 0.01) are given up for that.
 HELPS_BELOW = 0.95
+#: The attractor predictor is run only when its closed-loop warm-up trial tracks with a theta1
+#: RMS error below this fraction of the estimate's over the same samples (``judge = "trial"``).
+#: Measured on the rows of harness.bench.bench_auto (docs/embedding.md): the trials of the rows
+#: the chosen settings win are 0.50..0.99 of the estimate (plant.b2 = 0.01 0.989, external
+#: 0.991), of those they lose 1.00..1.44 (a 12-bit encoder 1.000: the gate keeps the trial on
+#: the estimate while the library is sparse, the loss comes later); chaos, 0.997, is given up.
+TRIAL_BELOW = 0.995
+#: How an ``auto`` run judges whether the predictor helps (see the module docstring).
+JUDGES = ("trial", "one-step")
 
 
 def predictor_helps(rec, helps_below: float = HELPS_BELOW) -> tuple[bool, str]:
@@ -75,6 +93,28 @@ def predictor_helps(rec, helps_below: float = HELPS_BELOW) -> tuple[bool, str]:
                      + ("below" if verdict else "not below") + f" {helps_below:g}): "
                      + ("the attractor predictor" if verdict else
                         "the predictor does not help here, the run uses the DOB estimate"))
+
+
+def _tracking_rms(res, k0: int, k1: int) -> float:
+    """theta1 RMS error (rad) of a record over samples k0 .. k1 - 1 (NaN when not reached)."""
+    e = np.asarray(res.data["ref1"], float)[k0:k1] - np.asarray(res.data["theta1"], float)[k0:k1]
+    return float(np.sqrt(np.mean(e ** 2))) if e.size == k1 - k0 and e.size else math.nan
+
+
+def trial_helps(est_rms: float, trial_rms: float,
+                trial_below: float | None = None) -> tuple[bool, str]:
+    """Whether the closed-loop trial of the chosen settings helps: (``trial_rms < trial_below
+    * est_rms``, the reason in words; ``trial_below`` default :data:`TRIAL_BELOW`, read when
+    called); a trial that failed or diverged (NaN) does not."""
+    trial_below = TRIAL_BELOW if trial_below is None else trial_below
+    ratio = trial_rms / est_rms if est_rms > 0 else math.nan
+    verdict = math.isfinite(ratio) and ratio < trial_below
+    return verdict, (f"closed-loop warm-up trial: theta1 RMS error {trial_rms * 1e3:.3g} mrad "
+                     f"with the predictor against {est_rms * 1e3:.3g} with the estimate (ratio "
+                     f"{ratio:.2f}, " + ("below" if verdict else "not below")
+                     + f" {trial_below:g}): " + ("the attractor predictor" if verdict else
+                                                 "the predictor does not help here, the run "
+                                                 "uses the DOB estimate"))
 
 
 class AutoEmbeddingError(RuntimeError):
@@ -112,7 +152,7 @@ def lazy_runner(make):
 
 
 def resolve_auto(runner, scenario, ctrl: dict, plant: dict,
-                 helps_below: float = HELPS_BELOW) -> tuple[dict, dict]:
+                 helps_below: float = HELPS_BELOW, judge: str = "trial") -> tuple[dict, dict]:
     """Resolve one ``auto`` run: warm-up with the DOB estimate, then choose the embedding.
 
     Parameters
@@ -126,7 +166,11 @@ def resolve_auto(runner, scenario, ctrl: dict, plant: dict,
     ctrl, plant : dict
         The run's controller values (``predictor = "auto"``) and plant values.
     helps_below : float
-        See :func:`predictor_helps` (``math.inf``: always the attractor predictor).
+        See :func:`predictor_helps` (``math.inf``: always the attractor predictor, whatever
+        the judge).
+    judge : str
+        ``"trial"`` (a closed-loop warm-up run with the chosen settings, :func:`trial_helps`)
+        or ``"one-step"`` (:func:`predictor_helps` alone).
 
     Returns
     -------
@@ -136,7 +180,9 @@ def resolve_auto(runner, scenario, ctrl: dict, plant: dict,
         choice for metrics.json: ``q``, ``tau`` (s), ``lag_samples``, ``N``, ``ridge``,
         ``delay_rule``, ``nrmse`` and ``persistence_nrmse`` (the validation's, as it runs),
         ``predictor`` (what runs), ``reason``, ``warmup_s``, ``segment_s`` ([from, to) in s),
-        ``samples``, ``warmup_wall_s``, ``selection_wall_s`` and ``notes`` (why, in words).
+        ``samples``, ``warmup_wall_s``, ``selection_wall_s``, ``notes`` (why, in words) and,
+        judged by trial, ``trial`` (``estimate_rms``, ``attractor_rms`` in rad, ``ratio``,
+        ``wall_s``).
 
     Raises
     ------
@@ -164,21 +210,44 @@ def resolve_auto(runner, scenario, ctrl: dict, plant: dict,
         raise AutoEmbeddingError(f"auto embedding: the selection failed on the warm-up's "
                                  f"d_est1 ({k1 - k0} samples): {exc}") from None
     t2 = time.perf_counter()
-    helps, reason = predictor_helps(rec, helps_below)
-    resolved = dict(ctrl, predictor="attractor" if helps else "estimate", q=rec.q, tau=rec.tau,
-                    N=rec.N, ridge=rec.ridge)
+    if judge not in JUDGES:
+        raise AutoEmbeddingError(f"auto embedding: judge = {judge!r}: allowed {', '.join(JUDGES)}")
+    chosen = dict(ctrl, predictor="attractor", q=rec.q, tau=rec.tau, N=rec.N, ridge=rec.ridge)
     try:
-        params_from_values(resolved).validate()
+        params_from_values(chosen).validate()
     except DobError as exc:  # the selection validates against Ts; this is a safety net
         raise AutoEmbeddingError(f"auto embedding: the chosen settings are refused: {exc}") \
             from None
+    helps, reason = predictor_helps(rec, helps_below)
+    trial = None
+    if judge == "trial" and math.isfinite(helps_below):
+        trial = _trial(runner, chosen, plant, res, k0, k1)
+        att = trial["attractor_rms"]
+        helps, reason = trial_helps(trial["estimate_rms"], math.nan if att is None else att)
+    resolved = dict(chosen, predictor="attractor" if helps else "estimate")
     info = {"q": rec.q, "tau": rec.tau, "lag_samples": rec.lag, "N": rec.N, "ridge": rec.ridge,
             "delay_rule": rec.delay_rule, "nrmse": _number(rec.nrmse),
             "persistence_nrmse": _number(rec.persistence), "predictor": resolved["predictor"],
             "reason": reason, "warmup_s": warmup, "segment_s": [round(k0 * Ts, 12), round(k1 * Ts, 12)],
             "samples": k1 - k0,
             "warmup_wall_s": t1 - t0, "selection_wall_s": t2 - t1, "notes": list(rec.notes)}
+    if trial is not None:
+        info["trial"] = trial
     return resolved, info
+
+
+def _trial(runner, chosen: dict, plant: dict, est_res, k0: int, k1: int) -> dict:
+    """The closed-loop warm-up trial of the chosen settings against the estimate's warm-up
+    ``est_res``: both theta1 RMS errors (rad) over samples k0 .. k1 - 1, their ratio, the
+    trial's wall time (s)."""
+    t0 = time.perf_counter()
+    res = runner(chosen, plant)
+    est, att = _tracking_rms(est_res, k0, k1), _tracking_rms(res, k0, k1)
+    if res.error:
+        att = math.nan
+    return {"estimate_rms": est, "attractor_rms": _number(att),
+            "ratio": _number(att / est if est > 0 else math.nan),
+            "wall_s": time.perf_counter() - t0}
 
 
 def _number(v: float):
@@ -186,7 +255,7 @@ def _number(v: float):
 
 
 def run_auto(runner, warmup_runner, scenario, ctrl: dict, plant: dict,
-             helps_below: float = HELPS_BELOW):
+             helps_below: float = HELPS_BELOW, judge: str = "trial"):
     """Resolve an ``auto`` run with ``warmup_runner`` (see :func:`resolve_auto`) and run it
     with ``runner``; return ``(LoopResult, controller values run, choice record)``.
 
@@ -197,7 +266,7 @@ def run_auto(runner, warmup_runner, scenario, ctrl: dict, plant: dict,
     from .reference_loop import COLUMNS, LoopResult
 
     try:
-        resolved, info = resolve_auto(warmup_runner, scenario, ctrl, plant, helps_below)
+        resolved, info = resolve_auto(warmup_runner, scenario, ctrl, plant, helps_below, judge)
     except AutoEmbeddingError as exc:
         empty = {c: np.zeros(0) for c in COLUMNS}
         return (LoopResult(empty, str(exc)), dict(ctrl, predictor="attractor"),
