@@ -245,7 +245,7 @@ def run_embed(args: argparse.Namespace) -> int:
             rec = recommend(x, ts, base=base, max_lag=args.max_lag, delay_method=args.delay,
                             delay_fallback=not args.no_delay_fallback,
                             max_dim=args.max_dim, validate=not args.no_validate,
-                            name=f"column {args.column}")
+                            choose_gate=not args.no_validate, name=f"column {args.column}")
     except ParameterError as exc:
         print(f"attractor-dob embed: error: {exc}", file=sys.stderr)
         return 2
@@ -254,6 +254,12 @@ def run_embed(args: argparse.Namespace) -> int:
           + ("" if math.isnan(rec.nrmse) else
              f": one-step NRMSE {rec.nrmse:.3g} as it runs, persistence {rec.persistence:.3g}"),
           file=sys.stderr)
+    if not rec.helps:
+        print(f"embed: prediction does not help on this series: as it runs, the predictor's "
+              f"one-step NRMSE {rec.nrmse:.3g} is not below persistence's {rec.persistence:.3g} "
+              f"(feeding back the DOB estimate itself); the recommendation is the DOB estimate, "
+              f"predictor = \"estimate\" (the chosen embedding is kept in the file for "
+              f"comparison)", file=sys.stderr)
     with _Ticker("drawing the figures") as tick:
         paths = write_outputs(rec, x, out, source=f"{args.file} column {args.column}")
     toml_path = out / "recommendation.toml"
@@ -282,8 +288,11 @@ def scenario_toml(rec, source: str = "", command: str | None = None) -> str:
     """recommendation.toml: a scenario file :func:`harness.scenarios.load_scenario` accepts.
     The paper's closed loop (every setting not given is the controller's and the plant's
     default, the paper's) at the data's sample time ``rec.Ts``, modes ``estimate`` and
-    ``attractor``; the ``[controller]`` table holds Ts and every predictor setting chosen
-    (AttractorParams' fields, which are controller parameters of the same names)."""
+    ``attractor``; the ``[controller]`` table holds Ts, the recommended ``predictor``
+    (``"estimate"`` when the predictor does not beat persistence as it runs,
+    :attr:`harness.embedding_selection.Recommendation.helps`; the mode ``attractor`` still runs
+    the chosen embedding, for comparison) and every predictor setting chosen (AttractorParams'
+    fields, which are controller parameters of the same names)."""
     import dataclasses
     from harness.embedding_selection import _toml_value
     lines = ["# attractor-dob embed: the embedding chosen by harness.embedding_selection"
@@ -297,15 +306,29 @@ def scenario_toml(rec, source: str = "", command: str | None = None) -> str:
              f"#   {command or 'attractor-dob run recommendation.toml --out run'}",
              "# or copy the [controller] keys into a scenario of your own (or give them as",
              "# --set controller.KEY=VALUE).",
+             *_verdict_lines(rec),
              "[scenario]",
              'name = "embed-recommendation"',
              'modes = ["estimate", "attractor"]',
              "",
              "[controller]",
-             f"Ts = {_toml_value(float(rec.Ts))}"]
+             f"Ts = {_toml_value(float(rec.Ts))}",
+             f"predictor = {_toml_value(rec.predictor)}"]
     for f in dataclasses.fields(rec.params):
         lines.append(f"{f.name} = {_toml_value(getattr(rec.params, f.name))}")
     return "\n".join(lines) + "\n"
+
+
+def _verdict_lines(rec) -> list[str]:
+    """The file's comment on whether the predictor helps (as it runs against persistence)."""
+    if rec.helps:
+        return []
+    return ["#",
+            f"# RECOMMENDATION: the DOB estimate (predictor = \"estimate\"). As it runs, the",
+            f"# predictor's one-step NRMSE {rec.nrmse:.3g} is not below persistence's "
+            f"{rec.persistence:.3g}:",
+            "# prediction does not help on this series. The settings below are the embedding",
+            "# that was tried; the mode attractor runs it for comparison."]
 
 
 def write_outputs(rec, x: np.ndarray, out: Path, source: str = "") -> list[Path]:

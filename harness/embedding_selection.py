@@ -805,6 +805,10 @@ class Recommendation:
         One-step NRMSE of ``params`` exactly as they run (gate included) on the validation's
         scored samples, and that of persistence d(k+1) = d(k) (what feeding back the DOB
         estimate does) there; NaN without validation.
+    helps : bool (property)
+        Whether the predictor helps: ``nrmse < (1 - HELPS_MARGIN) persistence`` as it runs
+        (True without a validation, when there is no figure to say otherwise). When it does not, the
+        recommendation is the DOB estimate (``predictor``).
     """
 
     Ts: float
@@ -837,6 +841,18 @@ class Recommendation:
     def ridge(self) -> float:
         return self.params.ridge
 
+    @property
+    def helps(self) -> bool:
+        if not (math.isfinite(self.nrmse) and math.isfinite(self.persistence)):
+            return True
+        return self.nrmse < (1.0 - HELPS_MARGIN) * self.persistence
+
+    @property
+    def predictor(self) -> str:
+        """What the recommendation runs: ``"attractor"`` when :attr:`helps`, else
+        ``"estimate"`` (the DOB estimate fed back: persistence)."""
+        return "attractor" if self.helps else "estimate"
+
     def to_dict(self) -> dict:
         """Everything, JSON-ready: the choice, the settings, the curves and the notes."""
         return {
@@ -844,7 +860,8 @@ class Recommendation:
             "choice": {"q": self.q, "tau": self.tau, "lag_samples": self.lag, "N": self.N,
                        "ridge": self.ridge, "delay_rule": self.delay_rule,
                        "nrmse": _finite_or_none(self.nrmse),
-                       "persistence_nrmse": _finite_or_none(self.persistence)},
+                       "persistence_nrmse": _finite_or_none(self.persistence),
+                       "helps": self.helps, "predictor": self.predictor},
             "predictor": dataclasses.asdict(self.params),
             "notes": list(self.notes),
             "delay_candidates": [c.to_dict() for c in self.delay_candidates],
@@ -894,8 +911,10 @@ def _toml_value(v: Any) -> str:
 #: one sample).
 DELAY_FACTOR = 2.0
 DELAY_MARGIN = 0.002
-#: One sample is tried as a delay when the autocorrelation falls to 1/e within this many
-#: samples (a map, or a flow sampled about as slowly as it decorrelates).
+#: Samples within which the autocorrelation falls to 1/e on a map-like series (a map, or a
+#: flow sampled about as slowly as it decorrelates). One sample used to be tried as a delay
+#: only there; it is now tried on every series (each delay screened against lag 1), and this
+#: stays for callers that read it.
 MAP_LIKE_SAMPLES = 2
 #: The delay rules, in the order they are tried (the first is ``delay_method``'s).
 DELAY_RULES = {"mi": "mutual information", "acf": "autocorrelation zero",
@@ -927,10 +946,11 @@ def _delay_candidates(x, mi, ac_zero, ac_e, delay_method: str, fallback: bool):
     """(rule key, lag) to try: the primary rule's first, then the fallbacks (the mutual
     information without the blur, whose first minimum the blur can wash out on a short series:
     Lorenz x over 30 time units, 17 samples plain and 28 blurred for some starts; the
-    autocorrelation's 1/e time; one sample for a map-like series), no repeats."""
+    autocorrelation's 1/e time; one sample, always: every delay is screened by its one-step
+    skill against lag 1), no repeats."""
     keys = [delay_method]
     if fallback:
-        keys += ["mi-plain", "acf-1/e"] + (["one"] if ac_e.lag <= MAP_LIKE_SAMPLES else [])
+        keys += ["mi-plain", "acf-1/e", "one"]
     lags = {"mi": mi.lag, "acf": ac_zero.lag, "acf-1/e": ac_e.lag, "one": 1}
     if "mi-plain" in keys:
         lags["mi-plain"] = average_mutual_information(x, max_lag=int(mi.lags[-1]),
@@ -961,17 +981,20 @@ def _choose_delay(x, seg, Ts, tried, max_dim, Ns, ridges, base, warmup, screen: 
     """Geometry (and, when ``screen`` and there are several, a screening validation) of each
     tried delay; returns (kept candidate, its fnn, its cao, every candidate).
 
-    A fallback whose delay is too long for the series is left out; the primary's error stands."""
-    cands, geo = [], {}
-    for i, (key, lag) in enumerate(tried):
+    A delay too long for the series is left out (the primary's too: a 200-sample sine's mutual
+    information minimum of 20 samples at dimension 8); when none fits, the primary's error is
+    raised."""
+    cands, geo, first_error = [], {}, None
+    for key, lag in tried:
         try:
             fnn, cao = _geometry(x, lag, max_dim)
-        except ParameterError:
-            if i == 0:
-                raise
+        except ParameterError as exc:
+            first_error = first_error or exc
             continue
         geo[lag] = (fnn, cao)
         cands.append(DelayCandidate(DELAY_RULES[key], lag, fnn.dim, cao.dim))
+    if not cands:
+        raise first_error
     if screen and len(cands) > 1:
         scored = []
         for c in cands:
@@ -1017,6 +1040,7 @@ def recommend(
     Ns: Sequence[int] = (8, 16, 32),
     ridges: Sequence[float] = (1e-3, 1e-2, 1e-1),
     validate: bool = True,
+    choose_gate: bool = False,
     warmup: float = 0.5,
     max_validation_samples: int = 20000,
     name: str = "series",
@@ -1026,8 +1050,8 @@ def recommend(
     1. The delay from the first minimum of the mutual information (``delay_method="mi"``) or
        the first zero of the autocorrelation (``"acf"``). With ``delay_fallback`` and
        ``validate``, the plain-histogram mutual information's first minimum, the
-       autocorrelation's 1/e time and, on a map-like series (1/e within
-       :data:`MAP_LIKE_SAMPLES` samples), one sample are tried too: each delay's
+       autocorrelation's 1/e time and one sample (every series: the delay is screened by its
+       one-step skill against lag 1) are tried too: each delay's
        q range (below) is screened by one-step validation at the middle N and ridge, and a
        fallback replaces the primary delay only when it forecasts better by a factor
        :data:`DELAY_FACTOR` and by more than :data:`DELAY_MARGIN` (a spurious first minimum
@@ -1044,7 +1068,10 @@ def recommend(
        an embedding (two branches of the orbit share a delay vector), which is fragile in
        closed loop; above it, sparse neighbours cost accuracy. The choice is then scored once
        with ``base`` as it runs (gate included): :attr:`Recommendation.nrmse` beside
-       :attr:`Recommendation.persistence`. Without validation q is the larger suggestion, N
+       :attr:`Recommendation.persistence`; when it is not below persistence's the
+       recommendation is the estimate (:attr:`Recommendation.predictor`). On a series too
+       short to fill ``base.min_library`` the recommendation lowers it to what the validation
+       ran with (:func:`_fillable`). Without validation q is the larger suggestion, N
        and ridge from ``base``.
 
     Parameters
@@ -1056,6 +1083,11 @@ def recommend(
     base : AttractorParams, optional
         Settings that are not chosen here (library_size, theiler, gate, expansion, ...);
         default :func:`default_base` (the production predictor's).
+    choose_gate : bool
+        Also choose the gate and the neighbour search as they run (:func:`_choose_as_run`:
+        ``base``'s, the gate off, the exact search, both; another than ``base``'s only when it
+        forecasts better by more than :data:`AS_RUN_GAIN`). ``attractor-dob embed`` does; the
+        ``auto`` predictor keeps the run's own (its closed-loop trial judges them).
     max_validation_samples : int
         The validation runs on at most this many of the newest samples (its cost is one
         online pass of the predictor per grid point).
@@ -1091,6 +1123,10 @@ def recommend(
         val, (q, N, ridge), err, pers, note = _validate_choice(
             seg, x.size, Ts, tau, fnn, cao, qs, max_dim, Ns, ridges, base, warmup)
         notes.append(note)
+        base = _fillable(base, seg, Ts, tau, q, N, warmup, notes)
+        if choose_gate:
+            base, err, pers = _choose_as_run(seg, Ts, tau, (q, N, ridge), base, warmup, err,
+                                             pers, notes)
     else:
         q, N, ridge = max(fnn.dim, cao.dim), max(base.N, max(fnn.dim, cao.dim) + 1), base.ridge
         notes.append(f"no validation: q = the larger suggestion, N = {N}, ridge = {ridge:g}")
@@ -1099,6 +1135,50 @@ def recommend(
                           autocorrelation=ac, fnn=fnn, cao=cao, validation=val,
                           notes=tuple(notes), delay_rule=kept.rule, delay_candidates=cands,
                           nrmse=err, persistence=pers)
+
+
+#: A gate or search other than the base's is recommended only when its one-step NRMSE as it
+#: runs is below the base's by more than this fraction (:func:`_choose_as_run`).
+AS_RUN_GAIN = 0.05
+#: The recommendation names the estimate unless the as-run NRMSE is below persistence's by
+#: more than this fraction (:attr:`Recommendation.helps`): an equal score is persistence.
+HELPS_MARGIN = 0.01
+
+
+def _choose_as_run(seg, Ts, tau, choice, base, warmup, err, pers, notes: list):
+    """(settings, as-run NRMSE, persistence's): ``base`` or, of the gate off, the exact search
+    and both, the one whose one-step NRMSE as it runs is least when it beats ``base``'s
+    ``err`` by more than :data:`AS_RUN_GAIN` (the 0.2 gate turns a noisy map's or a short
+    series' predictions into persistence: pyEDM's block_3sp 1.84 with it, 0.56 without)."""
+    q, N, ridge = choice
+    best, best_err = base, err
+    for over in ({"gate": 0.0}, {"search": "exact"}, {"gate": 0.0, "search": "exact"}):
+        trial = dataclasses.replace(base, **over)
+        if trial == base:
+            continue
+        run = validate_predictor(seg, Ts, tau, qs=(q,), Ns=(N,), ridges=(ridge,), base=trial,
+                                 warmup=warmup)
+        e = float(run.nrmse[0, 0, 0])
+        if e < best_err and e < (1.0 - AS_RUN_GAIN) * err:
+            best, best_err = trial, e
+    if best is not base:
+        notes.append(f"as it runs: gate {best.gate:g}, {best.search} search give NRMSE "
+                     f"{best_err:.3g} against {err:.3g} with gate {base.gate:g}, {base.search}")
+    return best, best_err, pers
+
+
+def _fillable(base: AttractorParams, seg, Ts, tau, q, N, warmup, notes: list) -> AttractorParams:
+    """``base`` with ``min_library`` lowered to what the validation ran with when the series is
+    too short to fill the production one (a 200-sample series and min_library 200: the
+    predictor would never switch on, pure persistence), so that the recommendation runs as it
+    was scored; a note says so."""
+    _, used = _warmup_split(seg, Ts, tau, (q,), (N,), base, warmup, 5)
+    if used >= base.min_library:
+        return base
+    notes.append(f"min_library {base.min_library} -> {used}: the series' first "
+                 f"{warmup:.0%} cannot fill {base.min_library} library points; the "
+                 f"validation ran with {used}")
+    return dataclasses.replace(base, min_library=used)
 
 
 def _validate_choice(seg, n, Ts, tau, fnn, cao, qs, max_dim, Ns, ridges, base, warmup):

@@ -48,6 +48,7 @@ def test_embed_writes_figures_json_and_a_valid_toml(periodic_csv, tmp_path, caps
     assert rec["Ts"] == pytest.approx(TS)                     # taken from the time column
     table = tomllib.loads((out / "recommendation.toml").read_text())["controller"]
     assert table.pop("Ts") == pytest.approx(TS)                # a scenario's [controller] table
+    assert table.pop("predictor") == "attractor"  # a periodic series: prediction helps
     params = AttractorParams(**table).validate(TS)            # accepted as it is
     assert params.q == rec["choice"]["q"] <= 4
     assert params.tau == pytest.approx(rec["choice"]["lag_samples"] * TS)
