@@ -15,7 +15,7 @@ rule off (auto always runs the attractor predictor): the measurement the rule wa
 ``--judge`` picks how auto judges the predictor (default ``trial``: a closed-loop warm-up run of
 the chosen settings, :func:`harness.auto_embedding.trial_helps`; ``one-step``: the earlier
 gated one-step rule). Besides the method rows, :data:`EXTRA_ROWS` (the ``square-wave``,
-``two-tone`` and ``encoder`` scenarios), and for every row the fixed attractor of the scenario
+``two-tone``, ``two-axis`` and ``encoder`` scenarios), and for every row the fixed attractor of the scenario
 (its own q, tau, N) and the share of its gain auto keeps, (est - auto) / (est - attractor)
 where the attractor is better than the estimate.
 
@@ -37,6 +37,7 @@ EXTRA_ROWS = (
     Row("square wave +-2 N m, 2 s (scenario)", "square-wave", (), 30.0, None),
     Row("two-tone reference (scenario)", "two-tone", (), 30.0, None),
     Row("encoder 14 bit (scenario)", "encoder", ("encoder.seed=1",), 30.0, None),
+    Row("two-axis, g = 25 rad/s (scenario)", "two-axis", (), 30.0, None),
     Row("encoder 12 bit (scenario)", "encoder", ("encoder.bits=12", "encoder.seed=1"), 30.0,
         None),
 )
