@@ -221,6 +221,10 @@ class Scenario:
             reference_of(self)
         except ScenarioReferenceError as exc:
             raise ScenarioError(str(exc)) from None
+        for i, v in enumerate(self.variants):
+            if v.encoder and "bits" not in {**self.encoder, **v.encoder}:
+                raise ScenarioError(f"variants[{i}].encoder = {v.encoder!r}: bits is needed "
+                                    f"(the scenario has no [encoder] table to take it from)")
         for spec in self.runs():
             if self.reference and spec.controller.get("ref_source") != "input":
                 raise ScenarioError(f"controller.ref_source = "

@@ -132,3 +132,15 @@ def test_square_wave_disturbance():
     assert set(np.round(v, 12)) == {2.0, -2.0}
     assert np.all(v[(t % 2.0) < 1.0] == 2.0) and np.all(v[(t % 2.0) > 1.0] == -2.0)
     assert np.all(d.at(t)[:, 1] == 0.0)
+
+
+def test_variant_encoder_needs_bits_somewhere(tmp_path):
+    path = tmp_path / "v.toml"
+    path.write_text('[scenario]\nname = "v"\n[[variants]]\nlabel = "a"\n'
+                    'encoder = { seed = 2 }\n')
+    with pytest.raises(ScenarioError, match="bits is needed"):
+        load_scenario(str(path))
+    path.write_text('[scenario]\nname = "v"\n[encoder]\nbits = 10\n[[variants]]\nlabel = "a"\n'
+                    'encoder = { seed = 2 }\n')
+    spec = next(iter(load_scenario(str(path)).runs()))
+    assert spec.encoder == {"bits": 10, "seed": 2}
