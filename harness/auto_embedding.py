@@ -29,9 +29,10 @@ is not a predictor of the controller FMU. Before such a run, :func:`resolve_auto
    one-step score was good (Ts 20 ms, g 100: 0.16 of persistence ungated).
 
 The segment must hold at least :data:`MIN_SAMPLES` samples; :class:`harness.scenarios.Scenario`
-checks that, and ``ref_ramp < auto_warmup <= t_end``, before any FMU is loaded. The cost is one
-warm-up run plus the selection (about 5..15 s for the 1,700 samples of the default 20 s warm-up
-of the paper scenario, roughly linear in the samples).
+checks that, and ``ref_ramp < auto_warmup <= t_end``, before any FMU is loaded. The cost is two
+warm-up runs (the estimate's and the trial: 0.14..0.44 s each through the FMUs, median 0.22 s
+over the rows of harness.bench.bench_auto) plus the selection (about 5..15 s for the 1,700
+samples of the default 20 s warm-up of the paper scenario, roughly linear in the samples).
 
 A warm-up that stops before ``auto_warmup`` (an engine error, a diverged state) or a failed
 selection raises :class:`AutoEmbeddingError`; :func:`run_auto` turns that into a failed run
