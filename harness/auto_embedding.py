@@ -15,7 +15,9 @@ is not a predictor of the controller FMU. Before such a run, :func:`resolve_auto
    ``q``, ``tau`` (a whole multiple of Ts: the selection works in samples), ``N`` and
    ``ridge``; every other value is the run's own;
 5. unless the predictor, run as it will run, does not help: a second warm-up run of
-   ``auto_warmup`` s with the chosen settings (the closed loop with its gate, blend and library
+   ``auto_warmup`` s with the chosen settings (and a third with the run's own attractor
+   settings, the scenario's q, tau, N, ridge; the one that tracks better in its trial is kept,
+   ``settings`` = ``"selection"`` or ``"given"``) (the closed loop with its gate, blend and library
    as the run will have them: the run's first ``auto_warmup`` s, the same inputs, the same
    numbers) is compared with the estimate's warm-up, theta1 RMS error over ``ref_ramp <= t <
    auto_warmup``; when the predictor's is not below :data:`TRIAL_BELOW` times the estimate's
@@ -171,8 +173,9 @@ def resolve_auto(runner, scenario, ctrl: dict, plant: dict,
         ``delay_rule``, ``nrmse`` and ``persistence_nrmse`` (the validation's, as it runs),
         ``predictor`` (what runs), ``reason``, ``warmup_s``, ``segment_s`` ([from, to) in s),
         ``samples``, ``warmup_wall_s``, ``selection_wall_s``, ``notes`` (why, in words) and,
-        judged by trial, ``trial`` (``estimate_rms``, ``attractor_rms`` in rad, ``ratio``,
-        ``wall_s``).
+        judged by trial, ``settings`` (``"selection"``: the chosen embedding, ``"given"``: the
+        run's own, whichever tracked better) and ``trial`` (``estimate_rms``, ``attractor_rms``
+        in rad, ``ratio``, ``wall_s``, ``candidates``: each candidate's attractor_rms).
 
     Raises
     ------
@@ -209,21 +212,46 @@ def resolve_auto(runner, scenario, ctrl: dict, plant: dict,
         raise AutoEmbeddingError(f"auto embedding: the chosen settings are refused: {exc}") \
             from None
     helps, reason = predictor_helps(rec, helps_below)
-    trial = None
+    trial, source = None, "selection"
     if judge == "trial" and math.isfinite(helps_below):
-        trial = _trial(runner, chosen, plant, res, k0, k1)
+        given = dict(ctrl, predictor="attractor")
+        source, chosen, trial = _best_trial(runner, {"selection": chosen, "given": given}, plant,
+                                            res, k0, k1)
         att = trial["attractor_rms"]
         helps, reason = trial_helps(trial["estimate_rms"], math.nan if att is None else att)
-    resolved = dict(chosen, predictor="attractor" if helps else "estimate")
-    info = {"q": rec.q, "tau": rec.tau, "lag_samples": rec.lag, "N": rec.N, "ridge": rec.ridge,
-            "delay_rule": rec.delay_rule, "nrmse": _number(rec.nrmse),
+        if source == "given":
+            reason += "; the run's own settings tracked better in their trial than the selection's"
+    a = params_from_values(dict(chosen, predictor="attractor")).attractor
+    resolved = dict(chosen, predictor="attractor" if helps else "estimate", q=a.q, tau=a.tau,
+                    N=a.N, ridge=a.ridge)
+    info = {"q": a.q, "tau": a.tau, "lag_samples": a.lag_samples(Ts), "N": a.N,
+            "ridge": a.ridge, "delay_rule": rec.delay_rule, "nrmse": _number(rec.nrmse),
             "persistence_nrmse": _number(rec.persistence), "predictor": resolved["predictor"],
             "reason": reason, "warmup_s": warmup, "segment_s": [round(k0 * Ts, 12), round(k1 * Ts, 12)],
-            "samples": k1 - k0,
+            "samples": k1 - k0, "settings": source,
             "warmup_wall_s": t1 - t0, "selection_wall_s": t2 - t1, "notes": list(rec.notes)}
     if trial is not None:
         info["trial"] = trial
     return resolved, info
+
+
+def _best_trial(runner, candidates: dict, plant: dict, est_res, k0: int, k1: int):
+    """``(name, controller values, trial)`` of the candidate (name -> controller values; the
+    selection's first, the run's own second, the same settings tried once) whose closed-loop
+    trial tracks best; each trial records the others' figures under ``candidates``."""
+    trials, seen = {}, []
+    for name, values in candidates.items():
+        if values in seen:
+            continue
+        seen.append(values)
+        trials[name] = _trial(runner, values, plant, est_res, k0, k1)
+
+    def key(name):
+        att = trials[name]["attractor_rms"]
+        return math.inf if att is None else att
+    best = min(trials, key=key)
+    out = dict(trials[best], candidates={n: t["attractor_rms"] for n, t in trials.items()})
+    return best, candidates[best], out
 
 
 def _trial(runner, chosen: dict, plant: dict, est_res, k0: int, k1: int) -> dict:

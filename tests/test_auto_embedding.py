@@ -54,8 +54,12 @@ def test_auto_resolves_to_what_recommend_chooses_on_the_warmup(paper_doc):
     resolved, info = auto_embedding.resolve_auto(
         engine_runs("reference", auto_embedding.warmup_scenario(scenario)), scenario, ctrl, plant)
     assert resolved["predictor"] == "attractor"
-    assert (resolved["q"], resolved["tau"], resolved["N"], resolved["ridge"]) == \
-        (rec.q, rec.tau, rec.N, rec.ridge)
+    # the trial kept the selection's settings or the run's own, whichever tracked better
+    given = (p.attractor.q, p.attractor.tau, p.attractor.N, p.attractor.ridge)
+    want = {"selection": (rec.q, rec.tau, rec.N, rec.ridge), "given": given}[info["settings"]]
+    cands = info["trial"]["candidates"]
+    assert cands[info["settings"]] == min(cands.values())
+    assert (resolved["q"], resolved["tau"], resolved["N"], resolved["ridge"]) == want
     lag = resolved["tau"] / 0.01
     assert lag == round(lag) >= 1                      # a whole multiple of Ts
     assert {k: v for k, v in resolved.items() if k not in ("predictor", "q", "tau", "N",
@@ -63,8 +67,7 @@ def test_auto_resolves_to_what_recommend_chooses_on_the_warmup(paper_doc):
         {k: v for k, v in ctrl.items() if k not in ("predictor", "q", "tau", "N", "ridge")}
     # run_scenario recorded the same choice (metrics.json keys added, existing ones kept)
     rec_doc = doc["modes"]["auto"]["auto_embedding"]
-    assert {k: rec_doc[k] for k in ("q", "tau", "N", "ridge")} == \
-        {"q": rec.q, "tau": rec.tau, "N": rec.N, "ridge": rec.ridge}
+    assert tuple(rec_doc[k] for k in ("q", "tau", "N", "ridge")) == want
     assert rec_doc["warmup_s"] == 15.0 and rec_doc["segment_s"] == [3.0, 15.0]
     assert rec_doc["samples"] == 1200 and rec_doc["lag_samples"] == round(lag)
     assert info["notes"] == list(rec.notes)
