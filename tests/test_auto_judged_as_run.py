@@ -1,4 +1,4 @@
-"""``auto`` judges the predictor the way it will run (harness/auto_embedding.py, judge = "trial"),
+"""``auto`` judges the predictor the way it will run (harness/engine/auto.py, judge = "trial"),
 through the FMUs on the harness master: on the square-wave disturbance it runs the attractor
 predictor where the earlier gated one-step rule ran the estimate, keeps most of the fixed
 predictor's gain, and is never worse than the estimate; through an encoder it runs the estimate.
@@ -11,10 +11,10 @@ import dataclasses
 import numpy as np
 import pytest
 
-from harness import auto_embedding
+from harness.engine import auto as auto_embedding
 from harness.bench.bench_method import _window_rms
-from harness.engines import make_engine
-from harness.scenarios import load_scenario
+from harness.engine import make_engine
+from harness.scenario.scenarios import load_scenario
 
 
 def _runs(name, sets=(), modes=("estimate", "attractor", "auto")):

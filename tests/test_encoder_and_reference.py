@@ -1,4 +1,4 @@
-"""The encoder model and the scenario references (harness/encoder.py, harness/reference_input.py)
+"""The encoder model and the scenario references (harness/scenario/encoder.py, harness/scenario/reference_input.py)
 through the real FMUs on the harness master and on the reference loop: what the controller read
 against an independent quantization of the recorded true angle, the reference it echoes against
 the analytic sum of sines, the two runners of the master bit for bit, and the refusals."""
@@ -9,15 +9,15 @@ import math
 import numpy as np
 import pytest
 
-from harness.disturbances import disturbance_of
-from harness.engines import EngineError, make_engine
-from harness.scenarios import ScenarioError, load_scenario
+from harness.scenario.disturbances import disturbance_of
+from harness.engine import EngineError, make_engine
+from harness.scenario.scenarios import ScenarioError, load_scenario
 
 SHORT = ['scenario.modes=["estimate"]', "scenario.t_end=6.0", "scenario.metrics_from=3.0"]
 
 
 def _quantize(theta, lsb, off):
-    """Nearest count, written independently of harness.encoder (math, one value at a time)."""
+    """Nearest count, written independently of harness.scenario.encoder (math, one value at a time)."""
     return [lsb * round((v - off) / lsb) + off for v in theta]
 
 
@@ -30,7 +30,7 @@ def encoder_runs():
 
 @pytest.mark.parametrize("engine", ["harness", "reference"])
 def test_encoder_reads_counts_and_differences(encoder_runs, engine):
-    from harness.encoder import encoder_of
+    from harness.scenario.encoder import encoder_of
     spec, runs = encoder_runs
     res = runs[engine]
     assert res.error is None
@@ -58,9 +58,9 @@ def test_encoder_engines_agree(encoder_runs):
 
 
 def test_compiled_and_python_runners_bit_identical_with_encoder_reference_noise():
-    from harness import master
+    from harness.engine import master
     if master._cosim is None:
-        pytest.skip("harness/_cosim.c not built")
+        pytest.skip("harness/engine/_cosim.c not built")
     sc = load_scenario("two-tone", SHORT + ["encoder.bits=13", "encoder.seed=4",
                                             "noise.theta_sigma=1e-5", "noise.omega_sigma=0.01",
                                             "scenario.comm_divisor=2"])

@@ -5,15 +5,15 @@
 
 For each row (a scenario with ``--set`` overrides and a metrics window, the rows of
 :data:`harness.bench.bench_method.ROWS`), runs the DOB estimate alone and the ``auto`` mode
-(:func:`harness.auto_embedding.run_auto`: a warm-up with the estimate, the embedding chosen on its
+(:func:`harness.engine.auto.run_auto`: a warm-up with the estimate, the embedding chosen on its
 d_est1, then the run), and prints theta1 RMS error over the row's learning and steady windows
 (mrad, one run each), auto / estimate
 (<= 1: auto is not worse), what auto ran (attractor or estimate) with its q, tau, delay rule, and
 the validation's one-step NRMSE as it runs over persistence's (the figure
-:data:`harness.auto_embedding.HELPS_BELOW` is compared with). ``--helps-below inf`` turns the
+:data:`harness.engine.auto.HELPS_BELOW` is compared with). ``--helps-below inf`` turns the
 rule off (auto always runs the attractor predictor): the measurement the rule was chosen from.
 ``--judge`` picks how auto judges the predictor (default ``trial``: a closed-loop warm-up run of
-the chosen settings, :func:`harness.auto_embedding.trial_helps`; ``one-step``: the earlier
+the chosen settings, :func:`harness.engine.auto.trial_helps`; ``one-step``: the earlier
 gated one-step rule). Besides the method rows, :data:`EXTRA_ROWS` (the ``square-wave``,
 ``two-tone``, ``two-axis`` and ``encoder`` scenarios), and for every row the fixed attractor of the scenario
 (its own q, tau, N) and the share of its gain auto keeps, (est - auto) / (est - attractor)
@@ -48,8 +48,8 @@ def run_row(row, engine: str, dist: Path | None, helps_below: float,
     """estimate, the fixed attractor and auto on one row: errors (rad) over its windows and
     auto's choice."""
     import dataclasses
-    from harness import auto_embedding
-    from harness.scenarios import load_scenario
+    from harness.engine import auto as auto_embedding
+    from harness.scenario.scenarios import load_scenario
 
     sc = load_scenario(row.scenario, list(row.sets) + ['scenario.modes=["estimate"]'])
     sc = dataclasses.replace(sc, variants=())
@@ -96,7 +96,7 @@ def table(results) -> str:
 
 
 def main(argv=None) -> int:
-    from harness.auto_embedding import HELPS_BELOW
+    from harness.engine.auto import HELPS_BELOW
     ap = argparse.ArgumentParser(description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--engine", choices=("reference", "harness"), default="reference")
@@ -111,7 +111,7 @@ def main(argv=None) -> int:
     ap.add_argument("--json", help="also write the results as JSON to this file")
     args = ap.parse_args(argv)
     if args.trial_below is not None:
-        from harness import auto_embedding
+        from harness.engine import auto as auto_embedding
         auto_embedding.TRIAL_BELOW = args.trial_below
     rows = [r for r in ROWS + EXTRA_ROWS if not args.rows or any(s in r.name for s in args.rows)]
     t0 = time.perf_counter()

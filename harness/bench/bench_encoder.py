@@ -25,7 +25,7 @@ from harness.bench.bench_method import _window_rms
 
 def run_case(bits: int, seed: int, modes, engine, sets=()) -> dict:
     """One encoder (bits, seed): each mode's errors (rad) in both windows, auto's choice."""
-    from harness.scenarios import load_scenario
+    from harness.scenario.scenarios import load_scenario
     sc = load_scenario("encoder", [f"scenario.modes={json.dumps(list(modes))}",
                                    f"encoder.bits={bits}", f"encoder.seed={seed}"] + list(sets))
     sc = _without_variants(sc)
@@ -64,7 +64,7 @@ def table(results, modes) -> str:
 
 
 def main(argv=None) -> int:
-    from harness.engines import make_engine
+    from harness.engine import make_engine
     ap = argparse.ArgumentParser(description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--engine", choices=("harness", "reference"), default="harness")

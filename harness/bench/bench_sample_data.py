@@ -15,7 +15,7 @@ The series (pyEDM's ``data/`` folder, real files of the installed package): ``Te
   (``harness.bench.bench_forecast.project_nrmse``); and the same with ``min_library`` no
   larger than the scored part's start allows (what ``embed``'s recommendation now sets on a
   short series: a library the series can fill);
-- embed: :func:`harness.embedding_selection.recommend` on the whole series (Ts = 1), its q and
+- embed: :func:`harness.embedding.recommend` on the whole series (Ts = 1), its q and
   delay, its as-run score against persistence's and whether it recommends the predictor, and
   its recommended settings run online over the same 30 %.
 
@@ -55,7 +55,7 @@ def _online(params, x: np.ndarray, n_lib: int) -> float:
 
 def row(name: str) -> dict:
     """One series' figures (see the module docstring)."""
-    from harness.embedding_selection import recommend
+    from harness.embedding import recommend
     s = sample_series(name)
     n = s.x.size
     n_lib = int(LIBRARY_FRACTION * n)
