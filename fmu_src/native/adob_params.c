@@ -21,8 +21,8 @@ typedef struct {
 #else
 #define ADOB_HAS_BLEND 0
 #endif
-typedef char adob_params_known[(ADOB_N_PARAMS == 36 + ADOB_HAS_BLEND) ? 1 : -1];
-typedef char adob_config_known[(ADOB_N_CONFIG == 36 + ADOB_HAS_BLEND) ? 1 : -1];
+typedef char adob_params_known[(ADOB_N_PARAMS == 37 + ADOB_HAS_BLEND) ? 1 : -1];
+typedef char adob_config_known[(ADOB_N_CONFIG == 37 + ADOB_HAS_BLEND) ? 1 : -1];
 
 #define PR(name) (v[VR_##name].r)
 #define PI(name) (v[VR_##name].i)
@@ -111,6 +111,18 @@ static int seconds_to_samples(const char *name, double seconds, double Ts, long 
     return 0;
 }
 
+/* dobcore.params.default_samples: a duration left at its default (the table's start value) is rounded to the nearest
+ * whole number of samples (halves to even, at least minimum) instead of refused when not a multiple of Ts */
+static int default_samples(const char *name, double seconds, int vr, double Ts, long long minimum, long long *out,
+                           char *err, size_t n) {
+    if (seconds == ADOB_VARS[vr].start_r && isfinite(Ts) && Ts > 0 && fabs(seconds / Ts) < 9e18) {
+        long long r = (long long)nearbyint(seconds / Ts);
+        *out = r > minimum ? r : minimum;
+        return 0;
+    }
+    return seconds_to_samples(name, seconds, Ts, minimum, out, err, n);
+}
+
 /* the axis checks of ControllerParams.validate, for axis i (1 or 2) */
 static int validate_axis(const AdobValue *v, int i, char *err, size_t n) {
     char a_name[16], b_name[16], name[16];
@@ -156,7 +168,7 @@ static const char *const SOLVERS[] = {"normal", "lstsq", NULL};
 static int validate_attractor(Attractor *a, double Ts, char *err, size_t n) {
     if (p_at_least("q", a->q, 1, "", err, n)) return -1;
     if (p_at_least("N", a->N, a->q + 1, "N must be at least q + 1 for the local linear fit", err, n)) return -1;
-    if (seconds_to_samples("tau", a->tau, Ts, a->q > 1 ? 1 : 0, &a->lag, err, n)) return -1;
+    if (default_samples("tau", a->tau, VR_tau, Ts, a->q > 1 ? 1 : 0, &a->lag, err, n)) return -1;
     long long span = a->lag * (a->q - 1);
     if (span > ADOB_MAX_WINDOW_SAMPLES) {
         char allowed[64], detail[80];
@@ -164,7 +176,7 @@ static int validate_attractor(Attractor *a, double Ts, char *err, size_t n) {
         snprintf(detail, sizeof detail, "the delay vector would span %lld samples of history", span);
         return err_real(err, n, "tau", a->tau, allowed, detail);
     }
-    if (seconds_to_samples("theiler", a->theiler, Ts, 0, &a->w, err, n)) return -1;
+    if (default_samples("theiler", a->theiler, VR_theiler, Ts, 0, &a->w, err, n)) return -1;
     if (a->w > ADOB_MAX_WINDOW_SAMPLES) {
         char allowed[64];
         snprintf(allowed, sizeof allowed, "<= %lld samples of Ts", ADOB_MAX_WINDOW_SAMPLES);
@@ -232,11 +244,129 @@ static void fill_config(const AdobValue *v, int kind, const Attractor *a, AdobCo
     c->exact = strcmp(a->search, "exact") == 0;
     c->lstsq = strcmp(a->solver, "lstsq") == 0;
     c->output_delay = (int)PI(output_delay);
+    c->rate_angle = strcmp(PS(rate_source), "angle") == 0 ? 1 : strcmp(PS(rate_source), "angle_lead") == 0 ? 2 : 0;
 #if ADOB_HAS_BLEND
     /* AttractorNumbers.blend_alpha = 1 - exp(-Ts / blend_time), fed to the kernel for predictor = attractor only */
     double alpha = a->blend_time > 0 ? -expm1(-PR(Ts) / a->blend_time) : 0.0;
     c->blend_alpha = kind == ADOB_KIND_ATTRACTOR && strcmp(PS(predictor), "attractor") == 0 ? alpha : 0.0;
 #endif
+}
+
+/* ---- dobcore.two_axis: with both axes actuated, the range of the DOB cutoff g for a stable sampled loop ---- */
+#define TWO_N 10
+#define TWO_SQUARINGS 40
+#define TWO_RTOL 1e-4
+
+/* two_axis.implied_inertia: (M11, M12, M22) the nominal model implies at cos(theta2) = c */
+static void two_axis_inertia(const AdobValue *v, double c, double m[3]) {
+    m[0] = PR(Jn1) + PR(Jn1_cos) * c;
+    m[1] = PR(Jn2) + 0.5 * PR(Jn1_cos) * c;
+    m[2] = PR(Jn2) + PR(Jn2_cos) * c;
+}
+
+/* two_axis.loop_matrix: the linearised sampled loop z(k+1) = F z(k) at cos(theta2) = c, cutoff g (rad/s) */
+static void two_axis_matrix(const AdobValue *v, double g, double c, double F[TWO_N][TWO_N]) {
+    const double Ts = PR(Ts);
+    double m[3];
+    two_axis_inertia(v, c, m);
+    const double det = m[0] * m[2] - m[1] * m[1];
+    const double Mi[2][2] = {{m[2] / det, -m[1] / det}, {-m[1] / det, m[0] / det}};
+    const double Jn[2] = {m[0], m[2]}, kp[2] = {PR(kp1), PR(kp2)}, kd[2] = {PR(kd1), PR(kd2)};
+    const double pole = exp(-g * Ts);
+    double D[2][TWO_N], U[2][TWO_N];
+    memset(D, 0, sizeof D);
+    memset(F, 0, sizeof(double) * TWO_N * TWO_N);
+    for (int i = 0; i < 2; ++i) {
+        D[i][6 + i] += pole;
+        D[i][8 + i] += 1.0 - pole;
+        D[i][2 + i] -= (1.0 - pole) * Jn[i] / Ts;
+        D[i][4 + i] += (1.0 - pole) * Jn[i] / Ts;
+    }
+    memcpy(U, D, sizeof U);
+    for (int i = 0; i < 2; ++i) {
+        U[i][i] -= Jn[i] * kp[i];
+        U[i][2 + i] -= Jn[i] * kd[i];
+    }
+    for (int i = 0; i < 2; ++i) {
+        F[i][i] = 1.0, F[i][2 + i] = Ts, F[2 + i][2 + i] = 1.0, F[4 + i][2 + i] = 1.0;
+        memcpy(F[6 + i], D[i], sizeof D[i]);
+        memcpy(F[8 + i], U[i], sizeof U[i]);
+        for (int j = 0; j < TWO_N; ++j) {
+            double acc = Mi[i][0] * U[0][j] + Mi[i][1] * U[1][j];
+            F[i][j] += 0.5 * Ts * Ts * acc;
+            F[2 + i][j] += Ts * acc;
+        }
+    }
+}
+
+/* two_axis.spectral_radius: repeated squaring, normalised by the largest entry each time */
+static double two_axis_radius(double F[TWO_N][TWO_N]) {
+    double A[TWO_N][TWO_N], B[TWO_N][TWO_N], L = 0.0;
+    memcpy(A, F, sizeof A);
+    for (int m = 0; m < TWO_SQUARINGS; ++m) {
+        double s = 0.0;
+        for (int i = 0; i < TWO_N; ++i)
+            for (int j = 0; j < TWO_N; ++j) {
+                double acc = 0.0;
+                for (int k = 0; k < TWO_N; ++k) acc += A[i][k] * A[k][j];
+                B[i][j] = acc;
+                if (fabs(acc) > s) s = fabs(acc);
+            }
+        if (s == 0.0) return 0.0;
+        for (int i = 0; i < TWO_N; ++i)
+            for (int j = 0; j < TWO_N; ++j) A[i][j] = B[i][j] / s;
+        L = 2.0 * L + log(s);
+    }
+    return exp(L / pow(2.0, TWO_SQUARINGS));
+}
+
+static int two_axis_stable(const AdobValue *v, double g, double c) {
+    double F[TWO_N][TWO_N];
+    two_axis_matrix(v, g, c, F);
+    return two_axis_radius(F) < 1.0;
+}
+
+/* two_axis.cutoff_limit: the largest stable cutoff over cos(theta2) = -1, -0.75, .., 1 and where it is smallest;
+ * INFINITY when the configured cutoff is stable everywhere, 0 when no cutoff is */
+static double two_axis_limit(const AdobValue *v, double *c_worst) {
+    double worst = INFINITY;
+    const double g = PR(dob_cutoff);
+    *c_worst = NAN;
+    for (int i = 0; i < 9; ++i) {
+        const double c = -1.0 + 0.25 * i;
+        double m[3];
+        two_axis_inertia(v, c, m);
+        if (m[0] * m[2] - m[1] * m[1] <= 0.0 || two_axis_stable(v, g, c)) continue;
+        double lo, hi = g, probe = fmin(1e-3, 1e-3 * hi);
+        if (!two_axis_stable(v, probe, c)) {
+            *c_worst = c;
+            return 0.0;
+        }
+        lo = probe;
+        while (hi - lo > TWO_RTOL * hi) {
+            double mid = 0.5 * (lo + hi);
+            if (two_axis_stable(v, mid, c)) lo = mid; else hi = mid;
+        }
+        if (lo < worst) worst = lo, *c_worst = c;
+    }
+    return worst;
+}
+
+/* two_axis.check_two_axis: refuse a cutoff for which the two-axis loop is unstable (the message of the Python) */
+static int check_two_axis(const AdobValue *v, char *err, size_t n) {
+    if (!(PI(actuated1) && PI(actuated2))) return 0;
+    double c;
+    const double g_max = two_axis_limit(v, &c);
+    if (isinf(g_max)) return 0;
+    char allowed[96], detail[320];
+    if (g_max > 0)
+        snprintf(allowed, sizeof allowed, "< %.4g rad/s with both axes actuated", g_max);
+    else
+        snprintf(allowed, sizeof allowed, "none: no cutoff is stable with both axes actuated and these PD gains");
+    snprintf(detail, sizeof detail, "the linearised sampled loop is unstable at Ts = %g s, nominal inertias Jn1 = %g + "
+             "%g cos theta2, Jn2 = %g + %g cos theta2 kg m^2, kp = %g, %g, kd = %g, %g, worst at cos theta2 = %g",
+             PR(Ts), PR(Jn1), PR(Jn1_cos), PR(Jn2), PR(Jn2_cos), PR(kp1), PR(kp2), PR(kd1), PR(kd2), c);
+    return err_real(err, n, "dob_cutoff", PR(dob_cutoff), allowed, detail);
 }
 
 /* ControllerParams.validate() then kernel_config(): 0 with the kernel's configuration in c, or -1 with the message
@@ -248,6 +378,8 @@ static int adob_validate_params(const AdobValue *v, AdobConfig *c, char *err, si
     if (p_positive("dob_cutoff", PR(dob_cutoff), err, n) || p_nonneg("ref_ramp", PR(ref_ramp), err, n)) return -1;
     static const char *const REF_SOURCES[] = {"internal", "input", NULL};
     if (p_one_of("ref_source", PS(ref_source), REF_SOURCES, err, n) < 0) return -1;
+    static const char *const RATE_SOURCES[] = {"input", "angle", "angle_lead", NULL};
+    if (p_one_of("rate_source", PS(rate_source), RATE_SOURCES, err, n) < 0) return -1;
     if (p_one_of("backend", PS(backend), ADOB_BACKENDS, err, n) < 0) return -1;
     int kind = p_one_of("predictor", PS(predictor), ADOB_PREDICTOR_KINDS, err, n);
     if (kind < 0) return -1;
@@ -271,6 +403,7 @@ static int adob_validate_params(const AdobValue *v, AdobConfig *c, char *err, si
     if (strcmp(PS(backend), "compiled") != 0)
         return err_str(err, n, "backend", PS(backend), "compiled in AttractorDOB-native.fmu (it has no Python; "
                        "backend = python runs in AttractorDOB.fmu)");
+    if (check_two_axis(v, err, n)) return -1; /* after every field is valid, as the pythonfmu slave checks it */
     fill_config(v, ADOB_KIND_CODES[kind], &a, c);
     return 0;
 }
