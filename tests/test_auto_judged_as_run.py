@@ -79,31 +79,38 @@ def test_trial_is_the_runs_first_seconds(square):
         res.auto_embedding["trial"]["attractor_rms"], rel=1e-12)
 
 
-def _encoder_ratios(bits: int, mode: str):
+#: the two rate paths: the encoder's backward difference, the controller's own from the angle
+RATE_PATHS = {"difference": (), "angle": ("controller.rate_source=angle",)}
+
+
+def _encoder_ratios(bits: int, mode: str, path: str = "difference"):
     """(seed, window, mode's error / the estimate's) of the encoder at three mountings."""
     for seed in (1, 2, 3):
-        sc, r = _runs("encoder", [f"encoder.bits={bits}", f"encoder.seed={seed}"],
-                      ("estimate", mode))
+        sc, r = _runs("encoder", [f"encoder.bits={bits}", f"encoder.seed={seed}",
+                                  *RATE_PATHS[path]], ("estimate", mode))
         w = {m: _windows(res, sc) for m, res in r.items()}
         for window in ("learning", "steady"):
             yield seed, window, w[mode][window] / w["estimate"][window]
 
 
+@pytest.mark.parametrize("path", list(RATE_PATHS))
 @pytest.mark.parametrize("bits", [12, 14])
-def test_encoder_auto_never_worse_than_the_estimate(bits):
-    for seed, window, ratio in _encoder_ratios(bits, "auto"):
+def test_encoder_auto_never_worse_than_the_estimate(bits, path):
+    for seed, window, ratio in _encoder_ratios(bits, "auto", path):
         assert ratio <= 1.0000001, (seed, window)
 
 
 @pytest.mark.xfail(strict=True, reason=(
-    "through a 12- or 14-bit encoder with the rate by backward difference the fixed predictor "
-    "(q 3, tau 80 ms, N 16) is 1.27..1.83x the estimate (harness/bench/bench_encoder.py): the "
+    "through a 12- or 14-bit encoder the fixed predictor (q 3, tau 80 ms, N 16) is 1.27..1.83x "
+    "the estimate with the rate by backward difference, 1.08..1.91x with rate_source = angle "
+    "(harness/bench/bench_encoder.py [--set controller.rate_source=angle]): the "
     "quantization noise (sigma_omega 16..63 mrad/s) enters d_est and the library's coordinates, "
     "so the N = 16 neighbours are picked by noise and their local fit passes more noise than "
     "the estimate; more neighbours average it (N = 64: 0.97..1.43x; q 6, tau 20 ms, N 48: "
     "1.00..1.05x), the gate is not the cause (gate 0: up to 3.0x); a noise-aware predictor is "
     "a change of the controller's predictor, not made here"))
+@pytest.mark.parametrize("path", list(RATE_PATHS))
 @pytest.mark.parametrize("bits", [12, 14])
-def test_encoder_fixed_attractor_within_5_percent_of_the_estimate(bits):
-    for seed, window, ratio in _encoder_ratios(bits, "attractor"):
+def test_encoder_fixed_attractor_within_5_percent_of_the_estimate(bits, path):
+    for seed, window, ratio in _encoder_ratios(bits, "attractor", path):
         assert ratio <= 1.05, (seed, window)
