@@ -22,7 +22,7 @@ from plant_model.build import write_sources
 
 pytestmark = pytest.mark.fmu
 
-HOST = Path(__file__).with_name("support") / "plant_hostile_host.c"
+HOST = Path(__file__).resolve().parents[1] / "support" / "plant_hostile_host.c"
 SCENARIOS = ("foreign_handles", "double_free", "teardown", "me_derivatives", "crafted_blobs", "me_cs_move",
              "large_time", "two_threads")
 SANITIZE = ("-fsanitize=address,undefined", "-fno-sanitize-recover=all", "-fno-omit-frame-pointer")

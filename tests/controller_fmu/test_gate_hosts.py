@@ -14,7 +14,7 @@ from pathlib import Path
 
 import pytest
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 SCRIPT = REPO / "tests" / "support" / "gate_cases.py"
 FMUS = {"pythonfmu": REPO / "dist" / "AttractorDOB.fmu", "native": REPO / "dist" / "AttractorDOB-native.fmu"}
 OK, ERROR = 0, 3
