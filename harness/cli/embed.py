@@ -139,7 +139,7 @@ def run_embed(args: argparse.Namespace) -> int:
             rec = recommend(x, ts, base=base, max_lag=args.max_lag, delay_method=args.delay,
                             delay_fallback=not args.no_delay_fallback,
                             max_dim=args.max_dim, validate=not args.no_validate,
-                            name=f"column {args.column}")
+                            choose_gate=not args.no_validate, name=f"column {args.column}")
     except ParameterError as exc:
         print(f"attractor-dob embed: error: {exc}", file=sys.stderr)
         return 2
@@ -148,6 +148,12 @@ def run_embed(args: argparse.Namespace) -> int:
           + ("" if math.isnan(rec.nrmse) else
              f": one-step NRMSE {rec.nrmse:.3g} as it runs, persistence {rec.persistence:.3g}"),
           file=sys.stderr)
+    if not rec.helps:
+        print(f"embed: prediction does not help on this series: as it runs, the predictor's "
+              f"one-step NRMSE {rec.nrmse:.3g} is not below persistence's {rec.persistence:.3g} "
+              f"(feeding back the DOB estimate itself); the recommendation is the DOB estimate, "
+              f"predictor = \"estimate\" (the chosen embedding is kept in the file for "
+              f"comparison)", file=sys.stderr)
     with _Ticker("drawing the figures") as tick:
         paths = write_outputs(rec, x, out, source=f"{args.file} column {args.column}")
     toml_path = out / "recommendation.toml"
