@@ -19,7 +19,9 @@ The convention of the pages (every fenced block carries a language tag; a block 
     cluster; ``tests/sweep/test_sweep.py`` runs sweeps). A whole spec (it has a ``[sweep]`` table) is
     loaded by the sweep's own parser (``harness.sweep.spec.load_spec``) and expanded into its
     runs (``harness.sweep.expand.expand``, which checks every setting against the scenario); a part
-    is put into the page's first whole spec in place of the tables it gives, then checked so.
+    is put into the page's first whole spec in place of the tables it gives, then checked so. On a
+    page without a whole sweep spec a ``toml`` block is a scenario's table: parsed as TOML only (it
+    may name files the page does not give).
 ``text``
     output, a synopsis or a file tree: not run.
 
@@ -204,10 +206,17 @@ def _whole_spec(part: Block) -> str:
     return "\n".join(out) + "\n" + part.code
 
 
+def _sweep_page(page: Path) -> bool:
+    return any(b.page == page and "sweep" in tomllib.loads(b.code) for b in TOML)
+
+
 @pytest.mark.parametrize("block", _params(TOML))
 def test_toml_block_is_a_valid_sweep_spec(block: Block, tmp_path):
     from harness.sweep.expand import expand
     from harness.sweep.spec import load_spec
+    if not _sweep_page(block.page):  # a scenario's table (docs/sensors-and-references.md): TOML, no more
+        assert tomllib.loads(block.code), block.id
+        return
     path = tmp_path / "spec.toml"
     path.write_text(block.code if "sweep" in tomllib.loads(block.code) else _whole_spec(block), encoding="utf-8")
     spec = load_spec(path)
