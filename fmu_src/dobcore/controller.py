@@ -44,8 +44,9 @@ from .control_law import SineReference, pd_torque
 from .output import ControllerOutput
 from .errors import InputError
 from .exchange import EXCHANGE_INPUTS
+from .delay_detector import DelayDetector
 from .observer import DisturbanceObserver
-from .params import ControllerParams
+from .params import AUTO, ControllerParams
 from .predictors import EvidenceBlend, make_predictor
 
 __all__ = ["Controller", "ControllerOutput", "make_controller"]
@@ -68,6 +69,10 @@ class Controller:
         self._refs = (SineReference(p.ref_amp1, p.ref_freq1, p.ref_ramp),
                       SineReference(p.ref_amp2, p.ref_freq2, p.ref_ramp))
         self.observers = [DisturbanceObserver(p.Ts, p.dob_cutoff) for _ in range(2)]
+        #: output_delay = auto: the observers of the other hypothesis (fed u(k-1)) and the detector
+        self._auto = p.output_delay == AUTO
+        self.late_observers = [DisturbanceObserver(p.Ts, p.dob_cutoff) for _ in range(2)] if self._auto else []
+        self.detector = DelayDetector(ax for ax in (0, 1) if self._actuated[ax]) if self._auto else None
         self.predictors = [make_predictor(p.predictor, p.Ts, p.attractor) if act else None
                            for act in self._actuated]
         alpha = p.attractor.run_numbers(p.Ts).blend_alpha if p.predictor == "attractor" else 0.0
@@ -81,8 +86,10 @@ class Controller:
         self.k = 0
         self._ref_prev = [None, None]
         self._pending = [(0.0, 0.0), (0.0, 0.0)]  # output_delay = 1: (u(k-1), Jn(k-1)) per axis
-        for obs in self.observers:
+        for obs in self.observers + self.late_observers:
             obs.reset()
+        if self.detector is not None:
+            self.detector.reset()
         for pred in self.predictors + self.blends:
             if pred is not None:
                 pred.reset()
@@ -91,6 +98,12 @@ class Controller:
     def time(self) -> float:
         """Time of the next sample, s."""
         return self.k * self.params.Ts
+
+    @property
+    def output_delay_detected(self) -> int:
+        """The output delay compensated in the last sample (0 or 1): the detector's decision with
+        ``output_delay = auto``, else the setting."""
+        return self.detector.delay if self._auto else self.params.output_delay
 
     @property
     def predictor_ready(self) -> bool:
@@ -119,16 +132,17 @@ class Controller:
         theta, omega, ref_in = (theta1, theta2), (omega1, omega2), (ref1_in, ref2_in)
         c2 = math.cos(theta2)
         out_tau, out_est, out_fb, out_ref = [0.0, 0.0], [0.0, 0.0], [0.0, 0.0], [0.0, 0.0]
-        delayed = self.params.output_delay == 1
+        auto = self._auto
+        delayed = (self.detector.observe(self.k, omega) if auto else self.params.output_delay) == 1
+        line = auto or delayed  # the one-sample line (u(k-1), Jn(k-1)) is kept
         for ax in (0, 1):
-            obs = self.observers[ax]
-            d_hat = obs.update(omega[ax])
+            d_hat = self._estimate(ax, omega[ax], delayed)
             ref = self._reference(ax, t, ref_in[ax])
             a, b = self._Jn[ax]
             Jn = a + b * c2
             u = 0.0
             d_fb = 0.0
-            if delayed and self.k == 0:  # over [t_0, t_1) the plant holds the initial output 0
+            if line and self.k == 0:  # over [t_0, t_1) the plant holds the initial output 0
                 self._pending[ax] = (0.0, Jn)
             if self._actuated[ax]:
                 kp, kd, tmax = self._gains[ax]
@@ -139,16 +153,37 @@ class Controller:
                     if self.blends[ax] is not None:
                         d_fb = self.blends[ax].feed(d_hat, d_fb)
                     u = pd_torque(Jn, ref, theta[ax], omega[ax], kp, kd, d_fb, tmax)
-            if delayed:  # the observer gets the torque that acts over [t_k, t_k+1): u(k-1)
-                obs.applied(*self._pending[ax])
-                self._pending[ax] = (u, Jn)
-            else:
-                obs.applied(u, Jn)
+            self._applied(ax, u, Jn)
             out_tau[ax], out_est[ax], out_fb[ax], out_ref[ax] = u, d_hat, d_fb, ref[0]
+        if auto:
+            self.detector.output(out_tau)
         self.k += 1
         return ControllerOutput(out_tau[0], out_tau[1], out_est[0], out_est[1],
                                 out_fb[0], out_fb[1], out_ref[0], out_ref[1],
                                 self.predictor_ready)
+
+    def _estimate(self, ax: int, omega: float, delayed: bool) -> float:
+        """d_hat(k) of axis ``ax`` from omega(k): the observer of the delay in use (with
+        ``output_delay = auto`` both hypotheses' observers run)."""
+        d_hat = self.observers[ax].update(omega)
+        if self._auto:
+            late = self.late_observers[ax].update(omega)
+            if delayed:
+                return late
+        return d_hat
+
+    def _applied(self, ax: int, u: float, Jn: float) -> None:
+        """Give the observers the torque that acts over [t_k, t_k+1): u(k) with output_delay = 0,
+        u(k-1) with 1 (through the one-sample line); with auto each hypothesis's own."""
+        if self._auto:
+            self.observers[ax].applied(u, Jn)
+            self.late_observers[ax].applied(*self._pending[ax])
+            self._pending[ax] = (u, Jn)
+        elif self.params.output_delay == 1:
+            self.observers[ax].applied(*self._pending[ax])
+            self._pending[ax] = (u, Jn)
+        else:
+            self.observers[ax].applied(u, Jn)
 
     def _delayed_torque(self, ax, d_hat, ref, Jn, theta, omega):
         """``(u(k), d2)`` of actuated axis ``ax`` with ``output_delay = 1`` (steps 2 to 4 of the

@@ -166,11 +166,16 @@ VARIABLES: tuple[FmuVariable, ...] = (
          "(the readable reference, slow); same algorithm, results equal to rounding", advanced=True),
     # appended so that every earlier value reference stays as it was
     _par("output_delay", "Integer", "samples between the controller's output and its application at "
-         "the plant: 1 for Jacobi masters at h = Ts", min=0, max=1),
+         "the plant: -1 = auto (detected from the controller's own data, see output_delay_detected), "
+         "0 = none (Gauss-Seidel masters), 1 = one sample (Jacobi masters at h = Ts)", min=-1, max=1),
     # appended so that every earlier value reference stays as it was
     _par("blend_time", "Real", "time constant of the evidence that moves the fed-back value between "
          "the DOB estimate and the attractor prediction (0 = the prediction as it is)", "s",
          field="attractor.blend_time", min=0.0, max=1e6),
+    # appended so that every earlier value reference stays as it was
+    FmuVariable("output_delay_detected", "output", "Integer",
+                "output delay compensated in the last sample (0 or 1): with output_delay = -1 (auto) "
+                "the controller's detection, else the setting", None, 0),
 )
 
 BY_NAME = {v.name: v for v in VARIABLES}

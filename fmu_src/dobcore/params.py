@@ -20,6 +20,7 @@ from .errors import ParameterError
 __all__ = [
     "PREDICTOR_KINDS",
     "BACKENDS",
+    "AUTO",
     "AttractorParams",
     "AttractorNumbers",
     "ControllerParams",
@@ -28,6 +29,10 @@ __all__ = [
     "literal_overrides",
     "LITERAL_FIELDS",
 ]
+
+#: ``output_delay = AUTO``: the controller detects its output delay (0 or 1) from its own data
+#: (an Integer, as hosts have always set it; -1 because 0 and 1 count samples of delay).
+AUTO = -1
 
 #: Predictor kinds, as the FMU parameter ``predictor`` spells them.
 PREDICTOR_KINDS = ("none", "estimate", "linear", "attractor", "attractor_literal")
@@ -265,11 +270,12 @@ class ControllerParams:
     ``"python"`` (:class:`dobcore.controller.Controller`, the readable reference). Both compute
     the same algorithm; they differ at rounding level (``tests/test_compiled_kernel.py``).
 
-    ``output_delay`` (0 or 1) is the number of samples between the controller's output and its
+    ``output_delay`` is the number of samples between the controller's output and its
     application at the plant: 0 when u(k) acts on [t_k, t_k+1) (a Gauss-Seidel master, the
     paper's sampled loop), 1 when it acts on [t_k+1, t_k+2) (a Jacobi master at h = Ts, or a
     unit delay that breaks the algebraic loop). With 1 the controller compensates the delay
-    (see :class:`dobcore.controller.Controller`).
+    (see :class:`dobcore.controller.Controller`). ``AUTO`` (-1, the default) starts as 0 and
+    switches to 1 and back on the evidence of :mod:`dobcore.delay_detector`.
     """
 
     Ts: float = 0.01
@@ -295,7 +301,7 @@ class ControllerParams:
     predictor: str = "attractor"
     attractor: AttractorParams = field(default_factory=AttractorParams)
     backend: str = "compiled"
-    output_delay: int = 0
+    output_delay: int = -1  # AUTO
 
     def validate(self) -> "ControllerParams":
         _positive("Ts", self.Ts)
@@ -321,16 +327,18 @@ class ControllerParams:
             raise ParameterError("backend", self.backend, "one of " + ", ".join(BACKENDS))
         if self.predictor not in PREDICTOR_KINDS:
             raise ParameterError("predictor", self.predictor, "one of " + ", ".join(PREDICTOR_KINDS))
-        delay = _int_at_least("output_delay", self.output_delay, 0)
+        delay = _int_at_least("output_delay", self.output_delay, AUTO,
+                              "-1 (auto), 0 or 1: samples between the controller's output and its application")
         if delay > 1:
-            raise ParameterError("output_delay", self.output_delay, "0 or 1",
+            raise ParameterError("output_delay", self.output_delay, "-1 (auto), 0 or 1",
                                  "samples between the controller's output and its application")
         att = self.attractor
         if self.predictor == "attractor_literal":
             att = literal_attractor_params(att)
         att = att.validate(self.Ts)
         if delay and self.predictor.startswith("attractor") and att.theiler_samples(self.Ts) < 1:
-            raise ParameterError("theiler", att.theiler, f">= Ts = {self.Ts:g} s with output_delay = 1",
+            raise ParameterError("theiler", att.theiler, f">= Ts = {self.Ts:g} s with output_delay = "
+                                 f"{'-1 (auto, the default; 0 needs no window)' if delay == AUTO else 1}",
                                  "the two-step fit needs d(j+2) of the newest library row, known one "
                                  "sample after the Theiler window")
         return replace(self, attractor=att, output_delay=delay)
