@@ -107,6 +107,7 @@ class AttractorDOB(Fmi2Slave):
         self.error_status = 0
         self._phase = INSTANTIATED
         self._controller = None
+        self._delay_logged = -1  # output_delay = auto: the sample of the last switch logged
         self._check_outputs = False
         self._start = 0.0
         self._time = 0.0
@@ -219,6 +220,7 @@ class AttractorDOB(Fmi2Slave):
         self._check_outputs = not hasattr(controller, "kernel_state")
         self._phase = RUNNING
         self._time = self._start
+        self._delay_logged = -1
         for v in OUTPUTS:
             setattr(self, v.name, v.start)
 
@@ -247,7 +249,16 @@ class AttractorDOB(Fmi2Slave):
                        "needs fmi2Reset or fmi2SetFMUstate", DAMAGED)
             return False
         self._time = current_time + step_size
+        self._delay_outputs(ctrl)
         return True
+
+    def _delay_outputs(self, ctrl) -> None:
+        """output_delay_detected, and the detector's switch logged once (logEvents)."""
+        self.output_delay_detected = ctrl.output_delay_detected
+        switch = ctrl.delay_switch
+        if switch is not None and switch[0] != self._delay_logged:
+            self._delay_logged = switch[0]
+            self.log(switch[1], Fmi2Status.ok, "logEvents")
 
     # -- full state, as data (dobcore.state_format) ----------------------------------------
     @_guarded()
@@ -282,6 +293,10 @@ class AttractorDOB(Fmi2Slave):
         for i, v in enumerate(s.exchange):  # in place: the loader holds this memory
             self._x[i] = v
         self._controller, self._phase, self._start, self._time = controller, s.phase, s.start, s.time
+        if controller is not None:  # the restored decision, its switch already told
+            self.output_delay_detected = controller.output_delay_detected
+            switch = controller.delay_switch
+            self._delay_logged = -1 if switch is None else switch[0]
         self._check_outputs = controller is not None and not hasattr(controller, "kernel_state")
 
     @staticmethod

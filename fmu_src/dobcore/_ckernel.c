@@ -339,6 +339,20 @@ static PyObject *Kernel_library_count(Kernel *K, PyObject *arg) {
     return Py_BuildValue("(ll)", count, kept);
 }
 
+static PyObject *Kernel_get_delay(Kernel *K, void *c) {
+    (void)c;
+    return PyLong_FromLong(adob_delay_in_use(&K->k));
+}
+
+/* output_delay = auto: (sample, message) of the last switch, or None */
+static PyObject *Kernel_get_delay_switch(Kernel *K, void *c) {
+    (void)c;
+    char msg[400];
+    long long k = adob_delay_message(&K->k, msg, sizeof msg);
+    if (k < 0) Py_RETURN_NONE;
+    return Py_BuildValue("(Ls)", k, msg);
+}
+
 static PyMethodDef Kernel_methods[] = {
     {"sample", (PyCFunction)Kernel_sample, METH_VARARGS, "one sample; returns the 9 outputs"},
     {"run", (PyCFunction)Kernel_run, METH_VARARGS, "n samples on an exchange buffer"},
@@ -352,6 +366,9 @@ static PyMethodDef Kernel_methods[] = {
 static PyGetSetDef Kernel_getset[] = {
     {"k", (getter)Kernel_get_k, NULL, "index of the next sample", NULL},
     {"predictor_ready", (getter)Kernel_get_ready, NULL, "every actuated attractor predictor is on", NULL},
+    {"output_delay_detected", (getter)Kernel_get_delay, NULL, "output delay compensated in the last sample", NULL},
+    {"delay_switch", (getter)Kernel_get_delay_switch, NULL,
+     "output_delay = auto: (sample, message) of the last switch, or None", NULL},
     {NULL, NULL, NULL, NULL, NULL},
 };
 

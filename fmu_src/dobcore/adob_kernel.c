@@ -619,6 +619,8 @@ static double pred_feedback(Pred *P, double v, double *d2) {
 void adob_reset(AdobKernel *K) {
     memset(&K->s, 0, sizeof K->s);
     memset(&K->dl, 0, sizeof K->dl);
+    memset(&K->au, 0, sizeof K->au);
+    K->au.switch_k = -1;
     for (int ax = 0; ax < 2; ++ax)
         if (K->actuated[ax]) pred_reset(&K->pred[ax]);
 }
@@ -678,22 +680,135 @@ static double delayed_torque(AdobKernel *K, int ax, double d_hat, const double r
     return pd_torque(Jn, ref_p, theta_p, omega_p, K->kp[ax], K->kd[ax], d2, K->tmax[ax]);
 }
 
+/* ---------------------------------------------------------------------------------------------------------- */
+/* output_delay = auto: dobcore.delay_detector, the same arithmetic in the same order (bit for bit)              */
+/* ---------------------------------------------------------------------------------------------------------- */
+
+#define DETECT_FORGET 0.98 /* delay_detector.FORGET */
+#define DETECT_RATIO 20.0  /* delay_detector.RATIO */
+#define DETECT_WARMUP 5    /* delay_detector.WARMUP */
+
+/* AxisEvidence.observe: omega(k) in, before u(k) is known */
+static void evidence_observe(Evidence *e, double omega) {
+    if (e->seen >= 2) {
+        double y = (omega - e->w1) - (e->w1 - e->w2);
+        double x0 = e->u1 - e->u2;
+        double x1 = e->u2 - e->u3;
+        const double f = DETECT_FORGET;
+        e->sxx0 = f * e->sxx0 + x0 * x0;
+        e->sxx1 = f * e->sxx1 + x1 * x1;
+        e->sx0y = f * e->sx0y + x0 * y;
+        e->sx1y = f * e->sx1y + x1 * y;
+        e->syy = f * e->syy + y * y;
+        e->n += 1;
+    }
+    e->seen += 1;
+    e->w2 = e->w1;
+    e->w1 = omega;
+}
+
+/* AxisEvidence.residuals */
+static void evidence_residuals(const Evidence *e, double *r0, double *r1) {
+    *r0 = e->sxx0 > 0.0 ? e->syy - e->sx0y * e->sx0y / e->sxx0 : e->syy;
+    *r1 = e->sxx1 > 0.0 ? e->syy - e->sx1y * e->sx1y / e->sxx1 : e->syy;
+}
+
+static void detect_switch(AutoRun *a, long long k, int delay, double ratio) {
+    a->delay = delay;
+    a->switched = 1;
+    a->switch_k = k;
+    a->switch_ratio = ratio;
+}
+
+/* DelayDetector.observe: the rates omega(k) of both axes; returns the delay to compensate in this sample */
+static int detect_observe(AdobKernel *K, const double *omega) {
+    AutoRun *a = &K->au;
+    double r0 = 0.0, r1 = 0.0;
+    int first = -1;
+    for (int ax = 0; ax < 2; ++ax) {
+        if (!K->actuated[ax]) continue;
+        if (first < 0) first = ax;
+        double a0, a1;
+        evidence_observe(&a->ev[ax], omega[ax]);
+        evidence_residuals(&a->ev[ax], &a0, &a1);
+        r0 += a0;
+        r1 += a1;
+    }
+    a->switched = 0;
+    if (first >= 0 && a->ev[first].n >= DETECT_WARMUP) {
+        if (a->delay == 0 && r0 > DETECT_RATIO * r1)
+            detect_switch(a, K->s.k, 1, r1 > 0.0 ? r0 / r1 : INFINITY);
+        else if (a->delay == 1 && r1 > DETECT_RATIO * r0)
+            detect_switch(a, K->s.k, 0, r0 > 0.0 ? r1 / r0 : INFINITY);
+    }
+    return (int)a->delay;
+}
+
+/* DelayDetector.output: the torques u(k) */
+static void detect_output(AdobKernel *K, const double *u) {
+    for (int ax = 0; ax < 2; ++ax) {
+        if (!K->actuated[ax]) continue;
+        Evidence *e = &K->au.ev[ax];
+        e->u3 = e->u2;
+        e->u2 = e->u1;
+        e->u1 = u[ax];
+    }
+}
+
+/* ---------------------------------------------------------------------------------------------------------- */
+
+/* DisturbanceObserver.update */
+static double obs_update(const AdobKernel *K, Obs *o, double omega) {
+    if (o->started) {
+        double raw = o->u_prev - o->Jn_prev * (omega - o->omega_prev) / K->Ts;
+        o->d_hat = K->pole * o->d_hat + K->gain * raw;
+    }
+    o->started = 1;
+    o->omega_prev = omega;
+    return o->d_hat;
+}
+
+/* Controller._estimate: d_hat(k) of the delay in use (with auto both hypotheses' observers run) */
+static double kernel_estimate(AdobKernel *K, int ax, double omega, int delayed) {
+    double d_hat = obs_update(K, &K->s.obs[ax], omega);
+    if (K->delay < 0) {
+        double late = obs_update(K, &K->au.late[ax], omega);
+        if (delayed) return late;
+    }
+    return d_hat;
+}
+
+/* Controller._applied: the torque over [t_k, t_k+1) to each observer: u(k) with 0, u(k-1) through the delay line
+ * with 1, each hypothesis's own with auto */
+static void kernel_applied(AdobKernel *K, int ax, double u, double Jn) {
+    Obs *o = &K->s.obs[ax];
+    if (K->delay < 0) {
+        o->u_prev = u;
+        o->Jn_prev = Jn;
+        o = &K->au.late[ax];
+    }
+    if (K->delay != 0) {
+        o->u_prev = K->dl.u_pend[ax];
+        o->Jn_prev = K->dl.Jn_pend[ax];
+        K->dl.u_pend[ax] = u;
+        K->dl.Jn_pend[ax] = Jn;
+    } else {
+        o->u_prev = u;
+        o->Jn_prev = Jn;
+    }
+}
+
 /* Controller.sample on finite inputs: in = theta1, theta2, omega1, omega2, ref1_in, ref2_in; out = tau1, tau2,
  * d_est1, d_est2, d_fb1, d_fb2, ref1, ref2, predictor_ready. */
 static void kernel_step(AdobKernel *K, const double *in, double *out) {
     double t = (double)K->s.k * K->Ts;
     double c2 = cos(in[1]);
-    const int delayed = K->delay == 1;
+    const int autod = K->delay < 0;
+    const int delayed = (autod ? detect_observe(K, in + 2) : K->delay) == 1;
+    const int line = autod || delayed; /* the one-sample line (u(k-1), Jn(k-1)) is kept */
     for (int ax = 0; ax < 2; ++ax) {
-        Obs *o = &K->s.obs[ax];
         double omega = in[2 + ax];
-        if (o->started) {
-            double raw = o->u_prev - o->Jn_prev * (omega - o->omega_prev) / K->Ts;
-            o->d_hat = K->pole * o->d_hat + K->gain * raw;
-        }
-        o->started = 1;
-        o->omega_prev = omega;
-        double d_hat = o->d_hat;
+        double d_hat = kernel_estimate(K, ax, omega, delayed);
         double ref[3];
         if (K->ref_internal) {
             sine_at(K->ref_amp[ax], K->ref_freq[ax], K->ref_ramp, t, ref);
@@ -707,7 +822,7 @@ static void kernel_step(AdobKernel *K, const double *in, double *out) {
         }
         double Jn = K->Jn_a[ax] + K->Jn_b[ax] * c2;
         double u = 0.0, d_fb = 0.0;
-        if (delayed && K->s.k == 0) { /* over [t_0, t_1) the plant holds the initial output 0 */
+        if (line && K->s.k == 0) { /* over [t_0, t_1) the plant holds the initial output 0 */
             K->dl.u_pend[ax] = 0.0;
             K->dl.Jn_pend[ax] = Jn;
         }
@@ -719,20 +834,13 @@ static void kernel_step(AdobKernel *K, const double *in, double *out) {
                 u = pd_torque(Jn, ref, in[ax], omega, K->kp[ax], K->kd[ax], d_fb, K->tmax[ax]);
             }
         }
-        if (delayed) { /* the observer gets the torque that acts over [t_k, t_k+1): u(k-1) */
-            o->u_prev = K->dl.u_pend[ax];
-            o->Jn_prev = K->dl.Jn_pend[ax];
-            K->dl.u_pend[ax] = u;
-            K->dl.Jn_pend[ax] = Jn;
-        } else {
-            o->u_prev = u;
-            o->Jn_prev = Jn;
-        }
+        kernel_applied(K, ax, u, Jn);
         out[ax] = u;
         out[2 + ax] = d_hat;
         out[4 + ax] = d_fb;
         out[6 + ax] = ref[0];
     }
+    if (autod) detect_output(K, out);
     K->s.k += 1;
     int ready = 1;
     for (int ax = 0; ax < 2; ++ax)
@@ -755,6 +863,7 @@ typedef struct {
 typedef struct {
     CtrlRun s;
     DelayRun dl;
+    AutoRun au;
     PredUndo pred[2];
 } KernelUndo;
 
@@ -784,6 +893,7 @@ static void pred_undo(Pred *P, const PredUndo *u) {
 static void kernel_save(AdobKernel *K, KernelUndo *u) {
     memcpy(&u->s, &K->s, sizeof u->s);
     memcpy(&u->dl, &K->dl, sizeof u->dl);
+    memcpy(&u->au, &K->au, sizeof u->au);
     for (int ax = 0; ax < 2; ++ax)
         if (K->actuated[ax]) pred_save(&K->pred[ax], &u->pred[ax]);
 }
@@ -791,6 +901,7 @@ static void kernel_save(AdobKernel *K, KernelUndo *u) {
 static void kernel_undo(AdobKernel *K, const KernelUndo *u) {
     memcpy(&K->s, &u->s, sizeof K->s);
     memcpy(&K->dl, &u->dl, sizeof K->dl);
+    memcpy(&K->au, &u->au, sizeof K->au);
     for (int ax = 0; ax < 2; ++ax)
         if (K->actuated[ax]) pred_undo(&K->pred[ax], &u->pred[ax]);
 }
@@ -821,17 +932,18 @@ int adob_sample(AdobKernel *K, const double *in, double *out) {
 /* the state image                                                                                              */
 /* ---------------------------------------------------------------------------------------------------------- */
 
-/* Layout (format version 3, STATE_MAGIC): a sequence of 8-byte little-endian fields, int64 (two's complement) or
+/* Layout (format version 4, STATE_MAGIC): a sequence of 8-byte little-endian fields, int64 (two's complement) or
  * IEEE-754 float64, the same on every platform and compiler; no struct is copied as it is, each field is written
  * and read on its own (img_put_i64 / img_put_f64, img_get_i64 / img_get_f64). In order:
  *   header      magic (u64), ctrl_size, pred_size, kind, q, N, cap (library_size), H (history length)   64 bytes
  *   controller  CTRL_FIELDS                                                                             120 bytes
- *   delay line  DELAY_FIELDS, with output_delay = 1 only                                                 32 bytes
+ *   delay line  DELAY_FIELDS, with output_delay = 1 and auto                                             32 bytes
+ *   detector    AUTO_FIELDS, with output_delay = auto only                                              296 bytes
  *   per actuated axis: PRED_FIELDS (176 bytes) and, for an attractor predictor, its arrays rows (2 cap x W
  *               float64) | sq (2 cap float64) | hist (2 H float64) | tracked (N int64)
  * The header's sizes and parameters identify the kind of kernel that wrote it: ctrl_size is the size of the
- * controller block, with output_delay = 1 the delay line after it included, so it also tells the output delay (an
- * image of output_delay = 0 has no delay line). Flags are int64 0 or 1. */
+ * controller block, with the delay line and the detector after it included, so it also tells the output delay (an
+ * image of output_delay = 0 has neither, one of 1 no detector). Flags are int64 0 or 1. */
 
 /* the fields of the running state in image order: F a float64, I an int64 */
 #define OBS_FIELDS(F, I, o) F(o.d_hat) F(o.omega_prev) F(o.u_prev) F(o.Jn_prev) I(o.started)
@@ -839,6 +951,11 @@ int adob_sample(AdobKernel *K, const double *in, double *out) {
     I(k) OBS_FIELDS(F, I, obs[0]) OBS_FIELDS(F, I, obs[1]) F(ref_prev[0]) F(ref_prev[1]) I(ref_prev_set[0])         \
     I(ref_prev_set[1])
 #define DELAY_FIELDS(F, I) F(u_pend[0]) F(u_pend[1]) F(Jn_pend[0]) F(Jn_pend[1])
+#define EVIDENCE_FIELDS(F, I, e)                                                                                  \
+    F(e.w1) F(e.w2) F(e.u1) F(e.u2) F(e.u3) F(e.sxx0) F(e.sxx1) F(e.sx0y) F(e.sx1y) F(e.syy) I(e.seen) I(e.n)
+#define AUTO_FIELDS(F, I)                                                                                         \
+    OBS_FIELDS(F, I, late[0]) OBS_FIELDS(F, I, late[1]) EVIDENCE_FIELDS(F, I, ev[0]) EVIDENCE_FIELDS(F, I, ev[1])  \
+    I(delay) I(switched) I(switch_k) F(switch_ratio)
 #define PRED_FIELDS(F, I)                                                                                         \
     F(last) I(has_last) I(count) I(start) I(end) I(i) I(seen) I(has_tracked) I(countdown) F(radius2) F(mean) F(m2)  \
     I(ready) I(gated) F(blend.C) F(blend.V) F(blend.w) F(blend.d_prev) F(blend.s_prev) F(blend.r_prev)           \
@@ -848,6 +965,7 @@ enum {
     IMAGE_HEADER_SIZE = 64,
     CTRL_BLOCK = 0 CTRL_FIELDS(FIELD_SIZE, FIELD_SIZE),
     DELAY_BLOCK = 0 DELAY_FIELDS(FIELD_SIZE, FIELD_SIZE),
+    AUTO_BLOCK = 0 AUTO_FIELDS(FIELD_SIZE, FIELD_SIZE),
     PRED_BLOCK = 0 PRED_FIELDS(FIELD_SIZE, FIELD_SIZE)
 };
 #undef FIELD_SIZE
@@ -917,8 +1035,10 @@ static size_t pred_arrays_size(const Pred *P) {
     return 8 * (size_t)(2 * P->cap * P->W + 2 * P->cap + 2 * P->H + P->N);
 }
 
-/* the controller block, and the delay line after it with output_delay = 1 */
-static size_t ctrl_block_size(int delay) { return CTRL_BLOCK + (delay ? DELAY_BLOCK : 0); }
+/* the controller block, the delay line after it with output_delay = 1 and auto, the detector with auto */
+static size_t ctrl_block_size(int delay) {
+    return CTRL_BLOCK + (delay != 0 ? DELAY_BLOCK : 0) + (delay < 0 ? AUTO_BLOCK : 0);
+}
 
 size_t adob_state_size(const AdobKernel *K) {
     size_t size = IMAGE_HEADER_SIZE + ctrl_block_size(K->delay);
@@ -946,8 +1066,12 @@ static StateHeader state_header(const AdobKernel *K) {
  *   observer    started = (k > 0); d_hat, omega_prev, u_prev, Jn_prev finite, all 0 before the first sample;
  *               |u_prev| <= tau_max (0 on an unactuated axis); Jn_prev within Jn - |Jn_cos| .. Jn + |Jn_cos|
  *   reference   ref_prev_set = (k > 0 and ref_source = input); ref_prev finite, 0 while not set
- *   delay line  (output_delay = 1) u_pend, Jn_pend finite, 0 before the first sample, after it within the bounds
- *               of the observer's u_prev, Jn_prev
+ *   delay line  (output_delay = 1, auto) u_pend, Jn_pend finite, 0 before the first sample, after it within the
+ *               bounds of the observer's u_prev, Jn_prev
+ *   detector    (auto) the observers of hypothesis 1 as the observer; per actuated axis the evidence finite, the
+ *               energies >= 0, rates seen = k, samples of evidence = max(k - 2, 0), torques within the limit; an
+ *               unactuated axis's all 0; decision 0 or 1, switched 0 or 1, switch sample -1..k-1 (-1 and ratio 0
+ *               with decision 0 and no switch yet), ratio not NaN and >= 0
  *   predictor   the fields its kind never writes are 0; linear: has_last = (k > 0), last finite
  *   attractor   seen = k; the history head, rows appended, library start and end within their ranges
  *               (head < H, end <= 2 cap, start <= end, rows kept = end - start <= cap and <= rows appended) and
@@ -1075,6 +1199,41 @@ static int check_delay_line(const AdobKernel *K, const DelayRun *d, int begun) {
             return -1;
         }
     }
+    return 0;
+}
+
+/* output_delay = auto: one axis's evidence (AxisEvidence) */
+static int check_evidence(const AdobKernel *K, const Evidence *e, int ax, long long k) {
+    const double f[] = {e->w1, e->w2, e->u1, e->u2, e->u3, e->sxx0, e->sxx1, e->sx0y, e->sx1y, e->syy};
+    if (!K->actuated[ax]) {
+        for (int j = 0; j < 10; ++j)
+            if (f[j] != 0.0) return refuse(ax, "detector evidence is not 0 (the axis is not actuated)");
+        return check_equal(ax, "detector rates seen", e->seen, 0, "the axis is not actuated") ||
+               check_equal(ax, "detector samples of evidence", e->n, 0, "the axis is not actuated") ? -1 : 0;
+    }
+    for (int j = 0; j < 10; ++j)
+        if (check_finite(ax, "detector evidence", f[j])) return -1;
+    if (!(e->sxx0 >= 0.0 && e->sxx1 >= 0.0 && e->syy >= 0.0))
+        return refuse(ax, "detector energies %g, %g, %g are not >= 0", e->sxx0, e->sxx1, e->syy);
+    const double umax = fabs(K->tmax[ax]);
+    if (fabs(e->u1) > umax || fabs(e->u2) > umax || fabs(e->u3) > umax)
+        return refuse(ax, "detector torques %g, %g, %g are outside -%g..%g (the torque limit)", e->u1, e->u2, e->u3,
+                      umax, umax);
+    return check_equal(ax, "detector rates seen", e->seen, k, "one per sample") ||
+           check_equal(ax, "detector samples of evidence", e->n, k > 2 ? k - 2 : 0, "one per sample from the third")
+               ? -1 : 0;
+}
+
+static int check_detector(const AdobKernel *K, const AutoRun *a, long long k) {
+    for (int ax = 0; ax < 2; ++ax)
+        if (check_observer(K, &a->late[ax], ax, k > 0) || check_evidence(K, &a->ev[ax], ax, k)) return -1;
+    if (check_range(-1, "detector decision", a->delay, 0, 1) || check_range(-1, "detector switched", a->switched, 0, 1) ||
+        check_range(-1, "detector switch sample", a->switch_k, -1, k - 1))
+        return -1;
+    if (a->switch_k < 0 && (a->delay != 0 || a->switched || a->switch_ratio != 0.0))
+        return refuse(-1, "detector decision %lld, switched %lld, ratio %g without a switch (switch sample -1)",
+                      (long long)a->delay, (long long)a->switched, a->switch_ratio);
+    if (!(a->switch_ratio >= 0.0)) return refuse(-1, "detector ratio %g is not >= 0", a->switch_ratio);
     return 0;
 }
 
@@ -1250,7 +1409,8 @@ static int check_pred(const Pred *P, const PredRun *s, const unsigned char *arra
 /* an image parsed, not yet checked: the fields read into the structs, the arrays still in the image */
 typedef struct {
     CtrlRun ctrl;
-    DelayRun dl; /* output_delay = 1; zero otherwise */
+    DelayRun dl; /* output_delay = 1 and auto; zero otherwise */
+    AutoRun au;  /* output_delay = auto; zero otherwise */
     PredRun pred[2];
     const unsigned char *arrays[2]; /* an attractor axis's arrays inside the image; NULL otherwise */
 } Image;
@@ -1261,18 +1421,19 @@ typedef struct {
 static int check_header(const AdobKernel *K, const StateHeader *h) {
     const StateHeader want = state_header(K);
     if (MAGIC_NAME(h->magic) == MAGIC_NAME(want.magic) && h->magic != want.magic)
-        return refuse(-1, "format version %u is not supported: this kernel reads version %u (version 3 is a "
-                      "little-endian layout of 8-byte fields, the same on every platform; version 2 was in the "
-                      "native byte order and C struct layout of the build that wrote it)",
+        return refuse(-1, "format version %u is not supported: this kernel reads version %u (version 4 adds "
+                      "output_delay = auto; version 3 is a little-endian layout of 8-byte fields, the same on "
+                      "every platform; version 2 was in the native byte order and C struct layout of the build "
+                      "that wrote it)",
                       MAGIC_VERSION(h->magic), MAGIC_VERSION(want.magic));
     if (h->magic != want.magic)
         return refuse(-1, "header magic %#llx is not %#llx (" FOREIGN ")", (unsigned long long)h->magic,
                       (unsigned long long)want.magic);
-    for (int delay = 0; delay <= 1; ++delay) /* a controller block of the other output delay */
+    for (int delay = -1; delay <= 1; ++delay) /* a controller block of another output delay */
         if (delay != K->delay && h->ctrl_size == (long long)ctrl_block_size(delay))
             return refuse(-1, "header controller block size %lld is that of output_delay = %d, not this kernel's "
                           "output_delay = %d (" FOREIGN ")", (long long)h->ctrl_size, delay, K->delay);
-    static const char *const names[] = {"controller block size (+ the delay line with output_delay = 1)",
+    static const char *const names[] = {"controller block size (+ the delay line and the detector)",
                                         "predictor block size", "predictor kind", "q", "N",
                                         "library_size", "history length H"};
     const long long got[] = {h->ctrl_size, h->pred_size, h->kind, h->q, h->N, h->cap, h->H};
@@ -1295,6 +1456,7 @@ static StateHeader read_header(const unsigned char *p) {
 #define GET_I(f) r->f = img_get_i64(p);
 static void read_ctrl(const unsigned char **p, CtrlRun *r) { CTRL_FIELDS(GET_F, GET_I) }
 static void read_delay(const unsigned char **p, DelayRun *r) { DELAY_FIELDS(GET_F, GET_I) }
+static void read_auto(const unsigned char **p, AutoRun *r) { AUTO_FIELDS(GET_F, GET_I) }
 static void read_pred(const unsigned char **p, PredRun *r) { PRED_FIELDS(GET_F, GET_I) }
 #undef GET_F
 #undef GET_I
@@ -1312,6 +1474,7 @@ static int image_parse(const AdobKernel *K, const unsigned char *p, size_t len, 
     p += IMAGE_HEADER_SIZE;
     read_ctrl(&p, &im->ctrl);
     if (K->delay) read_delay(&p, &im->dl);
+    if (K->delay < 0) read_auto(&p, &im->au);
     for (int ax = 0; ax < 2; ++ax) {
         if (!K->actuated[ax]) continue;
         read_pred(&p, &im->pred[ax]);
@@ -1323,7 +1486,9 @@ static int image_parse(const AdobKernel *K, const unsigned char *p, size_t len, 
 }
 
 static int image_check(const AdobKernel *K, const Image *im) {
-    if (check_ctrl(K, &im->ctrl) || (K->delay && check_delay_line(K, &im->dl, im->ctrl.k > 0))) return -1;
+    if (check_ctrl(K, &im->ctrl) || (K->delay && check_delay_line(K, &im->dl, im->ctrl.k > 0)) ||
+        (K->delay < 0 && check_detector(K, &im->au, im->ctrl.k)))
+        return -1;
     for (int ax = 0; ax < 2; ++ax)
         if (K->actuated[ax] && check_pred(&K->pred[ax], &im->pred[ax], im->arrays[ax], im->ctrl.k, ax)) return -1;
     return 0;
@@ -1342,6 +1507,7 @@ static void read_f64s(const unsigned char **p, double *dst, long n) {
 static void image_commit(AdobKernel *K, const Image *im) {
     K->s = im->ctrl;
     K->dl = im->dl;
+    if (K->delay < 0) K->au = im->au;
     for (int ax = 0; ax < 2; ++ax) {
         if (!K->actuated[ax]) continue;
         Pred *P = &K->pred[ax];
@@ -1360,6 +1526,7 @@ static void image_commit(AdobKernel *K, const Image *im) {
 #define PUT_I(f) img_put_i64(p, r->f);
 static void write_ctrl(unsigned char **p, const CtrlRun *r) { CTRL_FIELDS(PUT_F, PUT_I) }
 static void write_delay(unsigned char **p, const DelayRun *r) { DELAY_FIELDS(PUT_F, PUT_I) }
+static void write_auto(unsigned char **p, const AutoRun *r) { AUTO_FIELDS(PUT_F, PUT_I) }
 static void write_pred(unsigned char **p, const PredRun *r) { PRED_FIELDS(PUT_F, PUT_I) }
 #undef PUT_F
 #undef PUT_I
@@ -1398,6 +1565,7 @@ void adob_state_write(const AdobKernel *K, char *buf) {
     write_header(&p, &h);
     write_ctrl(&p, &K->s);
     if (K->delay) write_delay(&p, &K->dl);
+    if (K->delay < 0) write_auto(&p, &K->au);
     for (int ax = 0; ax < 2; ++ax) {
         if (!K->actuated[ax]) continue;
         const Pred *P = &K->pred[ax];
@@ -1434,6 +1602,24 @@ void adob_sample_message(const AdobKernel *K, int rc, char *msg, size_t msg_size
         snprintf(msg, msg_size, "sample code %d is not one adob_sample returns", rc);
 }
 
+/* the output delay compensated in the last sample: the detector's decision with auto, else the setting */
+int adob_delay_in_use(const AdobKernel *K) { return K->delay < 0 ? (int)K->au.delay : K->delay; }
+
+/* the sample of the last switch of output_delay = auto's decision (-1: none yet, or not auto), with its logEvents
+ * message in msg (delay_detector.switch_message's words); the FMUs log it once, when the sample changes */
+long long adob_delay_message(const AdobKernel *K, char *msg, size_t msg_size) {
+    const AutoRun *a = &K->au;
+    if (K->delay >= 0 || a->switch_k < 0) return -1;
+    const char *found = a->delay == 1
+                            ? "the torque reaches the plant one sample after it is output (a Jacobi master at h = Ts)"
+                            : "the torque reaches the plant in the sample it is output";
+    const char *action = a->delay == 1 ? "compensating a one-sample output delay" : "no output delay compensation";
+    snprintf(msg, msg_size, "output_delay = auto: %s; %s from sample %lld (t = %.6g s); evidence: residual ratio "
+             "%.3g of the other hypothesis over the last ~50 samples", found, action, (long long)a->switch_k,
+             (double)a->switch_k * K->Ts, a->switch_ratio);
+    return (long long)a->switch_k;
+}
+
 /* every actuated attractor predictor is on */
 int adob_ready(const AdobKernel *K) {
     for (int ax = 0; ax < 2; ++ax)
@@ -1467,13 +1653,14 @@ static int config_error(char *err, size_t err_size, const char *fmt, ...) {
 /* the checks the kernel itself needs (the Python side, dobcore.params, validates every value for the user) */
 /* shape: a flat table of configuration checks, one condition per field and message */
 static int check_config(const AdobConfig *c, char *err, size_t n) {
-    if (c->output_delay < 0 || c->output_delay > 1)
-        return config_error(err, n, "output_delay = %d is not allowed: 0 or 1", c->output_delay);
+    if (c->output_delay < -1 || c->output_delay > 1)
+        return config_error(err, n, "output_delay = %d is not allowed: -1 (auto), 0 or 1", c->output_delay);
     if (c->kind < K_NONE || c->kind > K_ATTRACTOR)
         return config_error(err, n, "predictor kind code %d is not allowed: %d..%d", c->kind, K_NONE, K_ATTRACTOR);
     if (c->kind == K_ATTRACTOR) {
-        if (c->output_delay == 1 && c->theiler < 1)
-            return config_error(err, n, "theiler >= 1 sample is needed with output_delay = 1 (two-step fit)");
+        if (c->output_delay != 0 && c->theiler < 1)
+            return config_error(err, n, "theiler >= 1 sample is needed with output_delay = %d (two-step fit)",
+                                c->output_delay);
         if (c->q < 1 || c->q > KMAX_Q)
             return config_error(err, n, "q = %d is not allowed by the compiled kernel: 1..%d", c->q, KMAX_Q);
         if (c->N < c->q + 1 || c->lag < 1 || c->theiler < 0 || c->cap < c->N + c->theiler + 1 ||
@@ -1499,7 +1686,7 @@ static int init_pred(Pred *P, const AdobConfig *c) {
     P->prior = c->prior; P->ridge = c->ridge; P->gate2 = c->gate2;
     P->blend_alpha = c->blend_alpha;
     P->nearest = c->nearest != 0; P->exact = c->exact != 0; P->lstsq = c->lstsq != 0;
-    P->two = c->output_delay == 1;
+    P->two = c->output_delay != 0; /* 1, or auto, which may switch to 1 */
     return pred_alloc(P);
 }
 

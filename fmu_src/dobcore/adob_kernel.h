@@ -25,10 +25,12 @@
 #define KMAX_F (KMAX_W + 1) /* columns of a fit: delay vector, successor, two-step successor (output_delay = 1) */
 #define N_IN ADOB_N_IN
 #define N_OUT ADOB_N_OUT
-/* "ADOBK2" + the image's format version in the low 16 bits: 3, a little-endian layout of 8-byte fields (int64 and
- * float64), the same on every platform and compiler; 2: native byte order and C struct layout (`long`: 8 bytes on
- * linux64, 4 on win64); 1: before the evidence blend. Older images are refused naming both versions. */
-#define STATE_MAGIC 0x41444f424b320003ULL
+/* "ADOBK2" + the image's format version in the low 16 bits: 4, version 3 with output_delay = auto (its detector's
+ * block after the delay line); 3, a little-endian layout of 8-byte fields (int64 and float64), the same on every
+ * platform and compiler; 2: native byte order and C struct layout (`long`: 8 bytes on linux64, 4 on win64); 1:
+ * before the evidence blend. Older images are refused naming both versions. */
+#define STATE_MAGIC 0x41444f424b320004ULL
+#define STATE_VERSION 4
 
 /* predictor kinds (AdobConfig.kind): the codes dobcore.kernel_config.KIND_CODES gives */
 enum { K_NONE = ADOB_KIND_NONE, K_ESTIMATE = ADOB_KIND_ESTIMATE, K_LINEAR = ADOB_KIND_LINEAR,
@@ -98,6 +100,23 @@ typedef struct {
     double u_pend[2], Jn_pend[2];
 } DelayRun;
 
+/* output_delay = auto (dobcore.delay_detector.AxisEvidence): the regression sums of one actuated axis: omega(k-1),
+ * omega(k-2), u(k-1..k-3), the forgetting sums of the two hypotheses' fits, rates seen and samples of evidence */
+typedef struct {
+    double w1, w2, u1, u2, u3, sxx0, sxx1, sx0y, sx1y, syy;
+    int64_t seen, n;
+} Evidence;
+
+/* output_delay = auto (DelayDetector and Controller.late_observers): the observers of hypothesis 1 (fed u(k-1)
+ * through the delay line; CtrlRun.obs are hypothesis 0's), the evidence per axis, the decision in use, whether the
+ * last sample moved it, from which sample and on what residual ratio */
+typedef struct {
+    Obs late[2];
+    Evidence ev[2];
+    int64_t delay, switched, switch_k;
+    double switch_ratio;
+} AutoRun;
+
 /* a kernel: the configuration it runs with (copied from AdobConfig by adob_init), its predictors and its running
  * state. Plain data: it may live anywhere (inside a Python object, an FMU instance); zero it before adob_init. */
 typedef struct {
@@ -106,10 +125,11 @@ typedef struct {
     int actuated[2];
     int ref_internal;
     double ref_amp[2], ref_freq[2], ref_ramp;
-    int delay; /* output_delay: 0 or 1 */
+    int delay; /* output_delay: -1 (auto), 0 or 1 */
     Pred pred[2];
     CtrlRun s;
-    DelayRun dl;
+    DelayRun dl; /* output_delay = 1 and auto */
+    AutoRun au;  /* output_delay = auto */
 } AdobKernel;
 
 int adob_init(AdobKernel *K, const AdobConfig *c, char *err, size_t err_size);
@@ -118,6 +138,8 @@ void adob_reset(AdobKernel *K);
 int adob_sample(AdobKernel *K, const double *in, double *out);
 void adob_sample_message(const AdobKernel *K, int rc, char *msg, size_t msg_size);
 int adob_ready(const AdobKernel *K);
+int adob_delay_in_use(const AdobKernel *K);
+long long adob_delay_message(const AdobKernel *K, char *msg, size_t msg_size);
 void adob_library_count(const AdobKernel *K, int ax, long *count, long *kept);
 size_t adob_state_size(const AdobKernel *K);
 void adob_state_write(const AdobKernel *K, char *buf);

@@ -113,6 +113,16 @@ class CompiledController:
     def predictor_ready(self) -> bool:
         return self._kernel.predictor_ready
 
+    @property
+    def output_delay_detected(self) -> int:
+        """The output delay compensated in the last sample (see :class:`~dobcore.controller.Controller`)."""
+        return self._kernel.output_delay_detected
+
+    @property
+    def delay_switch(self):
+        """``output_delay = auto``: (sample, logEvents message) of the last switch, or None."""
+        return self._kernel.delay_switch
+
     def library_count(self, axis: int) -> tuple[int, int]:
         """(rows ever appended, rows kept) of the attractor library of ``axis`` (0 or 1)."""
         return self._kernel.library_count(axis)

@@ -44,7 +44,7 @@ from .control_law import SineReference, pd_torque
 from .output import ControllerOutput
 from .errors import InputError
 from .exchange import EXCHANGE_INPUTS
-from .delay_detector import DelayDetector
+from .delay_detector import DelayDetector, switch_message
 from .observer import DisturbanceObserver
 from .params import AUTO, ControllerParams
 from .predictors import EvidenceBlend, make_predictor
@@ -104,6 +104,15 @@ class Controller:
         """The output delay compensated in the last sample (0 or 1): the detector's decision with
         ``output_delay = auto``, else the setting."""
         return self.detector.delay if self._auto else self.params.output_delay
+
+    @property
+    def delay_switch(self):
+        """``output_delay = auto``: (sample, logEvents message) of the last switch of the detector's
+        decision, or None (no switch yet, or a fixed setting)."""
+        d = self.detector
+        if d is None or d.switch_k < 0:
+            return None
+        return d.switch_k, switch_message(d.delay, d.switch_k, self.params.Ts, d.switch_ratio)
 
     @property
     def predictor_ready(self) -> bool:

@@ -9,8 +9,8 @@ Layout (little-endian; offsets in bytes)::
 
     header (72 bytes)
       0   8   magic              b"ADOBSTAT"
-      8   2   format version     FORMAT_VERSION (3; 2 before the portable kernel image, 1 before the
-                                 evidence blend: both refused)
+      8   2   format version     FORMAT_VERSION (4; 3 before output_delay = auto, 2 before the portable
+                                 kernel image, 1 before the evidence blend: all refused)
      10   1   phase              1 instantiated, 2 initialisation mode, 3 step complete, 4 terminated
      11   1   flags              bit 0: a controller (kernel image) is present
      12   4   reserved           0
@@ -48,10 +48,12 @@ __all__ = ["MAGIC", "FORMAT_VERSION", "HEADER_SIZE", "PHASES", "StateFormatError
            "encode", "decode", "check", "LAYOUT"]
 
 MAGIC = b"ADOBSTAT"
-#: 3 since the kernel image is portable (little-endian fixed-width fields, no C struct or ``long``;
-#: version 2 held it in the native layout of the build that wrote it), 2 since the attractor's
-#: evidence blend; an older blob is refused with a message naming both versions
-FORMAT_VERSION = 3
+#: 4 since ``output_delay = auto`` (the default; the kernel image carries its detector, kernel
+#: format 4, and the variable table its ``output_delay_detected``), 3 since the kernel image is
+#: portable (little-endian fixed-width fields, no C struct or ``long``; version 2 held it in the
+#: native layout of the build that wrote it), 2 since the attractor's evidence blend; an older blob
+#: is refused with a message naming both versions
+FORMAT_VERSION = 4
 _HEADER = struct.Struct("<8sHBBIQ16s32s")
 HEADER_SIZE = _HEADER.size  # 72
 #: phase codes of the header (the slave's life-cycle phase when the state was taken)

@@ -49,6 +49,7 @@ typedef struct {
     AdobKernel K;
     int has_kernel;
     double start, time;
+    long long delay_logged; /* output_delay = auto: the sample of the last switch logged (-1: none) */
 } Inst;
 
 /* an FMU state: a blob of the state format */
@@ -306,6 +307,8 @@ fmi2Status fmi2ExitInitializationMode(fmi2Component comp) {
     warn_literal_overrides(c);
     c->phase = P_RUNNING;
     c->time = c->start;
+    c->delay_logged = -1;
+    c->v[VR_output_delay_detected].i = 0;
     for (int i = ADOB_X_INPUTS; i < ADOB_X_SIZE; ++i) c->x[i] = 0.0; /* the outputs' start values */
     c->mode = S_STEP_COMPLETE;
     return fmi2OK;
@@ -469,6 +472,15 @@ static void sample_message(const Inst *c, int rc, char *msg, size_t n) {
     }
 }
 
+/* output_delay_detected, and the detector's switch logged once (the pythonfmu slave's _delay_outputs) */
+static void delay_outputs(Inst *c, int log) {
+    char msg[MSG];
+    c->v[VR_output_delay_detected].i = adob_delay_in_use(&c->K);
+    long long k = adob_delay_message(&c->K, msg, sizeof msg);
+    if (k >= 0 && k != c->delay_logged && log) emit(c, fmi2OK, msg);
+    c->delay_logged = k;
+}
+
 fmi2Status fmi2DoStep(fmi2Component comp, fmi2Real t, fmi2Real h, fmi2Boolean noSetFMUStatePriorToCurrentPoint) {
     (void)noSetFMUStatePriorToCurrentPoint;
     Inst *c = enter_slave(comp, "fmi2DoStep", S_STEP_COMPLETE);
@@ -485,6 +497,7 @@ fmi2Status fmi2DoStep(fmi2Component comp, fmi2Real t, fmi2Real h, fmi2Boolean no
         }
     }
     c->time = t + h;
+    delay_outputs(c, 1);
     return fmi2OK;
 }
 
@@ -638,6 +651,7 @@ fmi2Status fmi2SetFMUstate(fmi2Component comp, fmi2FMUstate s) {
     c->has_kernel = b.kernel_len != 0;
     c->phase = b.phase, c->start = b.start, c->time = b.time;
     c->mode = modes[b.phase];
+    if (c->has_kernel) delay_outputs(c, 0); /* the restored decision, its switch already told */
     return fmi2OK;
 }
 
