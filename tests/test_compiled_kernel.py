@@ -5,7 +5,8 @@ Tolerances, per quantity (over 3000 samples of a quasi-periodic measurement, bot
 
 - observer (d_est), PD torque (tau), references (ref), the none/estimate/linear predictors and
   the evidence blend's arithmetic: bit-identical where the predictor is scalar
-  (:func:`test_scalar_paths_are_bit_identical`, output_delay 0 and 1); the references stay
+  (:func:`test_scalar_paths_are_bit_identical`, output_delay 0, 1 and auto, the detector's
+  decisions with it); the references stay
   bit-identical with the attractor predictor too.
 - the attractor predictor's local fits (d_fb, and through the loop tau and d_est): the spec
   sums, centres and solves with numpy (centroid first, np.linalg.solve / lstsq), the kernel
@@ -67,18 +68,21 @@ CONFIGS = [({}, 0, "attractor"), ({"search": "exact"}, 0, "attractor"),
            ({"library_size": 300, "min_library": 50}, 0, "attractor"),  # the kernel compacts often
            ({}, 1, "attractor"), ({"q": 5, "solver": "lstsq"}, 1, "attractor"),
            ({"search": "exact", "blend_time": 0.0}, 1, "attractor"),
-           ({"shrink_to": "zero", "gate": 0.0}, 1, "attractor"), ({}, 0, "attractor_literal")]
+           ({"shrink_to": "zero", "gate": 0.0}, 1, "attractor"), ({}, 0, "attractor_literal"),
+           # output_delay = auto (-1): both hypotheses' observers, the detector and its switches
+           ({}, -1, "attractor"), ({"search": "exact", "blend_time": 0.0}, -1, "attractor"),
+           ({}, -1, "attractor_literal")]
 
 
 def config_id(config):
     extra, delay, kind = config
-    parts = [f"{k}={v}" for k, v in extra.items()] + [f"delay={delay}"] * delay
+    parts = [f"{k}={v}" for k, v in extra.items()] + [f"delay={delay}"] * (delay != 0)
     return ",".join([kind] * (kind != "attractor") + parts) or "default"
 
 
 @pytest.mark.parametrize("kind", ["none", "estimate", "linear"])
 @pytest.mark.parametrize("ref_source", ["internal", "input"])
-@pytest.mark.parametrize("delay", [0, 1])
+@pytest.mark.parametrize("delay", [0, 1, -1])
 def test_scalar_paths_are_bit_identical(kind, ref_source, delay):
     p = ControllerParams(predictor=kind, ref_source=ref_source, actuated2=True, kp2=100.0,
                          output_delay=delay)
@@ -202,5 +206,7 @@ def test_one_exchange_layout_for_both_controllers_and_the_fmu():
 
     assert [f.name for f in dataclasses.fields(ControllerOutput)] == list(EXCHANGE_OUTPUTS)
     assert [v.name for v in INPUTS] == list(EXCHANGE_INPUTS)
-    assert [v.name for v in OUTPUTS] == list(EXCHANGE_OUTPUTS)
+    # output_delay_detected (Integer) is the one output outside the exchange: the FMUs read it from
+    # the controller after each step
+    assert [v.name for v in OUTPUTS] == list(EXCHANGE_OUTPUTS) + ["output_delay_detected"]
     assert (_ckernel.N_INPUTS, _ckernel.N_OUTPUTS) == (len(EXCHANGE_INPUTS), len(EXCHANGE_OUTPUTS))

@@ -252,17 +252,20 @@ static int adob_validate_params(const AdobValue *v, AdobConfig *c, char *err, si
     int kind = p_one_of("predictor", PS(predictor), ADOB_PREDICTOR_KINDS, err, n);
     if (kind < 0) return -1;
     long long delay = PI(output_delay);
-    if (p_at_least("output_delay", delay, 0, "", err, n)) return -1;
+    if (p_at_least("output_delay", delay, -1,
+                   "-1 (auto), 0 or 1: samples between the controller's output and its application", err, n))
+        return -1;
     if (delay > 1)
-        return err_int(err, n, "output_delay", delay, "0 or 1",
+        return err_int(err, n, "output_delay", delay, "-1 (auto), 0 or 1",
                        "samples between the controller's output and its application");
     const int attractor = strncmp(PS(predictor), "attractor", 9) == 0;
     Attractor a;
     attractor_from(v, strcmp(PS(predictor), "attractor_literal") == 0, &a);
     if (validate_attractor(&a, PR(Ts), err, n)) return -1;
     if (delay && attractor && a.w < 1) {
-        char allowed[64];
-        snprintf(allowed, sizeof allowed, ">= Ts = %g s with output_delay = 1", PR(Ts));
+        char allowed[128];
+        snprintf(allowed, sizeof allowed, ">= Ts = %g s with output_delay = %s", PR(Ts),
+                 delay < 0 ? "-1 (auto, the default; 0 needs no window)" : "1");
         return err_real(err, n, "theiler", a.theiler, allowed,
                         "the two-step fit needs d(j+2) of the newest library row, known one sample after the "
                         "Theiler window");
