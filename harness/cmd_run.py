@@ -361,7 +361,7 @@ def register(sub) -> None:
     p.add_argument("--set", action="append", metavar="SECTION.KEY=VALUE",
                    help="override a setting, e.g. --set controller.q=4 (repeatable)")
     p.add_argument("--modes", nargs="+", help="run only these modes")
-    p.add_argument("--master", choices=("gauss-seidel", "jacobi"), help="master ordering")
+    p.add_argument("--master", choices=("gauss-seidel", "jacobi", "plant-first"), help="master ordering")
     p.add_argument("--engine", choices=ENGINES, default=None,
                    help=f"default: {DEFAULT_ENGINE}, or reference (with a note) when --dist holds "
                         f"no FMUs; an engine given explicitly never falls back")

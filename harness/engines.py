@@ -192,7 +192,7 @@ _SSP_RUNS = itertools.count(1)
 #: Every engine of ``attractor-dob run --engine``, by name (descriptions: ``dist`` is None;
 #: :func:`make_engine` gives one that runs).
 ENGINES: dict[str, Engine] = {e.name: e for e in (
-    _Harness("harness", ("gauss-seidel", "jacobi"), None,
+    _Harness("harness", ("gauss-seidel", "jacobi", "plant-first"), None,
              "the fmpy master of harness/master.py"),
     _Reference("reference", ("gauss-seidel",), (1,),
                "its own sampled loop, harness/reference_loop.py: u(k) from x(t_k) held over "

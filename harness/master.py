@@ -17,6 +17,12 @@ Orderings (``master=``):
 ``"jacobi"``
     Both FMUs step from the values exchanged at t_i (what libcosim and fmpy's SSP runner do):
     the plant sees the controller's output one communication step later.
+``"plant-first"``
+    Gauss-Seidel the other way round (the Python runner only): the plant steps over
+    [t_i, t_i + h) with the torques it holds, then the controller steps at t_i with the plant's
+    outputs at t_i + h, and its torques go to the plant for the next step. The controller's
+    sample at t_k sees the state of t_k + h: its loop is the sampled one, h late against its
+    own clock and reference (docs/master-orderings.md).
 
 The record has one row per controller sample k (t_k = k * Ts) with the columns of
 :data:`harness.reference_loop.COLUMNS`: the plant's state at t_k, the controller's outputs of
@@ -80,7 +86,7 @@ except ImportError:  # not built: the Python loop runs the same calls
 __all__ = ["CosimSession", "CosimError", "MASTERS", "LOOPS", "shared_session", "write_csv",
            "to_structured"]
 
-MASTERS = ("gauss-seidel", "jacobi")
+MASTERS = ("gauss-seidel", "jacobi", "plant-first")
 #: implementations of the inner loop: the C one (``harness/_cosim.c``) and the Python one; they
 #: make the same fmi2 calls in the same order and give the same record
 LOOPS = ("auto", "compiled", "python")
@@ -384,6 +390,7 @@ class CosimSession:
                self._parameter(c, controller_values, f"Jn{i}_cos")) for i in (1, 2)]
         exo = self._exogenous(noise, disturbance, n, comm_divisor, Ts)
         plan = _LoopPlan(self, n, comm_divisor, Ts / comm_divisor, master == "jacobi", exo)
+        plan.plant_first = master == "plant-first"
         error = None
         _LOG_ROUTER.activate()
         t_start = t_loop = time.perf_counter()
@@ -411,6 +418,11 @@ class CosimSession:
             raise ValueError(f"master = {master!r}: allowed {', '.join(MASTERS)}")
         if isinstance(comm_divisor, bool) or not isinstance(comm_divisor, int) or comm_divisor < 1:
             raise ValueError(f"comm_divisor = {comm_divisor!r}: a whole number >= 1")
+        if master == "plant-first":  # the Python runner only
+            if loop == "compiled":
+                raise ValueError("master = 'plant-first' runs on loop = 'python' only (harness/_cosim.c has "
+                                 "the controller-first orderings)")
+            return False
         return loop == "compiled" or (loop == "auto" and _cosim is not None)
 
     def _initialise(self, plant_values: dict, controller_values: dict, stop: float) -> None:
@@ -500,6 +512,7 @@ class _LoopPlan:
         s = session
         self.p, self.c = s.plant, s.controller
         self.n, self.M, self.h, self.jacobi = n, M, h, int(jacobi)
+        self.plant_first = 0
         self.p_out_vr, self.p_in_vr, self.c_in_vr = s._p_out_vr, s._p_in_vr, s._c_in_vr
         self.c_out_vr, self.c_bool_vr = s._c_out_vr, s._c_bool_vr
         self.pbuf, self.cbuf, self.bbuf = s._pbuf, s._cbuf, s._bbuf
@@ -589,9 +602,23 @@ def _run_python(plan: _LoopPlan, warnings: list) -> None:
 
 def _python_step(plan: _LoopPlan, k: int, j: int, t: float, warnings: list, sums: list) -> None:
     """Communication step j of sample k at t (the phases of ``harness/_cosim.c`` in order);
-    ``sums`` accumulates the torques the plant got, then d_ext."""
-    p, c, h, fn = plan.p, plan.c, plan.h, plan.fn
-    pc, cc, cbuf, npi = plan.pc, plan.cc, plan.cbuf, len(plan.p_in_vr)
+    ``sums`` accumulates the torques the plant got, then d_ext. ``plant-first`` (this runner
+    only): the plant steps first with the torques held from the last step, then the controller
+    at t reads the plant's outputs at t + h."""
+    if plan.plant_first:
+        _set_plant(plan, t, sums)
+        _plant_phase(plan, k, j, t, warnings, sums)
+        _controller_phase(plan, k, j, t, warnings, sums)
+        return
+    _controller_phase(plan, k, j, t, warnings, sums)
+    _plant_phase(plan, k, j, t, warnings, sums)
+
+
+def _controller_phase(plan: _LoopPlan, k: int, j: int, t: float, warnings: list, sums: list) -> None:
+    """The controller's set, doStep at t and gets (Jacobi: the plant's inputs set before its doStep;
+    Gauss-Seidel: after its gets)."""
+    c, h, fn = plan.c, plan.h, plan.fn
+    cc, cbuf, npi = plan.cc, plan.cbuf, len(plan.p_in_vr)
     inputs = plan.pbuf
     if plan.noise is not None:  # the controller reads the outputs plus the draw of sample k
         plan.mbuf[:] = np.frombuffer(plan.pbuf) + plan.noise[k]
@@ -613,8 +640,13 @@ def _python_step(plan: _LoopPlan, k: int, j: int, t: float, warnings: list, sums
         if nb:
             _ok(c, fn["c_getb"](cc, plan.c_bool_vr, nb, plan.bbuf), "fmi2GetBoolean", t + h)
             plan.rec_b[k, :nb] = plan.bbuf[:nb]
-    if not plan.jacobi:  # Gauss-Seidel: the plant gets the new outputs
+    if not plan.jacobi and not plan.plant_first:  # Gauss-Seidel: the plant gets the new outputs
         _set_plant(plan, t, sums)
+
+
+def _plant_phase(plan: _LoopPlan, k: int, j: int, t: float, warnings: list, sums: list) -> None:
+    """The external disturbance at t, the plant's doStep over [t, t + h) and its gets."""
+    p, h, fn, pc, npi = plan.p, plan.h, plan.fn, plan.pc, len(plan.p_in_vr)
     if plan.dext is not None:  # the external disturbance at t, held over [t, t + h)
         d1, d2 = plan.dext[k * plan.M + j].tolist()
         plan.dbuf[0], plan.dbuf[1] = d1, d2

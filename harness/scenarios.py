@@ -64,7 +64,7 @@ __all__ = ["Scenario", "ScenarioError", "load_scenario", "builtin_scenarios", "a
 SCENARIO_DIR = resources.SCENARIO_DIR  # the built-in scenarios (checkout or installed package)
 _CONTROLLER_KEYS = {p.name: p for p in PARAMETERS}
 _PLANT_KEYS = {f.name for f in fields(PlantParams)} | set(X0_NAMES) | {"solver_step"}
-_MASTERS = ("gauss-seidel", "jacobi")
+_MASTERS = ("gauss-seidel", "jacobi", "plant-first")
 #: What a scenario's ``predictor`` may be: the controller's kinds and ``auto``.
 _MODE_KINDS = PREDICTOR_KINDS + (AUTO,)
 #: A mode name: a letter, then letters, digits, '_' or '-' (a TOML bare key), 64 at most.
