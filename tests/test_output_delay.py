@@ -52,20 +52,20 @@ def outputs(ctrl, rows) -> np.ndarray:
 def test_the_parameter_is_appended_to_the_table_with_its_bounds():
     v = BY_NAME["output_delay"]
     assert value_reference("output_delay") == 51  # appended after error_status and backend
-    assert all(w.name == "blend_time" for w in VARIABLES[52:])  # only appended after it
+    assert [w.name for w in VARIABLES[52:]] == ["blend_time", "output_delay_detected"]  # only appended after it
     # the value references before it are as they were
     assert (value_reference("theta1"), value_reference("tau1"), value_reference("Ts"),
             value_reference("solver"), value_reference("error_status"), value_reference("backend")) == \
         (0, 6, 15, 48, 49, 50)
-    assert (v.causality, v.type, v.start, v.min, v.max, v.field) == ("parameter", "Integer", 0, 0, 1, "output_delay")
-    assert check_value(v, 1) == 1
-    for bad in (2, -1):
+    assert (v.causality, v.type, v.start, v.min, v.max, v.field) == ("parameter", "Integer", -1, -1, 1, "output_delay")
+    assert check_value(v, 1) == 1 and check_value(v, -1) == -1
+    for bad in (2, -2):
         with pytest.raises(ParameterError, match="output_delay"):
             check_value(v, bad)
     assert params_from_values({"output_delay": 1}).validate().output_delay == 1
 
 
-@pytest.mark.parametrize("bad", [2, -1, 0.5, "1", None])
+@pytest.mark.parametrize("bad", [2, -2, 0.5, "1", None])
 def test_bad_values_are_refused_by_name(bad):
     with pytest.raises(ParameterError, match="output_delay"):
         ControllerParams(output_delay=bad).validate()
@@ -265,14 +265,15 @@ def test_state_round_trip_with_output_delay_1(kind):
 @needs_kernel
 def test_the_header_refuses_an_image_of_the_other_delay():
     rows = measurements(400)
-    d0, d1 = CompiledController(ControllerParams()), CompiledController(ControllerParams(output_delay=1))
+    kernels = {d: CompiledController(ControllerParams(output_delay=d)) for d in (-1, 0, 1)}
     for row in rows:
-        d0.sample(*row)
-        d1.sample(*row)
-    with pytest.raises(ValueError, match="output_delay = 0, not this kernel's output_delay = 1"):
-        d1.set_kernel_state(d0.kernel_state())
-    with pytest.raises(ValueError, match="output_delay = 1, not this kernel's output_delay = 0"):
-        d0.set_kernel_state(d1.kernel_state())
+        for c in kernels.values():
+            c.sample(*row)
+    for got in (-1, 0, 1):
+        for want in (-1, 0, 1):
+            if got != want:
+                with pytest.raises(ValueError, match=f"output_delay = {got}, not this kernel's output_delay = {want}"):
+                    kernels[want].set_kernel_state(kernels[got].kernel_state())
 
 
 @needs_kernel
