@@ -69,7 +69,7 @@ def test_kernel_checks_what_it_needs():
         compiled._ckernel.Kernel(**config)
     config = _config()
     config["output_delay"] = 2
-    with pytest.raises(ValueError, match="output_delay = 2 is not allowed: 0 or 1"):
+    with pytest.raises(ValueError, match=r"output_delay = 2 is not allowed: -1 \(auto\), 0 or 1"):
         compiled._ckernel.Kernel(**config)
 
 

@@ -40,6 +40,12 @@ OVERFLOW_TAU1 = [-BIG, 0.0, BIG, 0.0]
 OVERFLOW_DEST2 = [0.0, 0.0, 0.0, BIG]
 
 
+def params0(**kw) -> ControllerParams:
+    """Parameters with output_delay = 0: the images these tests address have neither the delay line
+    nor the detector of output_delay = auto (tests/test_delay_detection.py crafts those)."""
+    return ControllerParams(output_delay=0, **kw)
+
+
 def measurements(n: int) -> list[list[float]]:
     t = np.arange(n) * TS
     w1, w2 = 2 * np.pi * 0.7, 2 * np.pi * 0.45
@@ -134,10 +140,10 @@ class Image:
 
 
 def test_the_image_layout_is_the_one_these_tests_address():
-    c, _ = twins(ControllerParams(attractor=SMALL))
+    c, _ = twins(params0(attractor=SMALL))
     im = Image(c._kernel.state())
     assert (im.ctrl_size, im.pred_size, im.q, im.N, im.cap) == (120, 176, 3, 16, 48)
-    assert im.magic == 0x41444F424B320003  # "ADOBK2", image format version 3
+    assert im.magic == 0x41444F424B320004  # "ADOBK2", image format version 4
     assert im.ctrl("k") == im.pred("seen") == c.k == WARMUP
     count, kept = c.library_count(0)
     assert (im.pred("count"), im.pred("end") - im.pred("start")) == (count, kept)
@@ -149,7 +155,7 @@ def test_the_image_layout_is_the_one_these_tests_address():
     assert im.sq(pos) == sum(im.row(pos, c) * im.row(pos, c) for c in range(im.q))
     assert im.hist(3) == im.hist(3 + im.H)
     # the evidence blend's fields are the Python controller's after the same samples
-    ref = Controller(ControllerParams(attractor=SMALL, backend="python"))
+    ref = Controller(params0(attractor=SMALL, backend="python"))
     for row in ROWS[:WARMUP]:
         last = ref.sample(*row)
     b = ref.blends[0]
@@ -179,7 +185,7 @@ CONFIGS = {
 def test_every_state_of_a_run_is_accepted_and_continues_bit_for_bit(config):
     """From the state after reset through filling, switching on and many compactions: each
     image, restored into another kernel, continues exactly as the original."""
-    p = ControllerParams(**CONFIGS[config])
+    p = params0(**CONFIGS[config])
     a, b = CompiledController(p), CompiledController(p)
     for k, row in enumerate(ROWS[:WARMUP + 100]):
         b._kernel.set_state(a._kernel.state())
@@ -260,8 +266,8 @@ def _craft(name: str, im: Image):
         im.pred("blend_r2_prev", 0.5)
         return "axis 1 evidence blend two-step increment 0.5 is not 0"
     if name == "older image version":
-        struct.pack_into("<Q", im.data, 0, 0x41444F424B320002)  # version 2: the native struct layout
-        return "format version 2 is not supported: this kernel reads version 3"
+        struct.pack_into("<Q", im.data, 0, 0x41444F424B320003)  # version 3: before output_delay = auto
+        return "format version 3 is not supported: this kernel reads version 4"
     if name == "truncated":
         del im.data[-8:]
         return f"{len(im.data)} bytes is not the {len(im.data) + 8} bytes"
@@ -281,7 +287,7 @@ CRAFTED = ["library end out of range", "history head out of range",
 
 @pytest.mark.parametrize("name", CRAFTED)
 def test_a_crafted_image_is_refused_naming_the_field_and_changes_nothing(name):
-    a, twin = twins(ControllerParams(attractor=SMALL))
+    a, twin = twins(params0(attractor=SMALL))
     before = a._kernel.state()
     im = Image(before)
     message = _craft(name, im)
@@ -292,7 +298,7 @@ def test_a_crafted_image_is_refused_naming_the_field_and_changes_nothing(name):
 
 
 def test_a_linear_predictor_image_is_checked_too():
-    a, twin = twins(ControllerParams(predictor="linear"))
+    a, twin = twins(params0(predictor="linear"))
     im = Image(a._kernel.state())
     im.pred("has_last", 0)
     with pytest.raises(ValueError, match="axis 1 linear predictor has_last 0 is not 1"):
@@ -312,7 +318,7 @@ def test_statistics_may_hold_non_finite_values_once_running():
     """mean, m2 and radius2 can overflow legitimately (huge but finite estimates), so the reader
     accepts any value there once the predictor runs; the kernel stays memory-safe and never
     returns a non-finite output with success."""
-    a, _ = twins(ControllerParams(attractor=SMALL))
+    a, _ = twins(params0(attractor=SMALL))
     im = Image(a._kernel.state())
     for name in ("mean", "m2", "radius2"):
         im.pred(name, math.nan)
@@ -327,7 +333,7 @@ OVERFLOWS = [(OVERFLOW_TAU1, "tau1"), (OVERFLOW_DEST2, "d_est2")]
 
 @pytest.mark.parametrize("inputs,output", OVERFLOWS, ids=[o for _, o in OVERFLOWS])
 def test_a_non_finite_output_is_a_numerical_error_and_the_sample_is_undone(inputs, output):
-    a, twin = twins(ControllerParams(attractor=SMALL))
+    a, twin = twins(params0(attractor=SMALL))
     before = a._kernel.state()
     with pytest.raises(NumericalError, match=f"^output {output} became non-finite at sample "
                                              f"{WARMUP} \\(t = 4 s\\) although every input"):
@@ -351,7 +357,7 @@ def test_run_stops_at_the_failing_sample_keeping_the_ones_before():
     """The same inputs for each sample of a run: in the first, a_ref = kp e + kd (ref' - omega)
     = -inf + -inf (ref' = (ref - ref_prev) / Ts = -inf) saturates the torque, every output finite;
     in the second ref' = 0 and kd (0 - omega) = +inf, so a_ref = -inf + inf is NaN."""
-    a, twin = twins(ControllerParams(predictor="estimate", ref_source="input", kd1=1000.0))
+    a, twin = twins(params0(predictor="estimate", ref_source="input", kd1=1000.0))
     buf = np.zeros(EXCHANGE_SIZE)
     buf[:6] = [BIG, 0.0, -1e306, 0.0, -BIG, 0.0]
     twin_buf = buf.copy()
@@ -366,7 +372,7 @@ def test_run_stops_at_the_failing_sample_keeping_the_ones_before():
 def test_a_huge_but_finite_filter_state_overflows_into_a_numerical_error():
     """A state with d_hat and the linear predictor's last value near the largest float is
     accepted (finite); its next prediction 2 d - last overflows and is refused as d_fb1."""
-    a, _ = twins(ControllerParams(predictor="linear"))
+    a, _ = twins(params0(predictor="linear"))
     im = Image(a._kernel.state())
     im.ctrl("d_hat", BIG)
     im.pred("last", -BIG)
@@ -384,13 +390,13 @@ def test_undoing_a_sample_that_compacted_the_library():
     its image is valid; only the stale half of the storage below start kept the moved copy."""
     cap, H = SMALL.library_size, 28
     n = 2 * cap + H - 1  # rows appended = 2 cap: the storage is full, the next append compacts
-    a, twin = twins(ControllerParams(attractor=SMALL), n)
+    a, twin = twins(params0(attractor=SMALL), n)
     im_before = Image(a._kernel.state())
     assert im_before.pred("end") == 2 * cap
     with pytest.raises(NumericalError, match="tau1"):
         a.sample(*OVERFLOW_TAU1)
     after = a._kernel.state()
-    CompiledController(ControllerParams(attractor=SMALL))._kernel.set_state(after)
+    CompiledController(params0(attractor=SMALL))._kernel.set_state(after)
     differ = np.flatnonzero(np.frombuffer(after, np.uint8) != np.frombuffer(im_before.bytes(), np.uint8))
     lower_rows = range(im_before.rows_at, im_before.rows_at + 8 * cap * im_before.W)
     lower_sq = range(im_before.sq_at, im_before.sq_at + 8 * cap)
@@ -409,4 +415,4 @@ def test_a_nominal_inertia_that_can_overflow_is_refused_by_the_kernel():
     """Jn + |Jn_cos| beyond the largest float passes the parameter validation (|Jn_cos| < Jn)
     but would carry an infinite Jn_prev; the kernel refuses it."""
     with pytest.raises(ValueError, match="nominal inertia of axis 1"):
-        CompiledController(ControllerParams(Jn1=1.5e308, Jn1_cos=1.4e308))
+        CompiledController(params0(Jn1=1.5e308, Jn1_cos=1.4e308))

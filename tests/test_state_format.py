@@ -108,21 +108,24 @@ def test_non_finite_numbers_and_bad_strings_are_refused(state):
     assert "UTF-8" in sf.check(_reseal(bytes(blob)))
 
 
-@pytest.mark.parametrize("old", [1, 2])
+@pytest.mark.parametrize("old", [1, 2, 3])
 def test_a_blob_of_an_older_format_version_is_refused_naming_both_versions(state, old):
     """Version 1 had no evidence blend in its kernel image, version 2 held the image in the native layout of
-    the build that wrote it (C structs, ``long``): refused, not misread."""
+    the build that wrote it (C structs, ``long``), version 3 had no output_delay = auto (no detector in the
+    image, no output_delay_detected): refused, not misread."""
     bad = bytearray(sf.encode(state))
     bad[8:10] = struct.pack("<H", old)
     assert sf.check(bytes(bad)) == (f"state format version {old} is not supported: this FMU reads "
-                                    f"version {sf.FORMAT_VERSION}") and sf.FORMAT_VERSION == 3
+                                    f"version {sf.FORMAT_VERSION}") and sf.FORMAT_VERSION == 4
 
 
 def test_the_kernel_image_is_little_endian_8_byte_fields(state):
-    """The image inside a blob: the kernel's magic ("ADOBK2", image version 3) as a little-endian u64, then
-    int64 header fields; its length is a whole number of 8-byte fields."""
+    """The image inside a blob: the kernel's magic ("ADOBK2", image version 4) as a little-endian u64, then
+    int64 header fields; its length is a whole number of 8-byte fields. The default output_delay = auto: the
+    controller block (120 bytes) with the delay line (32) and the detector (two observers, 80; two axes'
+    evidence, 192; decision, switched, switch sample and ratio, 32)."""
     magic, ctrl_size, pred_size = struct.unpack_from("<Q2q", state.kernel)
-    assert magic == 0x41444F424B320003 and (ctrl_size, pred_size) == (120, 176)
+    assert magic == 0x41444F424B320004 and (ctrl_size, pred_size) == (120 + 32 + 80 + 192 + 32, 176)
     assert len(state.kernel) % 8 == 0
 
 

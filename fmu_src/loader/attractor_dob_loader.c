@@ -1674,7 +1674,7 @@ fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate s, fmi2Byte bytes
 }
 
 /* dobcore.state_format's header: magic "ADOBSTAT", version (u16 LE) ADOB_BLOB_VERSION, payload length (u64 LE at 16) */
-#define ADOB_BLOB_VERSION 3 /* dobcore.state_format.FORMAT_VERSION (3: the portable kernel image; 2, 1 refused) */
+#define ADOB_BLOB_VERSION 4 /* dobcore.state_format.FORMAT_VERSION (4: output_delay = auto; 3, 2, 1 refused) */
 static int adob_blob_envelope(adob_inst *w, const fmi2Byte bytes[], size_t size) {
     if (size < 72 || memcmp(bytes, "ADOBSTAT", 8) != 0) {
         adob_errorf(w, "fmi2DeSerializeFMUstate: %zu bytes are not a serialized AttractorDOB state (no ADOBSTAT "
