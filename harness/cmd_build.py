@@ -36,7 +36,7 @@ CORE_RUNTIME = (
     "state_format.py",
     "_ckernel.abi3.so",
     # backend = python (the numpy reference)
-    "controller.py", "embedding.py", "predictors.py",
+    "controller.py", "delay_detector.py", "embedding.py", "predictors.py",
 )
 
 

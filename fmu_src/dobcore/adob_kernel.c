@@ -687,6 +687,7 @@ static double delayed_torque(AdobKernel *K, int ax, double d_hat, const double r
 #define DETECT_FORGET 0.98 /* delay_detector.FORGET */
 #define DETECT_RATIO 20.0  /* delay_detector.RATIO */
 #define DETECT_WARMUP 5    /* delay_detector.WARMUP */
+#define DETECT_SATURATED 0.5 /* delay_detector.SATURATED */
 
 /* AxisEvidence.observe: omega(k) in, before u(k) is known */
 static void evidence_observe(Evidence *e, double omega) {
@@ -713,11 +714,13 @@ static void evidence_residuals(const Evidence *e, double *r0, double *r1) {
     *r1 = e->sxx1 > 0.0 ? e->syy - e->sx1y * e->sx1y / e->sxx1 : e->syy;
 }
 
-static void detect_switch(AutoRun *a, long long k, int delay, double ratio) {
+static void detect_switch(AutoRun *a, long long k, int delay, double ratio, int saturated) {
     a->delay = delay;
     a->switched = 1;
     a->switch_k = k;
     a->switch_ratio = ratio;
+    a->switch_saturated = saturated;
+    if (saturated) a->saturation = 0.0;
 }
 
 /* DelayDetector.observe: the rates omega(k) of both axes; returns the delay to compensate in this sample */
@@ -737,22 +740,27 @@ static int detect_observe(AdobKernel *K, const double *omega) {
     a->switched = 0;
     if (first >= 0 && a->ev[first].n >= DETECT_WARMUP) {
         if (a->delay == 0 && r0 > DETECT_RATIO * r1)
-            detect_switch(a, K->s.k, 1, r1 > 0.0 ? r0 / r1 : INFINITY);
+            detect_switch(a, K->s.k, 1, r1 > 0.0 ? r0 / r1 : INFINITY, 0);
         else if (a->delay == 1 && r1 > DETECT_RATIO * r0)
-            detect_switch(a, K->s.k, 0, r0 > 0.0 ? r1 / r0 : INFINITY);
+            detect_switch(a, K->s.k, 0, r0 > 0.0 ? r1 / r0 : INFINITY, 0);
+        else if (a->delay == 1 && a->saturation > DETECT_SATURATED && !(r0 > DETECT_RATIO * r1))
+            detect_switch(a, K->s.k, 0, r0 > 0.0 ? r1 / r0 : INFINITY, 1);
     }
     return (int)a->delay;
 }
 
-/* DelayDetector.output: the torques u(k) */
+/* DelayDetector.output: the torques u(k), and whether one is at its limit */
 static void detect_output(AdobKernel *K, const double *u) {
+    int saturated = 0;
     for (int ax = 0; ax < 2; ++ax) {
         if (!K->actuated[ax]) continue;
         Evidence *e = &K->au.ev[ax];
         e->u3 = e->u2;
         e->u2 = e->u1;
         e->u1 = u[ax];
+        if (fabs(u[ax]) >= K->tmax[ax]) saturated = 1;
     }
+    K->au.saturation = DETECT_FORGET * K->au.saturation + (1.0 - DETECT_FORGET) * (saturated ? 1.0 : 0.0);
 }
 
 /* ---------------------------------------------------------------------------------------------------------- */
@@ -938,7 +946,7 @@ int adob_sample(AdobKernel *K, const double *in, double *out) {
  *   header      magic (u64), ctrl_size, pred_size, kind, q, N, cap (library_size), H (history length)   64 bytes
  *   controller  CTRL_FIELDS                                                                             120 bytes
  *   delay line  DELAY_FIELDS, with output_delay = 1 and auto                                             32 bytes
- *   detector    AUTO_FIELDS, with output_delay = auto only                                              296 bytes
+ *   detector    AUTO_FIELDS, with output_delay = auto only                                              312 bytes
  *   per actuated axis: PRED_FIELDS (176 bytes) and, for an attractor predictor, its arrays rows (2 cap x W
  *               float64) | sq (2 cap float64) | hist (2 H float64) | tracked (N int64)
  * The header's sizes and parameters identify the kind of kernel that wrote it: ctrl_size is the size of the
@@ -955,7 +963,7 @@ int adob_sample(AdobKernel *K, const double *in, double *out) {
     F(e.w1) F(e.w2) F(e.u1) F(e.u2) F(e.u3) F(e.sxx0) F(e.sxx1) F(e.sx0y) F(e.sx1y) F(e.syy) I(e.seen) I(e.n)
 #define AUTO_FIELDS(F, I)                                                                                         \
     OBS_FIELDS(F, I, late[0]) OBS_FIELDS(F, I, late[1]) EVIDENCE_FIELDS(F, I, ev[0]) EVIDENCE_FIELDS(F, I, ev[1])  \
-    I(delay) I(switched) I(switch_k) F(switch_ratio)
+    I(delay) I(switched) I(switch_k) F(switch_ratio) I(switch_saturated) F(saturation)
 #define PRED_FIELDS(F, I)                                                                                         \
     F(last) I(has_last) I(count) I(start) I(end) I(i) I(seen) I(has_tracked) I(countdown) F(radius2) F(mean) F(m2)  \
     I(ready) I(gated) F(blend.C) F(blend.V) F(blend.w) F(blend.d_prev) F(blend.s_prev) F(blend.r_prev)           \
@@ -1071,7 +1079,8 @@ static StateHeader state_header(const AdobKernel *K) {
  *   detector    (auto) the observers of hypothesis 1 as the observer; per actuated axis the evidence finite, the
  *               energies >= 0, rates seen = k, samples of evidence = max(k - 2, 0), torques within the limit; an
  *               unactuated axis's all 0; decision 0 or 1, switched 0 or 1, switch sample -1..k-1 (-1 and ratio 0
- *               with decision 0 and no switch yet), ratio not NaN and >= 0
+ *               with decision 0 and no switch yet), ratio not NaN and >= 0, fall-back flag 0 or 1 (0 with
+ *               decision 1), saturation share within 0..1
  *   predictor   the fields its kind never writes are 0; linear: has_last = (k > 0), last finite
  *   attractor   seen = k; the history head, rows appended, library start and end within their ranges
  *               (head < H, end <= 2 cap, start <= end, rows kept = end - start <= cap and <= rows appended) and
@@ -1234,6 +1243,9 @@ static int check_detector(const AdobKernel *K, const AutoRun *a, long long k) {
         return refuse(-1, "detector decision %lld, switched %lld, ratio %g without a switch (switch sample -1)",
                       (long long)a->delay, (long long)a->switched, a->switch_ratio);
     if (!(a->switch_ratio >= 0.0)) return refuse(-1, "detector ratio %g is not >= 0", a->switch_ratio);
+    if (check_range(-1, "detector fall-back flag", a->switch_saturated, 0, a->delay == 0 ? 1 : 0)) return -1;
+    if (!(a->saturation >= 0.0 && a->saturation <= 1.0))
+        return refuse(-1, "detector saturation share %g is not within 0..1", a->saturation);
     return 0;
 }
 
@@ -1610,9 +1622,9 @@ int adob_delay_in_use(const AdobKernel *K) { return K->delay < 0 ? (int)K->au.de
 long long adob_delay_message(const AdobKernel *K, char *msg, size_t msg_size) {
     const AutoRun *a = &K->au;
     if (K->delay >= 0 || a->switch_k < 0) return -1;
-    const char *found = a->delay == 1
-                            ? "the torque reaches the plant one sample after it is output (a Jacobi master at h = Ts)"
-                            : "the torque reaches the plant in the sample it is output";
+    const char *found = a->delay == 1 ? "the torque reaches the plant one sample after it is output (a Jacobi master at h = Ts)"
+                        : a->switch_saturated ? "the torque stayed at its limit without decisive evidence of a late output"
+                                              : "the torque reaches the plant in the sample it is output";
     const char *action = a->delay == 1 ? "compensating a one-sample output delay" : "no output delay compensation";
     snprintf(msg, msg_size, "output_delay = auto: %s; %s from sample %lld (t = %.6g s); evidence: residual ratio "
              "%.3g of the other hypothesis over the last ~50 samples", found, action, (long long)a->switch_k,

@@ -109,12 +109,14 @@ typedef struct {
 
 /* output_delay = auto (DelayDetector and Controller.late_observers): the observers of hypothesis 1 (fed u(k-1)
  * through the delay line; CtrlRun.obs are hypothesis 0's), the evidence per axis, the decision in use, whether the
- * last sample moved it, from which sample and on what residual ratio */
+ * last sample moved it, from which sample, on what residual ratio and why, and the torque's recent saturation */
 typedef struct {
     Obs late[2];
     Evidence ev[2];
     int64_t delay, switched, switch_k;
     double switch_ratio;
+    int64_t switch_saturated; /* the last switch was the fall-back to 0 of a torque at its limit */
+    double saturation;        /* share of recent samples with a torque at its limit */
 } AutoRun;
 
 /* a kernel: the configuration it runs with (copied from AdobConfig by adob_init), its predictors and its running

@@ -112,7 +112,7 @@ class Controller:
         d = self.detector
         if d is None or d.switch_k < 0:
             return None
-        return d.switch_k, switch_message(d.delay, d.switch_k, self.params.Ts, d.switch_ratio)
+        return d.switch_k, switch_message(d.delay, d.switch_k, self.params.Ts, d.switch_ratio, d.switch_saturated)
 
     @property
     def predictor_ready(self) -> bool:
@@ -165,7 +165,8 @@ class Controller:
             self._applied(ax, u, Jn)
             out_tau[ax], out_est[ax], out_fb[ax], out_ref[ax] = u, d_hat, d_fb, ref[0]
         if auto:
-            self.detector.output(out_tau)
+            self.detector.output(out_tau, any(self._actuated[ax] and abs(out_tau[ax]) >= self._gains[ax][2]
+                                              for ax in (0, 1)))
         self.k += 1
         return ControllerOutput(out_tau[0], out_tau[1], out_est[0], out_est[1],
                                 out_fb[0], out_fb[1], out_ref[0], out_ref[1],

@@ -20,17 +20,22 @@ with exponential forgetting (factor :data:`FORGET` per sample, about 50 samples 
 are summed over the actuated axes; the detector switches from 0 to 1 when R0 > RATIO R1 and back
 when R1 > RATIO R0 (:data:`RATIO`), after :data:`WARMUP` samples of evidence. In between it keeps
 the setting it has: it starts at 0, the undelayed controller operation for operation, so under a
-correct host the detector never changes the loop; and when it cannot tell (the torque's
-increments are smooth, a sub-sample delay, no actuated axis) it stays at 0, whose worst case
-under a one-sample delay is a loop whose torque oscillates, which is the evidence it needs to
-switch (see docs/delay-compensation.md for what it can and cannot tell apart).
+correct host the detector never changes the loop.
+
+When it is unsure it takes 0, the setting whose worst case is smaller: 0 on a late host makes the
+loop oscillate, which is the evidence that moves it to 1 within a few samples, whereas 1 on a
+correct host can drive the torque to its limit, where a constant torque carries no evidence at
+all. So while compensating, when the torque has been at its limit for most of the recent samples
+(share above :data:`SATURATED` with the same forgetting) and the evidence for 1 is not decisive
+(R0 <= RATIO R1), it goes back to 0; on a host that really is late the evidence returns and it
+compensates again (see docs/delay-compensation.md for what it can and cannot tell apart).
 
 Everything here is + - * / on float64 in a fixed order: ``adob_kernel.c`` (``delay_detect_*``)
 computes the same numbers bit for bit.
 """
 from __future__ import annotations
 
-__all__ = ["AxisEvidence", "DelayDetector", "FORGET", "RATIO", "WARMUP", "switch_message"]
+__all__ = ["AxisEvidence", "DelayDetector", "FORGET", "RATIO", "WARMUP", "SATURATED", "switch_message"]
 
 #: forgetting factor of the evidence sums per sample (memory about 1 / (1 - FORGET) = 50 samples)
 FORGET = 0.98
@@ -39,6 +44,9 @@ FORGET = 0.98
 RATIO = 20.0
 #: samples of evidence before the first decision
 WARMUP = 5
+#: share of recent samples with the torque at its limit above which, compensating without decisive
+#: evidence, the detector goes back to 0
+SATURATED = 0.5
 
 
 class AxisEvidence:
@@ -92,7 +100,8 @@ class DelayDetector:
     Per sample: :meth:`observe` with the measured rates, then read :attr:`delay` (the delay to
     compensate in this sample), then :meth:`output` with the torques. :attr:`switched` is True
     in the sample whose :meth:`observe` moved the decision; :attr:`switch_k` and
-    :attr:`switch_ratio` say from which sample and on what evidence (R_old / R_new).
+    :attr:`switch_ratio` say from which sample and on what evidence (R_old / R_new);
+    :attr:`switch_saturated` that the last switch was the fall-back to 0 of a torque at its limit.
     """
 
     def __init__(self, axes):
@@ -107,6 +116,8 @@ class DelayDetector:
         self.switched = False
         self.switch_k = -1
         self.switch_ratio = 0.0
+        self.switch_saturated = False
+        self.saturation = 0.0  # share of recent samples with a torque at its limit
 
     def observe(self, k: int, omega) -> int:
         """Take the rates omega(k) of both axes at sample ``k``; returns the delay to use."""
@@ -122,27 +133,37 @@ class DelayDetector:
             if self.delay == 0 and r0 > RATIO * r1:
                 self._switch(k, 1, r0 / r1 if r1 > 0.0 else float("inf"))
             elif self.delay == 1 and r1 > RATIO * r0:
-                self._switch(k, 0, r1 / r0 if r0 > 0.0 else float("inf"))
+                self._switch(k, 0, r1 / r0 if r0 > 0.0 else float("inf"), False)
+            elif self.delay == 1 and self.saturation > SATURATED and not r0 > RATIO * r1:
+                self._switch(k, 0, r1 / r0 if r0 > 0.0 else float("inf"), True)
         return self.delay
 
-    def _switch(self, k: int, delay: int, ratio: float) -> None:
+    def _switch(self, k: int, delay: int, ratio: float, saturated: bool = False) -> None:
         self.delay = delay
         self.switched = True
         self.switch_k = k
         self.switch_ratio = ratio
+        self.switch_saturated = saturated
+        if saturated:
+            self.saturation = 0.0
 
-    def output(self, u) -> None:
-        """Take the torques u(k) of both axes (a passive axis's is 0)."""
+    def output(self, u, saturated: bool = False) -> None:
+        """Take the torques u(k) of both axes (a passive axis's is 0); ``saturated``: one of them
+        is at its limit."""
         for ax in self.axes:
             self.evidence[ax].output(u[ax])
+        self.saturation = FORGET * self.saturation + (1.0 - FORGET) * (1.0 if saturated else 0.0)
 
 
-def switch_message(delay: int, k: int, Ts: float, ratio: float) -> str:
+def switch_message(delay: int, k: int, Ts: float, ratio: float, saturated: bool = False) -> str:
     """The logEvents message of a switch to ``delay`` at sample ``k`` (both FMUs say this; the
     C kernel's ``adob_delay_message`` formats the same words)."""
     if delay == 1:
         found = "the torque reaches the plant one sample after it is output (a Jacobi master at h = Ts)"
         action = "compensating a one-sample output delay"
+    elif saturated:
+        found = "the torque stayed at its limit without decisive evidence of a late output"
+        action = "no output delay compensation"
     else:
         found = "the torque reaches the plant in the sample it is output"
         action = "no output delay compensation"
