@@ -658,12 +658,13 @@ static double pd_torque(double Jn, const double ref[3], double theta, double ome
 /* Controller._delayed_torque: u(k) of actuated axis ax with output_delay = 1, d2 in *d_fb. d1 and d2 from the
  * predictor; the state at t_k+1 predicted under the torque in flight u(k-1) and d1 with the nominal model; the PD
  * law on it and on the reference at t_k+1 (ref: the reference at t_k). */
-static double delayed_torque(AdobKernel *K, int ax, double d_hat, const double ref[3], double Jn, double theta,
-                             double omega, double *d_fb) {
+static double delayed_torque(AdobKernel *K, int ax, double d_hat, double raw, const double ref[3], double Jn,
+                             double theta, double omega, double *d_fb) {
     const double Ts = K->Ts;
     double u_fl = K->dl.u_pend[ax], Jn_fl = K->dl.Jn_pend[ax];
     double d2;
     double d1 = pred_feedback(&K->pred[ax], d_hat, &d2);
+    if (K->pred[ax].kind == K_ESTIMATE) d1 = raw; /* the freshest persistence forecast of [t_k, t_k+1) */
     double acc = (u_fl - d1) / Jn_fl;
     double dv = Ts * acc;
     double omega_p = omega + dv;
@@ -765,23 +766,29 @@ static void detect_output(AdobKernel *K, const double *u) {
 
 /* ---------------------------------------------------------------------------------------------------------- */
 
-/* DisturbanceObserver.update */
-static double obs_update(const AdobKernel *K, Obs *o, double omega) {
+/* DisturbanceObserver.update; its raw estimate in *raw (0 at the first update) */
+static double obs_update(const AdobKernel *K, Obs *o, double omega, double *raw) {
+    *raw = 0.0;
     if (o->started) {
-        double raw = o->u_prev - o->Jn_prev * (omega - o->omega_prev) / K->Ts;
-        o->d_hat = K->pole * o->d_hat + K->gain * raw;
+        *raw = o->u_prev - o->Jn_prev * (omega - o->omega_prev) / K->Ts;
+        o->d_hat = K->pole * o->d_hat + K->gain * *raw;
     }
     o->started = 1;
     o->omega_prev = omega;
     return o->d_hat;
 }
 
-/* Controller._estimate: d_hat(k) of the delay in use (with auto both hypotheses' observers run) */
-static double kernel_estimate(AdobKernel *K, int ax, double omega, int delayed) {
-    double d_hat = obs_update(K, &K->s.obs[ax], omega);
+/* Controller._estimate: d_hat(k) of the delay in use (with auto both hypotheses' observers run), its raw estimate
+ * in *raw */
+static double kernel_estimate(AdobKernel *K, int ax, double omega, int delayed, double *raw) {
+    double d_hat = obs_update(K, &K->s.obs[ax], omega, raw);
     if (K->delay < 0) {
-        double late = obs_update(K, &K->au.late[ax], omega);
-        if (delayed) return late;
+        double late_raw;
+        double late = obs_update(K, &K->au.late[ax], omega, &late_raw);
+        if (delayed) {
+            *raw = late_raw;
+            return late;
+        }
     }
     return d_hat;
 }
@@ -816,7 +823,8 @@ static void kernel_step(AdobKernel *K, const double *in, double *out) {
     const int line = autod || delayed; /* the one-sample line (u(k-1), Jn(k-1)) is kept */
     for (int ax = 0; ax < 2; ++ax) {
         double omega = in[2 + ax];
-        double d_hat = kernel_estimate(K, ax, omega, delayed);
+        double raw;
+        double d_hat = kernel_estimate(K, ax, omega, delayed, &raw);
         double ref[3];
         if (K->ref_internal) {
             sine_at(K->ref_amp[ax], K->ref_freq[ax], K->ref_ramp, t, ref);
@@ -836,7 +844,7 @@ static void kernel_step(AdobKernel *K, const double *in, double *out) {
         }
         if (K->actuated[ax]) {
             if (delayed) {
-                u = delayed_torque(K, ax, d_hat, ref, Jn, in[ax], omega, &d_fb);
+                u = delayed_torque(K, ax, d_hat, raw, ref, Jn, in[ax], omega, &d_fb);
             } else {
                 d_fb = pred_feedback(&K->pred[ax], d_hat, NULL);
                 u = pd_torque(Jn, ref, in[ax], omega, K->kp[ax], K->kd[ax], d_fb, K->tmax[ax]);

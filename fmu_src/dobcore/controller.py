@@ -25,7 +25,9 @@ algebraic loop); over [t_k, t_k+1) the plant holds u(k-1), which the controller 
 2. The predictor gives d1, the disturbance over [t_k, t_k+1), and d2, over [t_k+1, t_k+2)
    (:meth:`~dobcore.predictors.AttractorPredictor.update2`; for the attractor two steps ahead
    of the DOB estimate d_hat(k), which describes [t_k-1, t_k]).
-3. The state at t_k+1 is predicted with the nominal model under u(k-1) and d1:
+3. The state at t_k+1 is predicted with the nominal model under u(k-1) and d1 (``estimate``: the
+   observer's raw, unfiltered estimate of [t_k-1, t_k], the freshest persistence forecast of the
+   coming interval; the low-pass is kept for the value fed back):
    ``acc = (u(k-1) - d1) / Jn(k-1)``, ``dv = Ts acc``, ``omega_p = omega + dv``,
    ``theta_p = theta + Ts (omega + dv / 2)`` (exact for a rigid axis Jn, constant d1).
 4. The PD law runs on (theta_p, omega_p) and the reference at t_k+1 (the internal sine at
@@ -86,6 +88,7 @@ class Controller:
         self.k = 0
         self._ref_prev = [None, None]
         self._pending = [(0.0, 0.0), (0.0, 0.0)]  # output_delay = 1: (u(k-1), Jn(k-1)) per axis
+        self._raw = [0.0, 0.0]  # the raw estimate of the observer in use, this sample
         for obs in self.observers + self.late_observers:
             obs.reset()
         if self.detector is not None:
@@ -174,13 +177,17 @@ class Controller:
 
     def _estimate(self, ax: int, omega: float, delayed: bool) -> float:
         """d_hat(k) of axis ``ax`` from omega(k): the observer of the delay in use (with
-        ``output_delay = auto`` both hypotheses' observers run)."""
-        d_hat = self.observers[ax].update(omega)
+        ``output_delay = auto`` both hypotheses' observers run); its raw estimate in
+        ``self._raw[ax]``."""
+        obs = self.observers[ax]
+        d_hat = obs.update(omega)
         if self._auto:
-            late = self.late_observers[ax].update(omega)
+            late = self.late_observers[ax]
+            late.update(omega)
             if delayed:
-                return late
-        return d_hat
+                obs = late
+        self._raw[ax] = obs.raw
+        return obs.d_hat
 
     def _applied(self, ax: int, u: float, Jn: float) -> None:
         """Give the observers the torque that acts over [t_k, t_k+1): u(k) with output_delay = 0,
@@ -203,6 +210,8 @@ class Controller:
         d1, d2 = self.predictors[ax].update2(d_hat)
         if self.blends[ax] is not None:
             d1, d2 = self.blends[ax].feed2(d_hat, d1, d2)
+        if self.params.predictor == "estimate":
+            d1 = self._raw[ax]
         acc = (u_fl - d1) / Jn_fl
         dv = Ts * acc
         omega_p = omega + dv

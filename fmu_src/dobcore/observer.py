@@ -50,7 +50,7 @@ class DisturbanceObserver:
         Low-pass cutoff g, rad/s.
     """
 
-    __slots__ = ("Ts", "cutoff", "pole", "gain", "d_hat", "_omega_prev", "_u_prev",
+    __slots__ = ("Ts", "cutoff", "pole", "gain", "d_hat", "raw", "_omega_prev", "_u_prev",
                  "_Jn_prev", "_started")
 
     def __init__(self, Ts: float, cutoff: float):
@@ -61,6 +61,7 @@ class DisturbanceObserver:
 
     def reset(self) -> None:
         self.d_hat = 0.0
+        self.raw = 0.0  # d_raw of the last update (0 before the second): not part of any state image
         self._omega_prev = 0.0
         self._u_prev = 0.0
         self._Jn_prev = 0.0
@@ -71,8 +72,9 @@ class DisturbanceObserver:
 
         The first call only records omega(0) and returns 0.
         """
+        self.raw = 0.0
         if self._started:
-            raw = self._u_prev - self._Jn_prev * (omega - self._omega_prev) / self.Ts
+            raw = self.raw = self._u_prev - self._Jn_prev * (omega - self._omega_prev) / self.Ts
             self.d_hat = self.pole * self.d_hat + self.gain * raw
         self._started = True
         self._omega_prev = omega
