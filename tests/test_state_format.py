@@ -123,9 +123,9 @@ def test_the_kernel_image_is_little_endian_8_byte_fields(state):
     """The image inside a blob: the kernel's magic ("ADOBK2", image version 4) as a little-endian u64, then
     int64 header fields; its length is a whole number of 8-byte fields. The default output_delay = auto: the
     controller block (120 bytes) with the delay line (32) and the detector (two observers, 80; two axes'
-    evidence, 192; decision, switched, switch sample and ratio, 32)."""
+    evidence, 192; decision, switched, switch sample, ratio, fall-back flag and saturation share, 48)."""
     magic, ctrl_size, pred_size = struct.unpack_from("<Q2q", state.kernel)
-    assert magic == 0x41444F424B320004 and (ctrl_size, pred_size) == (120 + 32 + 80 + 192 + 32, 176)
+    assert magic == 0x41444F424B320004 and (ctrl_size, pred_size) == (120 + 32 + 80 + 192 + 48, 176)
     assert len(state.kernel) % 8 == 0
 
 

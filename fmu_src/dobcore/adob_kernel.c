@@ -954,7 +954,7 @@ int adob_sample(AdobKernel *K, const double *in, double *out) {
  *   header      magic (u64), ctrl_size, pred_size, kind, q, N, cap (library_size), H (history length)   64 bytes
  *   controller  CTRL_FIELDS                                                                             120 bytes
  *   delay line  DELAY_FIELDS, with output_delay = 1 and auto                                             32 bytes
- *   detector    AUTO_FIELDS, with output_delay = auto only                                              312 bytes
+ *   detector    AUTO_FIELDS, with output_delay = auto only                                              320 bytes
  *   per actuated axis: PRED_FIELDS (176 bytes) and, for an attractor predictor, its arrays rows (2 cap x W
  *               float64) | sq (2 cap float64) | hist (2 H float64) | tracked (N int64)
  * The header's sizes and parameters identify the kind of kernel that wrote it: ctrl_size is the size of the
