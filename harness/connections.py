@@ -25,8 +25,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-__all__ = ["Component", "Connection", "PLANT", "CONTROLLER", "COMPONENTS", "CONNECTIONS",
-           "RECORDED", "inputs_of", "connections_into", "check_against_tables"]
+__all__ = ["Component", "Connection", "PLANT", "CONTROLLER", "NATIVE_CONTROLLER_FMU", "COMPONENTS", "CONNECTIONS",
+           "RECORDED", "inputs_of", "check_against_tables"]
 
 
 @dataclass(frozen=True)
@@ -59,6 +59,8 @@ class Connection:
 
 PLANT = Component("plant", "DoublePendulum.fmu")
 CONTROLLER = Component("controller", "AttractorDOB.fmu")
+#: the Python-free controller FMU (the same variables; ``run --controller native`` runs it as CONTROLLER)
+NATIVE_CONTROLLER_FMU = "AttractorDOB-native.fmu"
 #: In the order the SSP lists them.
 COMPONENTS: tuple[Component, ...] = (PLANT, CONTROLLER)
 
@@ -84,11 +86,6 @@ RECORDED: dict[str, tuple[tuple[str, str], ...]] = {
 def inputs_of(component: str) -> tuple[str, ...]:
     """Names of the inputs of ``component`` that a connection drives, in connection order."""
     return tuple(c.end_connector for c in CONNECTIONS if c.end_element == component)
-
-
-def connections_into(component: str) -> tuple[Connection, ...]:
-    """The connections that end at ``component``."""
-    return tuple(c for c in CONNECTIONS if c.end_element == component)
 
 
 def check_against_tables() -> list[str]:

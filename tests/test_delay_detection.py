@@ -169,7 +169,7 @@ def switches(messages) -> list[tuple[int, float]]:
 
 @pytest.fixture(scope="module")
 def native_dist(dist, tmp_path_factory):
-    from harness.build_native import native_dist
+    from harness.engine.select import native_dist
     return native_dist(dist)
 
 
