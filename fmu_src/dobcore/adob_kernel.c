@@ -724,6 +724,16 @@ static void detect_switch(AutoRun *a, long long k, int delay, double ratio, int 
     if (saturated) a->saturation = 0.0;
 }
 
+/* the decision on the summed residual energies r0, r1 at sample k (DelayDetector.observe's tail) */
+static void detect_decide(AutoRun *a, long long k, double r0, double r1) {
+    if (a->delay == 0 && r0 > DETECT_RATIO * r1)
+        detect_switch(a, k, 1, r1 > 0.0 ? r0 / r1 : INFINITY, 0);
+    else if (a->delay == 1 && r1 > DETECT_RATIO * r0)
+        detect_switch(a, k, 0, r0 > 0.0 ? r1 / r0 : INFINITY, 0);
+    else if (a->delay == 1 && a->saturation > DETECT_SATURATED && !(r0 > DETECT_RATIO * r1))
+        detect_switch(a, k, 0, r0 > 0.0 ? r1 / r0 : INFINITY, 1);
+}
+
 /* DelayDetector.observe: the rates omega(k) of both axes; returns the delay to compensate in this sample */
 static int detect_observe(AdobKernel *K, const double *omega) {
     AutoRun *a = &K->au;
@@ -739,14 +749,7 @@ static int detect_observe(AdobKernel *K, const double *omega) {
         r1 += a1;
     }
     a->switched = 0;
-    if (first >= 0 && a->ev[first].n >= DETECT_WARMUP) {
-        if (a->delay == 0 && r0 > DETECT_RATIO * r1)
-            detect_switch(a, K->s.k, 1, r1 > 0.0 ? r0 / r1 : INFINITY, 0);
-        else if (a->delay == 1 && r1 > DETECT_RATIO * r0)
-            detect_switch(a, K->s.k, 0, r0 > 0.0 ? r1 / r0 : INFINITY, 0);
-        else if (a->delay == 1 && a->saturation > DETECT_SATURATED && !(r0 > DETECT_RATIO * r1))
-            detect_switch(a, K->s.k, 0, r0 > 0.0 ? r1 / r0 : INFINITY, 1);
-    }
+    if (first >= 0 && a->ev[first].n >= DETECT_WARMUP) detect_decide(a, K->s.k, r0, r1);
     return (int)a->delay;
 }
 
@@ -813,6 +816,19 @@ static void kernel_applied(AdobKernel *K, int ax, double u, double Jn) {
     }
 }
 
+/* Controller._reference: the internal sine at t, or the input reference rin with its rate */
+static void kernel_reference(AdobKernel *K, int ax, double t, double rin, double ref[3]) {
+    if (K->ref_internal) {
+        sine_at(K->ref_amp[ax], K->ref_freq[ax], K->ref_ramp, t, ref);
+        return;
+    }
+    ref[0] = rin;
+    ref[1] = K->s.ref_prev_set[ax] ? (rin - K->s.ref_prev[ax]) / K->Ts : 0.0;
+    ref[2] = 0.0;
+    K->s.ref_prev[ax] = rin;
+    K->s.ref_prev_set[ax] = 1;
+}
+
 /* Controller.sample on finite inputs: in = theta1, theta2, omega1, omega2, ref1_in, ref2_in; out = tau1, tau2,
  * d_est1, d_est2, d_fb1, d_fb2, ref1, ref2, predictor_ready. */
 static void kernel_step(AdobKernel *K, const double *in, double *out) {
@@ -826,16 +842,7 @@ static void kernel_step(AdobKernel *K, const double *in, double *out) {
         double raw;
         double d_hat = kernel_estimate(K, ax, omega, delayed, &raw);
         double ref[3];
-        if (K->ref_internal) {
-            sine_at(K->ref_amp[ax], K->ref_freq[ax], K->ref_ramp, t, ref);
-        } else {
-            double rin = in[4 + ax];
-            ref[0] = rin;
-            ref[1] = K->s.ref_prev_set[ax] ? (rin - K->s.ref_prev[ax]) / K->Ts : 0.0;
-            ref[2] = 0.0;
-            K->s.ref_prev[ax] = rin;
-            K->s.ref_prev_set[ax] = 1;
-        }
+        kernel_reference(K, ax, t, in[4 + ax], ref);
         double Jn = K->Jn_a[ax] + K->Jn_b[ax] * c2;
         double u = 0.0, d_fb = 0.0;
         if (line && K->s.k == 0) { /* over [t_0, t_1) the plant holds the initial output 0 */
@@ -1219,15 +1226,18 @@ static int check_delay_line(const AdobKernel *K, const DelayRun *d, int begun) {
     return 0;
 }
 
+/* output_delay = auto: the evidence of an unactuated axis, all 0 */
+static int check_evidence_unused(const Evidence *e, const double *f, int ax) {
+    for (int j = 0; j < 10; ++j)
+        if (f[j] != 0.0) return refuse(ax, "detector evidence is not 0 (the axis is not actuated)");
+    return check_equal(ax, "detector rates seen", e->seen, 0, "the axis is not actuated") ||
+           check_equal(ax, "detector samples of evidence", e->n, 0, "the axis is not actuated") ? -1 : 0;
+}
+
 /* output_delay = auto: one axis's evidence (AxisEvidence) */
 static int check_evidence(const AdobKernel *K, const Evidence *e, int ax, long long k) {
     const double f[] = {e->w1, e->w2, e->u1, e->u2, e->u3, e->sxx0, e->sxx1, e->sx0y, e->sx1y, e->syy};
-    if (!K->actuated[ax]) {
-        for (int j = 0; j < 10; ++j)
-            if (f[j] != 0.0) return refuse(ax, "detector evidence is not 0 (the axis is not actuated)");
-        return check_equal(ax, "detector rates seen", e->seen, 0, "the axis is not actuated") ||
-               check_equal(ax, "detector samples of evidence", e->n, 0, "the axis is not actuated") ? -1 : 0;
-    }
+    if (!K->actuated[ax]) return check_evidence_unused(e, f, ax);
     for (int j = 0; j < 10; ++j)
         if (check_finite(ax, "detector evidence", f[j])) return -1;
     if (!(e->sxx0 >= 0.0 && e->sxx1 >= 0.0 && e->syy >= 0.0))
@@ -1241,9 +1251,8 @@ static int check_evidence(const AdobKernel *K, const Evidence *e, int ax, long l
                ? -1 : 0;
 }
 
-static int check_detector(const AdobKernel *K, const AutoRun *a, long long k) {
-    for (int ax = 0; ax < 2; ++ax)
-        if (check_observer(K, &a->late[ax], ax, k > 0) || check_evidence(K, &a->ev[ax], ax, k)) return -1;
+/* the decision, its last switch and the saturation share */
+static int check_decision(const AutoRun *a, long long k) {
     if (check_range(-1, "detector decision", a->delay, 0, 1) || check_range(-1, "detector switched", a->switched, 0, 1) ||
         check_range(-1, "detector switch sample", a->switch_k, -1, k - 1))
         return -1;
@@ -1255,6 +1264,12 @@ static int check_detector(const AdobKernel *K, const AutoRun *a, long long k) {
     if (!(a->saturation >= 0.0 && a->saturation <= 1.0))
         return refuse(-1, "detector saturation share %g is not within 0..1", a->saturation);
     return 0;
+}
+
+static int check_detector(const AdobKernel *K, const AutoRun *a, long long k) {
+    for (int ax = 0; ax < 2; ++ax)
+        if (check_observer(K, &a->late[ax], ax, k > 0) || check_evidence(K, &a->ev[ax], ax, k)) return -1;
+    return check_decision(a, k);
 }
 
 static int check_reference(const AdobKernel *K, const CtrlRun *c, int ax, int begun) {
