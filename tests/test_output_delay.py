@@ -360,8 +360,8 @@ def jacobi_paper(dist):
 def test_the_compensated_jacobi_loop_tracks_without_saturation(jacobi_paper):
     """Paper scenario, harness engine, Jacobi, h = Ts, 60 s, metrics over 30..60 s. Measured
     (docs/delay-compensation.md): without compensation 14.7 / 17.9 mrad with tau1 saturated in
-    58 / 44 % of the samples; with it estimate 2.17 mrad, attractor 0.534 mrad (0.435..0.456 with
-    theta1(0) moved by 1..7e-12 rad), no saturation."""
+    58 / 44 % of the samples; with it estimate 2.0285 mrad (2.17 before the state was predicted with
+    the raw estimate), attractor 0.534 mrad, no saturation."""
     without, with_ = jacobi_paper[0], jacobi_paper[1]
     for mode in ("estimate", "attractor"):
         assert not with_[mode]["diverged"]
@@ -374,8 +374,9 @@ def test_the_compensated_jacobi_loop_tracks_without_saturation(jacobi_paper):
 
 
 @pytest.mark.fmu
-@pytest.mark.xfail(strict=True, reason="goal not reached: the estimate's 2.17 mrad is 2.14x its Gauss-Seidel "
-                   "1.01 mrad (goal 2x); see docs/delay-compensation.md")
+@pytest.mark.xfail(strict=True, reason="goal not reached: the estimate's 2.0285 mrad is 2.0001x its Gauss-Seidel "
+                   "1.0142 mrad (goal 2x; 2.17, 2.14x, before the raw estimate predicts the state); see "
+                   "docs/delay-compensation.md")
 def test_the_goal_for_the_estimate(jacobi_paper):
     assert jacobi_paper[1]["estimate"]["theta1_rms_error"] <= 2 * 1.014e-3
 
