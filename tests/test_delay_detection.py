@@ -215,3 +215,62 @@ def test_auto_changes_nothing_under_gauss_seidel(dist, native_dist, native):
             assert runs[0].data.keys() == runs[1].data.keys()
             for name in runs[0].data:
                 assert np.array_equal(runs[0].data[name], runs[1].data[name]), (mode, name)
+
+
+@pytest.mark.fmu
+def test_both_fmus_log_the_same_switch_once(dist, native_dist):
+    """Jacobi at h = Ts, 5 s: each controller FMU logs the switch once, in the same words, with the
+    sample it switched at (found within the ramp-in)."""
+    from harness.master import CosimSession
+    from harness.ssp import paper_parameters
+
+    c, p, _ = paper_parameters("estimate")
+    said = []
+    for d in (dist, native_dist):
+        with CosimSession(d) as s:
+            assert s.run(c, p, t_end=5.0, master="jacobi", comm_divisor=1).error is None
+            said.append([m for _, m in s.controller.messages if m.startswith("output_delay = auto")])
+    assert said[0] == said[1] and len(said[0]) == 1
+    assert switches([(0, said[0][0])])[0][0] == 1 and switches([(0, said[0][0])])[0][1] < RAMP
+
+
+@pytest.mark.fmu
+@pytest.mark.parametrize("native", [False, True], ids=["pythonfmu", "native"])
+def test_output_delay_detected_through_fmi2GetInteger(dist, native_dist, native):
+    """fmpy, the plant and a controller FMU in a hand-written Jacobi loop at h = Ts: the output reads
+    0 before the switch and 1 after it; in a Gauss-Seidel loop it stays 0."""
+    from fmpy import extract, read_model_description
+    from fmpy.fmi2 import FMU2Slave
+
+    def load(path, name):
+        md = read_model_description(path)
+        s = FMU2Slave(guid=md.guid, unzipDirectory=extract(path), instanceName=name,
+                      modelIdentifier=md.coSimulation.modelIdentifier)
+        s.instantiate()
+        s.setupExperiment(startTime=0.0)
+        s.enterInitializationMode()
+        s.exitInitializationMode()
+        return s, {v.name: v.valueReference for v in md.modelVariables}
+
+    folder = native_dist if native else dist
+    meas = ["theta1", "theta2", "omega1", "omega2"]
+    for jacobi in (True, False):
+        plant, pv = load(str(folder / "DoublePendulum.fmu"), "plant")
+        ctrl, cv = load(str(folder / "AttractorDOB.fmu"), "controller")
+        seen = []
+        for k in range(100):
+            t = k * TS
+            ctrl.setReal([cv[n] for n in meas], plant.getReal([pv[n] for n in meas]))
+            held = ctrl.getReal([cv["tau1"], cv["tau2"]])
+            ctrl.doStep(t, TS)
+            seen.append(ctrl.getInteger([cv["output_delay_detected"]])[0])
+            plant.setReal([pv["tau1"], pv["tau2"]], held if jacobi else ctrl.getReal([cv["tau1"], cv["tau2"]]))
+            plant.doStep(t, TS)
+        for s in (ctrl, plant):
+            s.terminate()
+            s.freeInstance()
+        if jacobi:
+            first = seen.index(1)
+            assert 0 < first < 20 and set(seen[first:]) == {1} and set(seen[:first]) == {0}
+        else:
+            assert set(seen) == {0}
