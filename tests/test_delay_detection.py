@@ -274,3 +274,21 @@ def test_output_delay_detected_through_fmi2GetInteger(dist, native_dist, native)
             assert 0 < first < 20 and set(seen[first:]) == {1} and set(seen[:first]) == {0}
         else:
             assert set(seen) == {0}
+
+
+@pytest.mark.fmu
+def test_plant_first_at_ts_is_the_controller_first_loop_one_sample_late(session):
+    """The paper plant starts at rest in its equilibrium with zero torque, so the plant-first loop
+    at h = Ts (its controller at t_k reads the state of t_k+1) is the controller-first loop shifted
+    by one sample: the same torques sample for sample, theta1 one sample later; the C runner refuses
+    the ordering by name."""
+    from harness.ssp import paper_parameters
+
+    c, p, _ = paper_parameters("attractor")
+    gs = session.run(c, p, t_end=10.0)
+    pf = session.run(c, p, t_end=10.0, master="plant-first")
+    assert gs.error is None and pf.error is None
+    assert np.array_equal(pf.data["tau1"], gs.data["tau1"])
+    assert np.array_equal(pf.data["theta1"][1:], gs.data["theta1"][:-1])
+    with pytest.raises(ValueError, match="plant-first"):
+        session.run(c, p, t_end=1.0, master="plant-first", loop="compiled")
