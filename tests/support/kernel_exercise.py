@@ -1,6 +1,6 @@
 """Drive every path of the compiled kernel once: each predictor kind, the attractor variants
 (searches, solvers, expansions, q from 1 to the kernel's limit 32, a library small enough to be
-compacted many times, no ridge, the evidence blend on and off, output_delay 0 and 1), both entry points (sample, run), pickling mid-run, a
+compacted many times, no ridge, the evidence blend on and off, output_delay 0, 1 and auto), both entry points (sample, run), pickling mid-run, a
 non-finite input, a non-finite output (an overflow from finite inputs) and reset. Then the state
 reader (Kernel.set_state) on mutated images of real states (see fuzz_state_reader). Run by
 tests/test_kernel_sanitizers.py with the kernel built with AddressSanitizer and UBSan: argv[1] is
@@ -31,10 +31,11 @@ variants = [{}, {"search": "exact"}, {"solver": "lstsq"}, {"q": 1, "N": 4}, {"q"
             {"q": 32, "N": 40, "library_size": 500, "min_library": 40, "tau": 0.01},
             {"expansion": "nearest"}, {"library_size": 300, "min_library": 50},
             {"ridge": 0.0, "solver": "lstsq"}, {"blend_time": 0.0}, {"blend_time": 0.02},
-            {"output_delay": 1}, {"output_delay": 1, "q": 5, "N": 12, "solver": "lstsq"}]
+            {"output_delay": 1}, {"output_delay": 1, "q": 5, "N": 12, "solver": "lstsq"},
+            {"output_delay": -1}, {"output_delay": -1, "search": "exact"}]  # -1: auto, the detector
 for kind in ("none", "estimate", "linear", "attractor", "attractor_literal"):
     for v in (variants if kind == "attractor" else [{}]):
-        att = {k: x for k, x in v.items() if k != "output_delay"}  # the evidence blend, both delays
+        att = {k: x for k, x in v.items() if k != "output_delay"}  # the evidence blend, every delay
         p = ControllerParams(predictor=kind, actuated2=True, output_delay=v.get("output_delay", 0),
                              attractor=dataclasses.replace(AttractorParams(), **att))
         c = C.CompiledController(p)
