@@ -52,7 +52,7 @@ def test_kernel_is_clean_under_asan_and_ubsan(tmp_path):
                           str(tmp_path)], capture_output=True, text=True, env=env, timeout=600)
     assert res.returncode == 0, res.stdout[-2000:] + res.stderr[-4000:]
     assert "ERROR: AddressSanitizer" not in res.stderr and "runtime error" not in res.stderr
-    assert res.stdout.count("ok ") == 17 + 5, res.stdout  # 17 paths, 5 state-reader configurations
+    assert res.stdout.count("ok ") == 19 + 5, res.stdout  # 19 paths (2 of output_delay = auto), 5 state-reader configurations
     for line in res.stdout.splitlines():
         if "fuzz" in line:
             print(line)  # the counts per configuration (pytest -s shows them)
