@@ -23,7 +23,7 @@ import struct
 import numpy as np
 import pytest
 
-from dobcore.compiled import CompiledController, kernel_available
+from dobcore.kernel.compiled import CompiledController, kernel_available
 from dobcore.controller import Controller
 from dobcore.delay_detector import RATIO, WARMUP, DelayDetector
 from dobcore.params import ControllerParams
@@ -75,7 +75,7 @@ def host_loop(ctrl, n: int, lag_at, x0=(0.0, 0.0, 0.0, 0.0)):
     """The paper plant (Python RK4) under ``ctrl``; ``lag_at(k)`` is the host's delay (0: the
     controller-first Gauss-Seidel loop, 1: Jacobi at h = Ts) at sample k. Returns theta1, tau1 and
     the delay the controller compensated, per sample."""
-    from harness.reference_loop import PlantIntegrator
+    from harness.engine.reference import PlantIntegrator
     from plant_model.reference import PlantParams
 
     integ = PlantIntegrator(PlantParams(Jm1=0.5, b1=0.01, b2=0.1))
@@ -181,9 +181,9 @@ def test_every_ordering_and_start_is_decided_within_the_ramp_in(native_dist, mas
     native controller FMU (the same kernel as the pythonfmu one, which test_auto_changes_nothing_under_gauss_
     seidel runs): the last switch is before the ramp-in ends and leaves the right decision; a correct host
     never sees one."""
-    from harness.master import CosimSession
-    from harness.metrics import compute_metrics
-    from harness.ssp import paper_parameters
+    from harness.engine.master import CosimSession
+    from harness.report.metrics import compute_metrics
+    from harness.engine.ssp import paper_parameters
 
     with CosimSession(native_dist) as s:
         for mode in ("estimate", "attractor"):
@@ -204,8 +204,8 @@ def test_every_ordering_and_start_is_decided_within_the_ramp_in(native_dist, mas
 @pytest.mark.parametrize("native", [False, True], ids=["pythonfmu", "native"])
 def test_auto_changes_nothing_under_gauss_seidel(dist, native_dist, native):
     """Every mode of the paper scenario, 60 s: auto's record is output_delay = 0's bit for bit."""
-    from harness.master import CosimSession
-    from harness.ssp import paper_parameters
+    from harness.engine.master import CosimSession
+    from harness.engine.ssp import paper_parameters
 
     with CosimSession(native_dist if native else dist) as s:
         for mode in ("none", "estimate", "linear", "attractor", "attractor_literal"):
@@ -221,8 +221,8 @@ def test_auto_changes_nothing_under_gauss_seidel(dist, native_dist, native):
 def test_both_fmus_log_the_same_switch_once(dist, native_dist):
     """Jacobi at h = Ts, 5 s: each controller FMU logs the switch once, in the same words, with the
     sample it switched at (found within the ramp-in)."""
-    from harness.master import CosimSession
-    from harness.ssp import paper_parameters
+    from harness.engine.master import CosimSession
+    from harness.engine.ssp import paper_parameters
 
     c, p, _ = paper_parameters("estimate")
     said = []
@@ -282,7 +282,7 @@ def test_plant_first_at_ts_is_the_controller_first_loop_one_sample_late(session)
     at h = Ts (its controller at t_k reads the state of t_k+1) is the controller-first loop shifted
     by one sample: the same torques sample for sample, theta1 one sample later; the C runner refuses
     the ordering by name."""
-    from harness.ssp import paper_parameters
+    from harness.engine.ssp import paper_parameters
 
     c, p, _ = paper_parameters("attractor")
     gs = session.run(c, p, t_end=10.0)

@@ -4,13 +4,13 @@
  * A CPython extension module (dobcore._ckernel) with one type, Kernel, wrapping an AdobKernel (adob_kernel.h: the
  * algorithm in plain C, also compiled into the native FMU). This file holds no algorithm: it converts arguments,
  * reaches the exchange buffer and maps the kernel's codes and messages to Python exceptions. adob_kernel.c is
- * included below, so the extension stays one translation unit (harness/build_extensions.py compiles this file
+ * included below, so the extension stays one translation unit (harness/build/extensions.py compiles this file
  * alone).
  *
- * Kernel(**config): the names of dobcore.kernel_config.KERNEL_CONFIG (the fields of AdobConfig, generated into
+ * Kernel(**config): the names of dobcore.kernel.config.KERNEL_CONFIG (the fields of AdobConfig, generated into
  * adob_config.h), keywords only, every one given; a missing or unknown name is a TypeError naming it. The module
  * exports CONFIG_NAMES (the names it was compiled with), INPUT_NAMES, OUTPUT_NAMES, N_INPUTS, N_OUTPUTS and MAX_Q;
- * dobcore.compiled compares them with the Python tables when it imports the module.
+ * dobcore.kernel.compiled compares them with the Python tables when it imports the module.
  *
  * Kernel methods
  *   sample(theta1, theta2, omega1, omega2, ref1_in, ref2_in) -> (tau1, tau2, d_est1, d_est2, d_fb1, d_fb2, ref1,
@@ -24,7 +24,7 @@
  *       (adob_state_read); a refused image raises ValueError naming the field and changes nothing.
  *   attributes k, predictor_ready; library_count(axis)
  *
- * The binding uses the limited API of Python 3.9 only: harness/build_extensions.py compiles this file with
+ * The binding uses the limited API of Python 3.9 only: harness/build/extensions.py compiles this file with
  * Py_LIMITED_API=0x03090000 into _ckernel.abi3.so, one binary for every CPython 3.9 and later. Kernel is a heap type
  * (PyType_Spec), its methods take METH_VARARGS, and run() reaches the float64 exchange buffer without Py_buffer (in
  * the limited API only from 3.11): see exchange_buffer. It compiles unchanged against the full API too (the
@@ -123,7 +123,7 @@ static int read_config(PyObject *kwds, AdobConfig *out) {
 
 static int Kernel_init(Kernel *K, PyObject *args, PyObject *kwds) {
     if (PyTuple_Size(args) != 0 || kwds == NULL) {
-        PyErr_SetString(PyExc_TypeError, "Kernel takes the configuration as keywords only (dobcore.kernel_config)");
+        PyErr_SetString(PyExc_TypeError, "Kernel takes the configuration as keywords only (dobcore.kernel.config)");
         return -1;
     }
     AdobConfig c;
@@ -373,7 +373,7 @@ static PyGetSetDef Kernel_getset[] = {
 };
 
 static PyType_Slot Kernel_slots[] = {
-    {Py_tp_doc, (void *)"compiled per-sample path of dobcore.controller.Controller (see dobcore.compiled)"},
+    {Py_tp_doc, (void *)"compiled per-sample path of dobcore.controller.Controller (see dobcore.kernel.compiled)"},
     {Py_tp_new, (void *)PyType_GenericNew},
     {Py_tp_init, (void *)Kernel_init},
     {Py_tp_dealloc, (void *)Kernel_dealloc},
@@ -434,7 +434,7 @@ static PyMethodDef module_methods[] = {
 };
 
 static struct PyModuleDef kernel_module = {
-    PyModuleDef_HEAD_INIT, "_ckernel", "compiled per-sample path of the controller (see dobcore.compiled)", -1,
+    PyModuleDef_HEAD_INIT, "_ckernel", "compiled per-sample path of the controller (see dobcore.kernel.compiled)", -1,
     module_methods, NULL, NULL, NULL, NULL,
 };
 

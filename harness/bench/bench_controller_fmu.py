@@ -3,7 +3,7 @@
     python -m harness.bench.bench_controller_fmu [--steps 3000] [--keep DIR]
 
 Builds, into a temp dir:
-  - the controller FMU with the project's build step (harness.cmd_build.build_controller: loader with the
+  - the controller FMU with the project's build step (harness.build.build_controller: loader with the
     error_status check),
   - the same controller FMU without the check (build_controller_fmu(..., error_status_vr=None), with the
     loader's exchange buffer as built),
@@ -79,11 +79,11 @@ def main(argv=None) -> int:
     ap.add_argument("--keep", type=Path, default=None, help="build into this dir instead of a temp dir")
     a = ap.parse_args(argv)
 
-    from harness.build_controller import build_controller_fmu
-    from harness.cmd_build import build_controller
+    from harness.build.controller import build_controller_fmu
+    from harness.build import build_controller
     from harness.resources import CONTROLLER_SCRIPT, CORE_DIR as CORE_PACKAGE
-    from harness.controller_description import patch_model_description
-    from dobcore.fmu_variables import value_reference
+    from harness.build.description import patch_model_description
+    from dobcore.fmu.variables import value_reference
     from dobcore.params import ControllerParams
 
     Ts = ControllerParams().Ts
@@ -95,7 +95,7 @@ def main(argv=None) -> int:
         checked = build_controller(tmp / "checked")
         unchecked = build_controller_fmu(CONTROLLER_SCRIPT, [CORE_PACKAGE], tmp / "unchecked",
                                          model_description_patch=patch_model_description, error_status_vr=None,
-                                         exchange_module="dobcore.exchange")
+                                         exchange_module="dobcore.fmu.exchange")
         script = tmp / "adob_bench_trivial_slave.py"
         script.write_text(TRIVIAL_SRC)
         (tmp / "trivial").mkdir(exist_ok=True)

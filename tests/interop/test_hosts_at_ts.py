@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import pytest
 
-from harness.ssp import paper_parameters, write_ssp_for
+from harness.engine.ssp import paper_parameters, write_ssp_for
 
 from . import _external_hosts as xh
 
