@@ -16,6 +16,9 @@ Tolerances, per quantity (over 3000 samples of a quasi-periodic measurement, bot
   <= 1.3e-13 else.
   The neighbour decisions (tracking, re-seeds, gate) are the same in both: a different
   decision would show as a difference of the size of the signal.
+- ``rate_source = angle | angle_lead`` (the observer forms the rate from the angle): the scalar paths are
+  bit-identical as with the measured rate, the attractor within :data:`FIT_RTOL`; the state
+  image's angle block restores bit for bit and is refused by a kernel of the other rate source.
 - q = 1 is the exception: its slope through near-equal neighbour values amplifies rounding
   through the loop (:func:`test_q1_agrees_until_rounding_is_amplified`).
 """
@@ -70,6 +73,8 @@ CONFIGS = [({}, 0, "attractor"), ({"search": "exact"}, 0, "attractor"),
            ({}, 1, "attractor"), ({"q": 5, "solver": "lstsq"}, 1, "attractor"),
            ({"search": "exact", "blend_time": 0.0}, 1, "attractor"),
            ({"shrink_to": "zero", "gate": 0.0}, 1, "attractor"), ({}, 0, "attractor_literal"),
+           ({"rate_source": "angle"}, 0, "attractor"), ({"rate_source": "angle"}, 1, "attractor"),
+           ({"rate_source": "angle_lead"}, 0, "attractor"), ({"rate_source": "angle_lead"}, 1, "attractor"),
            # output_delay = auto (-1): both hypotheses' observers, the detector and its switches
            ({}, -1, "attractor"), ({"search": "exact", "blend_time": 0.0}, -1, "attractor"),
            ({}, -1, "attractor_literal")]
@@ -84,9 +89,14 @@ def config_id(config):
 @pytest.mark.parametrize("kind", ["none", "estimate", "linear"])
 @pytest.mark.parametrize("ref_source", ["internal", "input"])
 @pytest.mark.parametrize("delay", [0, 1, -1])
-def test_scalar_paths_are_bit_identical(kind, ref_source, delay):
+@pytest.mark.parametrize("rate_source", ["input", "angle", "angle_lead"])
+def test_scalar_paths_are_bit_identical(kind, ref_source, delay, rate_source):
     p = ControllerParams(predictor=kind, ref_source=ref_source, actuated2=True, kp2=100.0,
-                         output_delay=delay)
+                         output_delay=delay, rate_source=rate_source)
+    if delay == -1 and rate_source != "input":  # auto reads the measured rate: refused by name
+        with pytest.raises(ParameterError, match=f"0 or 1 with rate_source = {rate_source}"):
+            p.validate()
+        return
     a, b, *_ = both(p, 1500)
     assert np.array_equal(a, b)
     assert np.abs(a[:, 0]).max() > 0.1  # torques were computed, not all clipped or zero
@@ -95,7 +105,9 @@ def test_scalar_paths_are_bit_identical(kind, ref_source, delay):
 @pytest.mark.parametrize("config", CONFIGS, ids=config_id)
 def test_spec_and_kernel_agree_to_the_stated_tolerance(config):
     extra, delay, kind = config
-    p = ControllerParams(predictor=kind, actuated2=True, output_delay=delay,
+    extra = dict(extra)
+    rate_source = extra.pop("rate_source", "input")
+    p = ControllerParams(predictor=kind, actuated2=True, output_delay=delay, rate_source=rate_source,
                          attractor=dataclasses.replace(AttractorParams(), **extra))
     a, b, ca, cb = both(p)
     assert ca.predictor_ready and cb.predictor_ready  # the predictor was on
@@ -142,9 +154,10 @@ def test_run_on_a_buffer_equals_repeated_samples():
     assert a.k == b.k
 
 
-def test_pickled_state_continues_bit_for_bit_and_refuses_other_parameters():
+@pytest.mark.parametrize("rate_source", ["input", "angle", "angle_lead"])
+def test_pickled_state_continues_bit_for_bit_and_refuses_other_parameters(rate_source):
     rows = measurements(2500).tolist()
-    c = CompiledController(ControllerParams())
+    c = CompiledController(ControllerParams(rate_source=rate_source))
     for row in rows[:1500]:
         c.sample(*row)
     copy = pickle.loads(pickle.dumps(c))
@@ -154,6 +167,9 @@ def test_pickled_state_continues_bit_for_bit_and_refuses_other_parameters():
     other = CompiledController(ControllerParams(attractor=AttractorParams(library_size=4000)))
     with pytest.raises(ValueError, match="other parameters"):
         other._kernel.set_state(c._kernel.state())
+    flipped = CompiledController(ControllerParams(rate_source="angle" if rate_source == "input" else "input"))
+    with pytest.raises(ValueError, match="other parameters"):  # the angle block is part of the image
+        flipped._kernel.set_state(c._kernel.state())
 
 
 @pytest.mark.parametrize("index,name", [(0, "theta1"), (3, "omega2"), (4, "theta1_ref")])

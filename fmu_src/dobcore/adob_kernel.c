@@ -103,12 +103,18 @@ static int lib_append(Pred *P, const double *row) {
     return compacted;
 }
 
-/* heap of the N smallest squared distances (max at the root) */
+/* heap of the N smallest squared distances (max at the root). The tie rule (AttractorPredictor.nearest_rows):
+ * rows are ordered by (distance, position), so that among rows at equal distance the newer one (the larger
+ * position: positions grow with the row number) is at the root and evicted first; the older one is kept. */
+static inline int heap_after(const double *d, const long *p, int a, int b) {
+    return d[a] > d[b] || (d[a] == d[b] && p[a] > p[b]);
+}
+
 static void heap_sift_down(double *d, long *p, int n, int i) {
     for (;;) {
         int l = 2 * i + 1, r = l + 1, big = i;
-        if (l < n && d[l] > d[big]) big = l;
-        if (r < n && d[r] > d[big]) big = r;
+        if (l < n && heap_after(d, p, l, big)) big = l;
+        if (r < n && heap_after(d, p, r, big)) big = r;
         if (big == i) return;
         double td = d[i]; d[i] = d[big]; d[big] = td;
         long tp = p[i]; p[i] = p[big]; p[big] = tp;
@@ -119,14 +125,15 @@ static void heap_sift_down(double *d, long *p, int n, int i) {
 static void heap_sift_up(double *d, long *p, int i) {
     while (i > 0) {
         int up = (i - 1) / 2;
-        if (d[up] >= d[i]) return;
+        if (!heap_after(d, p, i, up)) return;
         double td = d[i]; d[i] = d[up]; d[up] = td;
         long tp = p[i]; p[i] = p[up]; p[up] = tp;
         i = up;
     }
 }
 
-/* keep (d, pos) when it is nearer than the farthest kept row, *worst (clipped at 0 first) */
+/* keep (d, pos) when it is nearer than the farthest kept row, *worst (clipped at 0 first); a row at the same
+ * distance is not kept: the scan runs in position order, so it is newer than every kept row (the tie rule) */
 static inline void heap_offer(double *hd, long *hp, int N, double d, long pos, double *worst) {
     if (d < 0.0) d = 0.0;
     if (d < *worst) {
@@ -449,17 +456,18 @@ static void coefficients(Pred *P, Fit *f, const double *c, int col, double *a) {
 static void nearest_expansion(Pred *P, Fit *f, const double *x, double *c) {
     const int q = P->q, N = P->N, WD = P->W + P->two;
     {
-        double xa[KMAX_Q];
-        for (int r = 0; r < q; ++r) xa[r] = x[r] - f->r0[r];
+        /* the nearest neighbour by the distance of the search, the older row first among equal ones (the tie rule,
+         * AttractorPredictor.local_fit) */
         int jn = 0;
         double best = 0.0;
         for (int j = 0; j < N; ++j) {
+            const double *row = P->rows + P->tracked[j] * P->W;
             double d = 0.0;
             for (int r = 0; r < q; ++r) {
-                double e = P->D[j * WD + r] - xa[r];
+                double e = row[r] - x[r];
                 d += e * e;
             }
-            if (j == 0 || d < best) { best = d; jn = j; }
+            if (j == 0 || d < best || (d == best && P->tracked[j] < P->tracked[jn])) { best = d; jn = j; }
         }
         for (int s = 0; s < WD; ++s) c[s] = P->D[jn * WD + s];
         for (int a = 0; a < WD; ++a)
@@ -619,6 +627,7 @@ static double pred_feedback(Pred *P, double v, double *d2) {
 void adob_reset(AdobKernel *K) {
     memset(&K->s, 0, sizeof K->s);
     memset(&K->dl, 0, sizeof K->dl);
+    memset(&K->ang, 0, sizeof K->ang);
     memset(&K->au, 0, sizeof K->au);
     K->au.switch_k = -1;
     for (int ax = 0; ax < 2; ++ax)
@@ -664,7 +673,7 @@ static double delayed_torque(AdobKernel *K, int ax, double d_hat, double raw, co
     double u_fl = K->dl.u_pend[ax], Jn_fl = K->dl.Jn_pend[ax];
     double d2;
     double d1 = pred_feedback(&K->pred[ax], d_hat, &d2);
-    if (K->pred[ax].kind == K_ESTIMATE) d1 = raw; /* the freshest persistence forecast of [t_k, t_k+1) */
+    if (K->pred[ax].kind == K_ESTIMATE && !K->rate_angle) d1 = raw; /* the freshest persistence forecast */
     double acc = (u_fl - d1) / Jn_fl;
     double dv = Ts * acc;
     double omega_p = omega + dv;
@@ -781,13 +790,49 @@ static double obs_update(const AdobKernel *K, Obs *o, double omega, double *raw)
     return o->d_hat;
 }
 
+/* AngleObserver.update_angle (rate_source = angle): d_hat(k) from the second difference of the angle, paired with
+ * the torques of the last two intervals (rate_angle = 2, angle_lead: moved forward by half a sample); the rate at
+ * t_k for the PD law in *omega_hat */
+static double obs_angle_update(AdobKernel *K, int ax, Obs *o, double theta, double *omega_hat) {
+    AngleRun *a = &K->ang;
+    const double Ts = K->Ts;
+    const int64_t n = a->n[ax];
+    double w = n >= 1 ? (theta - a->theta_prev[ax]) / Ts : 0.0;
+    if (n >= 2) {
+        double i1 = 1.0 / o->Jn_prev, i2 = 1.0 / a->Jn_prev2[ax];
+        double e = (o->u_prev * i1 + a->u_prev2[ax] * i2 - 2.0 * (w - a->w_prev[ax]) / Ts) / (i1 + i2);
+        double raw = K->rate_angle == 2 && n >= 3 ? 1.5 * e - 0.5 * a->e_prev[ax] : e; /* angle_lead: forward */
+        o->d_hat = K->pole * o->d_hat + K->gain * raw;
+        a->e_prev[ax] = e;
+    }
+    *omega_hat = n >= 1 ? w + 0.5 * Ts * (o->u_prev - o->d_hat) / o->Jn_prev : 0.0;
+    a->theta_prev[ax] = theta;
+    a->w_prev[ax] = w;
+    a->n[ax] = n < 3 ? n + 1 : 3;
+    o->started = 1;
+    return o->d_hat;
+}
+
+/* DisturbanceObserver.applied / AngleObserver.applied: the torque over the coming interval and its inertia */
+static void obs_applied(AdobKernel *K, int ax, Obs *o, double u, double Jn) {
+    if (K->rate_angle) {
+        K->ang.u_prev2[ax] = o->u_prev;
+        K->ang.Jn_prev2[ax] = o->Jn_prev;
+    }
+    o->u_prev = u;
+    o->Jn_prev = Jn;
+}
+
 /* Controller._estimate: d_hat(k) of the delay in use (with auto both hypotheses' observers run), its raw estimate
  * in *raw */
-static double kernel_estimate(AdobKernel *K, int ax, double omega, int delayed, double *raw) {
-    double d_hat = obs_update(K, &K->s.obs[ax], omega, raw);
-    if (K->delay < 0) {
+static double kernel_estimate(AdobKernel *K, int ax, const double *in, int delayed, double *raw, double *omega) {
+    *omega = in[2 + ax];
+    *raw = 0.0;
+    double d_hat = K->rate_angle ? obs_angle_update(K, ax, &K->s.obs[ax], in[ax], omega)
+                                 : obs_update(K, &K->s.obs[ax], *omega, raw);
+    if (K->delay < 0) { /* auto reads the measured rate (rate_angle = 0: check_config) */
         double late_raw;
-        double late = obs_update(K, &K->au.late[ax], omega, &late_raw);
+        double late = obs_update(K, &K->au.late[ax], *omega, &late_raw);
         if (delayed) {
             *raw = late_raw;
             return late;
@@ -800,20 +845,20 @@ static double kernel_estimate(AdobKernel *K, int ax, double omega, int delayed, 
  * with 1, each hypothesis's own with auto */
 static void kernel_applied(AdobKernel *K, int ax, double u, double Jn) {
     Obs *o = &K->s.obs[ax];
-    if (K->delay < 0) {
-        o->u_prev = u;
-        o->Jn_prev = Jn;
-        o = &K->au.late[ax];
+    if (K->delay == 0) {
+        obs_applied(K, ax, o, u, Jn);
+        return;
     }
-    if (K->delay != 0) {
+    if (K->delay < 0) {
+        obs_applied(K, ax, o, u, Jn);
+        o = &K->au.late[ax];
         o->u_prev = K->dl.u_pend[ax];
         o->Jn_prev = K->dl.Jn_pend[ax];
-        K->dl.u_pend[ax] = u;
-        K->dl.Jn_pend[ax] = Jn;
     } else {
-        o->u_prev = u;
-        o->Jn_prev = Jn;
+        obs_applied(K, ax, o, K->dl.u_pend[ax], K->dl.Jn_pend[ax]);
     }
+    K->dl.u_pend[ax] = u;
+    K->dl.Jn_pend[ax] = Jn;
 }
 
 /* Controller._reference: the internal sine at t, or the input reference rin with its rate */
@@ -838,9 +883,8 @@ static void kernel_step(AdobKernel *K, const double *in, double *out) {
     const int delayed = (autod ? detect_observe(K, in + 2) : K->delay) == 1;
     const int line = autod || delayed; /* the one-sample line (u(k-1), Jn(k-1)) is kept */
     for (int ax = 0; ax < 2; ++ax) {
-        double omega = in[2 + ax];
-        double raw;
-        double d_hat = kernel_estimate(K, ax, omega, delayed, &raw);
+        double raw, omega;
+        double d_hat = kernel_estimate(K, ax, in, delayed, &raw, &omega);
         double ref[3];
         kernel_reference(K, ax, t, in[4 + ax], ref);
         double Jn = K->Jn_a[ax] + K->Jn_b[ax] * c2;
@@ -887,6 +931,7 @@ typedef struct {
     CtrlRun s;
     DelayRun dl;
     AutoRun au;
+    AngleRun ang;
     PredUndo pred[2];
 } KernelUndo;
 
@@ -917,6 +962,7 @@ static void kernel_save(AdobKernel *K, KernelUndo *u) {
     memcpy(&u->s, &K->s, sizeof u->s);
     memcpy(&u->dl, &K->dl, sizeof u->dl);
     memcpy(&u->au, &K->au, sizeof u->au);
+    memcpy(&u->ang, &K->ang, sizeof u->ang);
     for (int ax = 0; ax < 2; ++ax)
         if (K->actuated[ax]) pred_save(&K->pred[ax], &u->pred[ax]);
 }
@@ -925,6 +971,7 @@ static void kernel_undo(AdobKernel *K, const KernelUndo *u) {
     memcpy(&K->s, &u->s, sizeof K->s);
     memcpy(&K->dl, &u->dl, sizeof K->dl);
     memcpy(&K->au, &u->au, sizeof K->au);
+    memcpy(&K->ang, &u->ang, sizeof K->ang);
     for (int ax = 0; ax < 2; ++ax)
         if (K->actuated[ax]) pred_undo(&K->pred[ax], &u->pred[ax]);
 }
@@ -962,6 +1009,8 @@ int adob_sample(AdobKernel *K, const double *in, double *out) {
  *   controller  CTRL_FIELDS                                                                             120 bytes
  *   delay line  DELAY_FIELDS, with output_delay = 1 and auto                                             32 bytes
  *   detector    AUTO_FIELDS, with output_delay = auto only                                              320 bytes
+ *   delay line  DELAY_FIELDS, with output_delay = 1 only                                                 32 bytes
+ *   angle       ANGLE_FIELDS, with rate_source = angle only                                               96 bytes
  *   per actuated axis: PRED_FIELDS (176 bytes) and, for an attractor predictor, its arrays rows (2 cap x W
  *               float64) | sq (2 cap float64) | hist (2 H float64) | tracked (N int64)
  * The header's sizes and parameters identify the kind of kernel that wrote it: ctrl_size is the size of the
@@ -979,6 +1028,9 @@ int adob_sample(AdobKernel *K, const double *in, double *out) {
 #define AUTO_FIELDS(F, I)                                                                                         \
     OBS_FIELDS(F, I, late[0]) OBS_FIELDS(F, I, late[1]) EVIDENCE_FIELDS(F, I, ev[0]) EVIDENCE_FIELDS(F, I, ev[1])  \
     I(delay) I(switched) I(switch_k) F(switch_ratio) I(switch_saturated) F(saturation)
+#define ANGLE_FIELDS(F, I)                                                                                        \
+    F(theta_prev[0]) F(theta_prev[1]) F(w_prev[0]) F(w_prev[1]) F(u_prev2[0]) F(u_prev2[1]) F(Jn_prev2[0])          \
+    F(Jn_prev2[1]) F(e_prev[0]) F(e_prev[1]) I(n[0]) I(n[1])
 #define PRED_FIELDS(F, I)                                                                                         \
     F(last) I(has_last) I(count) I(start) I(end) I(i) I(seen) I(has_tracked) I(countdown) F(radius2) F(mean) F(m2)  \
     I(ready) I(gated) F(blend.C) F(blend.V) F(blend.w) F(blend.d_prev) F(blend.s_prev) F(blend.r_prev)           \
@@ -989,6 +1041,7 @@ enum {
     CTRL_BLOCK = 0 CTRL_FIELDS(FIELD_SIZE, FIELD_SIZE),
     DELAY_BLOCK = 0 DELAY_FIELDS(FIELD_SIZE, FIELD_SIZE),
     AUTO_BLOCK = 0 AUTO_FIELDS(FIELD_SIZE, FIELD_SIZE),
+    ANGLE_BLOCK = 0 ANGLE_FIELDS(FIELD_SIZE, FIELD_SIZE),
     PRED_BLOCK = 0 PRED_FIELDS(FIELD_SIZE, FIELD_SIZE)
 };
 #undef FIELD_SIZE
@@ -1063,8 +1116,11 @@ static size_t ctrl_block_size(int delay) {
     return CTRL_BLOCK + (delay != 0 ? DELAY_BLOCK : 0) + (delay < 0 ? AUTO_BLOCK : 0);
 }
 
+/* the controller block as the header counts it: the delay line and, with rate_source = angle, the angle block */
+static size_t ctrl_size_of(const AdobKernel *K) { return ctrl_block_size(K->delay) + (K->rate_angle ? ANGLE_BLOCK : 0); }
+
 size_t adob_state_size(const AdobKernel *K) {
-    size_t size = IMAGE_HEADER_SIZE + ctrl_block_size(K->delay);
+    size_t size = IMAGE_HEADER_SIZE + ctrl_size_of(K);
     for (int ax = 0; ax < 2; ++ax)
         if (K->actuated[ax]) size += PRED_BLOCK + pred_arrays_size(&K->pred[ax]);
     return size;
@@ -1072,7 +1128,7 @@ size_t adob_state_size(const AdobKernel *K) {
 
 static StateHeader state_header(const AdobKernel *K) {
     const Pred *P0 = K->actuated[0] ? &K->pred[0] : &K->pred[1];
-    StateHeader h = {STATE_MAGIC, (int64_t)ctrl_block_size(K->delay), PRED_BLOCK, P0->kind, P0->q, P0->N,
+    StateHeader h = {STATE_MAGIC, (int64_t)ctrl_size_of(K), PRED_BLOCK, P0->kind, P0->q, P0->N,
                      P0->cap, P0->H};
     return h;
 }
@@ -1272,6 +1328,28 @@ static int check_detector(const AdobKernel *K, const AutoRun *a, long long k) {
     return check_decision(a, k);
 }
 
+/* rate_source = angle, axis ax: samples seen min(k, 3); every value finite; the last mean rate 0 until k = 2 and
+ * the torque and inertia before the last 0 until k = 2, an output and its Jn after; the last unshifted estimate 0
+ * until k = 3; the last angle 0 before the first sample */
+/* shape: a flat sequence of checks, one per field */
+static int check_angle_axis(const AdobKernel *K, const AngleRun *a, long long k, int ax) {
+    if (check_equal(ax, "angle samples seen", a->n[ax], k < 3 ? k : 3, "min(k, 3)") ||
+        check_finite(ax, "angle theta_prev", a->theta_prev[ax]) || check_finite(ax, "angle w_prev", a->w_prev[ax]) ||
+        check_finite(ax, "angle u_prev2", a->u_prev2[ax]) || check_finite(ax, "angle Jn_prev2", a->Jn_prev2[ax]) ||
+        check_finite(ax, "angle e_prev", a->e_prev[ax]))
+        return -1;
+    if (k < 1 && check_zero(ax, "angle theta_prev", a->theta_prev[ax], BEFORE_FIRST)) return -1;
+    if (k < 3 && check_zero(ax, "angle e_prev", a->e_prev[ax], "before the third sample")) return -1;
+    if (k >= 2) return check_torque_inertia(K, ax, "angle", "u_prev2", a->u_prev2[ax], "Jn_prev2", a->Jn_prev2[ax]);
+    return check_zero(ax, "angle w_prev", a->w_prev[ax], "before the second sample") ||
+           check_zero(ax, "angle u_prev2", a->u_prev2[ax], "before the second sample") ||
+           check_zero(ax, "angle Jn_prev2", a->Jn_prev2[ax], "before the second sample") ? -1 : 0;
+}
+
+static int check_angle(const AdobKernel *K, const AngleRun *a, long long k) {
+    return check_angle_axis(K, a, k, 0) || check_angle_axis(K, a, k, 1) ? -1 : 0;
+}
+
 static int check_reference(const AdobKernel *K, const CtrlRun *c, int ax, int begun) {
     const int set = begun && !K->ref_internal;
     if (check_equal(ax, "reference ref_prev_set", c->ref_prev_set[ax], set,
@@ -1446,6 +1524,7 @@ typedef struct {
     CtrlRun ctrl;
     DelayRun dl; /* output_delay = 1 and auto; zero otherwise */
     AutoRun au;  /* output_delay = auto; zero otherwise */
+    AngleRun ang; /* rate_source = angle; zero otherwise */
     PredRun pred[2];
     const unsigned char *arrays[2]; /* an attractor axis's arrays inside the image; NULL otherwise */
 } Image;
@@ -1492,6 +1571,7 @@ static StateHeader read_header(const unsigned char *p) {
 static void read_ctrl(const unsigned char **p, CtrlRun *r) { CTRL_FIELDS(GET_F, GET_I) }
 static void read_delay(const unsigned char **p, DelayRun *r) { DELAY_FIELDS(GET_F, GET_I) }
 static void read_auto(const unsigned char **p, AutoRun *r) { AUTO_FIELDS(GET_F, GET_I) }
+static void read_angle(const unsigned char **p, AngleRun *r) { ANGLE_FIELDS(GET_F, GET_I) }
 static void read_pred(const unsigned char **p, PredRun *r) { PRED_FIELDS(GET_F, GET_I) }
 #undef GET_F
 #undef GET_I
@@ -1510,6 +1590,7 @@ static int image_parse(const AdobKernel *K, const unsigned char *p, size_t len, 
     read_ctrl(&p, &im->ctrl);
     if (K->delay) read_delay(&p, &im->dl);
     if (K->delay < 0) read_auto(&p, &im->au);
+    if (K->rate_angle) read_angle(&p, &im->ang);
     for (int ax = 0; ax < 2; ++ax) {
         if (!K->actuated[ax]) continue;
         read_pred(&p, &im->pred[ax]);
@@ -1524,6 +1605,7 @@ static int image_check(const AdobKernel *K, const Image *im) {
     if (check_ctrl(K, &im->ctrl) || (K->delay && check_delay_line(K, &im->dl, im->ctrl.k > 0)) ||
         (K->delay < 0 && check_detector(K, &im->au, im->ctrl.k)))
         return -1;
+    if (K->rate_angle && check_angle(K, &im->ang, im->ctrl.k)) return -1;
     for (int ax = 0; ax < 2; ++ax)
         if (K->actuated[ax] && check_pred(&K->pred[ax], &im->pred[ax], im->arrays[ax], im->ctrl.k, ax)) return -1;
     return 0;
@@ -1543,6 +1625,7 @@ static void image_commit(AdobKernel *K, const Image *im) {
     K->s = im->ctrl;
     K->dl = im->dl;
     if (K->delay < 0) K->au = im->au;
+    K->ang = im->ang;
     for (int ax = 0; ax < 2; ++ax) {
         if (!K->actuated[ax]) continue;
         Pred *P = &K->pred[ax];
@@ -1562,6 +1645,7 @@ static void image_commit(AdobKernel *K, const Image *im) {
 static void write_ctrl(unsigned char **p, const CtrlRun *r) { CTRL_FIELDS(PUT_F, PUT_I) }
 static void write_delay(unsigned char **p, const DelayRun *r) { DELAY_FIELDS(PUT_F, PUT_I) }
 static void write_auto(unsigned char **p, const AutoRun *r) { AUTO_FIELDS(PUT_F, PUT_I) }
+static void write_angle(unsigned char **p, const AngleRun *r) { ANGLE_FIELDS(PUT_F, PUT_I) }
 static void write_pred(unsigned char **p, const PredRun *r) { PRED_FIELDS(PUT_F, PUT_I) }
 #undef PUT_F
 #undef PUT_I
@@ -1601,6 +1685,7 @@ void adob_state_write(const AdobKernel *K, char *buf) {
     write_ctrl(&p, &K->s);
     if (K->delay) write_delay(&p, &K->dl);
     if (K->delay < 0) write_auto(&p, &K->au);
+    if (K->rate_angle) write_angle(&p, &K->ang);
     for (int ax = 0; ax < 2; ++ax) {
         if (!K->actuated[ax]) continue;
         const Pred *P = &K->pred[ax];
@@ -1690,6 +1775,11 @@ static int config_error(char *err, size_t err_size, const char *fmt, ...) {
 static int check_config(const AdobConfig *c, char *err, size_t n) {
     if (c->output_delay < -1 || c->output_delay > 1)
         return config_error(err, n, "output_delay = %d is not allowed: -1 (auto), 0 or 1", c->output_delay);
+    if (c->rate_angle < 0 || c->rate_angle > 2)
+        return config_error(err, n, "rate_angle = %d is not allowed: 0, 1 or 2", c->rate_angle);
+    if (c->output_delay < 0 && c->rate_angle)
+        return config_error(err, n, "output_delay = -1 (auto) needs the measured rate: 0 or 1 with rate_angle = %d",
+                            c->rate_angle);
     if (c->kind < K_NONE || c->kind > K_ATTRACTOR)
         return config_error(err, n, "predictor kind code %d is not allowed: %d..%d", c->kind, K_NONE, K_ATTRACTOR);
     if (c->kind == K_ATTRACTOR) {
@@ -1739,6 +1829,7 @@ int adob_init(AdobKernel *K, const AdobConfig *c, char *err, size_t err_size) {
     K->ref_amp[0] = c->ref_amp1; K->ref_freq[0] = c->ref_freq1;
     K->ref_amp[1] = c->ref_amp2; K->ref_freq[1] = c->ref_freq2; K->ref_ramp = c->ref_ramp;
     K->delay = c->output_delay;
+    K->rate_angle = c->rate_angle;
     for (int ax = 0; ax < 2; ++ax) {
         memset(&K->pred[ax], 0, sizeof K->pred[ax]);
         if (K->actuated[ax] && init_pred(&K->pred[ax], c) != 0) {

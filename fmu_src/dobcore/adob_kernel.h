@@ -100,6 +100,15 @@ typedef struct {
     double u_pend[2], Jn_pend[2];
 } DelayRun;
 
+/* rate_source = angle (dobcore.observer.AngleObserver), per axis: the last angle theta(k-1), the last mean rate
+ * w(k-1) = (theta(k-1) - theta(k-2)) / Ts, the torque u(k-2) and inertia Jn(k-2) of the interval before the last,
+ * the last unshifted estimate e(k-1) and the samples seen (0, 1, 2, then 3). Kept apart from CtrlRun so that the state image of rate_source = input is
+ * the one it always was. */
+typedef struct {
+    double theta_prev[2], w_prev[2], u_prev2[2], Jn_prev2[2], e_prev[2];
+    int64_t n[2];
+} AngleRun;
+
 /* output_delay = auto (dobcore.delay_detector.AxisEvidence): the regression sums of one actuated axis: omega(k-1),
  * omega(k-2), u(k-1..k-3), the forgetting sums of the two hypotheses' fits, rates seen and samples of evidence */
 typedef struct {
@@ -128,9 +137,11 @@ typedef struct {
     int ref_internal;
     double ref_amp[2], ref_freq[2], ref_ramp;
     int delay; /* output_delay: -1 (auto), 0 or 1 */
+    int rate_angle; /* 0: rate_source = input; 1 angle, 2 angle_lead: the rate formed from the angle (AngleRun) */
     Pred pred[2];
     CtrlRun s;
     DelayRun dl; /* output_delay = 1 and auto */
+    AngleRun ang;
     AutoRun au;  /* output_delay = auto */
 } AdobKernel;
 

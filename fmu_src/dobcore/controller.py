@@ -47,7 +47,7 @@ from dobcore.signals import ControllerOutput
 from .errors import InputError
 from dobcore.signals import EXCHANGE_INPUTS
 from .delay_detector import DelayDetector, switch_message
-from .observer import DisturbanceObserver
+from .observer import AngleObserver, DisturbanceObserver
 from .params import AUTO, ControllerParams
 from .predictors import EvidenceBlend, make_predictor
 
@@ -70,7 +70,11 @@ class Controller:
         self._actuated = (p.actuated1, p.actuated2)
         self._refs = (SineReference(p.ref_amp1, p.ref_freq1, p.ref_ramp),
                       SineReference(p.ref_amp2, p.ref_freq2, p.ref_ramp))
-        self.observers = [DisturbanceObserver(p.Ts, p.dob_cutoff) for _ in range(2)]
+        if p.rate_source == "input":
+            self.observers = [DisturbanceObserver(p.Ts, p.dob_cutoff) for _ in range(2)]
+        else:
+            self.observers = [AngleObserver(p.Ts, p.dob_cutoff, lead=p.rate_source == "angle_lead")
+                              for _ in range(2)]
         #: output_delay = auto: the observers of the other hypothesis (fed u(k-1)) and the detector
         self._auto = p.output_delay == AUTO
         self.late_observers = [DisturbanceObserver(p.Ts, p.dob_cutoff) for _ in range(2)] if self._auto else []
@@ -148,7 +152,7 @@ class Controller:
         delayed = (self.detector.observe(self.k, omega) if auto else self.params.output_delay) == 1
         line = auto or delayed  # the one-sample line (u(k-1), Jn(k-1)) is kept
         for ax in (0, 1):
-            d_hat = self._estimate(ax, omega[ax], delayed)
+            d_hat, w = self._estimate(ax, theta[ax], omega[ax], delayed)
             ref = self._reference(ax, t, ref_in[ax])
             a, b = self._Jn[ax]
             Jn = a + b * c2
@@ -159,12 +163,12 @@ class Controller:
             if self._actuated[ax]:
                 kp, kd, tmax = self._gains[ax]
                 if delayed:
-                    u, d_fb = self._delayed_torque(ax, d_hat, ref, Jn, theta[ax], omega[ax])
+                    u, d_fb = self._delayed_torque(ax, d_hat, ref, Jn, theta[ax], w)
                 else:
                     d_fb = self.predictors[ax].update(d_hat)
                     if self.blends[ax] is not None:
                         d_fb = self.blends[ax].feed(d_hat, d_fb)
-                    u = pd_torque(Jn, ref, theta[ax], omega[ax], kp, kd, d_fb, tmax)
+                    u = pd_torque(Jn, ref, theta[ax], w, kp, kd, d_fb, tmax)
             self._applied(ax, u, Jn)
             out_tau[ax], out_est[ax], out_fb[ax], out_ref[ax] = u, d_hat, d_fb, ref[0]
         if auto:
@@ -175,19 +179,19 @@ class Controller:
                                 out_fb[0], out_fb[1], out_ref[0], out_ref[1],
                                 self.predictor_ready)
 
-    def _estimate(self, ax: int, omega: float, delayed: bool) -> float:
-        """d_hat(k) of axis ``ax`` from omega(k): the observer of the delay in use (with
-        ``output_delay = auto`` both hypotheses' observers run); its raw estimate in
-        ``self._raw[ax]``."""
+    def _estimate(self, ax: int, theta: float, omega: float, delayed: bool):
+        """``(d_hat(k), rate)`` of axis ``ax``: the observer of the delay in use (with
+        ``output_delay = auto``, which reads the measured rate, both hypotheses' observers run);
+        its raw estimate in ``self._raw[ax]`` (rate_source = input; else 0)."""
         obs = self.observers[ax]
-        d_hat = obs.update(omega)
+        d_hat, w = self._observe(obs, theta, omega)
         if self._auto:
             late = self.late_observers[ax]
             late.update(omega)
             if delayed:
                 obs = late
         self._raw[ax] = obs.raw
-        return obs.d_hat
+        return obs.d_hat, w
 
     def _applied(self, ax: int, u: float, Jn: float) -> None:
         """Give the observers the torque that acts over [t_k, t_k+1): u(k) with output_delay = 0,
@@ -202,6 +206,14 @@ class Controller:
         else:
             self.observers[ax].applied(u, Jn)
 
+    def _observe(self, obs, theta, omega):
+        """``(d_hat(k), rate)`` of one axis: the measured rate (``rate_source = input``) or the one
+        the observer forms from the angle (``angle``, ``angle_lead``,
+        :class:`~dobcore.observer.AngleObserver`)."""
+        if self.params.rate_source != "input":
+            return obs.update_angle(theta)
+        return obs.update(omega), omega
+
     def _delayed_torque(self, ax, d_hat, ref, Jn, theta, omega):
         """``(u(k), d2)`` of actuated axis ``ax`` with ``output_delay = 1`` (steps 2 to 4 of the
         module docstring): d_hat = d_hat(k), ref the reference at t_k, Jn = Jn(k)."""
@@ -210,7 +222,7 @@ class Controller:
         d1, d2 = self.predictors[ax].update2(d_hat)
         if self.blends[ax] is not None:
             d1, d2 = self.blends[ax].feed2(d_hat, d1, d2)
-        if self.params.predictor == "estimate":
+        if self.params.predictor == "estimate" and self.params.rate_source == "input":
             d1 = self._raw[ax]
         acc = (u_fl - d1) / Jn_fl
         dv = Ts * acc
