@@ -75,10 +75,8 @@ class Controller:
         else:
             self.observers = [AngleObserver(p.Ts, p.dob_cutoff, lead=p.rate_source == "angle_lead")
                               for _ in range(2)]
-        #: output_delay = auto: the observers of the other hypothesis (fed u(k-1)) and the detector
         self._auto = p.output_delay == AUTO
-        self.late_observers = [DisturbanceObserver(p.Ts, p.dob_cutoff) for _ in range(2)] if self._auto else []
-        self.detector = DelayDetector(ax for ax in (0, 1) if self._actuated[ax]) if self._auto else None
+        self._make_detector(p)
         self.predictors = [make_predictor(p.predictor, p.Ts, p.attractor) if act else None
                            for act in self._actuated]
         alpha = p.attractor.run_numbers(p.Ts).blend_alpha if p.predictor == "attractor" else 0.0
@@ -86,6 +84,11 @@ class Controller:
         self.blends = [EvidenceBlend(alpha) if act and alpha > 0.0 else None
                        for act in self._actuated]
         self.reset()
+
+    def _make_detector(self, p: ControllerParams) -> None:
+        """output_delay = auto: the observers of the other hypothesis (fed u(k-1)) and the detector."""
+        self.late_observers = [DisturbanceObserver(p.Ts, p.dob_cutoff) for _ in range(2)] if self._auto else []
+        self.detector = DelayDetector(ax for ax in (0, 1) if self._actuated[ax]) if self._auto else None
 
     def reset(self) -> None:
         """Back to the state after construction (sample counter 0)."""

@@ -360,16 +360,7 @@ class ControllerParams:
             raise ParameterError("backend", self.backend, "one of " + ", ".join(BACKENDS))
         if self.predictor not in PREDICTOR_KINDS:
             raise ParameterError("predictor", self.predictor, "one of " + ", ".join(PREDICTOR_KINDS))
-        delay = _int_at_least("output_delay", self.output_delay, AUTO,
-                              "-1 (auto), 0 or 1: samples between the controller's output and its application")
-        if delay > 1:
-            raise ParameterError("output_delay", self.output_delay, "-1 (auto), 0 or 1",
-                                 "samples between the controller's output and its application")
-        if delay == AUTO and self.rate_source != "input":
-            raise ParameterError("output_delay", self.output_delay,
-                                 f"0 or 1 with rate_source = {self.rate_source}",
-                                 "the output delay detection (auto) reads the measured rates; set "
-                                 "output_delay = 0 (Gauss-Seidel hosts) or 1 (Jacobi hosts at h = Ts)")
+        delay = self._output_delay()
         att = self.attractor
         if self.predictor == "attractor_literal":
             att = literal_attractor_params(att)
@@ -380,6 +371,20 @@ class ControllerParams:
                                  "the two-step fit needs d(j+2) of the newest library row, known one "
                                  "sample after the Theiler window")
         return replace(self, attractor=att, output_delay=delay)
+
+    def _output_delay(self) -> int:
+        """``output_delay`` checked: -1 (auto, which reads the measured rate), 0 or 1."""
+        delay = _int_at_least("output_delay", self.output_delay, AUTO,
+                              "-1 (auto), 0 or 1: samples between the controller's output and its application")
+        if delay > 1:
+            raise ParameterError("output_delay", self.output_delay, "-1 (auto), 0 or 1",
+                                 "samples between the controller's output and its application")
+        if delay == AUTO and self.rate_source != "input":
+            raise ParameterError("output_delay", self.output_delay,
+                                 f"0 or 1 with rate_source = {self.rate_source}",
+                                 "the output delay detection (auto) reads the measured rates; set "
+                                 "output_delay = 0 (Gauss-Seidel hosts) or 1 (Jacobi hosts at h = Ts)")
+        return delay
 
     @classmethod
     def field_names(cls) -> tuple[str, ...]:
