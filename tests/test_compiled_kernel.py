@@ -93,10 +93,8 @@ def config_id(config):
 def test_scalar_paths_are_bit_identical(kind, ref_source, delay, rate_source):
     p = ControllerParams(predictor=kind, ref_source=ref_source, actuated2=True, kp2=100.0,
                          output_delay=delay, rate_source=rate_source)
-    if delay == -1 and rate_source != "input":  # auto reads the measured rate: refused by name
-        with pytest.raises(ParameterError, match=f"0 or 1 with rate_source = {rate_source}"):
-            p.validate()
-        return
+    if delay == -1 and rate_source != "input":  # auto reads the measured rate: 0 with the rate from the angle
+        assert p.validate().output_delay == 0
     a, b, *_ = both(p, 1500)
     assert np.array_equal(a, b)
     assert np.abs(a[:, 0]).max() > 0.1  # torques were computed, not all clipped or zero

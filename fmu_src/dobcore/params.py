@@ -373,17 +373,16 @@ class ControllerParams:
         return replace(self, attractor=att, output_delay=delay)
 
     def _output_delay(self) -> int:
-        """``output_delay`` checked: -1 (auto, which reads the measured rate), 0 or 1."""
+        """``output_delay`` checked: -1 (auto), 0 or 1. The detection of auto reads the measured
+        rates: with the rate formed from the angle (``rate_source`` angle, angle_lead) auto is 0
+        (docs/delay-compensation.md)."""
         delay = _int_at_least("output_delay", self.output_delay, AUTO,
                               "-1 (auto), 0 or 1: samples between the controller's output and its application")
         if delay > 1:
             raise ParameterError("output_delay", self.output_delay, "-1 (auto), 0 or 1",
                                  "samples between the controller's output and its application")
         if delay == AUTO and self.rate_source != "input":
-            raise ParameterError("output_delay", self.output_delay,
-                                 f"0 or 1 with rate_source = {self.rate_source}",
-                                 "the output delay detection (auto) reads the measured rates; set "
-                                 "output_delay = 0 (Gauss-Seidel hosts) or 1 (Jacobi hosts at h = Ts)")
+            return 0
         return delay
 
     @classmethod

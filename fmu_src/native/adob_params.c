@@ -243,8 +243,8 @@ static void fill_config(const AdobValue *v, int kind, const Attractor *a, AdobCo
     c->nearest = strcmp(a->expansion, "nearest") == 0;
     c->exact = strcmp(a->search, "exact") == 0;
     c->lstsq = strcmp(a->solver, "lstsq") == 0;
-    c->output_delay = (int)PI(output_delay);
     c->rate_angle = strcmp(PS(rate_source), "angle") == 0 ? 1 : strcmp(PS(rate_source), "angle_lead") == 0 ? 2 : 0;
+    c->output_delay = PI(output_delay) < 0 && c->rate_angle ? 0 : (int)PI(output_delay); /* auto: the measured rate */
 #if ADOB_HAS_BLEND
     /* AttractorNumbers.blend_alpha = 1 - exp(-Ts / blend_time), fed to the kernel for predictor = attractor only */
     double alpha = a->blend_time > 0 ? -expm1(-PR(Ts) / a->blend_time) : 0.0;
@@ -390,13 +390,7 @@ static int adob_validate_params(const AdobValue *v, AdobConfig *c, char *err, si
     if (delay > 1)
         return err_int(err, n, "output_delay", delay, "-1 (auto), 0 or 1",
                        "samples between the controller's output and its application");
-    if (delay < 0 && strcmp(PS(rate_source), "input") != 0) {
-        char allowed[112];
-        snprintf(allowed, sizeof allowed, "0 or 1 with rate_source = %s", PS(rate_source));
-        return err_int(err, n, "output_delay", delay, allowed,
-                       "the output delay detection (auto) reads the measured rates; set output_delay = 0 "
-                       "(Gauss-Seidel hosts) or 1 (Jacobi hosts at h = Ts)");
-    }
+    if (delay < 0 && strcmp(PS(rate_source), "input") != 0) delay = 0; /* auto reads the measured rate */
     const int attractor = strncmp(PS(predictor), "attractor", 9) == 0;
     Attractor a;
     attractor_from(v, strcmp(PS(predictor), "attractor_literal") == 0, &a);
