@@ -119,8 +119,11 @@ def scenario_toml(rec, source: str = "", command: str | None = None) -> str:
     """recommendation.toml: a scenario file :func:`harness.scenario.scenarios.load_scenario` accepts.
     The paper's closed loop (every setting not given is the controller's and the plant's
     default, the paper's) at the data's sample time ``rec.Ts``, modes ``estimate`` and
-    ``attractor``; the ``[controller]`` table holds Ts and every predictor setting chosen
-    (AttractorParams' fields, which are controller parameters of the same names)."""
+    ``attractor``; the ``[controller]`` table holds Ts, the recommended ``predictor``
+    (``"estimate"`` when the predictor does not beat persistence as it runs,
+    :attr:`harness.embedding_selection.Recommendation.helps`; the mode ``attractor`` still runs
+    the chosen embedding, for comparison) and every predictor setting chosen (AttractorParams'
+    fields, which are controller parameters of the same names)."""
     import dataclasses
     from harness.embedding.recommend import toml_value
     lines = ["# attractor-dob embed: the embedding chosen by harness.embedding"
@@ -134,15 +137,29 @@ def scenario_toml(rec, source: str = "", command: str | None = None) -> str:
              f"#   {command or 'attractor-dob run recommendation.toml --out run'}",
              "# or copy the [controller] keys into a scenario of your own (or give them as",
              "# --set controller.KEY=VALUE).",
+             *_verdict_lines(rec),
              "[scenario]",
              'name = "embed-recommendation"',
              'modes = ["estimate", "attractor"]',
              "",
              "[controller]",
-             f"Ts = {toml_value(float(rec.Ts))}"]
+             f"Ts = {toml_value(float(rec.Ts))}",
+             f"predictor = {toml_value(rec.predictor)}"]
     for f in dataclasses.fields(rec.params):
         lines.append(f"{f.name} = {toml_value(getattr(rec.params, f.name))}")
     return "\n".join(lines) + "\n"
+
+
+def _verdict_lines(rec) -> list[str]:
+    """The file's comment on whether the predictor helps (as it runs against persistence)."""
+    if rec.helps:
+        return []
+    return ["#",
+            "# RECOMMENDATION: the DOB estimate (predictor = \"estimate\"). As it runs, the",
+            f"# predictor's one-step NRMSE {rec.nrmse:.3g} is not below persistence's "
+            f"{rec.persistence:.3g}:",
+            "# prediction does not help on this series. The settings below are the embedding",
+            "# that was tried; the mode attractor runs it for comparison."]
 
 
 def write_outputs(rec, x: np.ndarray, out: Path, source: str = "") -> list[Path]:
