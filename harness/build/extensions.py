@@ -112,7 +112,7 @@ def compile_extension(source: Path, python: str | None = None, *, cc: str = "gcc
         raise KernelBuildError(f"Python {exe} is {info['version']}: the stable ABI build needs 3.9 or later")
     out = source.with_name(source.stem + (ABI3_SUFFIX if abi3 else info["suffix"]))
     cmd = [cc, *FLAGS, *(LIMITED_API_FLAGS if abi3 else ()), f"-I{include}", str(source), "-o", str(out), "-lm"]
-    # the source and what it includes from its folder (the kernel: adob_kernel.c/.h, adob_config.h)
+    # the source and what it includes from its folder (the kernel: adob_kernel.c/.h with its sections adob_predictor.c and adob_image.c, adob_config.h)
     parts = [p.read_bytes() for p in sorted(source.parent.glob("*.[ch]"))]
     digest = hashlib.sha1(b"".join(parts) + " ".join(cmd).encode()).hexdigest()
     stamp = (resources.STAMP_DIR or out.parent) / (out.name + ".sha1")

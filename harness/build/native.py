@@ -41,7 +41,7 @@ FMU_NAME = NATIVE_CONTROLLER_FMU
 GLUE = ("adob_fmu.c", "adob_params.c", "adob_clock.c", "adob_state.c", "adob_sha256.c", "adob_pyfmt.c")
 #: the FMI 2.0 gate (fmu_src/fmi2/), which adob_fmu.c includes: the same as the pythonfmu FMU's loader compiles
 GATE = ("adob_gate.h", "adob_gate.c", "adob_gate_calls.c")
-KERNEL = ("adob_kernel.c", "adob_kernel.h")  # + adob_config.h, generated (harness.build.kernel_header)
+KERNEL = ("adob_kernel.c", "adob_predictor.c", "adob_image.c", "adob_kernel.h")  # + adob_config.h, generated (harness.build.kernel_header)
 ENTRY = ("adob_fmu.c",)
 #: C99 and the plant's warnings; the kernel's code needs M_PI & co. from math.h
 NATIVE_CFLAGS = (*CFLAGS, "-D_DEFAULT_SOURCE")

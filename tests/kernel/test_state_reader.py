@@ -8,7 +8,7 @@ of a run and continue bit for bit. A sample whose output would be non-finite alt
 inputs are finite (an overflow) is refused as a :class:`~dobcore.errors.NumericalError` naming
 the output and undone, so no NaN is ever returned or written with success.
 
-The crafted images address fields by their offsets in the image's layout (adob_kernel.c, format
+The crafted images address fields by their offsets in the image's layout (adob_image.c, format
 version 3: every field 8 bytes little-endian, int64 or float64, the same on every platform, so these
 offsets hold on any build); ``test_the_image_layout_is_the_one_these_tests_address`` checks them
 against a real image first.
@@ -77,7 +77,7 @@ def assert_continue_alike(a, b, rows=ROWS[WARMUP:WARMUP + 200]):
 
 
 class Image:
-    """A state image with named access to the fields the tests craft. Offsets as in adob_kernel.c's
+    """A state image with named access to the fields the tests craft. Offsets as in adob_image.c's
     layout (every field 8 bytes, little-endian: "<q" int64, "<d" float64): the header (magic, then
     7 int64), the controller block (k; 2 observers of d_hat, omega_prev, u_prev, Jn_prev, started;
     ref_prev[2]; ref_prev_set[2]), then per actuated axis the predictor block and the attractor's

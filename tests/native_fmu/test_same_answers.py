@@ -58,7 +58,8 @@ def test_sources_inside_compile_alone(dist, tmp_path):
     """sources/adob_fmu.c compiles by itself into a library the GUID of the modelDescription instantiates."""
     root = Path(extract(str(dist / NATIVE), str(tmp_path / "x")))
     names = zipfile.ZipFile(dist / NATIVE).namelist()
-    assert {"sources/adob_fmu.c", "sources/adob_kernel.c", "sources/adob_vars.h", "sources/adob_config.h"} <= set(names)
+    assert {"sources/adob_fmu.c", "sources/adob_kernel.c", "sources/adob_predictor.c", "sources/adob_image.c",
+            "sources/adob_vars.h", "sources/adob_config.h"} <= set(names)
     out = tmp_path / "binaries" / "linux64" / "AttractorDOB_native.so"
     out.parent.mkdir(parents=True)
     subprocess.run(["gcc", "-std=c99", "-O2", "-shared", "-fPIC", "-D_DEFAULT_SOURCE", f"-I{root / 'sources'}",
