@@ -25,7 +25,9 @@ algebraic loop); over [t_k, t_k+1) the plant holds u(k-1), which the controller 
 2. The predictor gives d1, the disturbance over [t_k, t_k+1), and d2, over [t_k+1, t_k+2)
    (:meth:`~dobcore.predictors.AttractorPredictor.update2`; for the attractor two steps ahead
    of the DOB estimate d_hat(k), which describes [t_k-1, t_k]).
-3. The state at t_k+1 is predicted with the nominal model under u(k-1) and d1:
+3. The state at t_k+1 is predicted with the nominal model under u(k-1) and d1 (``estimate``: the
+   observer's raw, unfiltered estimate of [t_k-1, t_k], the freshest persistence forecast of the
+   coming interval; the low-pass is kept for the value fed back):
    ``acc = (u(k-1) - d1) / Jn(k-1)``, ``dv = Ts acc``, ``omega_p = omega + dv``,
    ``theta_p = theta + Ts (omega + dv / 2)`` (exact for a rigid axis Jn, constant d1).
 4. The PD law runs on (theta_p, omega_p) and the reference at t_k+1 (the internal sine at
@@ -44,8 +46,9 @@ from .control_law import SineReference, pd_torque
 from dobcore.signals import ControllerOutput
 from .errors import InputError
 from dobcore.signals import EXCHANGE_INPUTS
+from .delay_detector import DelayDetector, switch_message
 from .observer import AngleObserver, DisturbanceObserver
-from .params import ControllerParams
+from .params import AUTO, ControllerParams
 from .predictors import EvidenceBlend, make_predictor
 
 __all__ = ["Controller", "ControllerOutput"]
@@ -72,6 +75,8 @@ class Controller:
         else:
             self.observers = [AngleObserver(p.Ts, p.dob_cutoff, lead=p.rate_source == "angle_lead")
                               for _ in range(2)]
+        self._auto = p.output_delay == AUTO
+        self._make_detector(p)
         self.predictors = [make_predictor(p.predictor, p.Ts, p.attractor) if act else None
                            for act in self._actuated]
         alpha = p.attractor.run_numbers(p.Ts).blend_alpha if p.predictor == "attractor" else 0.0
@@ -80,13 +85,21 @@ class Controller:
                        for act in self._actuated]
         self.reset()
 
+    def _make_detector(self, p: ControllerParams) -> None:
+        """output_delay = auto: the observers of the other hypothesis (fed u(k-1)) and the detector."""
+        self.late_observers = [DisturbanceObserver(p.Ts, p.dob_cutoff) for _ in range(2)] if self._auto else []
+        self.detector = DelayDetector(ax for ax in (0, 1) if self._actuated[ax]) if self._auto else None
+
     def reset(self) -> None:
         """Back to the state after construction (sample counter 0)."""
         self.k = 0
         self._ref_prev = [None, None]
         self._pending = [(0.0, 0.0), (0.0, 0.0)]  # output_delay = 1: (u(k-1), Jn(k-1)) per axis
-        for obs in self.observers:
+        self._raw = [0.0, 0.0]  # the raw estimate of the observer in use, this sample
+        for obs in self.observers + self.late_observers:
             obs.reset()
+        if self.detector is not None:
+            self.detector.reset()
         for pred in self.predictors + self.blends:
             if pred is not None:
                 pred.reset()
@@ -95,6 +108,21 @@ class Controller:
     def time(self) -> float:
         """Time of the next sample, s."""
         return self.k * self.params.Ts
+
+    @property
+    def output_delay_detected(self) -> int:
+        """The output delay compensated in the last sample (0 or 1): the detector's decision with
+        ``output_delay = auto``, else the setting."""
+        return self.detector.delay if self._auto else self.params.output_delay
+
+    @property
+    def delay_switch(self):
+        """``output_delay = auto``: (sample, logEvents message) of the last switch of the detector's
+        decision, or None (no switch yet, or a fixed setting)."""
+        d = self.detector
+        if d is None or d.switch_k < 0:
+            return None
+        return d.switch_k, switch_message(d.delay, d.switch_k, self.params.Ts, d.switch_ratio, d.switch_saturated)
 
     @property
     def predictor_ready(self) -> bool:
@@ -123,16 +151,17 @@ class Controller:
         theta, omega, ref_in = (theta1, theta2), (omega1, omega2), (ref1_in, ref2_in)
         c2 = math.cos(theta2)
         out_tau, out_est, out_fb, out_ref = [0.0, 0.0], [0.0, 0.0], [0.0, 0.0], [0.0, 0.0]
-        delayed = self.params.output_delay == 1
+        auto = self._auto
+        delayed = (self.detector.observe(self.k, omega) if auto else self.params.output_delay) == 1
+        line = auto or delayed  # the one-sample line (u(k-1), Jn(k-1)) is kept
         for ax in (0, 1):
-            obs = self.observers[ax]
-            d_hat, w = self._observe(obs, theta[ax], omega[ax])
+            d_hat, w = self._estimate(ax, theta[ax], omega[ax], delayed)
             ref = self._reference(ax, t, ref_in[ax])
             a, b = self._Jn[ax]
             Jn = a + b * c2
             u = 0.0
             d_fb = 0.0
-            if delayed and self.k == 0:  # over [t_0, t_1) the plant holds the initial output 0
+            if line and self.k == 0:  # over [t_0, t_1) the plant holds the initial output 0
                 self._pending[ax] = (0.0, Jn)
             if self._actuated[ax]:
                 kp, kd, tmax = self._gains[ax]
@@ -143,16 +172,42 @@ class Controller:
                     if self.blends[ax] is not None:
                         d_fb = self.blends[ax].feed(d_hat, d_fb)
                     u = pd_torque(Jn, ref, theta[ax], w, kp, kd, d_fb, tmax)
-            if delayed:  # the observer gets the torque that acts over [t_k, t_k+1): u(k-1)
-                obs.applied(*self._pending[ax])
-                self._pending[ax] = (u, Jn)
-            else:
-                obs.applied(u, Jn)
+            self._applied(ax, u, Jn)
             out_tau[ax], out_est[ax], out_fb[ax], out_ref[ax] = u, d_hat, d_fb, ref[0]
+        if auto:
+            self.detector.output(out_tau, any(self._actuated[ax] and abs(out_tau[ax]) >= self._gains[ax][2]
+                                              for ax in (0, 1)))
         self.k += 1
         return ControllerOutput(out_tau[0], out_tau[1], out_est[0], out_est[1],
                                 out_fb[0], out_fb[1], out_ref[0], out_ref[1],
                                 self.predictor_ready)
+
+    def _estimate(self, ax: int, theta: float, omega: float, delayed: bool):
+        """``(d_hat(k), rate)`` of axis ``ax``: the observer of the delay in use (with
+        ``output_delay = auto``, which reads the measured rate, both hypotheses' observers run);
+        its raw estimate in ``self._raw[ax]`` (rate_source = input; else 0)."""
+        obs = self.observers[ax]
+        d_hat, w = self._observe(obs, theta, omega)
+        if self._auto:
+            late = self.late_observers[ax]
+            late.update(omega)
+            if delayed:
+                obs = late
+        self._raw[ax] = obs.raw
+        return obs.d_hat, w
+
+    def _applied(self, ax: int, u: float, Jn: float) -> None:
+        """Give the observers the torque that acts over [t_k, t_k+1): u(k) with output_delay = 0,
+        u(k-1) with 1 (through the one-sample line); with auto each hypothesis's own."""
+        if self._auto:
+            self.observers[ax].applied(u, Jn)
+            self.late_observers[ax].applied(*self._pending[ax])
+            self._pending[ax] = (u, Jn)
+        elif self.params.output_delay == 1:
+            self.observers[ax].applied(*self._pending[ax])
+            self._pending[ax] = (u, Jn)
+        else:
+            self.observers[ax].applied(u, Jn)
 
     def _observe(self, obs, theta, omega):
         """``(d_hat(k), rate)`` of one axis: the measured rate (``rate_source = input``) or the one
@@ -170,6 +225,8 @@ class Controller:
         d1, d2 = self.predictors[ax].update2(d_hat)
         if self.blends[ax] is not None:
             d1, d2 = self.blends[ax].feed2(d_hat, d1, d2)
+        if self.params.predictor == "estimate" and self.params.rate_source == "input":
+            d1 = self._raw[ax]
         acc = (u_fl - d1) / Jn_fl
         dv = Ts * acc
         omega_p = omega + dv

@@ -490,7 +490,7 @@ static int lb_state_bytes(AdobGate *g, const char *f, void *payload, const unsig
 }
 
 /* dobcore.fmu.state_format's header: magic "ADOBSTAT", version (u16 LE) ADOB_BLOB_VERSION, payload length (u64 LE at 16) */
-#define ADOB_BLOB_VERSION 3 /* dobcore.fmu.state_format.FORMAT_VERSION (3: the portable kernel image; 2, 1 refused) */
+#define ADOB_BLOB_VERSION 4 /* dobcore.fmu.state_format.FORMAT_VERSION (4: output_delay = auto; 3, 2, 1 refused) */
 static int adob_blob_envelope(AdobGate *g, const unsigned char *bytes, size_t size) {
     if (size < 72 || memcmp(bytes, "ADOBSTAT", 8) != 0) {
         adob_gate_error(g, "fmi2DeSerializeFMUstate: %zu bytes are not a serialized AttractorDOB state (no ADOBSTAT "

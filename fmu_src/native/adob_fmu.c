@@ -40,6 +40,7 @@ typedef struct {
     AdobKernel K;
     int has_kernel;
     double start, time;
+    long long delay_logged; /* output_delay = auto: the sample of the last switch logged (-1: none) */
 } Inst;
 
 /* an FMU state's payload: a blob of the state format */
@@ -194,6 +195,8 @@ static fmi2Status be_exit_init(AdobGate *g) {
     warn_literal_overrides(g);
     c->phase = P_RUNNING;
     c->time = c->start;
+    c->delay_logged = -1;
+    c->v[VR_output_delay_detected].i = 0;
     for (int i = ADOB_X_INPUTS; i < ADOB_X_SIZE; ++i) c->x[i] = 0.0; /* the outputs' start values */
     return fmi2OK;
 }
@@ -298,6 +301,16 @@ static void sample_message(const Inst *c, int rc, char *msg, size_t n) {
     }
 }
 
+/* output_delay_detected, and the detector's switch logged once as logEvents (the pythonfmu slave's _delay_outputs) */
+static void delay_outputs(AdobGate *g, int log) {
+    Inst *c = INST(g);
+    char msg[MSG];
+    c->v[VR_output_delay_detected].i = adob_delay_in_use(&c->K);
+    long long k = adob_delay_message(&c->K, msg, sizeof msg);
+    if (k >= 0 && k != c->delay_logged && log) adob_gate_log(g, fmi2OK, "logEvents", msg);
+    c->delay_logged = k;
+}
+
 static fmi2Status be_do_step(AdobGate *g, fmi2Real t, fmi2Real h, fmi2Boolean no_set_prior) {
     (void)no_set_prior;
     Inst *c = slave(g);
@@ -313,6 +326,7 @@ static fmi2Status be_do_step(AdobGate *g, fmi2Real t, fmi2Real h, fmi2Boolean no
         }
     }
     c->time = t + h;
+    delay_outputs(g, 1);
     return fmi2OK;
 }
 
@@ -388,6 +402,7 @@ static fmi2Status be_set_state(AdobGate *g, void *payload, int *mode) {
     c->has_kernel = b.kernel_len != 0;
     c->phase = b.phase, c->start = b.start, c->time = b.time;
     *mode = modes[b.phase];
+    if (c->has_kernel) delay_outputs(g, 0); /* the restored decision, its switch already told */
     return fmi2OK;
 }
 
