@@ -12,7 +12,7 @@ depends on the current directory.
 - the scenario files, the sweep specs and the master loop's C source: ``harness/scenario_files/``,
   ``harness/sweeps/``, ``harness/engine/_cosim.c``, the same under ``<site>/harness/``.
 
-What a build writes, and where (see docs/layout.md):
+What a build writes, and where (see docs/develop/layout.md):
 
 - the FMUs and the SSP: ``--dist``, default :data:`DIST`: the checkout's ``dist/``, or, for an
   installed package, ``dist/`` of the current directory (site-packages may be read-only);

@@ -28,7 +28,7 @@ correct host can drive the torque to its limit, where a constant torque carries 
 all. So while compensating, when the torque has been at its limit for most of the recent samples
 (share above :data:`SATURATED` with the same forgetting) and the evidence for 1 is not decisive
 (R0 <= RATIO R1), it goes back to 0; on a host that really is late the evidence returns and it
-compensates again (see docs/delay-compensation.md for what it can and cannot tell apart).
+compensates again (see docs/fmu/delay-compensation.md for what it can and cannot tell apart).
 
 Everything here is + - * / on float64 in a fixed order: ``adob_kernel.c`` (``delay_detect_*``)
 computes the same numbers bit for bit.

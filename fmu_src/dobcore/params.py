@@ -375,7 +375,7 @@ class ControllerParams:
     def _output_delay(self) -> int:
         """``output_delay`` checked: -1 (auto), 0 or 1. The detection of auto reads the measured
         rates: with the rate formed from the angle (``rate_source`` angle, angle_lead) auto is 0
-        (docs/delay-compensation.md)."""
+        (docs/fmu/delay-compensation.md)."""
         delay = _int_at_least("output_delay", self.output_delay, AUTO,
                               "-1 (auto), 0 or 1: samples between the controller's output and its application")
         if delay > 1:

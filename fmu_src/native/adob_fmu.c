@@ -8,7 +8,7 @@
  * parameter: ..."), the sampling clock (adob_clock.c), the per-sample kernel (adob_kernel.c, compiled into this
  * translation unit), the damaged-step report, FMU states as ADOBSTAT blobs (adob_state.c). The variable table,
  * exchange layout and constants come from adob_vars.h, generated from the Python tables by
- * harness/build/native.py. What differs from the pythonfmu FMU is listed in docs/errors-and-state.md.
+ * harness/build/native.py. What differs from the pythonfmu FMU is listed in docs/fmu/errors-and-state.md.
  *
  * One translation unit: compile this file alone; only the fmi2* functions have external linkage (plus the
  * kernel's adob_* functions, hidden by -fvisibility=hidden on Linux and not exported from the Windows DLL). */

@@ -22,7 +22,7 @@ as before it existed).
 
 A second table gives the spread of the new scenarios over ``--draws`` N (default 8) draws
 each: chaos with theta1(0) = k x 1e-12 rad (its figures are one draw of a chaotic motion: the
-runs part after seconds, as attractor_literal's do in docs/results.md), noise with noise.seed and
+runs part after seconds, as attractor_literal's do in docs/use/results.md), noise with noise.seed and
 external with disturbance.seed = 1..N (other realisations of the same noise and the same
 attractor); ``--draws 0`` leaves it out.
 

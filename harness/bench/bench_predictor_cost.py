@@ -2,7 +2,7 @@
 
 It times the specification, :class:`dobcore.predictors.AttractorPredictor` (plain numpy, what
 ``backend = python`` runs: the readable reference, slow); the compiled kernel runs a whole
-controller sample in about 2 us (docs/performance.md).
+controller sample in about 2 us (docs/develop/performance.md).
 
 Run:  python -m harness.bench.bench_predictor_cost [--samples 3000] [--repeats 5]
 

@@ -1,4 +1,4 @@
-"""Encoders, two actuated axes, ties: the figures of docs/sensors-and-axes.md (issue 22).
+"""Encoders, two actuated axes, ties: the figures of docs/fmu/sensors-and-axes.md (issue 22).
 
 Three tables, each from the code it describes:
 

@@ -7,7 +7,7 @@ processes, the first point's latency, and the same against another commit's code
 
 One measurement: a ``dask scheduler`` process, then for 1 and then 2 workers: that many fresh
 ``dask worker`` processes (``--nthreads 1``, no nanny, an empty local directory, Dask's
-profiler off as docs/sweeps-on-dask.md advises), registered before the clock starts, and one
+profiler off as docs/use/sweeps-on-dask.md advises), registered before the clock starts, and one
 ``run_sweep(spec, scheduler=...)`` of ``--points`` points (the paper scenario's attractor mode,
 ``--t-end`` s simulated, a different DOB cutoff per point, the harness engine on the FMUs of
 ``--dist``). The wall time counts from the call to its return: the version check, shipping

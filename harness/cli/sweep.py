@@ -1,6 +1,6 @@
 """``attractor-dob sweep SPEC.toml --out DIR``: a grid / Monte Carlo study on Dask.
 
-The spec format: docs/sweeps.md (and :mod:`harness.sweep`). Results: DIR/results.parquet and
+The spec format: docs/use/sweeps.md (and :mod:`harness.sweep`). Results: DIR/results.parquet and
 results.csv (one row per point and mode, written as they arrive), figures and report.md; the
 window the metrics score (``sweep.window`` = [metrics_from, t_end]) is in every row
 (window_from, window_to), in the figures' titles and in the command's last line.
@@ -11,7 +11,7 @@ it a spec of more than 5000 runs is refused (the guard against a mistyped grid).
 
 On an existing cluster (``--scheduler``) the workers need the same attractor-dob as the client
 and nothing else: the FMUs, the base scenario and the files it names are shipped to them by
-content (docs/sweeps-on-dask.md).
+content (docs/use/sweeps-on-dask.md).
 
 Exit codes: 2 for a bad spec or option (before any point runs or any FMU loads), or a worker
 whose versions differ from the client's (named, before any point is submitted); 0 when the

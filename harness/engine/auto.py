@@ -62,14 +62,14 @@ MIN_SAMPLES = 500
 #: The attractor predictor is run only when its validated one-step NRMSE on the warm-up's
 #: d_est1 is below this fraction of persistence's (see the module docstring). Measured on the
 #: 11 rows of harness.bench.bench_method with the rule off (harness.bench.bench_auto
-#: --helps-below inf, docs/embedding.md): auto was worse than the estimate in the three rows
+#: --helps-below inf, docs/use/embedding.md): auto was worse than the estimate in the three rows
 #: whose ratio was 0.97..1.00 (Ts 20 ms g 100, rate noise 10 mrad/s, chaos: up to 1.49x in the
 #: learning window), better or equal in every row at 0.90 or below; two rows at 0.97..0.98
 #: that auto won (external, b2 = 0.01) are given up for that.
 HELPS_BELOW = 0.95
 #: The attractor predictor is run only when its closed-loop warm-up trial tracks with a theta1
 #: RMS error below this fraction of the estimate's over the same samples (``judge = "trial"``).
-#: Measured on the rows of harness.bench.bench_auto (docs/embedding.md): the trials of the rows
+#: Measured on the rows of harness.bench.bench_auto (docs/use/embedding.md): the trials of the rows
 #: the chosen settings win are 0.50..0.99 of the estimate (plant.b2 = 0.01 0.989, external
 #: 0.991), of those they lose 1.00..1.44 (a 12-bit encoder 1.000: the gate keeps the trial on
 #: the estimate while the library is sparse, the loss comes later); chaos, 0.997, is given up.

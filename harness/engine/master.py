@@ -22,7 +22,7 @@ Orderings (``master=``):
     [t_i, t_i + h) with the torques it holds, then the controller steps at t_i with the plant's
     outputs at t_i + h, and its torques go to the plant for the next step. The controller's
     sample at t_k sees the state of t_k + h: its loop is the sampled one, h late against its
-    own clock and reference (docs/master-orderings.md).
+    own clock and reference (docs/fmu/master-orderings.md).
 
 The record has one row per controller sample k (t_k = k * Ts) with the columns of
 :data:`harness.engine.record.COLUMNS`: the plant's state at t_k, the controller's outputs of
@@ -54,7 +54,7 @@ same order and fill the same records: ``loop="compiled"`` (the default when
 them from C through the function pointers fmpy loaded, ``loop="python"`` (:func:`_run_python`)
 from Python with ctypes. The two give identical records (``tests/harness/engine/test_master.py``); the C one
 is 2-4x faster per run (``harness/bench/bench_harness.py --loops-only``,
-docs/master-orderings.md). A failed call in the C runner is named from the module's own
+docs/fmu/master-orderings.md). A failed call in the C runner is named from the module's own
 ``PHASES`` table.
 
 Messages: both FMUs log through one router that files each message under its instance

@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Regenerate the README's report paragraph, figures and tables: build the FMUs, run the paper
 # scenario through them (the main job) and the stability-band sweep on Dask, copy the figures
-# the README and docs/sweeps-on-dask.md show into harness/figures/ (they link them from there; the
+# the README and docs/use/sweeps-on-dask.md show into harness/figures/ (they link them from there; the
 # README's interface table is another generator's: python -m harness.docs_tables), and put the
 # paper report's first paragraph (out/paper/metrics.json "summary", the paragraph report.md
 # opens with) between the README's "report-summary" markers and the results table made from the

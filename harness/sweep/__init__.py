@@ -14,7 +14,7 @@ One concept a module:
 - :mod:`.versions`: what the rows depend on, and the refusal of workers that differ;
 - :mod:`.run`: the Dask client and :func:`run_sweep`.
 
-The spec format, with a spec to copy: docs/sweeps.md. Rows (one per point and mode) hold the
+The spec format, with a spec to copy: docs/use/sweeps.md. Rows (one per point and mode) hold the
 settings, the metrics ``harness.pipeline.run_one`` gives (those of ``attractor-dob run``), the
 GUIDs of the FMUs, the scored window (``window_from``,
 ``window_to``), the wall time, the worker address, a status (ok | diverged | failed | timeout)

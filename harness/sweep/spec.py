@@ -1,6 +1,6 @@
 """The sweep spec file: parse it and check its structure, reporting every problem at once.
 
-A spec is a TOML file (the reference with a spec to copy: docs/sweeps.md)::
+A spec is a TOML file (the reference with a spec to copy: docs/use/sweeps.md)::
 
     [sweep]
     base = "paper"                 # a scenario name or TOML path (harness/scenario/scenarios.py)

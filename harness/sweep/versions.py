@@ -105,7 +105,7 @@ def check_cluster(client, ours: dict | None = None) -> dict:
     if problems:
         raise SweepError(f"the cluster does not run what the client runs, nothing was "
                          f"submitted: {'; '.join(problems)}; install the client's version on "
-                         f"every worker (docs/sweeps-on-dask.md)")
+                         f"every worker (docs/use/sweeps-on-dask.md)")
     return answers
 
 

@@ -96,7 +96,7 @@ def test_a_host_whose_timing_changes_is_followed(kind):
     """Jacobi at Ts for 0..10 s, Gauss-Seidel for 10..20 s, Jacobi again after: the decision follows
     each change within a second, and for the scalar estimate the specification and the kernel agree
     bit for bit through the switches. (Not ``linear``: compensated, its loop holds the torque at the
-    limit, and a constant torque carries no evidence; docs/delay-compensation.md.)"""
+    limit, and a constant torque carries no evidence; docs/fmu/delay-compensation.md.)"""
     def lag(k):
         return 0 if 1000 <= k < 2000 else 1
     p = ControllerParams(predictor=kind)

@@ -8,7 +8,7 @@ to rounding); an analytic case (an exact double integrator with the nominal iner
 disturbance, where the one-step state prediction is exact, so the delayed loop with compensation
 retraces the undelayed one); the kernel's state image with the delay line (round trip, the
 header's refusal of an image of the other delay, crafted delay-line values); and the paper's
-closed loop through the FMUs on a Jacobi master at h = Ts (docs/delay-compensation.md).
+closed loop through the FMUs on a Jacobi master at h = Ts (docs/fmu/delay-compensation.md).
 """
 from __future__ import annotations
 
@@ -180,7 +180,7 @@ def delayed_plant_loop(ctrl, n: int, *, delayed: bool = True):
 @pytest.mark.parametrize("kind,seconds,tol", [("estimate", 20, 0.0), ("linear", 20, 0.0), ("attractor", 15, 1e-10)])
 def test_closed_loop_with_a_one_sample_delay_agrees(kind, seconds, tol):
     """The attractor's closed loop amplifies rounding: measured 1e-13 rad at 15 s, 2e-9 at 20 s
-    (the delay-compensated loop is near its stability margin on this plant, see docs/delay-compensation.md);
+    (the delay-compensated loop is near its stability margin on this plant, see docs/fmu/delay-compensation.md);
     with the evidence blend and the defaults of issue 14 B (gate 0.2, ridge 2e-3) 1.8e-11 at 15 s (the
     blend with gate 0.1, ridge 1e-2: 1e-13; those defaults without the blend: 3e-3). Against the plain numpy
     specification of issue 13 (dobcore.predictors, the python backend): 3e-15 rad and 7e-12 N m up to 8 s, then
@@ -359,7 +359,7 @@ def jacobi_paper(dist):
 @pytest.mark.fmu
 def test_the_compensated_jacobi_loop_tracks_without_saturation(jacobi_paper):
     """Paper scenario, harness engine, Jacobi, h = Ts, 60 s, metrics over 30..60 s. Measured
-    (docs/delay-compensation.md): without compensation 14.7 / 17.9 mrad with tau1 saturated in
+    (docs/fmu/delay-compensation.md): without compensation 14.7 / 17.9 mrad with tau1 saturated in
     58 / 44 % of the samples; with it estimate 2.0285 mrad (2.17 before the state was predicted with
     the raw estimate), attractor 0.534 mrad, no saturation."""
     without, with_ = jacobi_paper[0], jacobi_paper[1]
@@ -376,7 +376,7 @@ def test_the_compensated_jacobi_loop_tracks_without_saturation(jacobi_paper):
 @pytest.mark.fmu
 @pytest.mark.xfail(strict=True, reason="goal not reached: the estimate's 2.0285 mrad is 2.0001x its Gauss-Seidel "
                    "1.0142 mrad (goal 2x; 2.17, 2.14x, before the raw estimate predicts the state); see "
-                   "docs/delay-compensation.md")
+                   "docs/fmu/delay-compensation.md")
 def test_the_goal_for_the_estimate(jacobi_paper):
     assert jacobi_paper[1]["estimate"]["theta1_rms_error"] <= 2 * 1.014e-3
 
@@ -386,7 +386,7 @@ def test_the_goal_for_the_estimate(jacobi_paper):
 def test_the_goal_for_the_attractor_holds_for_every_start(dist, k):
     """The compensated attractor within 2x of its own Gauss-Seidel run, whatever the start (before
     the evidence blend it met that only unperturbed: 0.70..1.86 mrad for k = 1..7). theta1(0) =
-    k 1e-12 rad; measured 0.534, 0.449, 0.442 mrad against 0.282 (docs/delay-compensation.md)."""
+    k 1e-12 rad; measured 0.534, 0.449, 0.442 mrad against 0.282 (docs/fmu/delay-compensation.md)."""
     from harness.engine.master import CosimSession
     from harness.report.metrics import compute_metrics
     from harness.engine.ssp import paper_parameters

@@ -5,7 +5,7 @@ ecos (ecospy's Python API) runs the paper's closed loop for 60 s from SSPs writt
 per mode, as ``attractor-dob run --engine libcosim`` writes them); metrics over 30..60 s as
 ``attractor-dob run`` computes them. The issue's goals: attractor <= 0.6 mrad, estimate <= 2.1 mrad,
 no torque saturation (measured: 0.4125 and 2.0285 mrad, the harness's Jacobi loop at h = Ts to the
-digits; docs/delay-compensation.md). libcosim and fmpy's SSP runner are run by
+digits; docs/fmu/delay-compensation.md). libcosim and fmpy's SSP runner are run by
 ``attractor-dob run paper --engine libcosim|fmpy-ssp --set scenario.comm_divisor=1``.
 """
 from __future__ import annotations

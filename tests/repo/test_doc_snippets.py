@@ -15,7 +15,7 @@ The convention of the pages (every fenced block carries a language tag; a block 
     run the same way by bash, with the environment's ``bin/`` first on ``PATH``: exit 0, at most
     :data:`MAX_LINES` lines, and at least one line printed or one file written into the folder.
 ``toml``
-    a sweep spec or a part of one (docs/sweeps.md): checked, not run (a sweep starts a Dask
+    a sweep spec or a part of one (docs/use/sweeps.md): checked, not run (a sweep starts a Dask
     cluster; ``tests/sweep/test_sweep.py`` runs sweeps). A whole spec (it has a ``[sweep]`` table) is
     loaded by the sweep's own parser (``harness.sweep.spec.load_spec``) and expanded into its
     runs (``harness.sweep.expand.expand``, which checks every setting against the scenario); a part
@@ -53,7 +53,7 @@ from pathlib import Path
 import pytest
 
 REPO = Path(__file__).resolve().parents[2]
-PAGES = [REPO / "README.md", *sorted((REPO / "docs").glob("*.md"))]
+PAGES = [REPO / "README.md", *sorted((REPO / "docs").rglob("*.md"))]
 MAX_LINES = 20
 RUN = ("python", "sh", "bash")
 KNOWN = (*RUN, "toml", "text")
@@ -214,7 +214,7 @@ def _sweep_page(page: Path) -> bool:
 def test_toml_block_is_a_valid_sweep_spec(block: Block, tmp_path):
     from harness.sweep.expand import expand
     from harness.sweep.spec import load_spec
-    if not _sweep_page(block.page):  # a scenario's table (docs/sensors-and-references.md): TOML, no more
+    if not _sweep_page(block.page):  # a scenario's table (docs/use/sensors-and-references.md): TOML, no more
         assert tomllib.loads(block.code), block.id
         return
     path = tmp_path / "spec.toml"

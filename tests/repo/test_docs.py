@@ -11,7 +11,7 @@ from dobcore.fmu.variables import VARIABLES
 from harness.docs_tables import BEGIN, BEGIN_ALL, END, END_ALL, controller_table
 
 REPO = Path(__file__).resolve().parents[2]
-PAGES = [REPO / "README.md", *sorted((REPO / "docs").glob("*.md"))]
+PAGES = [REPO / "README.md", *sorted((REPO / "docs").rglob("*.md"))]
 _LINK = re.compile(r"\]\(([^)\s#]+)(?:#[^)]*)?\)")
 #: a path in one of the repo's folders (dist/ and out/ are written by the build and the runs: not checked);
 #: ``dobcore/...`` is short for ``fmu_src/dobcore/...``
@@ -25,7 +25,7 @@ def test_readme_interface_table_is_generated():
 
 
 def test_parameters_page_lists_every_variable_and_the_readme_the_rest():
-    text = (REPO / "docs" / "parameters.md").read_text(encoding="utf-8")
+    text = (REPO / "docs" / "fmu" / "parameters.md").read_text(encoding="utf-8")
     start, end = text.index(BEGIN_ALL) + len(BEGIN_ALL), text.index(END_ALL)
     assert text[start:end].strip("\n") == controller_table(every=True), "run: python -m harness.docs_tables"
     every, readme = controller_table(every=True), controller_table()

@@ -11,7 +11,7 @@ references, the predictor and its embedding), and ``advanced`` ones, implementat
 defaults are the tested design (search, solver, re-seeding, the local fit's regularisation,
 gate and Theiler window, the library's switch-on, the backend). An advanced parameter keeps its
 name and value reference; its description starts with ``advanced:`` in the modelDescription,
-and the README's table lists only the others (docs/parameters.md lists every variable).
+and the README's table lists only the others (docs/fmu/parameters.md lists every variable).
 """
 from __future__ import annotations
 

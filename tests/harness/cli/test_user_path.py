@@ -250,7 +250,7 @@ def test_metrics_from_defaults_to_half_of_t_end_or_names_the_fix(tmp_path):
 # -- 9. the sweep spec format is documented, and the documented spec parses ---------------------
 def test_the_documented_sweep_spec_parses(tmp_path):
     from harness.sweep import expand, load_spec
-    doc = (REPO / "docs" / "sweeps.md").read_text()
+    doc = (REPO / "docs" / "use" / "sweeps.md").read_text()
     blocks = re.findall(r"```toml\n(.*?)```", doc, re.S)
     assert len(blocks) >= 3
     for b in blocks:
@@ -263,7 +263,7 @@ def test_the_documented_sweep_spec_parses(tmp_path):
     random.write_text('[sweep]\nbase = "paper"\nengine = "reference"\nmodes = ["estimate"]\n'
                       't_end = 4.0\nmetrics_from = 2.0\n' + blocks[2].replace("samples = 50", "samples = 3"))
     assert len(expand(load_spec(random))) == 3
-    assert "docs/sweeps.md" in (REPO / "harness" / "cli" / "sweep.py").read_text()
+    assert "docs/use/sweeps.md" in (REPO / "harness" / "cli" / "sweep.py").read_text()
 
 
 # -- 10. a quiet set-up and the stage times of main.sh ---------------------------------------------
