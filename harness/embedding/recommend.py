@@ -202,9 +202,11 @@ DELAY_RULES = {"mi": "mutual information", "acf": "autocorrelation zero",
 def default_base(Ts: float) -> AttractorParams:
     """The production predictor's settings (``AttractorParams()``, read when called) with the
     Theiler window rounded to a whole number of samples of ``Ts`` s (so that any Ts works,
-    e.g. Ts = 1 for a map)."""
+    e.g. Ts = 1 for a map), at least one: the controller at its default ``output_delay = auto``
+    needs a window of >= Ts (its two-step fit reads d(j+2) of the newest library row), so a
+    recommendation must run there as it was scored."""
     base = AttractorParams()
-    w = max(0, int(round(base.theiler / Ts)))
+    w = max(1, int(round(base.theiler / Ts)))
     return dataclasses.replace(base, theiler=float(round(w * Ts, 12)))
 
 
