@@ -282,9 +282,12 @@ def test_auto_mode_in_a_sweep_equals_run_alone(tmp_path, client):
     sc = load_scenario("paper", json.loads(row["assignments"]) + ['scenario.modes=["auto"]'])
     alone = run_scenario(sc, tmp_path / "alone", engine="reference", progress=False)["modes"]["auto"]
     assert row["theta1_rms_error"] == alone["theta1_rms_error"]
-    # the embedding the worker chose, as the run here chose it (their wall times aside)
+    # the embedding the worker chose, as the run here chose it (their wall times aside, at any
+    # depth: the closed-loop trial's record has its own)
     def chosen(d):
-        return {k: v for k, v in d.items() if not k.endswith("_wall_s")}
+        if not isinstance(d, dict):
+            return d
+        return {k: chosen(v) for k, v in d.items() if not (k == "wall_s" or k.endswith("_wall_s"))}
     assert chosen(json.loads(row["auto_embedding"])) == chosen(json.loads(json.dumps(
         alone["auto_embedding"], default=str)))
 
